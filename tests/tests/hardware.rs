@@ -110,6 +110,20 @@ fn check_hardware_in_the_loop(json: &serde_json::Value, dir: &std::path::Path) {
         .as_str()
         .is_some_and(|a| a.starts_with("udpout:127.0.0.1:")));
     assert!(dir.join("tilt-driver.log").is_file() && dir.join("esc-bridge.log").is_file());
+    // What the tilt-driver published: every message counted, and on a quiet machine a drive
+    // is hardly ever faulted in flight.
+    let drives = &json["tilt_drives"];
+    let messages = number(drives, "messages");
+    assert!(messages > 1000.0, "{drives}");
+    assert!(number(drives, "budget_command_rate_hz") > 0.0, "{drives}");
+    assert!(
+        number(drives, "achieved_command_rate_hz_p50") > 0.0,
+        "{drives}"
+    );
+    assert!(
+        number(drives, "messages_with_fault") <= 0.01 * messages,
+        "drives faulted in flight: {drives}"
+    );
 }
 
 #[test]
@@ -146,9 +160,9 @@ fn the_allocator_never_commands_a_tilt_a_drive_refuses() {
 }
 
 /// Opt-in (`tools/test -- --ignored on_emulated_hardware`): real time, so its result depends on
-/// the machine's load. On this 2-core machine it met the bars in most runs but not all (one run
-/// at a real-time factor of 0.72 crashed; drive reply timeouts under load hold tilts for
-/// ~30 ms each), so it stays out of the deterministic suite until the emulated mode keeps up.
+/// the machine's load. On this 2-core machine, idle or with one core busy, it met the bars in
+/// every run; with both cores saturated by other work it does not (see ARCHITECTURE.md,
+/// "Emulated hardware"), so it stays out of the deterministic suite.
 #[test]
 #[ignore = "real time: run it on a quiet machine"]
 fn hover_on_emulated_hardware_meets_the_simulation_bars() {
@@ -164,7 +178,7 @@ fn hover_on_emulated_hardware_meets_the_simulation_bars() {
 }
 
 /// Opt-in, like the hover above: a real-time closed loop whose margin shrinks with the
-/// machine's load (one trial with a second stack competing for the two cores reached 0.33 m).
+/// machine's load.
 #[test]
 #[ignore = "real time: run it on a quiet machine"]
 fn flip_on_emulated_hardware_goes_upside_down_and_back() {

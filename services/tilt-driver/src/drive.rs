@@ -93,8 +93,25 @@ pub struct DriveSlot {
     pub identity: Option<(String, String)>,
     /// Why the drive is faulted, for messages.
     pub reason: Option<String>,
+    /// How a faulted drive is brought back when `next_probe` comes.
+    pub recovery: Recovery,
     pub(crate) next_probe: Instant,
 }
+
+/// How a faulted drive is brought back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Recovery {
+    /// The drive was configured and running when one exchange failed (a lost or late answer,
+    /// a corrupted byte): it still holds its settings and its last target, so reading its
+    /// position and status is enough to trust it again. `left` such checks remain before a
+    /// full probe.
+    Resume { left: u8 },
+    /// Start-up again from `ANSW`/`GTYP`: the drive's settings and state are unknown.
+    Probe,
+}
+
+/// Quick checks of a drive that lost an answer before it is probed from scratch.
+pub const RESUME_ATTEMPTS: u8 = 3;
 
 impl DriveSlot {
     pub fn new(setup: DriveSetup) -> Self {
@@ -105,6 +122,7 @@ impl DriveSlot {
             last_target: None,
             identity: None,
             reason: None,
+            recovery: Recovery::Probe,
             next_probe: Instant::now(),
         }
     }

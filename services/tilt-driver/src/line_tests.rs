@@ -334,3 +334,60 @@ fn a_drive_that_does_not_come_up_is_named_with_the_reason() {
         "a wrong type is never enabled"
     );
 }
+
+#[test]
+fn one_lost_answer_is_resumed_without_a_probe_and_a_silent_drive_is_probed() {
+    for confirm in [true, false] {
+        let mut config = config(&[("/dev/a", None)]);
+        config.confirm_commands = confirm;
+        let (mut driver, memory) = rig(&config, 1);
+        assert!(driver.start().is_empty());
+        let tilt = [0.2, 0.0, 0.0, 0.0, 0.0, 0.0];
+        // The in-memory shaft moves a millisecond per write, far faster than the wall clock the
+        // driver's jump check uses: let it arrive first.
+        let guard = std::time::Instant::now() + Duration::from_secs(2);
+        let settled = |d: &LineDriver| {
+            let slot = &d.slots()[0];
+            slot.is_ready() && slot.reading.map(|r| r.counts) == slot.last_target
+        };
+        while !settled(&driver) {
+            assert!(std::time::Instant::now() < guard);
+            driver.cycle(Some(&tilt));
+        }
+
+        // One answer lost: the drive is reported, checked with POS and OST only, and is back
+        // with its settings and target (no GTYP, no hold at the present position).
+        clear_log(&memory);
+        memory.with_core(|c| c.inject(0, Fault::NoReply));
+        assert!(cycle_until(&mut driver, &tilt, TiltFault::Timeout));
+        memory.with_core(|c| c.clear(0, FaultKind::NoReply));
+        assert!(cycle_until(&mut driver, &tilt, TiltFault::None));
+        let sent = frames(&memory);
+        assert!(
+            !sent.iter().any(|f| f == "GTYP" || f == "EN"),
+            "{confirm}: {sent:?}"
+        );
+        assert!(sent.iter().any(|f| f == "OST"), "{sent:?}");
+
+        // A drive that stays silent through every quick check is probed from scratch.
+        clear_log(&memory);
+        memory.with_core(|c| c.inject(0, Fault::NoReply));
+        assert!(cycle_until(&mut driver, &tilt, TiltFault::Timeout));
+        let guard = std::time::Instant::now() + Duration::from_secs(2);
+        while !frames(&memory).iter().any(|f| f == "GTYP") {
+            assert!(
+                std::time::Instant::now() < guard,
+                "never probed: {:?}",
+                frames(&memory)
+            );
+            driver.cycle(Some(&tilt));
+        }
+        let pos_checks = frames(&memory).iter().filter(|f| *f == "POS").count();
+        assert!(
+            pos_checks >= usize::from(crate::drive::RESUME_ATTEMPTS),
+            "{pos_checks} POS before the probe"
+        );
+        memory.with_core(|c| c.clear(0, FaultKind::NoReply));
+        assert!(cycle_until(&mut driver, &tilt, TiltFault::None));
+    }
+}

@@ -99,6 +99,7 @@ impl Link {
         let deadline =
             self.tx_busy_until.max(started) + self.byte_time * len_u32(answer_bytes) + self.margin;
         let mut buf = [0u8; 128];
+        let mut last_read = false;
         loop {
             while let Some(line) = self.splitter.next_line() {
                 let answer = line.map_err(|what| LinkError::Garbage {
@@ -118,14 +119,17 @@ impl Link {
                     (answer, _) => return Err(LinkError::Unexpected { command, answer }),
                 }
             }
-            let now = Instant::now();
-            if now >= deadline {
+            if last_read {
                 return Err(LinkError::Timeout {
                     command,
-                    waited_ms: (now - started).as_secs_f64() * 1e3,
+                    waited_ms: started.elapsed().as_secs_f64() * 1e3,
                 });
             }
-            let n = self.transport.read_some(&mut buf, deadline - now)?;
+            // Past the deadline, one more read that does not wait: a thread that was not
+            // scheduled until after the deadline must still see an answer that arrived in time.
+            let wait = deadline.saturating_duration_since(Instant::now());
+            last_read = wait.is_zero();
+            let n = self.transport.read_some(&mut buf, wait)?;
             self.stats.bytes_received += n as u64;
             self.splitter.push(&buf[..n]);
         }

@@ -132,8 +132,14 @@ impl Timing {
             .push((self.tx_free + answer.extra_delay, answer.bytes));
     }
 
+    /// When the line next has something to do: a host frame completes (only its CR can draw an
+    /// answer, so the bytes before it need no wake-up of their own), or an answer is due.
     fn next_event(&self) -> Option<Instant> {
-        let rx = self.incoming.front().map(|(t, _)| *t);
+        let rx = self
+            .incoming
+            .iter()
+            .find(|(_, b)| *b == b'\r')
+            .map(|(t, _)| *t);
         let tx = self.outgoing.iter().map(|(t, _)| *t).min();
         match (rx, tx) {
             (Some(a), Some(b)) => Some(a.min(b)),
@@ -183,6 +189,12 @@ pub(crate) fn serve(
         let now = Instant::now();
         {
             let mut core = shared.core();
+            // Shafts first, so that a `POS` completed now reads where the shaft is now.
+            let dt = now.saturating_duration_since(last_advance).as_secs_f64();
+            last_advance = now;
+            for note in core.advance(dt) {
+                timing.schedule(now, note);
+            }
             while let Some(&(at, byte)) = timing.incoming.front() {
                 if at > now {
                     break;
@@ -191,11 +203,6 @@ pub(crate) fn serve(
                 if let Some(answer) = core.receive_byte(byte) {
                     timing.schedule(at + timing.latency, answer);
                 }
-            }
-            let dt = now.saturating_duration_since(last_advance).as_secs_f64();
-            last_advance = now;
-            for note in core.advance(dt) {
-                timing.schedule(now, note);
             }
         }
         if let Some(p) = &mut pty {
@@ -273,6 +280,7 @@ mod tests {
             },
         );
         assert_eq!(timing.outgoing[1].0, first + ms(4) + ms(50));
-        assert_eq!(timing.next_event(), Some(t0 + ms(1)));
+        // The next thing to happen is the CR of `POS\r` arriving, not its first byte.
+        assert_eq!(timing.next_event(), Some(t0 + ms(4)));
     }
 }

@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use voliro_interfaces as ifc;
 use voliro_runtime::prelude::*;
 
+use crate::drive_monitor::{DriveMonitor, DriveSummary};
 use crate::flight_log::{ActuatorRow, EstimateRow, FlightLog, GroundTruthRow, SetpointRow};
 
 /// Deep enough to hold several seconds of simulated flight between two drains.
@@ -16,6 +17,9 @@ pub struct Recorder {
     setpoint: Subscriber<ifc::PoseSetpoint>,
     estimate: Subscriber<ifc::StateEstimate>,
     command: Subscriber<ifc::ActuatorCommand>,
+    /// The tilt-driver's reports (only a stack with the real driver has them).
+    tilt_state: Subscriber<ifc::TiltState>,
+    drives: DriveMonitor,
     log: FlightLog,
     /// The actuators' true (rotor speed, tilt) of each cycle, waiting for that cycle's command.
     pending_state: BTreeMap<u64, ([f64; 6], [f64; 6])>,
@@ -36,6 +40,8 @@ impl Recorder {
             setpoint: bus.subscriber(ifc::POSE_SETPOINT, RECORD_BUFFER)?,
             estimate: bus.subscriber(ifc::STATE_ESTIMATE, RECORD_BUFFER)?,
             command: bus.subscriber(ifc::ACTUATOR_COMMAND, RECORD_BUFFER)?,
+            tilt_state: bus.subscriber(ifc::TILT_STATE, RECORD_BUFFER)?,
+            drives: DriveMonitor::default(),
             log: FlightLog::default(),
             pending_state: BTreeMap::new(),
             pending_commands: Default::default(),
@@ -78,6 +84,8 @@ impl Recorder {
                 tracking: m.status == ifc::EstimatorStatus::Tracking,
             })
         })?;
+        let drives = &mut self.drives;
+        self.tilt_state.receive_each(|m| drives.observe(m))?;
         let commands = &mut self.pending_commands;
         self.command.receive_each(|m| commands.push_back(*m))?;
         // A command becomes a row once the truth of its cycle is here. The truth was published
@@ -110,6 +118,11 @@ impl Recorder {
         Ok(())
     }
 
+    /// What the tilt-driver reported, if it ran.
+    pub fn drive_summary(&self) -> Option<DriveSummary> {
+        self.drives.summary()
+    }
+
     /// Cycle stamp of the newest actuator command recorded: the end of the chain.
     pub fn last_command_cycle_ns(&self) -> Option<u64> {
         self.last_command_cycle_ns
@@ -134,6 +147,10 @@ impl Recorder {
             (
                 self.command.service(),
                 self.command.lost() + self.command.rejected(),
+            ),
+            (
+                self.tilt_state.service(),
+                self.tilt_state.lost() + self.tilt_state.rejected(),
             ),
         ]
         .into_iter()

@@ -63,6 +63,9 @@ pub struct SimResult {
     /// Emulated hardware: what the emulated flight controller and drives counted.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hardware_counters: Option<serde_json::Value>,
+    /// Emulated hardware: the tilt-driver's faults, reading ages and command rate.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_drives: Option<crate::drive_monitor::DriveSummary>,
     /// Cycles left out of the log and the metrics because a stream had no row for them
     /// (always 0 in lockstep).
     pub incomplete_cycles: usize,
@@ -262,6 +265,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             format!("the simulator wrote no report at {}", report_path.display())
         })?)
         .context("the simulator's report is malformed")?;
+    let tilt_drives = recorder.drive_summary();
     let (mut log, incomplete_cycles) = recorder.into_complete_log();
     if !realtime && incomplete_cycles > 0 {
         bail!("lockstep lost {incomplete_cycles} cycles: a stage skipped an input");
@@ -284,6 +288,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         mode: if realtime { "realtime" } else { "lockstep" },
         hardware: options.hardware.name(),
         hardware_counters: report.hardware,
+        tilt_drives,
         incomplete_cycles,
         metrics: flight_metrics,
         chain_latency_us: report.chain_latency_us,

@@ -4,7 +4,10 @@ use std::time::Instant;
 
 use super::LineDriver;
 use crate::config::ROTOR_COUNT;
-use crate::drive::{check_status, Reading, TiltFault, NUMBER_ANSWER_BYTES, OK_ANSWER_BYTES};
+use crate::drive::{
+    check_status, Reading, Recovery, TiltFault, NUMBER_ANSWER_BYTES, OK_ANSWER_BYTES,
+    RESUME_ATTEMPTS,
+};
 use crate::link::{Expect, LinkError};
 use crate::protocol::{frame, Answer};
 
@@ -155,15 +158,42 @@ impl LineDriver {
         if transient {
             self.dirty = true;
         }
-        // A drive that was fine a moment ago is probed again at once: one answer lost to a
-        // latency spike must not cost a reprobe period of tilt control. After that, the period.
-        let was_ready = self.slots[i].is_ready();
-        self.set_fault(i, fault, reason);
-        self.slots[i].next_probe = if transient && was_ready {
-            Instant::now()
-        } else {
-            Instant::now() + self.settings.reprobe_period
+        // One answer lost to a latency spike must not cost a reprobe period of tilt control, nor
+        // stop the shaft (a probe ends holding the present position): a drive that was running
+        // is first only checked again, at once, a few times; then probed at once; only a probe
+        // that fails waits the reprobe period.
+        let now = Instant::now();
+        let (recovery, next_probe) = match (transient, self.slots[i].recovery) {
+            _ if !transient => (Recovery::Probe, now + self.settings.reprobe_period),
+            _ if self.slots[i].is_ready() => (
+                Recovery::Resume {
+                    left: RESUME_ATTEMPTS,
+                },
+                now,
+            ),
+            (_, Recovery::Resume { left }) if left > 1 => {
+                (Recovery::Resume { left: left - 1 }, now)
+            }
+            (_, Recovery::Resume { .. }) => (Recovery::Probe, now),
+            (_, Recovery::Probe) => (Recovery::Probe, now + self.settings.reprobe_period),
         };
+        self.set_fault(i, fault, reason);
+        self.slots[i].recovery = recovery;
+        self.slots[i].next_probe = next_probe;
+    }
+
+    /// Checks a drive that lost an answer while running: its position (which must be one the
+    /// shaft can have reached) and its status. It answers, so it is trusted again, with the
+    /// settings and target it had.
+    pub(super) fn resume(&mut self, i: usize) -> Result<(), ()> {
+        self.read_position(i)?;
+        self.poll_status(i)?;
+        let port = self.connector.port().to_string();
+        let slot = &mut self.slots[i];
+        tracing::info!(drive = %slot.setup.name, %port, after = ?slot.fault, "drive answering again");
+        slot.fault = TiltFault::None;
+        slot.reason = None;
+        Ok(())
     }
 
     pub(super) fn lose_port(&mut self, e: &LinkError) {

@@ -11,7 +11,9 @@ use std::time::{Duration, Instant};
 
 use crate::budget::{cycle_bytes, CycleBytes, LinePlan};
 use crate::config::ROTOR_COUNT;
-use crate::drive::{probe, DriveSetup, DriveSlot, ProbeFailure, ProbeSettings, TiltFault};
+use crate::drive::{
+    probe, DriveSetup, DriveSlot, ProbeFailure, ProbeSettings, Recovery, TiltFault,
+};
 use crate::link::Link;
 use crate::transport::Connector;
 
@@ -149,7 +151,10 @@ impl LineDriver {
         let now = Instant::now();
         for i in 0..self.slots.len() {
             if !self.slots[i].is_ready() && now >= self.slots[i].next_probe {
-                let failed = self.probe_slot(i, false).is_err();
+                let failed = match self.slots[i].recovery {
+                    Recovery::Resume { .. } => self.resume(i).is_err(),
+                    Recovery::Probe => self.probe_slot(i, false).is_err(),
+                };
                 if failed && (self.link.is_none() || self.dirty) {
                     return outcome;
                 }

@@ -1,7 +1,11 @@
 //! Emulated hardware (`voliro sim --hardware emulated`): the real esc-bridge and tilt-driver in
-//! the loop, the simulator behind an emulated flight controller and emulated MCBL drives. The
-//! flights must meet the simulation issue's bars; nothing here is timed (real time on a loaded
-//! machine is reported, not asserted).
+//! the loop, the simulator behind an emulated flight controller and emulated MCBL drives.
+//!
+//! The mode runs on the wall clock, so what a flight computes depends on the machine. The test in
+//! the suite asserts only what load cannot change: the drivers ran in the loop, frames and moves
+//! went over MAVLink and the serial lines, the stack's clock was the bridge's, the config differs
+//! in the ports only. How well it flies (the simulation issue's bars, drive faults) is checked
+//! by the opt-in tests. Nothing here is timed.
 
 use std::sync::Mutex;
 
@@ -42,11 +46,11 @@ fn fly_emulated(scenario: &str) -> (serde_json::Value, std::path::PathBuf) {
     (json_of(&output), dir)
 }
 
-/// The drivers ran, in the loop, and the simulator published no IMU of its own.
+/// The drivers ran, in the loop, and the simulator published no IMU of its own: facts that no
+/// load on the machine changes.
 fn check_hardware_in_the_loop(json: &serde_json::Value, dir: &std::path::Path) {
     assert_eq!(json["mode"], "realtime", "{json}");
     assert_eq!(json["hardware"], "emulated", "{json}");
-    assert_eq!(json["crashed"], false, "{json}");
     let names: Vec<&str> = json["processes"]
         .as_array()
         .expect("processes")
@@ -113,17 +117,43 @@ fn check_hardware_in_the_loop(json: &serde_json::Value, dir: &std::path::Path) {
     // What the tilt-driver published: every message counted, and on a quiet machine a drive
     // is hardly ever faulted in flight.
     let drives = &json["tilt_drives"];
-    let messages = number(drives, "messages");
-    assert!(messages > 1000.0, "{drives}");
+    assert!(number(drives, "messages") > 1000.0, "{drives}");
     assert!(number(drives, "budget_command_rate_hz") > 0.0, "{drives}");
     assert!(
         number(drives, "achieved_command_rate_hz_p50") > 0.0,
         "{drives}"
     );
+    assert_eq!(number(drives, "refused_commands"), 0.0, "{drives}");
+}
+
+/// How well an emulated flight went: for the opt-in tests, on a quiet machine.
+fn check_flight_quality(json: &serde_json::Value) {
+    assert_eq!(json["crashed"], false, "{json}");
+    let drives = &json["tilt_drives"];
     assert!(
-        number(drives, "messages_with_fault") <= 0.01 * messages,
+        number(drives, "messages_with_fault") <= 0.01 * number(drives, "messages"),
         "drives faulted in flight: {drives}"
     );
+}
+
+#[test]
+fn emulated_hardware_runs_the_real_drivers_in_the_loop() {
+    let (json, dir) = fly_emulated("hover");
+    check_hardware_in_the_loop(&json, &dir);
+    // Real time: each process was given its stack.toml priority, and said whether it got it.
+    let stack = toml_of("stack.toml");
+    for process in stack["process"].as_array().expect("[[process]]") {
+        let name = process["name"].as_str().expect("name");
+        let Some(priority) = process.get("realtime_priority") else {
+            continue;
+        };
+        let log = std::fs::read_to_string(dir.join(format!("{name}.log"))).expect("process log");
+        let granted = log.contains("SCHED_FIFO") && log.contains(&format!("priority={priority}"));
+        assert!(
+            granted || log.contains("no real-time scheduling"),
+            "{name}: neither granted nor refused priority {priority}"
+        );
+    }
 }
 
 #[test]
@@ -159,15 +189,17 @@ fn the_allocator_never_commands_a_tilt_a_drive_refuses() {
     assert!(files >= 2, "found only {files} tilt-driver configs");
 }
 
-/// Opt-in (`tools/test -- --ignored on_emulated_hardware`): real time, so its result depends on
-/// the machine's load. On this 2-core machine, idle or with one core busy, it met the bars in
-/// every run; with both cores saturated by other work it does not (see ARCHITECTURE.md,
-/// "Emulated hardware"), so it stays out of the deterministic suite.
+/// Opt-in (`tools/test -- --ignored on_emulated_hardware`): how well a real-time flight goes
+/// depends on the machine. With the stack at its `realtime_priority` (stack.toml) it met the bars
+/// in every run on the 2-core development machine, idle, with both cores saturated by busy loops,
+/// and with a second emulated stack beside it; at normal priority with both cores saturated it
+/// crashed. Such a test does not belong in the deterministic suite.
 #[test]
 #[ignore = "real time: run it on a quiet machine"]
 fn hover_on_emulated_hardware_meets_the_simulation_bars() {
     let (json, dir) = fly_emulated("hover");
     check_hardware_in_the_loop(&json, &dir);
+    check_flight_quality(&json);
     assert!(number(&json, "position_rmse_m") <= 0.02, "{json}");
     assert!(number(&json, "attitude_rmse_deg") <= 1.0, "{json}");
     assert!(number(&json, "estimate_position_rmse_m") <= 0.01, "{json}");
@@ -184,6 +216,7 @@ fn hover_on_emulated_hardware_meets_the_simulation_bars() {
 fn flip_on_emulated_hardware_goes_upside_down_and_back() {
     let (json, dir) = fly_emulated("flip");
     check_hardware_in_the_loop(&json, &dir);
+    check_flight_quality(&json);
     assert!(number(&json, "position_max_error_m") <= 0.10, "{json}");
     assert!(number(&json, "estimate_position_rmse_m") <= 0.01, "{json}");
     assert!(

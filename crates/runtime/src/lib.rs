@@ -1,6 +1,7 @@
 //! The runtime every Voliro service shares: command-line arguments, typed config loading,
 //! tracing, the iceoryx2 node and typed ports, the event-driven trigger loop with its deadline
-//! and health reporting, lockstep waits, and clean shutdown on SIGINT/SIGTERM.
+//! and health reporting, lockstep waits, real-time scheduling, and clean shutdown on
+//! SIGINT/SIGTERM.
 //!
 //! A service is a [`Task`]: it creates its ports from a [`Bus`] and the runtime calls
 //! [`Task::on_trigger`] each time its trigger input arrives. No service writes its own loop.
@@ -14,6 +15,7 @@ pub mod logging;
 pub mod message;
 pub mod peers;
 pub mod ports;
+pub mod realtime;
 pub mod service_main;
 pub mod task;
 

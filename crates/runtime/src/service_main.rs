@@ -9,8 +9,19 @@ pub fn service_main<A: clap::Parser, E: Display>(
     name: &str,
     body: impl FnOnce(A) -> Result<(), E>,
 ) -> ExitCode {
+    // Before anything starts a thread, so that every thread inherits it.
+    let scheduling = crate::realtime::apply_from_env();
     let args = A::parse();
     crate::logging::init_tracing(name);
+    match scheduling {
+        crate::realtime::Scheduling::Normal => {}
+        crate::realtime::Scheduling::Fifo(priority) => {
+            tracing::info!(process = name, priority, "real-time scheduling: SCHED_FIFO");
+        }
+        crate::realtime::Scheduling::Refused(reason) => {
+            tracing::warn!(process = name, %reason, "no real-time scheduling; running at normal priority");
+        }
+    }
     match body(args) {
         Ok(()) => {
             tracing::info!(process = name, "stopped cleanly");

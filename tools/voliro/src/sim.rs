@@ -191,11 +191,25 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         args
     };
     let log_of = |name: &str| work_dir.join(format!("{name}.log"));
+    // Real time only: in lockstep the machine's load changes the speed, never the result.
+    let priority_of = |name: &str| {
+        stack
+            .processes
+            .iter()
+            .find(|p| p.name == name)
+            .and_then(|p| p.realtime_priority)
+            .filter(|_| realtime)
+    };
     let mut processes = Stack::new(&options.bin_dir);
     if let Some(dirs) = &run_dirs {
         // The simulator owns the emulated devices: it goes first, and the drivers start once
         // it has said where its flight controller listens.
-        processes.spawn("simulator", &args_of("simulator"), &log_of("simulator"))?;
+        processes.spawn(
+            "simulator",
+            &args_of("simulator"),
+            &log_of("simulator"),
+            priority_of("simulator"),
+        )?;
         let fc =
             hardware::wait_for_endpoint(&dirs.hardware_dir, ENDPOINT_TIMEOUT, || match processes
                 .newly_exited()
@@ -215,6 +229,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             &process.name,
             &args_of(&process.name),
             &log_of(&process.name),
+            priority_of(&process.name),
         )?;
     }
     health.state = voliro_interfaces::HealthState::Running;

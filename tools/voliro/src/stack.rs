@@ -27,6 +27,10 @@ pub struct ProcessConfig {
     /// --hardware emulated`, or the vehicle), never in plain simulation.
     #[serde(default)]
     pub only_with_hardware: bool,
+    /// `SCHED_FIFO` priority (1–99) in real-time runs, passed as `VOLIRO_REALTIME_PRIORITY`
+    /// (see `voliro_runtime::realtime`); none: normal scheduling. Lockstep runs ignore it.
+    #[serde(default)]
+    pub realtime_priority: Option<u8>,
 }
 
 impl StackConfig {
@@ -37,6 +41,11 @@ impl StackConfig {
         for (i, p) in self.processes.iter().enumerate() {
             if self.processes[..i].iter().any(|q| q.name == p.name) {
                 return Err(format!("`process[{i}].name` = {:?}: listed twice", p.name));
+            }
+            if let Some(priority) = p.realtime_priority.filter(|r| !(1..=99).contains(r)) {
+                return Err(format!(
+                    "`process[{i}].realtime_priority` = {priority}: must be 1..=99 (SCHED_FIFO)"
+                ));
             }
         }
         Ok(())
@@ -70,12 +79,23 @@ impl Stack {
         }
     }
 
-    /// Starts `name` with `args`; its stderr (its tracing log) goes to `log_file`.
-    pub fn spawn(&mut self, name: &str, args: &[String], log_file: &Path) -> anyhow::Result<u32> {
+    /// Starts `name` with `args`, at `realtime_priority` if given; its stderr (its tracing log)
+    /// goes to `log_file`.
+    pub fn spawn(
+        &mut self,
+        name: &str,
+        args: &[String],
+        log_file: &Path,
+        realtime_priority: Option<u8>,
+    ) -> anyhow::Result<u32> {
         let binary = self.bin_dir.join(name);
         let log = std::fs::File::create(log_file)
             .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", log_file.display()))?;
         let mut command = Command::new(&binary);
+        command.env_remove(voliro_runtime::realtime::PRIORITY_ENV);
+        if let Some(priority) = realtime_priority {
+            command.env(voliro_runtime::realtime::PRIORITY_ENV, priority.to_string());
+        }
         // If `voliro` itself dies (even by SIGKILL), the kernel sends each child SIGTERM, so a
         // killed run never leaves a stack flying on its own.
         // SAFETY: prctl is async-signal-safe and touches only the child being started.
@@ -164,5 +184,57 @@ impl Drop for Stack {
         if self.processes.iter().any(|p| p.exit.is_none()) {
             self.stop_all(Duration::from_secs(3));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stack(extra: &str) -> Result<StackConfig, String> {
+        let text = format!(
+            "[[process]]\nname = \"estimator\"\ntrigger = \"sensors/imu\"\npublishes = []\n{extra}"
+        );
+        let config: StackConfig = toml::from_str(&text).map_err(|e| e.to_string())?;
+        config.validate().map(|()| config)
+    }
+
+    #[test]
+    fn a_realtime_priority_outside_sched_fifo_is_refused_by_name() {
+        assert_eq!(stack("").unwrap().processes[0].realtime_priority, None);
+        assert_eq!(
+            stack("realtime_priority = 60").unwrap().processes[0].realtime_priority,
+            Some(60)
+        );
+        for bad in ["0", "100"] {
+            let e = stack(&format!("realtime_priority = {bad}")).unwrap_err();
+            assert!(e.contains("process[0].realtime_priority"), "{e}");
+        }
+        // Not a u8 at all: the TOML parse names the key.
+        assert!(stack("realtime_priority = -1")
+            .unwrap_err()
+            .contains("realtime_priority"));
+    }
+
+    #[test]
+    fn the_shipped_stack_gives_every_process_a_priority_and_the_world_the_highest() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let text = std::fs::read_to_string(dir.join("stack.toml")).unwrap();
+        let config: StackConfig = toml::from_str(&text).unwrap();
+        config.validate().unwrap();
+        let priority = |name: &str| {
+            config
+                .processes
+                .iter()
+                .find(|p| p.name == name)
+                .and_then(|p| p.realtime_priority)
+                .unwrap_or_else(|| panic!("{name} has no realtime_priority"))
+        };
+        for p in &config.processes {
+            priority(&p.name);
+        }
+        assert!(priority("simulator") > priority("tilt-driver"));
+        assert!(priority("tilt-driver") > priority("estimator"));
+        assert!(priority("estimator") > priority("attitude-control"));
     }
 }

@@ -140,6 +140,9 @@ fn check_flight_quality(json: &serde_json::Value) {
 fn emulated_hardware_runs_the_real_drivers_in_the_loop() {
     let (json, dir) = fly_emulated("hover");
     check_hardware_in_the_loop(&json, &dir);
+    // The devices outlive the drivers: `voliro` stops the simulator last, so no port vanished.
+    let tilt_log = std::fs::read_to_string(dir.join("tilt-driver.log")).expect("tilt-driver log");
+    assert!(!tilt_log.contains("PortLost"), "{tilt_log}");
     // Real time: each process was given its stack.toml priority, and said whether it got it.
     let stack = toml_of("stack.toml");
     for process in stack["process"].as_array().expect("[[process]]") {

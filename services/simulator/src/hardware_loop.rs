@@ -33,6 +33,22 @@ pub struct HardwareRun {
     pub wall_time_s: f64,
     pub latencies_us: Vec<f64>,
     pub hardware: HardwareReport,
+    /// The emulated devices, still up: see [`keep_powered_until_stopped`].
+    pub devices: EmulatedHardware,
+}
+
+/// How long the devices stay up after the flight when nobody stops the simulator.
+const POWER_DOWN_AFTER: Duration = Duration::from_secs(10);
+
+/// After the flight the emulated devices stay up, as a vehicle's would, until the simulator is
+/// stopped (at most [`POWER_DOWN_AFTER`]): `voliro` stops the drivers first, so they never see
+/// their ports vanish under them at the end of a run.
+pub fn keep_powered_until_stopped(devices: EmulatedHardware) {
+    let since = Instant::now();
+    while !voliro_runtime::task::shutdown_requested() && since.elapsed() < POWER_DOWN_AFTER {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    drop(devices);
 }
 
 /// How long the bridge may take to send its first frame once it reports Running.
@@ -190,5 +206,6 @@ pub fn run(
         wall_time_s: flight_start.elapsed().as_secs_f64(),
         latencies_us,
         hardware: report,
+        devices: hw,
     })
 }

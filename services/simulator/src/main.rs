@@ -242,6 +242,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             report["hardware"] = serde_json::to_value(run.hardware)?;
             write_report(path, &report)?;
         }
+        hardware_loop::keep_powered_until_stopped(run.devices);
         return Ok(());
     }
     let bus = Bus::open("simulator", &args.service)?;
@@ -351,9 +352,13 @@ fn report_json(
     })
 }
 
+/// Written whole or not at all (a reader that polls for it never sees half a file).
 fn write_report(path: &std::path::Path, report: &serde_json::Value) -> anyhow::Result<()> {
-    std::fs::write(path, serde_json::to_string_pretty(report)?)
-        .with_context(|| format!("cannot write the report {}", path.display()))
+    let partial = path.with_extension("partial");
+    std::fs::write(&partial, serde_json::to_string_pretty(report)?)
+        .with_context(|| format!("cannot write the report {}", partial.display()))?;
+    std::fs::rename(&partial, path)
+        .with_context(|| format!("cannot publish the report {}", path.display()))
 }
 
 fn main() -> std::process::ExitCode {

@@ -259,10 +259,18 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             }
             break Err(process_failure(&work_dir, name, "failed", status));
         }
+        // Emulated hardware: the report marks the end of the flight; the simulator keeps its
+        // devices up until it is stopped, after the drivers.
+        if emulated && report_path.is_file() {
+            break Ok(());
+        }
         std::thread::sleep(Duration::from_millis(2));
     };
     recorder.drain()?;
-    let stopped = processes.stop_all(Duration::from_secs(5));
+    // The emulated devices live in the simulator: it stops last, so that no driver sees its
+    // port vanish.
+    let last = emulated.then_some("simulator");
+    let stopped = processes.stop_all(Duration::from_secs(5), last);
     outcome?;
     for (name, status) in &stopped {
         match status {

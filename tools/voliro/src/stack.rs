@@ -146,22 +146,36 @@ impl Stack {
         exited
     }
 
-    /// Sends SIGTERM to every running process, waits up to `grace`, then SIGKILLs the rest.
+    /// Sends SIGTERM to every running process (`last` only once the others have exited), waits
+    /// up to `grace` in all, then SIGKILLs the rest.
     /// Returns each process's exit status (None if it had to be killed).
-    pub fn stop_all(&mut self, grace: Duration) -> Vec<(String, Option<ExitStatus>)> {
-        for p in &self.processes {
-            if p.exit.is_none() {
-                // SAFETY: kill(2) on a pid we spawned and have not reaped.
-                unsafe { libc::kill(p.child.id() as i32, libc::SIGTERM) };
-            }
-        }
+    pub fn stop_all(
+        &mut self,
+        grace: Duration,
+        last: Option<&str>,
+    ) -> Vec<(String, Option<ExitStatus>)> {
         let start = Instant::now();
-        while start.elapsed() < grace {
-            self.newly_exited();
-            if self.processes.iter().all(|p| p.exit.is_some()) {
-                break;
+        let is_last = |p: &Managed| Some(p.name.as_str()) == last;
+        // The others first, each group given the rest of the grace period to exit.
+        for stop_last in [false, true] {
+            for p in self.processes.iter().filter(|p| is_last(p) == stop_last) {
+                if p.exit.is_none() {
+                    // SAFETY: kill(2) on a pid we spawned and have not reaped.
+                    unsafe { libc::kill(p.child.id() as i32, libc::SIGTERM) };
+                }
             }
-            std::thread::sleep(Duration::from_millis(10));
+            while start.elapsed() < grace {
+                self.newly_exited();
+                let group_done = self
+                    .processes
+                    .iter()
+                    .filter(|p| is_last(p) == stop_last)
+                    .all(|p| p.exit.is_some());
+                if group_done {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
         }
         self.processes
             .iter_mut()
@@ -182,7 +196,7 @@ impl Stack {
 impl Drop for Stack {
     fn drop(&mut self) {
         if self.processes.iter().any(|p| p.exit.is_none()) {
-            self.stop_all(Duration::from_secs(3));
+            self.stop_all(Duration::from_secs(3), None);
         }
     }
 }

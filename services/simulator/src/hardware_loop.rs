@@ -167,9 +167,17 @@ pub fn run(
     let mut sent: VecDeque<(u64, Instant)> = VecDeque::new();
     let mut latencies_us = Vec::new();
     let mut refused_commands = 0u64;
-    hw.after_step(sim.time_ns(), &sim.actuators(), &sim.imu());
-    sent.push_back((sim.time_ns(), Instant::now()));
+    let mut first_tick = true;
     run_paced(&bus, period, || {
+        if first_tick {
+            // The first sample goes out on the first paced tick, not before the loop has set
+            // up: the bridge fixes its clock offset on it, and every later sample must follow
+            // it by exactly the simulated spacing in real time too.
+            first_tick = false;
+            hw.after_step(sim.time_ns(), &sim.actuators(), &sim.imu());
+            sent.push_back((sim.time_ns(), Instant::now()));
+            return Ok(Flow::Continue);
+        }
         side.imu.receive_each(|m| {
             hw.observe_bus_imu(m.sample_stamp_ns, m.gyro_rad_s, m.accel_m_s2);
         })?;

@@ -36,12 +36,37 @@ pub fn scratch_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// A copy of the checkout's config directory that a test may change, in its scratch directory.
+pub fn config_copy(name: &str) -> PathBuf {
+    let dir = scratch_dir(name).join("config");
+    copy_dir(&config_dir(), &dir);
+    dir
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("create config copy");
+    for entry in std::fs::read_dir(from).expect("read config dir") {
+        let entry = entry.expect("config entry");
+        let target = to.join(entry.file_name());
+        if entry.file_type().expect("file type").is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).expect("copy config file");
+        }
+    }
+}
+
 /// Runs `voliro` with `args` and the checkout's config.
 pub fn voliro(args: &[&str]) -> Output {
+    voliro_with_config(&config_dir(), args)
+}
+
+/// Runs `voliro` with `args` and the config in `config`.
+pub fn voliro_with_config(config: &Path, args: &[&str]) -> Output {
     Command::new(bin_dir().join("voliro"))
         .args(args)
         .arg("--config-dir")
-        .arg(config_dir())
+        .arg(config)
         .output()
         .expect("run voliro")
 }

@@ -4,27 +4,7 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use voliro_system_tests::{bin_dir, config_dir, scratch_dir};
-
-/// A copy of the checkout's config directory that a test may break.
-fn config_copy(name: &str) -> std::path::PathBuf {
-    let dir = scratch_dir(name).join("config");
-    copy_dir(&config_dir(), &dir);
-    dir
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.file_type().unwrap().is_dir() {
-            copy_dir(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), target).unwrap();
-        }
-    }
-}
+use voliro_system_tests::{bin_dir, config_copy, config_dir};
 
 fn sim(config: &Path, extra: &[&str]) -> std::process::Child {
     std::process::Command::new(bin_dir().join("voliro"))

@@ -2,6 +2,7 @@
 //! the starting pose. Declared once with units, validated on load.
 
 use serde::Deserialize;
+use voliro_vehicle::VehicleParams;
 
 /// Nanoseconds per second, for turning rates and durations into integer stamps.
 const NS_PER_S: f64 = 1e9;
@@ -53,6 +54,74 @@ pub struct SimConfig {
     pub ground_friction_time_constant_s: f64,
     /// Default seed of the sensor-noise generator (a run can override it).
     pub seed: u64,
+    /// How the simulated vehicle differs from vehicle.toml, which the controllers use.
+    #[serde(default)]
+    pub plant: PlantMismatch,
+}
+
+/// The simulated vehicle against the one the controllers are tuned for (`[plant]`): each factor
+/// scales a vehicle.toml value for the simulator only. All 1: the plant is the model. A real
+/// vehicle is never weighed, measured and calibrated exactly; a flight with factors other than 1
+/// shows what the controllers do with what they do not know.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantMismatch {
+    pub mass_scale: f64,
+    /// Per body axis.
+    pub inertia_scale: [f64; 3],
+    /// μ. The rotors' top speed is the motors' and stays: the top thrust scales with μ.
+    pub thrust_coefficient_scale: f64,
+    /// κ/μ, the rotor drag torque per thrust.
+    pub drag_to_thrust_scale: f64,
+}
+
+impl Default for PlantMismatch {
+    fn default() -> Self {
+        Self {
+            mass_scale: 1.0,
+            inertia_scale: [1.0; 3],
+            thrust_coefficient_scale: 1.0,
+            drag_to_thrust_scale: 1.0,
+        }
+    }
+}
+
+/// Factors outside this range describe another vehicle, not a miscalibrated one.
+const PLANT_SCALE_RANGE: std::ops::RangeInclusive<f64> = 0.5..=2.0;
+
+impl PlantMismatch {
+    pub fn validate(&self) -> Result<(), SimConfigError> {
+        let factors = [
+            ("plant.mass_scale", self.mass_scale),
+            ("plant.inertia_scale", self.inertia_scale[0]),
+            ("plant.inertia_scale", self.inertia_scale[1]),
+            ("plant.inertia_scale", self.inertia_scale[2]),
+            (
+                "plant.thrust_coefficient_scale",
+                self.thrust_coefficient_scale,
+            ),
+            ("plant.drag_to_thrust_scale", self.drag_to_thrust_scale),
+        ];
+        for (key, value) in factors {
+            if !PLANT_SCALE_RANGE.contains(&value) {
+                return Err(refuse(key, value, "must be within 0.5..=2.0"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The simulated vehicle: `vehicle` with these factors applied.
+    pub fn apply(&self, vehicle: &VehicleParams) -> VehicleParams {
+        let mut plant = vehicle.clone();
+        plant.mass_kg *= self.mass_scale;
+        for (j, s) in plant.inertia_diag_kg_m2.iter_mut().zip(self.inertia_scale) {
+            *j *= s;
+        }
+        plant.thrust_coefficient_n_s2_per_rad2 *= self.thrust_coefficient_scale;
+        plant.max_thrust_per_rotor_n *= self.thrust_coefficient_scale;
+        plant.drag_to_thrust_ratio_m *= self.drag_to_thrust_scale;
+        plant
+    }
 }
 
 /// A configuration value the simulator cannot work with.
@@ -204,7 +273,7 @@ impl SimConfig {
             "ground_friction_time_constant_s",
             self.ground_friction_time_constant_s,
         )?;
-        Ok(())
+        self.plant.validate()
     }
 
     /// One IMU period, ns. Meaningful once [`Self::validate`] has passed.
@@ -300,5 +369,50 @@ mod tests {
             key(|c| c.ground_friction_time_constant_s = f64::NAN),
             "ground_friction_time_constant_s"
         );
+    }
+
+    #[test]
+    fn the_plant_scales_what_it_names_and_keeps_the_motors_top_speed() {
+        let vehicle = VehicleParams::voliro_2018();
+        assert_eq!(PlantMismatch::default().apply(&vehicle), vehicle);
+        let mismatch = PlantMismatch {
+            mass_scale: 1.1,
+            inertia_scale: [1.2, 0.9, 1.0],
+            thrust_coefficient_scale: 0.95,
+            drag_to_thrust_scale: 1.3,
+        };
+        let plant = mismatch.apply(&vehicle);
+        assert!((plant.mass_kg - 1.1 * vehicle.mass_kg).abs() < 1e-12);
+        assert!((plant.inertia_diag_kg_m2[0] - 1.2 * vehicle.inertia_diag_kg_m2[0]).abs() < 1e-15);
+        assert!((plant.inertia_diag_kg_m2[1] - 0.9 * vehicle.inertia_diag_kg_m2[1]).abs() < 1e-15);
+        let mu = vehicle.thrust_coefficient_n_s2_per_rad2;
+        assert!((plant.thrust_coefficient_n_s2_per_rad2 - 0.95 * mu).abs() < 1e-18);
+        assert!((plant.max_rotor_speed_rad_s() - vehicle.max_rotor_speed_rad_s()).abs() < 1e-9);
+        let kappa = vehicle.drag_coefficient_n_m_s2_per_rad2();
+        assert!((plant.drag_coefficient_n_m_s2_per_rad2() - 0.95 * 1.3 * kappa).abs() < 1e-15);
+        assert_eq!(plant.arm_length_m, vehicle.arm_length_m);
+    }
+
+    #[test]
+    fn a_plant_factor_out_of_range_is_refused_by_key() {
+        let mut config = shipped();
+        config.validate().unwrap();
+        config.plant.inertia_scale[2] = 2.5;
+        assert_eq!(config.validate().unwrap_err().key, "plant.inertia_scale");
+        config.plant = PlantMismatch {
+            mass_scale: f64::NAN,
+            ..PlantMismatch::default()
+        };
+        assert_eq!(config.validate().unwrap_err().key, "plant.mass_scale");
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config/simulator.toml"
+        ))
+        .unwrap();
+        let typo = format!("{text}\n[plant]\nmass_scal = 1.1\n");
+        assert!(toml::from_str::<SimConfig>(&typo)
+            .unwrap_err()
+            .to_string()
+            .contains("mass_scal"));
     }
 }

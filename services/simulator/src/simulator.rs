@@ -67,7 +67,10 @@ impl Simulator {
     pub fn new(vehicle: &VehicleParams, config: &SimConfig, seed: u64) -> Result<Self, SimError> {
         vehicle.validate()?;
         config.validate()?;
-        let model = Model::new(vehicle, config);
+        // The physics is the plant's; vehicle.toml is what the controllers believe.
+        let plant = config.plant.apply(vehicle);
+        plant.validate()?;
+        let model = Model::new(&plant, config);
         let mut position_m = Vector3::from(config.initial_position_m);
         let on_ground = config.starts_on_ground();
         if on_ground {

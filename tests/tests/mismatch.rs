@@ -1,0 +1,124 @@
+//! Flights in which the simulated vehicle is not the one the controllers know (simulator.toml
+//! `[plant]`): 10% heavier, 10–15% more inertia, rotors 5% weaker, 20% more rotor drag torque.
+//! A real vehicle is never weighed, measured and calibrated exactly; the controllers must fly it
+//! within the simulation bars all the same. Lockstep, so every figure is repeatable.
+
+use std::path::{Path, PathBuf};
+
+use voliro_system_tests::{config_copy, json_of, voliro_with_config, Table};
+
+const MASS_SCALE: f64 = 1.1;
+const THRUST_COEFFICIENT_SCALE: f64 = 0.95;
+/// Standard gravity, m/s² (as in the vehicle crate; restated so the check is our own).
+const G: f64 = 9.80665;
+
+/// The checkout's config with the mismatched plant.
+fn mismatched_config(tag: &str) -> PathBuf {
+    let dir = config_copy(&format!("mismatch-{tag}"));
+    let path = dir.join("simulator.toml");
+    let text = std::fs::read_to_string(&path).expect("simulator.toml");
+    let mut changed = text.clone();
+    for (from, to) in [
+        ("mass_scale = 1.0", format!("mass_scale = {MASS_SCALE}")),
+        (
+            "inertia_scale = [1.0, 1.0, 1.0]",
+            "inertia_scale = [1.15, 1.15, 1.1]".to_string(),
+        ),
+        (
+            "thrust_coefficient_scale = 1.0",
+            format!("thrust_coefficient_scale = {THRUST_COEFFICIENT_SCALE}"),
+        ),
+        (
+            "drag_to_thrust_scale = 1.0",
+            "drag_to_thrust_scale = 1.2".into(),
+        ),
+    ] {
+        assert!(changed.contains(from), "simulator.toml has no `{from}`");
+        changed = changed.replace(from, &to);
+    }
+    std::fs::write(&path, changed).expect("write simulator.toml");
+    dir
+}
+
+fn fly(scenario: &str) -> (serde_json::Value, PathBuf) {
+    let config = mismatched_config(scenario);
+    let log = config.parent().expect("scratch dir").join("log");
+    let output = voliro_with_config(
+        &config,
+        &[
+            "sim",
+            scenario,
+            "--seed",
+            "2018",
+            "--log",
+            log.to_str().expect("utf-8 path"),
+            "--json",
+        ],
+    );
+    (json_of(&output), log)
+}
+
+fn number(json: &serde_json::Value, key: &str) -> f64 {
+    json[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("`{key}` missing in {json}"))
+}
+
+fn vehicle_value(config: &Path, key: &str) -> f64 {
+    let text = std::fs::read_to_string(config.join("vehicle.toml")).expect("vehicle.toml");
+    let table: toml::Table = toml::from_str(&text).expect("vehicle.toml parses");
+    table[key].as_float().expect("a number")
+}
+
+#[test]
+fn hover_with_a_heavier_vehicle_and_weaker_rotors_meets_the_bars() {
+    let (json, log) = fly("hover");
+    assert_eq!(json["crashed"], false, "{json}");
+    assert!(number(&json, "position_rmse_m") <= 0.02, "{json}");
+    assert!(number(&json, "attitude_rmse_deg") <= 1.0, "{json}");
+
+    // The mismatch reached the physics and the integrator found the thrust it needs: over the
+    // last two seconds the rotors hold the plant's weight, Σ μ' n² = m' g, which is 1.1 / 0.95
+    // = 16% more than the model's rotor speeds squared would give.
+    let config = log.parent().expect("scratch dir").join("config");
+    let mass = vehicle_value(&config, "mass_kg") * MASS_SCALE;
+    let mu = vehicle_value(&config, "thrust_coefficient_n_s2_per_rad2") * THRUST_COEFFICIENT_SCALE;
+    let actuators = Table::read(&log.join("actuators.csv"));
+    let t = actuators.column("t_s");
+    let end = actuators.rows.last().expect("rows")[t];
+    let tail: Vec<&Vec<f64>> = actuators.rows.iter().filter(|r| r[t] > end - 2.0).collect();
+    let speed_columns: Vec<usize> = (1..=6)
+        .map(|i| actuators.column(&format!("n_meas_{i}_rad_s")))
+        .collect();
+    let tilt_columns: Vec<usize> = (1..=6)
+        .map(|i| actuators.column(&format!("tilt_meas_{i}_rad")))
+        .collect();
+    let mean_lift: f64 = tail
+        .iter()
+        .map(|r| {
+            speed_columns
+                .iter()
+                .zip(&tilt_columns)
+                .map(|(&n, &a)| mu * r[n] * r[n] * r[a].cos())
+                .sum::<f64>()
+        })
+        .sum::<f64>()
+        / tail.len() as f64;
+    let weight = mass * G;
+    assert!(
+        (mean_lift - weight).abs() < 0.005 * weight,
+        "the rotors lift {mean_lift:.3} N for a weight of {weight:.3} N"
+    );
+}
+
+#[test]
+fn flip_with_a_heavier_vehicle_and_weaker_rotors_meets_the_bars() {
+    let (json, _) = fly("flip");
+    assert_eq!(json["crashed"], false, "{json}");
+    assert!(number(&json, "position_max_error_m") <= 0.10, "{json}");
+    assert!(
+        (number(&json, "max_pitch_deg") - 180.0).abs() <= 1.0,
+        "{json}"
+    );
+    assert!(number(&json, "final_pitch_deg").abs() <= 1.0, "{json}");
+}

@@ -409,7 +409,8 @@ mod tests {
             "/../../config/simulator.toml"
         ))
         .unwrap();
-        let typo = format!("{text}\n[plant]\nmass_scal = 1.1\n");
+        let typo = text.replace("mass_scale = 1.0", "mass_scal = 1.1");
+        assert_ne!(typo, text);
         assert!(toml::from_str::<SimConfig>(&typo)
             .unwrap_err()
             .to_string()

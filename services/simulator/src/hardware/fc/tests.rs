@@ -137,7 +137,14 @@ fn the_bridge_hears_an_armed_heartbeat_and_exact_imu_samples() {
     }
     let c = fc.counters();
     assert_eq!((c.imu_sent, c.imu_without_peer), (1, 1));
-    assert!(c.heartbeats_sent >= 1);
+    // The endpoint's thread counts a heartbeat once its send returned, which may be after the
+    // bridge already has it: wait for the count (the guard only keeps a broken build from
+    // hanging).
+    let guard = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while fc.counters().heartbeats_sent == 0 {
+        assert!(std::time::Instant::now() < guard, "no heartbeat counted");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
     assert_eq!(side.counters().dropped_frames(), 0, "every frame was valid");
 }
 

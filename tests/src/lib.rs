@@ -87,13 +87,32 @@ pub fn json_of(output: &Output) -> serde_json::Value {
     serde_json::from_str(last).unwrap_or_else(|e| panic!("last line is not JSON ({e}): {last}"))
 }
 
+/// The number `key` of a JSON object; panics naming the key if it is missing.
+pub fn number(json: &serde_json::Value, key: &str) -> f64 {
+    json[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("`{key}` missing or not a number in {json}"))
+}
+
+/// A TOML file of a config directory, parsed.
+pub fn toml_in(config: &Path, file: &str) -> toml::Table {
+    let path = config.join(file);
+    toml::from_str(&std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{file}: {e}")))
+        .unwrap_or_else(|e| panic!("{file}: {e}"))
+}
+
 /// Flies `scenario` with logs in a scratch directory and returns (JSON, log dir).
 pub fn fly(scenario: &str, seed: u64, tag: &str) -> (serde_json::Value, PathBuf) {
     let dir = scratch_dir(&format!("{scenario}-{tag}"));
+    (fly_with(&config_dir(), scenario, seed, &dir), dir)
+}
+
+/// Flies `scenario` with the config in `config`, logs in `log`, and returns its JSON.
+pub fn fly_with(config: &Path, scenario: &str, seed: u64, log: &Path) -> serde_json::Value {
     let seed = seed.to_string();
-    let log = dir.to_str().expect("utf-8 path");
-    let output = voliro(&["sim", scenario, "--seed", &seed, "--log", log, "--json"]);
-    (json_of(&output), dir)
+    let log = log.to_str().expect("utf-8 path");
+    let args = ["sim", scenario, "--seed", &seed, "--log", log, "--json"];
+    json_of(&voliro_with_config(config, &args))
 }
 
 /// A CSV file as its header and rows of numbers.

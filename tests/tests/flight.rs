@@ -4,13 +4,7 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use voliro_system_tests::{fly, Table};
-
-fn number(json: &serde_json::Value, key: &str) -> f64 {
-    json[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("`{key}` missing or not a number in {json}"))
-}
+use voliro_system_tests::{fly, number, Table};
 
 /// Attitude error angle between two (w, x, y, z) quaternions, degrees.
 fn angle_deg(a: &[f64], b: &[f64]) -> f64 {

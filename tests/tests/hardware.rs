@@ -9,21 +9,13 @@
 
 use std::sync::Mutex;
 
-use voliro_system_tests::{config_dir, json_of, scratch_dir, voliro};
+use voliro_system_tests::{config_dir, json_of, number, scratch_dir, toml_in, voliro};
 
 /// Real-time flights share the machine's two cores: one at a time.
 static ONE_FLIGHT_AT_A_TIME: Mutex<()> = Mutex::new(());
 
-fn number(json: &serde_json::Value, key: &str) -> f64 {
-    json[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("`{key}` missing or not a number in {json}"))
-}
-
 fn toml_of(file: &str) -> toml::Table {
-    let path = config_dir().join(file);
-    toml::from_str(&std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{file}: {e}")))
-        .unwrap_or_else(|e| panic!("{file}: {e}"))
+    toml_in(&config_dir(), file)
 }
 
 fn fly_emulated(scenario: &str) -> (serde_json::Value, std::path::PathBuf) {

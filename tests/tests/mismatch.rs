@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use voliro_system_tests::{config_copy, json_of, voliro_with_config, Table};
+use voliro_system_tests::{config_copy, fly_with, number, toml_in, Table};
 
 const MASS_SCALE: f64 = 1.1;
 const THRUST_COEFFICIENT_SCALE: f64 = 0.95;
@@ -43,31 +43,13 @@ fn mismatched_config(tag: &str) -> PathBuf {
 fn fly(scenario: &str) -> (serde_json::Value, PathBuf) {
     let config = mismatched_config(scenario);
     let log = config.parent().expect("scratch dir").join("log");
-    let output = voliro_with_config(
-        &config,
-        &[
-            "sim",
-            scenario,
-            "--seed",
-            "2018",
-            "--log",
-            log.to_str().expect("utf-8 path"),
-            "--json",
-        ],
-    );
-    (json_of(&output), log)
-}
-
-fn number(json: &serde_json::Value, key: &str) -> f64 {
-    json[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("`{key}` missing in {json}"))
+    (fly_with(&config, scenario, 2018, &log), log)
 }
 
 fn vehicle_value(config: &Path, key: &str) -> f64 {
-    let text = std::fs::read_to_string(config.join("vehicle.toml")).expect("vehicle.toml");
-    let table: toml::Table = toml::from_str(&text).expect("vehicle.toml parses");
-    table[key].as_float().expect("a number")
+    toml_in(config, "vehicle.toml")[key]
+        .as_float()
+        .unwrap_or_else(|| panic!("vehicle.toml `{key}` is not a number"))
 }
 
 #[test]

@@ -55,18 +55,18 @@ pub fn apply(text: &str) -> Scheduling {
     }
 }
 
-/// The calling thread's scheduling policy and priority.
-pub fn current() -> (i32, i32) {
-    let mut param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: plain system calls on the calling thread with a valid out-pointer.
-    let policy = unsafe { libc::sched_getscheduler(0) };
-    unsafe { libc::sched_getparam(0, &mut param) };
-    (policy, param.sched_priority)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The calling thread's scheduling policy and priority.
+    fn current() -> (i32, i32) {
+        let mut param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: plain system calls on the calling thread with a valid out-pointer.
+        let policy = unsafe { libc::sched_getscheduler(0) };
+        unsafe { libc::sched_getparam(0, &mut param) };
+        (policy, param.sched_priority)
+    }
 
     #[test]
     fn a_malformed_priority_is_refused_with_the_reason_and_changes_nothing() {

@@ -163,19 +163,19 @@ impl LineDriver {
         // is first only checked again, at once, a few times; then probed at once; only a probe
         // that fails waits the reprobe period.
         let now = Instant::now();
-        let (recovery, next_probe) = match (transient, self.slots[i].recovery) {
-            _ if !transient => (Recovery::Probe, now + self.settings.reprobe_period),
-            _ if self.slots[i].is_ready() => (
-                Recovery::Resume {
-                    left: RESUME_ATTEMPTS,
-                },
-                now,
-            ),
-            (_, Recovery::Resume { left }) if left > 1 => {
-                (Recovery::Resume { left: left - 1 }, now)
+        let period = self.settings.reprobe_period;
+        let slot = &self.slots[i];
+        let (recovery, next_probe) = if !transient {
+            (Recovery::Probe, now + period)
+        } else if slot.is_ready() {
+            let left = RESUME_ATTEMPTS;
+            (Recovery::Resume { left }, now)
+        } else {
+            match slot.recovery {
+                Recovery::Resume { left } if left > 1 => (Recovery::Resume { left: left - 1 }, now),
+                Recovery::Resume { .. } => (Recovery::Probe, now),
+                Recovery::Probe => (Recovery::Probe, now + period),
             }
-            (_, Recovery::Resume { .. }) => (Recovery::Probe, now),
-            (_, Recovery::Probe) => (Recovery::Probe, now + self.settings.reprobe_period),
         };
         self.set_fault(i, fault, reason);
         self.slots[i].recovery = recovery;

@@ -15,6 +15,17 @@ fn speeds(h: &Harness, thrusts: [f64; 6]) -> [f64; 6] {
     thrusts.map(|t| h.speed_for_thrust(t))
 }
 
+/// The bridge heard, the FC armed, and command A sent: returns A's speeds and the controls the
+/// bridge must put on the wire for them.
+fn arm_and_command_a(h: &mut Harness) -> ([f64; 6], [f64; 8]) {
+    h.fc.request(json!({"cmd": "wait_bridge"}));
+    h.fc.heartbeat(true, 20.0);
+    let a = speeds(h, THRUSTS_A);
+    let expected_a = h.expected_controls(&a);
+    h.set_command(Some(a));
+    (a, expected_a)
+}
+
 #[test]
 fn outputs_are_zero_while_disarmed_and_follow_the_commanded_speeds_once_armed() {
     let mut h = Harness::new("arming");
@@ -120,11 +131,7 @@ fn outputs_are_zero_while_disarmed_and_follow_the_commanded_speeds_once_armed() 
 #[test]
 fn stale_and_refused_commands_ramp_the_outputs_to_the_failsafe_throttle() {
     let mut h = Harness::new("failsafe");
-    h.fc.request(json!({"cmd": "wait_bridge"}));
-    h.fc.heartbeat(true, 20.0);
-    let a = speeds(&h, THRUSTS_A);
-    let expected_a = h.expected_controls(&a);
-    h.set_command(Some(a));
+    let (a, expected_a) = arm_and_command_a(&mut h);
     h.wait_frame("the outputs of command A", 0, |f| {
         close(&f.controls, &expected_a)
     });
@@ -199,11 +206,7 @@ fn a_lost_heartbeat_is_reported_and_the_link_recovers() {
     );
     assert_eq!(first.output, [0.0; 6]);
 
-    h.fc.request(json!({"cmd": "wait_bridge"}));
-    h.fc.heartbeat(true, 20.0);
-    let a = speeds(&h, THRUSTS_A);
-    let expected_a = h.expected_controls(&a);
-    h.set_command(Some(a));
+    let (_, expected_a) = arm_and_command_a(&mut h);
     h.wait_status("link up, armed, following", |s| {
         s.link_alive == 1 && s.armed == 1 && s.failsafe == 0
     });
@@ -253,11 +256,7 @@ fn assert_sample(
 #[test]
 fn the_imu_stream_is_published_and_garbage_is_counted_and_dropped() {
     let mut h = Harness::new("garbage");
-    h.fc.request(json!({"cmd": "wait_bridge"}));
-    h.fc.heartbeat(true, 20.0);
-    let a = speeds(&h, THRUSTS_A);
-    let expected_a = h.expected_controls(&a);
-    h.set_command(Some(a));
+    let (_, expected_a) = arm_and_command_a(&mut h);
     h.wait_frame("the outputs of command A", 0, |f| {
         close(&f.controls, &expected_a)
     });

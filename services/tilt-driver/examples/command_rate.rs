@@ -69,16 +69,10 @@ fn measure(baud: u32, topology: Topology, seconds: f64, count: usize) -> anyhow:
     };
     emu.link_dir = Some(dir.clone());
     let emulator = Emulator::start(&emu)?;
-    let drives: Vec<(String, PathBuf, Option<u8>)> = names
-        .iter()
-        .enumerate()
-        .map(|(i, n)| {
-            if shared {
-                (n.clone(), dir.join("bus"), Some(i as u8 + 1))
-            } else {
-                (n.clone(), dir.join(n), None)
-            }
-        })
+    let drives: Vec<(String, PathBuf, Option<u8>)> = emulator
+        .drive_ports()
+        .into_iter()
+        .map(|(name, path, node)| (name, path.expect("linked lines have a path"), node))
         .collect();
     let confirm = matches!(topology, Topology::PortPerDrive { confirm: true });
     let config: TiltDriverConfig = toml::from_str(&config_text(baud, &drives, confirm))?;
@@ -149,13 +143,7 @@ fn measure(baud: u32, topology: Topology, seconds: f64, count: usize) -> anyhow:
 
 fn main() -> anyhow::Result<()> {
     // Fault transitions are logged at `warn`; RUST_LOG=info shows the start-ups too.
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .init();
+    voliro_runtime::logging::init_tracing_at("command_rate", "warn");
     let seconds: f64 = std::env::args()
         .nth(1)
         .map(|s| s.parse())

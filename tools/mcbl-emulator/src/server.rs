@@ -108,6 +108,22 @@ impl Emulator {
             .collect()
     }
 
+    /// Every drive as a host addresses it, line by line: its name, the path of its line, and
+    /// its node number on a shared line (`None` for a drive alone on its port).
+    pub fn drive_ports(&self) -> Vec<(String, Option<PathBuf>, Option<u8>)> {
+        let mut ports = Vec::new();
+        for line in &self.lines {
+            let path = line.link.clone().or_else(|| line.pty_path());
+            let core = line.core();
+            let shared = core.drives().len() > 1;
+            for d in core.drives() {
+                let node = shared.then(|| d.drive.node());
+                ports.push((d.name.clone(), path.clone(), node));
+            }
+        }
+        ports
+    }
+
     /// The path to open for line `line`.
     pub fn path(&self, line: &str) -> Result<Option<PathBuf>, EmulatorError> {
         let l = self.line(line)?;

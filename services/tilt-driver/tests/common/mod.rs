@@ -71,16 +71,10 @@ impl Rig {
         emu.link_dir = Some(dir.clone());
         emu.shaft_lag_s = 0.005;
         let emulator = Emulator::start(&emu).expect("emulator starts");
-        let drives: Vec<(String, PathBuf, Option<u8>)> = names
-            .iter()
-            .enumerate()
-            .map(|(i, name)| {
-                if shared {
-                    (name.clone(), dir.join("bus"), Some(i as u8 + 1))
-                } else {
-                    (name.clone(), dir.join(name), None)
-                }
-            })
+        let drives: Vec<(String, PathBuf, Option<u8>)> = emulator
+            .drive_ports()
+            .into_iter()
+            .map(|(name, path, node)| (name, path.expect("linked lines have a path"), node))
             .collect();
         let lines = emu.lines.iter().map(|l| l.name.clone()).collect();
         Self {

@@ -192,14 +192,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     };
     let log_of = |name: &str| work_dir.join(format!("{name}.log"));
     // Real time only: in lockstep the machine's load changes the speed, never the result.
-    let priority_of = |name: &str| {
-        stack
-            .processes
-            .iter()
-            .find(|p| p.name == name)
-            .and_then(|p| p.realtime_priority)
-            .filter(|_| realtime)
-    };
+    let priority_of = |name: &str| stack.realtime_priority(name).filter(|_| realtime);
     let mut processes = Stack::new(&options.bin_dir);
     if let Some(dirs) = &run_dirs {
         // The simulator owns the emulated devices: it goes first, and the drivers start once

@@ -34,6 +34,14 @@ pub struct ProcessConfig {
 }
 
 impl StackConfig {
+    /// The `SCHED_FIFO` priority of process `name`, if the graph gives it one.
+    pub fn realtime_priority(&self, name: &str) -> Option<u8> {
+        self.processes
+            .iter()
+            .find(|p| p.name == name)
+            .and_then(|p| p.realtime_priority)
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         if self.processes.is_empty() {
             return Err("`process`: the stack has no processes".into());
@@ -238,10 +246,7 @@ mod tests {
         config.validate().unwrap();
         let priority = |name: &str| {
             config
-                .processes
-                .iter()
-                .find(|p| p.name == name)
-                .and_then(|p| p.realtime_priority)
+                .realtime_priority(name)
                 .unwrap_or_else(|| panic!("{name} has no realtime_priority"))
         };
         for p in &config.processes {

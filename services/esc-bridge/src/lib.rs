@@ -27,8 +27,6 @@
 //!
 //! Everything here takes time as an argument; the binary supplies the clock and the bus.
 
-pub mod config;
-pub mod curve;
 pub mod events;
 pub mod frame;
 pub mod imu;
@@ -38,6 +36,9 @@ pub mod outbound;
 pub mod output;
 pub mod send;
 pub mod transport;
+
+// `esc-bridge.toml` and the throttle curve: shared with the simulator's emulated FC and ESCs.
+pub use voliro_hardware_config::esc_bridge::{config, curve};
 
 pub use config::{EscBridgeConfig, EscConfigError};
 pub use curve::{CurveError, SpeedError, ThrottleCurve};

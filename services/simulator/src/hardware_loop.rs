@@ -13,14 +13,14 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use voliro_esc_bridge::EscBridgeConfig;
+use voliro_hardware_config::esc_bridge::EscBridgeConfig;
+use voliro_hardware_config::tilt_driver::TiltDriverConfig;
 use voliro_runtime::convert::{array, wxyz};
 use voliro_runtime::prelude::*;
 use voliro_simulator::hardware::{
     EmulatedHardware, EmulatedHardwareConfig, HardwareReport, HardwareSetup,
 };
 use voliro_simulator::{SimConfig, Simulator};
-use voliro_tilt_driver::config::TiltDriverConfig;
 use voliro_vehicle::VehicleParams;
 
 use interfaces::{ActuatorCommand, GroundTruth, ImuSample, MocapPose};

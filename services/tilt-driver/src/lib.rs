@@ -5,7 +5,8 @@
 //! - [`transport`]: the byte pipe (a `serialport` device, or any `Read + Write` fake);
 //! - [`link`]: one exchange at a time on a line, with deadlines from the byte timing;
 //! - [`units`]: tilt angle ↔ counts (gear ratio, zero offset, direction) and the limits every
-//!   command is checked against before a byte is sent;
+//!   command is checked against before a byte is sent; it and [`config`] (`tilt-driver.toml`)
+//!   live in `voliro-hardware-config`, shared with the simulator's emulated drives;
 //! - [`drive`]: a drive's setup and fault state, and the start-up probe (GTYP/VER, answer mode,
 //!   speed, acceleration, limits, enable);
 //! - [`line`]: one port with one drive or an RS232 network: the command cycle, fault detection
@@ -16,7 +17,6 @@
 //! No iceoryx2 here: `main.rs` converts to and from the bus messages.
 
 pub mod budget;
-pub mod config;
 pub mod drive;
 pub mod line;
 pub mod link;
@@ -24,7 +24,9 @@ pub mod mailbox;
 pub mod protocol;
 pub mod service;
 pub mod transport;
-pub mod units;
+
+// `tilt-driver.toml` and the units: shared with the simulator's emulated drives.
+pub use voliro_hardware_config::tilt_driver::{config, units};
 
 pub mod prelude {
     pub use crate::config::{DriveConfig, TiltDriverConfig, ROTOR_COUNT};

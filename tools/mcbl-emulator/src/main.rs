@@ -1,4 +1,5 @@
-//! `mcbl-emulator`: serves emulated MCBL 300x drives on pseudo-terminals.
+//! `mcbl-emulator`: serves emulated MCBL 300x drives on pseudo-terminals (the emulator itself is
+//! the `voliro-mcbl-emulator` library, `crates/mcbl-emulator/`).
 //!
 //! On start it prints one line per serial line, `LINE <name> <path> <drive>@<node> ...`, then
 //! reads control commands (see `voliro_mcbl_emulator::control`) from standard input. At the end

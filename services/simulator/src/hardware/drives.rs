@@ -15,8 +15,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use voliro_hardware_config::tilt_driver::TiltDriverConfig;
 use voliro_mcbl_emulator::prelude::*;
-use voliro_tilt_driver::config::TiltDriverConfig;
 
 /// One emulated drive: where it sits and how its counts map to the tilt.
 #[derive(Debug, Clone, PartialEq)]

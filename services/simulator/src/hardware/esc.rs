@@ -124,7 +124,7 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-    use voliro_esc_bridge::{EscBridgeConfig, ThrottleCurve};
+    use voliro_hardware_config::esc_bridge::{EscBridgeConfig, ThrottleCurve};
 
     fn shipped_bridge() -> EscBridgeConfig {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/esc-bridge.toml");

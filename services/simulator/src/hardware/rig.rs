@@ -6,8 +6,8 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
-use voliro_esc_bridge::EscBridgeConfig;
-use voliro_tilt_driver::config::TiltDriverConfig;
+use voliro_hardware_config::esc_bridge::EscBridgeConfig;
+use voliro_hardware_config::tilt_driver::TiltDriverConfig;
 use voliro_vehicle::VehicleParams;
 
 use super::clock::{ClockCounters, ClockMatcher, Observation};

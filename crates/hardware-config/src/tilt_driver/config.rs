@@ -5,7 +5,7 @@ use std::collections::{HashMap, HashSet};
 
 use serde::Deserialize;
 
-use crate::units::{TiltConversion, CABLE_TRAVEL_RAD, HALL_COUNTS_PER_MOTOR_REV};
+use super::units::{TiltConversion, CABLE_TRAVEL_RAD, HALL_COUNTS_PER_MOTOR_REV};
 
 /// The transfer rates an MCBL 300x accepts (manual 3.6).
 pub const SUPPORTED_BAUD_RATES: [u32; 9] =

@@ -2,8 +2,9 @@
 
 use serde::Deserialize;
 
-use crate::transport::Address;
-use crate::ROTOR_COUNT;
+use voliro_vehicle::ROTOR_COUNT_USIZE as ROTOR_COUNT;
+
+use super::address::Address;
 
 /// The ESC bridge's settings. The shipped file explains each value.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -215,8 +216,10 @@ pub(crate) fn check_curve(thrust_n: &[f64], throttle: &[f64]) -> Result<(), EscC
     Ok(())
 }
 
-#[cfg(test)]
-pub(crate) fn test_config() -> EscBridgeConfig {
+/// A valid config for unit tests, which change one value at a time (the bridge's tests too,
+/// with the `test-config` feature).
+#[cfg(any(test, feature = "test-config"))]
+pub fn test_config() -> EscBridgeConfig {
     EscBridgeConfig {
         address: "udpin:127.0.0.1:14540".into(),
         fc_system_id: 1,

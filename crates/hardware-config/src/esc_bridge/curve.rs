@@ -5,10 +5,9 @@
 //! says which throttle makes that thrust. Between points the curve is interpolated linearly,
 //! so a table measured on a thrust stand can be used as it is.
 
-use voliro_vehicle::VehicleParams;
+use voliro_vehicle::{VehicleParams, ROTOR_COUNT_USIZE as ROTOR_COUNT};
 
-use crate::config::{check_curve, EscConfigError};
-use crate::ROTOR_COUNT;
+use super::config::{check_curve, EscConfigError};
 
 /// Why a throttle curve could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -144,7 +143,7 @@ mod tests {
     /// PX4's thrust model `F/F_max = f u² + (1 − f) u` with f = 0.5: the shipped table.
     fn shipped_table() -> (Vec<f64>, Vec<f64>) {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/esc-bridge.toml");
-        let config: crate::EscBridgeConfig =
+        let config: crate::esc_bridge::EscBridgeConfig =
             toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
         (config.curve_thrust_n, config.curve_throttle)
     }

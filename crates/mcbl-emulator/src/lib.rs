@@ -1,4 +1,6 @@
 //! An emulator of Faulhaber MCBL 300x motion controllers on pseudo-terminals, with fault injection.
+//! The library behind the `mcbl-emulator` tool (`tools/mcbl-emulator/`), the simulator's emulated
+//! drives and the tilt-driver's tests.
 //!
 //! The layers, from the inside out:
 //! - [`drive::Drive`]: one controller's state (position, target, enable, answer mode, limits,

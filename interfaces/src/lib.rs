@@ -13,17 +13,21 @@
 //! open the service instead of misreading its memory.
 
 pub mod drivers;
+pub mod handover;
 pub mod messages;
 pub mod services;
+pub mod supervisor;
 
 pub use drivers::*;
+pub use handover::*;
 pub use messages::*;
 pub use services::*;
+pub use supervisor::*;
 
 pub use iceoryx2::prelude::ZeroCopySend;
 
 /// Bumped whenever the layout or meaning of any message changes.
-pub const INTERFACE_VERSION: u32 = 1;
+pub const INTERFACE_VERSION: u32 = 2;
 
 /// Number of rotor units (each one a rotor speed and a tilt angle).
 pub const ROTOR_COUNT: usize = 6;

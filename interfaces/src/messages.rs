@@ -7,7 +7,7 @@ use crate::ROTOR_COUNT;
 /// Common header of every message.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Header::v1")]
+#[type_name("voliro::Header::v2")]
 pub struct Header {
     /// When this message was published, on the stack clock.
     pub stamp_ns: u64,
@@ -26,7 +26,7 @@ pub struct Header {
 /// One IMU sample, in the body frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ImuSample::v1")]
+#[type_name("voliro::ImuSample::v2")]
 pub struct ImuSample {
     pub header: Header,
     /// When the sensor sampled.
@@ -42,7 +42,7 @@ pub struct ImuSample {
 /// cameras saw it, `header.stamp_ns` when it was published.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::MocapPose::v1")]
+#[type_name("voliro::MocapPose::v2")]
 pub struct MocapPose {
     pub header: Header,
     pub capture_stamp_ns: u64,
@@ -55,7 +55,7 @@ pub struct MocapPose {
 /// Health of an estimate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::EstimatorStatus::v1")]
+#[type_name("voliro::EstimatorStatus::v2")]
 pub enum EstimatorStatus {
     /// No mocap fix yet: the state is not usable for control.
     #[default]
@@ -71,7 +71,7 @@ pub enum EstimatorStatus {
 /// The estimator's state, published once per IMU sample.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::StateEstimate::v1")]
+#[type_name("voliro::StateEstimate::v2")]
 pub struct StateEstimate {
     pub header: Header,
     pub status: EstimatorStatus,
@@ -98,7 +98,7 @@ pub struct StateEstimate {
 /// The pose the commander wants, with its derivatives as feed-forward.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::PoseSetpoint::v1")]
+#[type_name("voliro::PoseSetpoint::v2")]
 pub struct PoseSetpoint {
     pub header: Header,
     /// In W (NED), m, m/s, m/s².
@@ -118,7 +118,7 @@ pub struct PoseSetpoint {
 /// The position controller's output: the force the body must produce.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ForceSetpoint::v1")]
+#[type_name("voliro::ForceSetpoint::v2")]
 pub struct ForceSetpoint {
     pub header: Header,
     /// Total force on the body, in B, N (gravity compensation included).
@@ -131,7 +131,7 @@ pub struct ForceSetpoint {
 /// `r_off × F` term).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::WrenchSetpoint::v1")]
+#[type_name("voliro::WrenchSetpoint::v2")]
 pub struct WrenchSetpoint {
     pub header: Header,
     /// In B, N.
@@ -143,7 +143,7 @@ pub struct WrenchSetpoint {
 /// The allocator's output: what the twelve actuators must do.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorCommand::v1")]
+#[type_name("voliro::ActuatorCommand::v2")]
 pub struct ActuatorCommand {
     pub header: Header,
     /// Rotor speeds, rad/s, in the paper's rotor order 1..6, within [0, n_max].
@@ -162,7 +162,7 @@ pub struct ActuatorCommand {
 /// The actuators' measured state (from the simulator or the drivers).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorState::v1")]
+#[type_name("voliro::ActuatorState::v2")]
 pub struct ActuatorState {
     pub header: Header,
     /// When the actuators were read.
@@ -175,7 +175,7 @@ pub struct ActuatorState {
 /// The simulator's true state, for scoring and logging only. No controller may read it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::GroundTruth::v1")]
+#[type_name("voliro::GroundTruth::v2")]
 pub struct GroundTruth {
     pub header: Header,
     /// Position of the centre of gravity in W (NED), m.
@@ -194,10 +194,11 @@ pub struct GroundTruth {
     pub crashed: u32,
 }
 
-/// What a process reports about itself, once per second and on every change.
+/// What a process reports about itself, at 10 Hz, on every change and after its first cycle.
+/// `header.instance_id` tells two instances of one process apart (a hot-swap runs two).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Health::v1")]
+#[type_name("voliro::Health::v2")]
 pub struct Health {
     pub header: Header,
     /// Process name, NUL-padded ASCII.
@@ -214,12 +215,38 @@ pub struct Health {
     pub lost_messages: u64,
     /// Longest time one cycle's compute took, µs.
     pub max_cycle_compute_us: u32,
-    pub reserved: u32,
+    /// Whether this instance is the one whose outputs count (see [`InstanceRole`]).
+    pub role: InstanceRole,
+    /// Trigger samples that arrived but ran no cycle: older than a newer sample when the task
+    /// runs only the newest, or answered already by the instance it took over from.
+    pub skipped_triggers: u64,
+    /// Samples refused because another instance had already answered their cycle, or because
+    /// they came from an instance that was superseded.
+    pub duplicate_inputs: u64,
+    /// The cycle this instance resumed after (the handover state it restored), 0 if it
+    /// started from its initial state.
+    pub resumed_after_cycle_ns: u64,
+}
+
+/// An instance's part in its process's output.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("voliro::InstanceRole::v2")]
+pub enum InstanceRole {
+    /// It publishes: the process's outputs are its outputs.
+    #[default]
+    Active,
+    /// A replacement running beside the active instance: it computes every cycle from the
+    /// handed-over state and checks its outputs, but publishes none of them.
+    Standby,
+    /// It has handed control to a replacement and waits for it to take over (or to die, in
+    /// which case it takes control back).
+    Released,
 }
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::HealthState::v1")]
+#[type_name("voliro::HealthState::v2")]
 pub enum HealthState {
     #[default]
     Starting,

@@ -3,14 +3,22 @@
 use core::marker::PhantomData;
 
 use crate::drivers::*;
+use crate::handover::*;
 use crate::messages::*;
+use crate::supervisor::*;
 use crate::INTERFACE_VERSION;
 
-/// Quality of service of one topic. Every process that opens the topic uses these numbers, so
-/// they can never disagree (iceoryx2 refuses to open a service whose settings differ).
+/// Quality of service of one topic. Every process opens the topic through the runtime with
+/// exactly these numbers. iceoryx2 lets the first process that opens a service create it with
+/// the settings it asks for, and afterwards refuses an opener only if it asks for *more* than
+/// the service offers (more publishers, subscribers or nodes, a larger buffer or history).
+/// So a tool that creates a service with smaller settings (iceoryx2's defaults: 2 publishers,
+/// 8 subscribers, a buffer of 2) locks the stack out of it: open services only through
+/// `voliro_runtime::Bus`, which always asks for these.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Qos {
-    /// Publishers at once: 2 lets a replacement process start before the old one stops.
+    /// Publishers at once: the active instance, a hot-swap's replacement in shadow, and a
+    /// killed instance whose port is not yet cleaned up.
     pub max_publishers: usize,
     /// Subscribers at once: the stack's consumers plus tools (listener, top, recorder).
     pub max_subscribers: usize,
@@ -19,22 +27,23 @@ pub struct Qos {
     /// The largest receive buffer a subscriber may ask for. Control loops ask for a few
     /// samples; the recorder asks for many so that it can drain in batches.
     pub subscriber_max_buffer_size: usize,
-    /// Samples a late subscriber receives on connecting.
+    /// Samples a late subscriber receives on connecting. iceoryx2 keeps them in the
+    /// publishing process and delivers them at its next send: a dead publisher delivers none.
     pub history_size: usize,
 }
 
 /// Streams that the control chain runs on.
 pub const QOS_STREAM: Qos = Qos {
-    max_publishers: 2,
+    max_publishers: 4,
     max_subscribers: 16,
     max_nodes: 32,
     subscriber_max_buffer_size: 4096,
     history_size: 1,
 };
 
-/// Low-rate status topics.
+/// Low-rate status topics, with one publisher per process.
 pub const QOS_STATUS: Qos = Qos {
-    max_publishers: 16,
+    max_publishers: 24,
     max_subscribers: 16,
     max_nodes: 32,
     subscriber_max_buffer_size: 256,
@@ -43,11 +52,24 @@ pub const QOS_STATUS: Qos = Qos {
     history_size: 1,
 };
 
+/// How the samples of a topic relate to the control cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// At most one sample per control cycle, with increasing `cycle_stamp_ns`, from whichever
+    /// instance of its producer is active. A subscriber takes the first sample of each cycle
+    /// and refuses a second one (two instances answering), an older one, and every sample of
+    /// an instance that another instance has superseded.
+    OnePerCycle,
+    /// Any number per cycle, each publisher with its own sequence (mocap poses, health).
+    Stream,
+}
+
 /// A typed topic: its name below the namespace, its payload type, its QoS.
 #[derive(Debug)]
 pub struct Topic<T> {
     pub name: &'static str,
     pub qos: Qos,
+    pub delivery: Delivery,
     payload: PhantomData<fn() -> T>,
 }
 
@@ -59,37 +81,85 @@ impl<T> Clone for Topic<T> {
 impl<T> Copy for Topic<T> {}
 
 impl<T> Topic<T> {
-    pub const fn new(name: &'static str, qos: Qos) -> Self {
+    pub const fn new(name: &'static str, qos: Qos, delivery: Delivery) -> Self {
         Self {
             name,
             qos,
+            delivery,
             payload: PhantomData,
         }
     }
 
-    /// The full iceoryx2 service name, e.g. `voliro/v1/default/imu`. The namespace keeps two
-    /// stacks on one machine (parallel tests) apart; the version keeps revisions apart.
+    /// The full iceoryx2 service name, e.g. `voliro/v2/default/sensors/imu`. The namespace
+    /// keeps two stacks on one machine (parallel tests) apart; the version keeps revisions
+    /// apart.
     pub fn service_name(&self, namespace: &str) -> String {
-        format!("voliro/v{INTERFACE_VERSION}/{namespace}/{}", self.name)
+        service_name(self.name, namespace)
     }
 }
 
-pub const IMU: Topic<ImuSample> = Topic::new("sensors/imu", QOS_STREAM);
-pub const MOCAP: Topic<MocapPose> = Topic::new("sensors/mocap", QOS_STREAM);
-pub const STATE_ESTIMATE: Topic<StateEstimate> = Topic::new("estimation/state", QOS_STREAM);
-pub const POSE_SETPOINT: Topic<PoseSetpoint> = Topic::new("control/pose_setpoint", QOS_STREAM);
-pub const FORCE_SETPOINT: Topic<ForceSetpoint> = Topic::new("control/force_setpoint", QOS_STREAM);
+fn service_name(name: &str, namespace: &str) -> String {
+    format!("voliro/v{INTERFACE_VERSION}/{namespace}/{name}")
+}
+
+/// The handover state of a swappable process (see [`crate::handover`]): one sample per cycle
+/// from the active instance, read by its successor and by the supervisor, which keeps the
+/// newest and hands it to a restarted instance. Nobody sleeps on it.
+pub const QOS_STATE: Qos = Qos {
+    // The active instance, a replacement, the supervisor handing a restart its state, and a
+    // killed instance whose port is not yet cleaned up.
+    max_publishers: 4,
+    max_subscribers: 8,
+    max_nodes: 32,
+    subscriber_max_buffer_size: 4,
+    history_size: 1,
+};
+
+pub const IMU: Topic<ImuSample> = Topic::new("sensors/imu", QOS_STREAM, Delivery::OnePerCycle);
+pub const MOCAP: Topic<MocapPose> = Topic::new("sensors/mocap", QOS_STREAM, Delivery::Stream);
+pub const STATE_ESTIMATE: Topic<StateEstimate> =
+    Topic::new("estimation/state", QOS_STREAM, Delivery::OnePerCycle);
+pub const POSE_SETPOINT: Topic<PoseSetpoint> =
+    Topic::new("control/pose_setpoint", QOS_STREAM, Delivery::OnePerCycle);
+pub const FORCE_SETPOINT: Topic<ForceSetpoint> =
+    Topic::new("control/force_setpoint", QOS_STREAM, Delivery::OnePerCycle);
 pub const WRENCH_SETPOINT: Topic<WrenchSetpoint> =
-    Topic::new("control/wrench_setpoint", QOS_STREAM);
-pub const ACTUATOR_COMMAND: Topic<ActuatorCommand> = Topic::new("actuators/command", QOS_STREAM);
-pub const ACTUATOR_STATE: Topic<ActuatorState> = Topic::new("actuators/state", QOS_STREAM);
-pub const GROUND_TRUTH: Topic<GroundTruth> = Topic::new("sim/ground_truth", QOS_STREAM);
-pub const HEALTH: Topic<Health> = Topic::new("system/health", QOS_STATUS);
-pub const TILT_STATE: Topic<TiltState> = Topic::new("drivers/tilt_state", QOS_STREAM);
-pub const ESC_STATUS: Topic<EscStatus> = Topic::new("drivers/esc_status", QOS_STATUS);
+    Topic::new("control/wrench_setpoint", QOS_STREAM, Delivery::OnePerCycle);
+pub const ACTUATOR_COMMAND: Topic<ActuatorCommand> =
+    Topic::new("actuators/command", QOS_STREAM, Delivery::OnePerCycle);
+pub const ACTUATOR_STATE: Topic<ActuatorState> =
+    Topic::new("actuators/state", QOS_STREAM, Delivery::OnePerCycle);
+pub const GROUND_TRUTH: Topic<GroundTruth> =
+    Topic::new("sim/ground_truth", QOS_STREAM, Delivery::OnePerCycle);
+pub const HEALTH: Topic<Health> = Topic::new("system/health", QOS_STATUS, Delivery::Stream);
+pub const TILT_STATE: Topic<TiltState> =
+    Topic::new("drivers/tilt_state", QOS_STREAM, Delivery::Stream);
+pub const ESC_STATUS: Topic<EscStatus> =
+    Topic::new("drivers/esc_status", QOS_STATUS, Delivery::Stream);
+pub const HANDOVER: Topic<HandoverMessage> =
+    Topic::new("system/handover", QOS_STATUS, Delivery::Stream);
+pub const SUPERVISOR_REQUEST: Topic<SupervisorRequest> =
+    Topic::new("system/supervisor/request", QOS_STATUS, Delivery::Stream);
+pub const SUPERVISOR_EVENT: Topic<SupervisorEvent> =
+    Topic::new("system/supervisor/event", QOS_STATUS, Delivery::Stream);
+pub const STACK_STATUS: Topic<StackStatus> =
+    Topic::new("system/stack_status", QOS_STATUS, Delivery::Stream);
+pub const LOCKSTEP_CONTROL: Topic<LockstepControl> =
+    Topic::new("sim/lockstep_control", QOS_STATUS, Delivery::Stream);
+
+pub const POSITION_CONTROL_STATE: Topic<PositionControlState> =
+    Topic::new("handover/position-control", QOS_STATE, Delivery::Stream);
+pub const ATTITUDE_CONTROL_STATE: Topic<CycleOnlyState> =
+    Topic::new("handover/attitude-control", QOS_STATE, Delivery::Stream);
+pub const ALLOCATOR_STATE: Topic<CycleOnlyState> =
+    Topic::new("handover/allocator", QOS_STATE, Delivery::Stream);
+pub const COMMANDER_STATE: Topic<CommanderState> =
+    Topic::new("handover/commander", QOS_STATE, Delivery::Stream);
+pub const ESTIMATOR_STATE: Topic<EstimatorState> =
+    Topic::new("handover/estimator", QOS_STATE, Delivery::Stream);
 
 /// Every topic's name, for tools that list the graph.
-pub const ALL_TOPIC_NAMES: [&str; 12] = [
+pub const ALL_TOPIC_NAMES: [&str; 17] = [
     IMU.name,
     MOCAP.name,
     STATE_ESTIMATE.name,
@@ -102,4 +172,18 @@ pub const ALL_TOPIC_NAMES: [&str; 12] = [
     HEALTH.name,
     TILT_STATE.name,
     ESC_STATUS.name,
+    HANDOVER.name,
+    SUPERVISOR_REQUEST.name,
+    SUPERVISOR_EVENT.name,
+    STACK_STATUS.name,
+    LOCKSTEP_CONTROL.name,
+];
+
+/// The processes that hand their state over (hot-swap, restart), and their state topics.
+pub const SWAPPABLE_PROCESSES: [(&str, &str); 5] = [
+    ("position-control", POSITION_CONTROL_STATE.name),
+    ("attitude-control", ATTITUDE_CONTROL_STATE.name),
+    ("allocator", ALLOCATOR_STATE.name),
+    ("commander", COMMANDER_STATE.name),
+    ("estimator", ESTIMATOR_STATE.name),
 ];

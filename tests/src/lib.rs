@@ -109,10 +109,40 @@ pub fn fly(scenario: &str, seed: u64, tag: &str) -> (serde_json::Value, PathBuf)
 
 /// Flies `scenario` with the config in `config`, logs in `log`, and returns its JSON.
 pub fn fly_with(config: &Path, scenario: &str, seed: u64, log: &Path) -> serde_json::Value {
+    json_of(&sim_output(config, scenario, seed, log, &[]))
+}
+
+/// Runs `voliro sim scenario` with `extra` arguments, logs in `log`; returns its output.
+pub fn sim_output(config: &Path, scenario: &str, seed: u64, log: &Path, extra: &[&str]) -> Output {
     let seed = seed.to_string();
     let log = log.to_str().expect("utf-8 path");
-    let args = ["sim", scenario, "--seed", &seed, "--log", log, "--json"];
-    json_of(&voliro_with_config(config, &args))
+    let mut args = vec!["sim", scenario, "--seed", &seed, "--log", log, "--json"];
+    args.extend_from_slice(extra);
+    voliro_with_config(config, &args)
+}
+
+/// The flight logs `voliro sim --log` writes.
+pub const FLIGHT_LOGS: [&str; 4] = [
+    "ground_truth.csv",
+    "setpoint.csv",
+    "estimate.csv",
+    "actuators.csv",
+];
+
+/// The flight logs of `a` and `b` that differ (byte for byte).
+pub fn differing_logs(a: &Path, b: &Path) -> Vec<&'static str> {
+    FLIGHT_LOGS
+        .into_iter()
+        .filter(|name| {
+            let read = |dir: &Path| {
+                std::fs::read(dir.join(name))
+                    .unwrap_or_else(|e| panic!("{}: {e}", dir.join(name).display()))
+            };
+            let first = read(a);
+            assert!(first.len() > 1000, "{name} is nearly empty");
+            first != read(b)
+        })
+        .collect()
 }
 
 /// A CSV file as its header and rows of numbers.

@@ -1,5 +1,7 @@
 //! Failures are detected, named and survived: a malformed config, a stage that stops
-//! answering in lockstep, a process that dies mid-flight. None of them hangs the run.
+//! answering in lockstep, a process that dies more often than it may. None of them hangs the
+//! run, and none leaves a process behind. The faults land at simulated instants
+//! (`voliro sim --hang/--kill`), so what happens does not depend on the machine's load.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -58,75 +60,91 @@ fn a_malformed_config_names_the_file_and_the_key() {
     );
 }
 
-/// Finds the pid of `process` started for the run with this namespace.
-fn pid_of(process: &str, namespace: &str, timeout: Duration) -> i32 {
+/// Whether any process of the run in `namespace` is still alive.
+fn alive_in(namespace: &str) -> Vec<String> {
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|e| {
+            let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+            let text = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+            text.contains(namespace).then_some(text)
+        })
+        .collect()
+}
+
+/// Waits, bounded, until nothing of the run in `namespace` is left.
+fn nothing_left_of(namespace: &str) {
     let start = Instant::now();
-    while start.elapsed() < timeout {
-        for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-            let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-                continue;
-            };
-            let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
-                continue;
-            };
-            let args: Vec<String> = cmdline
-                .split(|&b| b == 0)
-                .map(|a| String::from_utf8_lossy(a).into_owned())
-                .collect();
-            let is_process = args
-                .first()
-                .is_some_and(|a| a.ends_with(&format!("/{process}")));
-            if is_process && args.iter().any(|a| a == namespace) {
-                return pid;
-            }
-        }
+    while !alive_in(namespace).is_empty() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "left behind: {:?}",
+            alive_in(namespace)
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
-    panic!("{process} of {namespace} never started");
 }
 
 #[test]
 fn a_stage_that_stops_answering_is_named() {
     let namespace = format!("stall{}", std::process::id());
+    // SIGSTOP at a cycle boundary: the stage holds its ports and answers nothing. The timeout
+    // only bounds how long the simulator waits for it; healthy stages answer in microseconds.
     let child = sim(
         &config_dir(),
-        &["--namespace", &namespace, "--lockstep-timeout-s", "1"],
+        &[
+            "--namespace",
+            &namespace,
+            "--hang",
+            "attitude-control@3",
+            "--lockstep-timeout-s",
+            "3",
+        ],
     );
-    let pid = pid_of("attitude-control", &namespace, Duration::from_secs(30));
-    // Let it fly a little, then freeze attitude control.
-    std::thread::sleep(Duration::from_millis(300));
-    unsafe { libc::kill(pid, libc::SIGSTOP) };
     let (ok, stderr) = finish(child);
-    unsafe { libc::kill(pid, libc::SIGKILL) };
     assert!(!ok, "the run succeeded with a frozen stage");
     assert!(
         stderr.contains("`attitude-control` has not answered"),
         "{stderr}"
     );
+    nothing_left_of(&namespace);
 }
 
 #[test]
-fn a_process_that_dies_is_named_and_the_rest_stop() {
+fn a_process_that_dies_beyond_its_restart_limit_is_named_and_the_rest_stop() {
+    // One restart allowed: the first kill is survived, the second is not.
+    let config = config_copy("restart-limit");
+    let path = config.join("stack.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let estimator = "name = \"estimator\"";
+    let at = text
+        .find(estimator)
+        .expect("stack.toml lists the estimator");
+    let (head, tail) = text.split_at(at);
+    let tail = tail.replacen(
+        "restart_limit = { count = 5, within_s = 10.0 }",
+        "restart_limit = { count = 1, within_s = 60.0 }",
+        1,
+    );
+    std::fs::write(&path, format!("{head}{tail}")).unwrap();
     let namespace = format!("dies{}", std::process::id());
-    let child = sim(&config_dir(), &["--namespace", &namespace]);
-    let pid = pid_of("estimator", &namespace, Duration::from_secs(30));
-    std::thread::sleep(Duration::from_millis(300));
-    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let child = sim(
+        &config,
+        &[
+            "--namespace",
+            &namespace,
+            "--kill",
+            "estimator@3",
+            "--kill",
+            "estimator@4",
+        ],
+    );
     let (ok, stderr) = finish(child);
     assert!(!ok);
     assert!(
-        stderr.contains("estimator exited during the flight"),
+        stderr.contains("estimator ended during the flight after reaching its restart limit"),
         "{stderr}"
     );
-    // Nothing of that run is left behind.
-    std::thread::sleep(Duration::from_millis(200));
-    for process in ["simulator", "commander", "allocator", "position-control"] {
-        let alive = std::fs::read_dir("/proc").unwrap().flatten().any(|e| {
-            std::fs::read(e.path().join("cmdline")).is_ok_and(|c| {
-                let c = String::from_utf8_lossy(&c);
-                c.contains(process) && c.contains(&namespace)
-            })
-        });
-        assert!(!alive, "{process} of the failed run is still running");
-    }
+    nothing_left_of(&namespace);
 }

@@ -40,15 +40,9 @@ fn parallel_runs_stay_apart_and_leave_no_nodes_behind() {
     }
     // The listing sees a node of a namespace while it lives, so an empty result below means
     // something.
-    let probe_args = ServiceArgs {
-        config_dir: config_dir(),
-        namespace: namespaces[0].clone(),
-        instance_id: None,
-        lockstep: false,
-        lockstep_timeout_s: 1.0,
-    };
+    let probe_args = ServiceArgs::new(config_dir(), namespaces[0].clone());
     let probe = Bus::open("probe", &probe_args).unwrap();
-    let probe_name = format!("probe@{}", namespaces[0]);
+    let probe_name = format!("probe#{}@{}", std::process::id(), namespaces[0]);
     assert!(list_nodes(&config_dir())
         .unwrap()
         .iter()

@@ -1,13 +1,15 @@
 //! The process's iceoryx2 node, and typed ports opened with the QoS from `interfaces`.
 
 use std::path::Path;
+use std::rc::Rc;
 
 use iceoryx2::prelude::*;
 use voliro_interfaces::Topic;
 
 use crate::args::ServiceArgs;
+use crate::faults::FaultSpec;
 use crate::message::Message;
-use crate::ports::{Publisher, Subscriber};
+use crate::ports::{OutputGate, Publisher, Subscriber};
 
 /// A failure of the middleware, with what we were doing when it happened.
 #[derive(Debug, thiserror::Error)]
@@ -38,21 +40,26 @@ pub enum BusError {
     },
 }
 
-/// One process's connection to the stack: its node, namespace and instance id.
+/// One process's connection to the stack: its node, namespace and instance id, and the gate
+/// of its outputs.
 pub struct Bus {
     node: Node<ipc::Service>,
     namespace: String,
     instance_id: u32,
     process_name: String,
+    gate: Rc<OutputGate>,
+    faults: Vec<FaultSpec>,
 }
 
 impl Bus {
-    /// Creates the node `process_name`, with the iceoryx2 settings in
+    /// Creates the node of `process_name`'s instance, with the iceoryx2 settings in
     /// `<config_dir>/iceoryx2.toml`. Dead nodes a `kill -9` left behind are cleaned up first.
     pub fn open(process_name: &str, args: &ServiceArgs) -> Result<Self, BusError> {
         let config = load_iceoryx2_config(&args.config_dir.join("iceoryx2.toml"))?;
-        // The namespace is part of the node's name, so that tools can tell stacks apart.
-        let full_name = node_name(process_name, &args.namespace);
+        let instance_id = args.instance_id.unwrap_or_else(std::process::id);
+        // The namespace and the instance are part of the node's name, so that tools can tell
+        // stacks, and the two instances of a hot-swap, apart.
+        let full_name = node_name(process_name, instance_id, &args.namespace);
         let node_name = NodeName::new(&full_name).map_err(|e| BusError::Node {
             node: process_name.into(),
             reason: format!("{e:?}"),
@@ -82,9 +89,25 @@ impl Bus {
         Ok(Self {
             node,
             namespace: args.namespace.clone(),
-            instance_id: args.instance_id.unwrap_or_else(std::process::id),
+            instance_id,
             process_name: process_name.into(),
+            gate: Rc::new(OutputGate::new()),
+            faults: args.faults.clone(),
         })
+    }
+
+    /// The gate of every output publisher of this process (see [`OutputGate`]).
+    pub fn output_gate(&self) -> &OutputGate {
+        &self.gate
+    }
+
+    pub(crate) fn output_gate_handle(&self) -> Rc<OutputGate> {
+        self.gate.clone()
+    }
+
+    /// Cleans up the iceoryx2 resources of nodes whose processes died. Returns how many.
+    pub fn clean_up_dead_nodes(&self) -> usize {
+        self.node.try_cleanup_dead_nodes().cleanups as usize
     }
 
     pub fn namespace(&self) -> &str {
@@ -103,21 +126,61 @@ impl Bus {
         &self.node
     }
 
-    /// A publisher on `topic`. Every send also notifies the topic's event service, so that
-    /// subscribers sleeping on it wake up.
+    /// A publisher of one of this process's outputs on `topic`. Every send also notifies the
+    /// topic's event service, so that subscribers sleeping on it wake up. It sends only while
+    /// the process's [`OutputGate`] is open (a hot-swap's replacement in shadow holds back).
     pub fn publisher<T: Message>(&self, topic: Topic<T>) -> Result<Publisher<T>, BusError> {
+        self.make_publisher(topic, true, Some(self.gate.clone()))
+    }
+
+    /// A publisher that sends whatever the process's role: health, handover messages,
+    /// supervisor messages.
+    pub fn status_publisher<T: Message>(&self, topic: Topic<T>) -> Result<Publisher<T>, BusError> {
+        self.make_publisher(topic, true, None)
+    }
+
+    /// A publisher that wakes nobody (a topic that is read, never waited on) and sends
+    /// whatever the process's role; the caller decides when to send.
+    pub fn quiet_publisher<T: Message>(&self, topic: Topic<T>) -> Result<Publisher<T>, BusError> {
+        self.make_publisher(topic, false, None)
+    }
+
+    fn make_publisher<T: Message>(
+        &self,
+        topic: Topic<T>,
+        notify: bool,
+        gate: Option<Rc<OutputGate>>,
+    ) -> Result<Publisher<T>, BusError> {
         let name = topic.service_name(&self.namespace);
         let service = self.open_pubsub(&topic, &name)?;
         let publisher = service
             .publisher_builder()
             .create()
             .map_err(|e| port_error(&name, "publisher", e))?;
-        let notifier = self
-            .open_event(&topic, &name)?
-            .notifier_builder()
-            .create()
-            .map_err(|e| port_error(&name, "notifier", e))?;
-        Ok(Publisher::new(name, publisher, notifier, self.instance_id))
+        let notifier = if notify {
+            Some(
+                self.open_event(&topic, &name)?
+                    .notifier_builder()
+                    .create()
+                    .map_err(|e| port_error(&name, "notifier", e))?,
+            )
+        } else {
+            None
+        };
+        let faults = self
+            .faults
+            .iter()
+            .filter(|f| f.topic == topic.name)
+            .cloned()
+            .collect();
+        Ok(Publisher::new(
+            name,
+            publisher,
+            notifier,
+            gate,
+            self.instance_id,
+            faults,
+        ))
     }
 
     /// A subscriber that is read when the task wants (no wake-up).
@@ -127,7 +190,7 @@ impl Bus {
         buffer_size: usize,
     ) -> Result<Subscriber<T>, BusError> {
         let (name, subscriber) = self.create_subscriber(&topic, buffer_size)?;
-        Ok(Subscriber::new(name, subscriber, None))
+        Ok(Subscriber::new(name, subscriber, None, topic.delivery))
     }
 
     /// A subscriber that can also sleep until its topic is published: a trigger input, or an
@@ -143,7 +206,12 @@ impl Bus {
             .listener_builder()
             .create()
             .map_err(|e| port_error(&name, "listener", e))?;
-        Ok(Subscriber::new(name, subscriber, Some(listener)))
+        Ok(Subscriber::new(
+            name,
+            subscriber,
+            Some(listener),
+            topic.delivery,
+        ))
     }
 
     fn create_subscriber<T: Message>(
@@ -227,15 +295,16 @@ fn port_error(service: &str, port: &'static str, e: impl core::fmt::Debug) -> Bu
     }
 }
 
-/// The iceoryx2 node name of `process` in `namespace`: `process@namespace`.
-pub fn node_name(process: &str, namespace: &str) -> String {
-    format!("{process}@{namespace}")
+/// The iceoryx2 node name of instance `instance_id` of `process` in `namespace`:
+/// `process#instance@namespace`.
+pub fn node_name(process: &str, instance_id: u32, namespace: &str) -> String {
+    format!("{process}#{instance_id}@{namespace}")
 }
 
 /// One iceoryx2 node on this machine.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct NodeInfo {
-    /// `process@namespace`, or empty if the node's details are unreadable.
+    /// `process#instance@namespace`, or empty if the node's details are unreadable.
     pub name: String,
     pub pid: Option<u32>,
     pub state: NodeLiveness,

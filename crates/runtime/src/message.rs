@@ -10,6 +10,8 @@ pub trait Message: Copy + core::fmt::Debug + ZeroCopySend + 'static {
     /// False if any floating-point field is NaN or infinite. Such a message is refused at the
     /// receiving port and counted, never passed to the task.
     fn is_finite(&self) -> bool;
+    /// Puts a NaN into the first value (fault injection); a message without one is unchanged.
+    fn poison(&mut self);
 }
 
 fn all_finite<const N: usize>(values: &[f64; N]) -> bool {
@@ -17,7 +19,7 @@ fn all_finite<const N: usize>(values: &[f64; N]) -> bool {
 }
 
 macro_rules! message {
-    ($ty:ty $(, $field:ident)*) => {
+    ($ty:ty) => {
         impl Message for $ty {
             fn header(&self) -> &Header {
                 &self.header
@@ -26,7 +28,24 @@ macro_rules! message {
                 &mut self.header
             }
             fn is_finite(&self) -> bool {
-                true $(&& all_finite(&self.$field))*
+                true
+            }
+            fn poison(&mut self) {}
+        }
+    };
+    ($ty:ty, $first:ident $(, $field:ident)*) => {
+        impl Message for $ty {
+            fn header(&self) -> &Header {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut Header {
+                &mut self.header
+            }
+            fn is_finite(&self) -> bool {
+                all_finite(&self.$first) $(&& all_finite(&self.$field))*
+            }
+            fn poison(&mut self) {
+                self.$first[0] = f64::NAN;
             }
         }
     };
@@ -74,6 +93,21 @@ message!(
 message!(Health);
 message!(TiltState, tilt_rad);
 message!(EscStatus, output);
+message!(HandoverMessage);
+message!(PositionControlState, integral_m_s2);
+message!(CommanderState);
+message!(CycleOnlyState);
+message!(
+    EstimatorState,
+    nominal,
+    covariance,
+    noise_gyro_psd,
+    noise_accel_psd
+);
+message!(SupervisorRequest);
+message!(SupervisorEvent);
+message!(StackStatus);
+message!(LockstepControl);
 
 #[cfg(test)]
 mod tests {
@@ -88,5 +122,8 @@ mod tests {
         let mut estimate = StateEstimate::default();
         estimate.covariance_diagonal[14] = f64::INFINITY;
         assert!(!estimate.is_finite());
+        let mut force = ForceSetpoint::default();
+        force.poison();
+        assert!(!force.is_finite());
     }
 }

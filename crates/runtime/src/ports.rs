@@ -1,13 +1,18 @@
 //! Typed ports: publishers that stamp the header, subscribers that refuse bad samples and count
 //! what was lost.
 
+use std::cell::{Cell, RefCell};
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 
+use voliro_interfaces::Delivery;
+
 use crate::bus::BusError;
+use crate::faults::{FaultSpec, MessageFault};
 use crate::message::Message;
 
 type IoxPublisher<T> = iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>;
@@ -17,24 +22,78 @@ type IoxSubscriber<T> = iceoryx2::port::subscriber::Subscriber<ipc::Service, T, 
 pub struct Publisher<T: Message> {
     service: String,
     publisher: IoxPublisher<T>,
-    notifier: Notifier<ipc::Service>,
+    /// None for a topic nobody sleeps on (handover state).
+    notifier: Option<Notifier<ipc::Service>>,
+    /// The process's output gate (see [`OutputGate`]); None for status topics, which every
+    /// instance publishes whatever its role.
+    gate: Option<Rc<OutputGate>>,
     instance_id: u32,
     seq: u64,
+    /// Injected faults on this topic (tests only; see `crate::faults`).
+    faults: Vec<FaultSpec>,
+}
+
+/// Whether this process instance's outputs go out. A replacement in shadow (hot-swap) computes
+/// every cycle but must publish nothing: its gate is closed, and each output it would have
+/// sent is checked and counted instead.
+#[derive(Debug)]
+pub struct OutputGate {
+    open: Cell<bool>,
+    /// Outputs held back while closed.
+    held: Cell<u64>,
+    /// The first output refused (non-finite) while closed, for the handover's verdict.
+    refusal: RefCell<Option<String>>,
+}
+
+impl OutputGate {
+    pub(crate) fn new() -> Self {
+        Self {
+            open: Cell::new(true),
+            held: Cell::new(0),
+            refusal: RefCell::new(None),
+        }
+    }
+
+    pub fn is_open(&self) -> bool {
+        self.open.get()
+    }
+
+    pub fn set_open(&self, open: bool) {
+        self.open.set(open);
+    }
+
+    /// Outputs held back while the gate was closed.
+    pub fn held(&self) -> u64 {
+        self.held.get()
+    }
+
+    /// The first refusal since the last call, if any.
+    pub fn take_refusal(&self) -> Option<String> {
+        self.refusal.borrow_mut().take()
+    }
+
+    fn refuse(&self, reason: String) {
+        self.refusal.borrow_mut().get_or_insert(reason);
+    }
 }
 
 impl<T: Message> Publisher<T> {
     pub(crate) fn new(
         service: String,
         publisher: IoxPublisher<T>,
-        notifier: Notifier<ipc::Service>,
+        notifier: Option<Notifier<ipc::Service>>,
+        gate: Option<Rc<OutputGate>>,
         instance_id: u32,
+        faults: Vec<FaultSpec>,
     ) -> Self {
         Self {
             service,
             publisher,
             notifier,
+            gate,
             instance_id,
             seq: 0,
+            faults,
         }
     }
 
@@ -46,12 +105,36 @@ impl<T: Message> Publisher<T> {
         stamp_ns: u64,
         cycle_stamp_ns: u64,
     ) -> Result<(), BusError> {
+        let gate_closed = self.gate.as_ref().filter(|g| !g.is_open());
         if !message.is_finite() {
+            let reason = format!("refused a non-finite message: {message:?}");
+            if let Some(gate) = gate_closed {
+                gate.refuse(format!("`{}`: {reason}", self.service));
+            }
             return Err(BusError::Io {
                 service: self.service.clone(),
                 operation: "publish",
-                reason: format!("refused a non-finite message: {message:?}"),
+                reason,
             });
+        }
+        // Injected faults act after the publisher's own check, as corruption on the way would.
+        for fault in self
+            .faults
+            .iter()
+            .filter(|f| f.from_ns <= cycle_stamp_ns && cycle_stamp_ns < f.until_ns)
+        {
+            match fault.kind {
+                MessageFault::Nan => message.poison(),
+                MessageFault::Drop => return Ok(()),
+            }
+        }
+        if let Some(gate) = gate_closed {
+            // A replacement in shadow: its output is checked, never sent.
+            if !message.is_finite() {
+                gate.refuse(format!("`{}`: a non-finite output", self.service));
+            }
+            gate.held.set(gate.held.get() + 1);
+            return Ok(());
         }
         *message.header_mut() = voliro_interfaces::Header {
             stamp_ns,
@@ -69,8 +152,20 @@ impl<T: Message> Publisher<T> {
             .send()
             .map_err(|e| self.io("send", e))?;
         self.seq += 1;
-        self.notifier.notify().map_err(|e| self.io("notify", e))?;
+        if let Some(notifier) = &self.notifier {
+            notifier.notify().map_err(|e| self.io("notify", e))?;
+        }
         Ok(())
+    }
+
+    /// Delivers the history to subscribers that connected since the last send. iceoryx2 does
+    /// this only inside the publishing process: a sample sent once and kept for a late
+    /// subscriber (a restarted process's state) needs these calls until it is taken.
+    pub fn update_connections(&self) -> Result<(), BusError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.publisher
+            .update_connections()
+            .map_err(|e| self.io("update connections", e))
     }
 
     pub fn service(&self) -> &str {
@@ -105,14 +200,22 @@ struct SeqTrack {
 const TRACKED_PUBLISHERS: usize = 4;
 
 /// Receives `T`. Non-finite samples are refused and counted; sequence gaps are counted as lost.
+/// On a [`Delivery::OnePerCycle`] topic it also arbitrates between the instances of the
+/// producer: it takes the first sample of each cycle, refuses a repeated or older cycle, and,
+/// once a newer instance has taken over, refuses the instance it superseded.
 pub struct Subscriber<T: Message> {
     service: String,
     subscriber: IoxSubscriber<T>,
     listener: Option<Listener<ipc::Service>>,
+    delivery: Delivery,
     latest: Option<T>,
     tracks: [Option<SeqTrack>; TRACKED_PUBLISHERS],
+    /// OnePerCycle: the instance whose samples are taken, and the ones it superseded.
+    active_instance: Option<u32>,
+    superseded: [Option<u32>; TRACKED_PUBLISHERS],
     rejected: u64,
     lost: u64,
+    duplicates: u64,
 }
 
 impl<T: Message> Subscriber<T> {
@@ -120,16 +223,61 @@ impl<T: Message> Subscriber<T> {
         service: String,
         subscriber: IoxSubscriber<T>,
         listener: Option<Listener<ipc::Service>>,
+        delivery: Delivery,
     ) -> Self {
         Self {
             service,
             subscriber,
             listener,
+            delivery,
             latest: None,
             tracks: [None; TRACKED_PUBLISHERS],
+            active_instance: None,
+            superseded: [None; TRACKED_PUBLISHERS],
             rejected: 0,
             lost: 0,
+            duplicates: 0,
         }
+    }
+
+    /// Samples refused because their cycle had been answered already (or was older), or
+    /// because their instance had been superseded.
+    pub fn duplicates(&self) -> u64 {
+        self.duplicates
+    }
+
+    /// The instance whose samples this subscriber takes (OnePerCycle topics).
+    pub fn active_instance(&self) -> Option<u32> {
+        self.active_instance
+    }
+
+    /// OnePerCycle arbitration: whether `header`'s sample is the one to take for its cycle.
+    fn take_for_cycle(&mut self, header: &voliro_interfaces::Header) -> bool {
+        if self.delivery != Delivery::OnePerCycle {
+            return true;
+        }
+        let instance = header.instance_id;
+        if self.superseded.contains(&Some(instance)) {
+            return false;
+        }
+        if let Some(latest) = &self.latest {
+            if header.cycle_stamp_ns <= latest.header().cycle_stamp_ns {
+                return false;
+            }
+        }
+        if let Some(previous) = self.active_instance.filter(|&a| a != instance) {
+            tracing::info!(
+                service = %self.service,
+                previous,
+                instance,
+                cycle_stamp_ns = header.cycle_stamp_ns,
+                "a new instance answers this topic: the previous one is superseded"
+            );
+            self.superseded.rotate_right(1);
+            self.superseded[0] = Some(previous);
+        }
+        self.active_instance = Some(instance);
+        true
     }
 
     pub fn service(&self) -> &str {
@@ -174,6 +322,16 @@ impl<T: Message> Subscriber<T> {
                     seq = sample.header().seq,
                     publisher = sample.header().instance_id,
                     "refused a non-finite sample"
+                );
+                continue;
+            }
+            if !self.take_for_cycle(sample.header()) {
+                self.duplicates += 1;
+                tracing::debug!(
+                    service = %self.service,
+                    cycle_stamp_ns = sample.header().cycle_stamp_ns,
+                    publisher = sample.header().instance_id,
+                    "refused a sample of a cycle already answered, or of a superseded instance"
                 );
                 continue;
             }

@@ -5,11 +5,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2_bb_posix::signal::SignalHandler;
-use voliro_interfaces::{Health, HealthState, HEALTH};
+use voliro_interfaces::{Health, HealthState, InstanceRole, HEALTH};
 
 use crate::bus::{Bus, BusError};
 use crate::message::Message;
 use crate::ports::{Publisher, Subscriber};
+use crate::systemd::SystemdNotifier;
 
 /// A failure inside one cycle. The runtime logs it with context and goes on with the next
 /// cycle: a bad input must not stop a flying vehicle's process.
@@ -45,7 +46,7 @@ pub trait Task {
         Ok(())
     }
 
-    /// One cycle, on the newest trigger sample.
+    /// One cycle, on a trigger sample (the newest, or each in turn: [`TriggerPolicy`]).
     fn on_trigger(&mut self, input: &Self::Trigger) -> Result<Flow, TaskError>;
 
     /// The trigger input has been silent longer than the deadline.
@@ -64,6 +65,17 @@ pub trait Task {
     }
 }
 
+/// Which trigger samples run a cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TriggerPolicy {
+    /// Only the newest of the samples that arrived since the last cycle; the older ones are
+    /// counted as skipped. For a stage whose output is about now (a controller).
+    Newest,
+    /// Every sample, in order: for a stage that integrates its input (the estimator, as
+    /// PX4's EKF2 integrates every IMU sample). A sample lost in the buffer is still counted.
+    EverySample,
+}
+
 /// How the loop runs.
 #[derive(Debug, Clone, Copy)]
 pub struct RunOptions {
@@ -75,6 +87,7 @@ pub struct RunOptions {
     /// Arm the deadline when the loop starts rather than at the first trigger sample: for a
     /// task that has itself asked for its trigger (the lockstep simulator).
     pub deadline_from_start: bool,
+    pub trigger_policy: TriggerPolicy,
 }
 
 impl Default for RunOptions {
@@ -83,6 +96,7 @@ impl Default for RunOptions {
             deadline: Duration::from_millis(50),
             health_period: Duration::from_millis(100),
             deadline_from_start: false,
+            trigger_policy: TriggerPolicy::Newest,
         }
     }
 }
@@ -93,6 +107,7 @@ pub struct RunSummary {
     pub cycles: u64,
     pub deadline_misses: u64,
     pub failed_cycles: u64,
+    pub skipped_triggers: u64,
 }
 
 static SHUTDOWN: AtomicBool = AtomicBool::new(false);
@@ -110,6 +125,55 @@ pub fn shutdown_requested() -> bool {
     false
 }
 
+/// What a [`CycleHook`] decides about one trigger sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Decision {
+    Run,
+    /// Another instance answers (or answered) this cycle.
+    Skip,
+    /// This instance is done (it handed over): stop cleanly.
+    Finish,
+}
+
+/// What the loop lets the handover protocol (`crate::handover`) decide. A plain task runs
+/// every cycle it is given.
+pub(crate) trait CycleHook<T: Task> {
+    fn start(&mut self, _task: &mut T, _health: &mut HealthReporter) -> Result<(), TaskError> {
+        Ok(())
+    }
+    fn before_cycle(
+        &mut self,
+        _task: &mut T,
+        _sample: &T::Trigger,
+        _health: &mut HealthReporter,
+    ) -> Result<Decision, TaskError> {
+        Ok(Decision::Run)
+    }
+    fn after_cycle(
+        &mut self,
+        _task: &mut T,
+        _sample: &T::Trigger,
+        _outcome: &CycleOutcome,
+        _health: &mut HealthReporter,
+    ) -> Result<(), TaskError> {
+        Ok(())
+    }
+    fn rejected(&self) -> u64 {
+        0
+    }
+}
+
+/// How one cycle went, for the hook.
+#[derive(Debug)]
+pub(crate) enum CycleOutcome {
+    Ok,
+    /// `on_trigger` failed (not fatally); the message says why.
+    Failed(String),
+}
+
+struct PlainTask;
+impl<T: Task> CycleHook<T> for PlainTask {}
+
 /// Runs `task` on `trigger` until a signal, [`Flow::Finish`] or a fatal error.
 pub fn run<T: Task>(
     bus: &Bus,
@@ -117,55 +181,104 @@ pub fn run<T: Task>(
     task: &mut T,
     options: RunOptions,
 ) -> Result<RunSummary, TaskError> {
+    run_with_hook(bus, trigger, task, options, &mut PlainTask)
+}
+
+pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
+    bus: &Bus,
+    trigger: &mut Subscriber<T::Trigger>,
+    task: &mut T,
+    options: RunOptions,
+    hook: &mut H,
+) -> Result<RunSummary, TaskError> {
     let mut health = HealthReporter::new(bus)?;
+    let mut systemd = SystemdNotifier::from_env();
     // The signal handler must exist before the first wait, or an early SIGTERM kills us
     // without cleanup.
     shutdown_requested();
     task.on_start()?;
+    hook.start(task, &mut health)?;
     health.state = HealthState::Running;
     health.publish()?;
+    systemd.ready();
 
     let mut summary = RunSummary::default();
     let mut last_trigger = options.deadline_from_start.then(Instant::now);
     let mut deadline_reported = false;
     let mut last_health = Instant::now();
     let poll = options.health_period.min(options.deadline);
+    // Reused every cycle, so that the loop does not allocate.
+    let mut fresh: Vec<T::Trigger> = Vec::with_capacity(16);
 
-    let result = loop {
+    let result = 'run: loop {
         if shutdown_requested() {
             tracing::info!("termination requested: stopping");
             break Ok(());
         }
         trigger.wait(poll)?;
-        let lost_before = trigger.lost();
-        trigger.receive()?;
-        if trigger.lost() > lost_before {
+        fresh.clear();
+        let arrived = receive_triggers(trigger, options.trigger_policy, &mut fresh)?;
+        let skipped = arrived - fresh.len() as u64;
+        if skipped > 0 {
+            summary.skipped_triggers += skipped;
+            health.skipped_triggers += skipped;
             tracing::debug!(
                 service = trigger.service(),
-                lost = trigger.lost() - lost_before,
+                skipped,
                 "trigger samples skipped: only the newest runs a cycle"
             );
         }
-        let fresh = match trigger.latest() {
-            Some(sample) if Some(sample.header().seq) != health.last_trigger_seq => {
-                health.last_trigger_seq = Some(sample.header().seq);
-                Some(*sample)
+        if fresh.is_empty() {
+            if let Some(last) = last_trigger {
+                let silent_for = last.elapsed();
+                if silent_for > options.deadline && !deadline_reported {
+                    deadline_reported = true;
+                    summary.deadline_misses += 1;
+                    health.deadline_misses += 1;
+                    health.state = HealthState::DeadlineMissed;
+                    tracing::warn!(
+                        service = trigger.service(),
+                        silent_ms = silent_for.as_secs_f64() * 1e3,
+                        deadline_ms = options.deadline.as_secs_f64() * 1e3,
+                        "trigger input missed its deadline"
+                    );
+                    health.publish()?;
+                    let flow = match task.on_deadline_missed(silent_for) {
+                        Ok(flow) => flow,
+                        Err(TaskError::Fatal(reason)) => break Err(TaskError::Fatal(reason)),
+                        Err(e) => {
+                            tracing::warn!(error = %e, "deadline handler failed");
+                            Flow::Continue
+                        }
+                    };
+                    if flow == Flow::Finish {
+                        break Ok(());
+                    }
+                }
             }
-            _ => None,
-        };
-        let flow = if let Some(sample) = fresh {
-            let started = Instant::now();
-            last_trigger = Some(started);
+        }
+        for sample in &fresh {
+            last_trigger = Some(Instant::now());
             if deadline_reported {
                 deadline_reported = false;
                 health.state = HealthState::Running;
                 tracing::info!(service = trigger.service(), "trigger input is back");
                 health.publish()?;
             }
+            match hook.before_cycle(task, sample, &mut health)? {
+                Decision::Run => {}
+                Decision::Skip => {
+                    summary.skipped_triggers += 1;
+                    health.skipped_triggers += 1;
+                    continue;
+                }
+                Decision::Finish => break 'run Ok(()),
+            }
+            let started = Instant::now();
             summary.cycles += 1;
-            let flow = match task.on_trigger(&sample) {
-                Ok(flow) => flow,
-                Err(TaskError::Fatal(reason)) => break Err(TaskError::Fatal(reason)),
+            let (flow, outcome) = match task.on_trigger(sample) {
+                Ok(flow) => (flow, CycleOutcome::Ok),
+                Err(TaskError::Fatal(reason)) => break 'run Err(TaskError::Fatal(reason)),
                 Err(e) => {
                     summary.failed_cycles += 1;
                     tracing::warn!(
@@ -173,52 +286,67 @@ pub fn run<T: Task>(
                         error = %e,
                         "cycle failed; continuing"
                     );
-                    Flow::Continue
+                    (Flow::Continue, CycleOutcome::Failed(e.to_string()))
                 }
             };
+            hook.after_cycle(task, sample, &outcome, &mut health)?;
+            let first = health.cycles == 0;
             health.record_cycle(started.elapsed());
-            flow
-        } else if let Some(last) = last_trigger {
-            let silent_for = last.elapsed();
-            if silent_for > options.deadline && !deadline_reported {
-                deadline_reported = true;
-                summary.deadline_misses += 1;
-                health.deadline_misses += 1;
-                health.state = HealthState::DeadlineMissed;
-                tracing::warn!(
-                    service = trigger.service(),
-                    silent_ms = silent_for.as_secs_f64() * 1e3,
-                    deadline_ms = options.deadline.as_secs_f64() * 1e3,
-                    "trigger input missed its deadline"
-                );
+            if first {
+                // The supervisor times a restart to the first output: say so at once.
                 health.publish()?;
-                match task.on_deadline_missed(silent_for) {
-                    Ok(flow) => flow,
-                    Err(TaskError::Fatal(reason)) => break Err(TaskError::Fatal(reason)),
-                    Err(e) => {
-                        tracing::warn!(error = %e, "deadline handler failed");
-                        Flow::Continue
-                    }
-                }
-            } else {
-                Flow::Continue
             }
-        } else {
-            Flow::Continue
-        };
-        if flow == Flow::Finish {
-            break Ok(());
+            if flow == Flow::Finish {
+                break 'run Ok(());
+            }
         }
+        systemd.progress(health.cycles);
         if last_health.elapsed() >= options.health_period {
             last_health = Instant::now();
-            health.rejected_inputs = trigger.rejected() + task.rejected_inputs();
+            health.rejected_inputs = trigger.rejected() + task.rejected_inputs() + hook.rejected();
             health.lost_messages = trigger.lost() + task.lost_messages();
+            health.duplicate_inputs = trigger.duplicates();
             health.publish()?;
         }
     };
+    systemd.stopping();
     health.state = HealthState::Stopping;
     health.publish()?;
     result.map(|()| summary)
+}
+
+/// Drains the trigger into `fresh` per `policy`; returns how many new samples arrived
+/// (counting those the buffer lost before they could be read).
+fn receive_triggers<S: Message>(
+    trigger: &mut Subscriber<S>,
+    policy: TriggerPolicy,
+    fresh: &mut Vec<S>,
+) -> Result<u64, BusError> {
+    let lost_before = trigger.lost();
+    let mut arrived = 0u64;
+    match policy {
+        TriggerPolicy::EverySample => {
+            trigger.receive_each(|s| {
+                arrived += 1;
+                fresh.push(*s);
+            })?;
+        }
+        TriggerPolicy::Newest => {
+            trigger.receive_each(|_| arrived += 1)?;
+            if arrived > 0 {
+                fresh.extend(trigger.latest().copied());
+            }
+        }
+    }
+    let lost = trigger.lost() - lost_before;
+    if lost > 0 && policy == TriggerPolicy::EverySample {
+        tracing::warn!(
+            service = trigger.service(),
+            lost,
+            "trigger samples were overwritten before they could be read: never integrated"
+        );
+    }
+    Ok(arrived + lost)
 }
 
 /// Runs `tick` every `period` of wall time until a signal, [`Flow::Finish`] or a fatal error:
@@ -230,9 +358,11 @@ pub fn run_paced(
     mut tick: impl FnMut() -> Result<Flow, TaskError>,
 ) -> Result<RunSummary, TaskError> {
     let mut health = HealthReporter::new(bus)?;
+    let mut systemd = SystemdNotifier::from_env();
     shutdown_requested();
     health.state = HealthState::Running;
     health.publish()?;
+    systemd.ready();
     let mut summary = RunSummary::default();
     let mut next = Instant::now();
     let mut last_health = Instant::now();
@@ -261,11 +391,13 @@ pub fn run_paced(
             }
         }
         health.record_cycle(started.elapsed());
+        systemd.progress(health.cycles);
         if last_health.elapsed() >= Duration::from_millis(100) {
             last_health = Instant::now();
             health.publish()?;
         }
     };
+    systemd.stopping();
     health.state = HealthState::Stopping;
     health.publish()?;
     result.map(|()| summary)
@@ -276,36 +408,38 @@ pub struct HealthReporter {
     publisher: Publisher<Health>,
     name: [u8; 32],
     pub state: HealthState,
+    pub role: InstanceRole,
     pub cycles: u64,
     pub deadline_misses: u64,
     pub rejected_inputs: u64,
     pub lost_messages: u64,
+    pub skipped_triggers: u64,
+    pub duplicate_inputs: u64,
+    pub resumed_after_cycle_ns: u64,
     max_cycle_compute: Duration,
-    last_trigger_seq: Option<u64>,
     started: Instant,
 }
 
 impl HealthReporter {
     pub fn new(bus: &Bus) -> Result<Self, BusError> {
-        let mut name = [0u8; 32];
-        let bytes = bus.process_name().as_bytes();
-        let len = bytes.len().min(name.len());
-        name[..len].copy_from_slice(&bytes[..len]);
         Ok(Self {
-            publisher: bus.publisher(HEALTH)?,
-            name,
+            publisher: bus.status_publisher(HEALTH)?,
+            name: crate::text::fixed(bus.process_name()),
             state: HealthState::Starting,
+            role: InstanceRole::Active,
             cycles: 0,
             deadline_misses: 0,
             rejected_inputs: 0,
             lost_messages: 0,
+            skipped_triggers: 0,
+            duplicate_inputs: 0,
+            resumed_after_cycle_ns: 0,
             max_cycle_compute: Duration::ZERO,
-            last_trigger_seq: None,
             started: Instant::now(),
         })
     }
 
-    fn record_cycle(&mut self, compute: Duration) {
+    pub(crate) fn record_cycle(&mut self, compute: Duration) {
         self.cycles += 1;
         self.max_cycle_compute = self.max_cycle_compute.max(compute);
     }
@@ -320,6 +454,10 @@ impl HealthReporter {
             rejected_inputs: self.rejected_inputs,
             lost_messages: self.lost_messages,
             max_cycle_compute_us: self.max_cycle_compute.as_micros().min(u32::MAX as u128) as u32,
+            role: self.role,
+            skipped_triggers: self.skipped_triggers,
+            duplicate_inputs: self.duplicate_inputs,
+            resumed_after_cycle_ns: self.resumed_after_cycle_ns,
             ..Default::default()
         };
         // Health is stamped with the process's own uptime: it is about the process, not a

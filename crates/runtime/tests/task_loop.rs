@@ -29,13 +29,10 @@ impl Task for Counter {
 }
 
 fn args(namespace: &str) -> ServiceArgs {
-    ServiceArgs {
-        config_dir: concat!(env!("CARGO_MANIFEST_DIR"), "/../../config").into(),
-        namespace: namespace.into(),
-        instance_id: None,
-        lockstep: false,
-        lockstep_timeout_s: 1.0,
-    }
+    ServiceArgs::new(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../../config"),
+        namespace,
+    )
 }
 
 /// Waits (bounded, so the test never hangs) until `done` holds.
@@ -63,6 +60,7 @@ fn cycles_deadline_health_and_refusal() {
             deadline: Duration::from_millis(50),
             health_period: Duration::from_millis(20),
             deadline_from_start: false,
+            trigger_policy: TriggerPolicy::Newest,
         };
         let mut counter = Counter {
             cycles: task_cycles,

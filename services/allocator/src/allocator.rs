@@ -237,6 +237,36 @@ impl Allocator {
     }
 
     /// n_max, rad/s.
+    /// Whether a command lies within what the actuators accept: every rotor speed in
+    /// [0, n_max] and every tilt within ±`command_travel_limit_rad`. What `allocate` returns
+    /// always does; a replacement's output in shadow is checked with it before it may take
+    /// over.
+    pub fn check_command(
+        &self,
+        rotor_speed_rad_s: &[f64; N],
+        tilt_rad: &[f64; N],
+    ) -> Result<(), String> {
+        for i in 0..N {
+            let speed = rotor_speed_rad_s[i];
+            if !(0.0..=self.max_rotor_speed_rad_s).contains(&speed) {
+                return Err(format!(
+                    "rotor {} speed {speed} rad/s outside [0, {}]",
+                    i + 1,
+                    self.max_rotor_speed_rad_s
+                ));
+            }
+            if tilt_rad[i].abs() > self.command_travel_rad || !tilt_rad[i].is_finite() {
+                return Err(format!(
+                    "rotor {} tilt {} rad beyond ±{}",
+                    i + 1,
+                    tilt_rad[i],
+                    self.command_travel_rad
+                ));
+            }
+        }
+        Ok(())
+    }
+
     pub fn max_rotor_speed_rad_s(&self) -> f64 {
         self.max_rotor_speed_rad_s
     }

@@ -10,7 +10,9 @@ use voliro_runtime::convert::{array, vector};
 use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
-use interfaces::{ActuatorCommand, ActuatorState, TiltState, WrenchSetpoint};
+use interfaces::{
+    ActuatorCommand, ActuatorState, CycleOnlyState, TiltState, Topic, WrenchSetpoint,
+};
 
 #[derive(clap::Parser)]
 struct Args {
@@ -25,6 +27,8 @@ struct AllocatorTask {
     /// simulator's actuator state is used exactly as before.
     tilt_state: Subscriber<TiltState>,
     command: Publisher<ActuatorCommand>,
+    /// The newest command computed (rotor speeds, tilts), for the shadow check.
+    last_command: Option<([f64; 6], [f64; 6])>,
     lockstep_timeout: Option<Duration>,
 }
 
@@ -64,6 +68,7 @@ impl Task for AllocatorTask {
                 "wrench saturated"
             );
         }
+        self.last_command = Some((allocation.rotor_speed_rad_s, allocation.tilt_rad));
         self.command.publish(
             ActuatorCommand {
                 rotor_speed_rad_s: allocation.rotor_speed_rad_s,
@@ -85,6 +90,30 @@ impl Task for AllocatorTask {
     }
 }
 
+/// Nothing carries over between cycles; the handover says only which cycle was answered last.
+impl Swappable for AllocatorTask {
+    type State = CycleOnlyState;
+
+    fn state_topic() -> Topic<CycleOnlyState> {
+        interfaces::ALLOCATOR_STATE
+    }
+
+    fn snapshot(&self) -> CycleOnlyState {
+        CycleOnlyState::default()
+    }
+
+    fn restore(&mut self, _state: &CycleOnlyState) -> Result<(), String> {
+        Ok(())
+    }
+
+    fn check_shadow_output(&self) -> Result<(), String> {
+        match &self.last_command {
+            Some((speeds, tilts)) => self.allocator.check_command(speeds, tilts),
+            None => Err("no command computed".into()),
+        }
+    }
+}
+
 fn run_service(args: Args) -> anyhow::Result<()> {
     let dir = &args.service.config_dir;
     let vehicle: VehicleParams = load_config(dir, "vehicle.toml", VehicleParams::validate)?;
@@ -97,9 +126,17 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         measured: bus.waking_subscriber(interfaces::ACTUATOR_STATE, 4)?,
         tilt_state: bus.subscriber(interfaces::TILT_STATE, 4)?,
         command: bus.publisher(interfaces::ACTUATOR_COMMAND)?,
+        last_command: None,
         lockstep_timeout: args.service.lockstep_wait(),
     };
-    run(&bus, &mut wrenches, &mut task, RunOptions::default()).context("allocator loop")?;
+    run_swappable(
+        &bus,
+        &mut wrenches,
+        &mut task,
+        RunOptions::default(),
+        &args.service,
+    )
+    .context("allocator loop")?;
     Ok(())
 }
 

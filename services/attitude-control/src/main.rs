@@ -11,7 +11,9 @@ use voliro_runtime::convert::{array, quaternion, vector};
 use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
-use interfaces::{ForceSetpoint, PoseSetpoint, StateEstimate, WrenchSetpoint};
+use interfaces::{
+    CycleOnlyState, ForceSetpoint, PoseSetpoint, StateEstimate, Topic, WrenchSetpoint,
+};
 
 #[derive(clap::Parser)]
 struct Args {
@@ -72,6 +74,23 @@ impl Task for AttitudeControl {
     }
 }
 
+/// Nothing carries over between cycles; the handover says only which cycle was answered last.
+impl Swappable for AttitudeControl {
+    type State = CycleOnlyState;
+
+    fn state_topic() -> Topic<CycleOnlyState> {
+        interfaces::ATTITUDE_CONTROL_STATE
+    }
+
+    fn snapshot(&self) -> CycleOnlyState {
+        CycleOnlyState::default()
+    }
+
+    fn restore(&mut self, _state: &CycleOnlyState) -> Result<(), String> {
+        Ok(())
+    }
+}
+
 fn run_service(args: Args) -> anyhow::Result<()> {
     let dir = &args.service.config_dir;
     let vehicle: VehicleParams = load_config(dir, "vehicle.toml", VehicleParams::validate)?;
@@ -94,16 +113,12 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         wrench: bus.publisher(interfaces::WRENCH_SETPOINT)?,
         lockstep_timeout: args.service.lockstep_wait(),
     };
-    run(
-        &bus,
-        &mut forces,
-        &mut task,
-        RunOptions {
-            deadline,
-            ..Default::default()
-        },
-    )
-    .context("attitude-control loop")?;
+    let options = RunOptions {
+        deadline,
+        ..Default::default()
+    };
+    run_swappable(&bus, &mut forces, &mut task, options, &args.service)
+        .context("attitude-control loop")?;
     Ok(())
 }
 

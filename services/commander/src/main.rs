@@ -6,7 +6,7 @@ use voliro_commander::{Scenario, Trajectory};
 use voliro_runtime::convert::{array, wxyz};
 use voliro_runtime::prelude::*;
 
-use interfaces::{ImuSample, PoseSetpoint};
+use interfaces::{CommanderState, ImuSample, PoseSetpoint, Topic};
 
 #[derive(clap::Parser)]
 struct Args {
@@ -49,6 +49,28 @@ impl Task for Commander {
     }
 }
 
+/// The mission clock carries over: a successor does not restart the scenario from the ground.
+impl Swappable for Commander {
+    type State = CommanderState;
+
+    fn state_topic() -> Topic<CommanderState> {
+        interfaces::COMMANDER_STATE
+    }
+
+    fn snapshot(&self) -> CommanderState {
+        CommanderState {
+            mission_start_ns: self.start_ns.unwrap_or(0),
+            started: self.start_ns.is_some() as u32,
+            ..Default::default()
+        }
+    }
+
+    fn restore(&mut self, state: &CommanderState) -> Result<(), String> {
+        self.start_ns = (state.started != 0).then_some(state.mission_start_ns);
+        Ok(())
+    }
+}
+
 fn run_service(args: Args) -> anyhow::Result<()> {
     let file = format!("scenarios/{}.toml", args.scenario);
     let scenario: Scenario = load_config(&args.service.config_dir, &file, Scenario::validate)?;
@@ -65,7 +87,14 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         setpoint: bus.publisher(interfaces::POSE_SETPOINT)?,
         start_ns: None,
     };
-    run(&bus, &mut imu, &mut task, RunOptions::default()).context("commander loop")?;
+    run_swappable(
+        &bus,
+        &mut imu,
+        &mut task,
+        RunOptions::default(),
+        &args.service,
+    )
+    .context("commander loop")?;
     Ok(())
 }
 

@@ -29,6 +29,10 @@ impl StateBuffer {
         self.states.push_back(state);
     }
 
+    pub fn clear(&mut self) {
+        self.states.clear();
+    }
+
     pub fn newest(&self) -> Option<&FilterState> {
         self.states.back()
     }

@@ -14,7 +14,7 @@ use crate::types::{
 use crate::update::{MarkerPose, MocapModel, UpdateResult};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Mode {
+pub(crate) enum Mode {
     Initializing,
     Running,
     Fault,
@@ -25,23 +25,23 @@ enum Mode {
 pub struct Estimator {
     config: EstimatorConfig,
     /// The configured densities (the floor).
-    configured_noise: ProcessNoise,
+    pub(crate) configured_noise: ProcessNoise,
     /// What propagation uses: the configured densities, raised to the measured ones.
-    noise: ProcessNoise,
-    noise_monitor: Option<NoiseMonitor>,
+    pub(crate) noise: ProcessNoise,
+    pub(crate) noise_monitor: Option<NoiseMonitor>,
     model: MocapModel,
     initial_covariance: Covariance,
-    mode: Mode,
+    pub(crate) mode: Mode,
     /// Holds the current state (its newest entry) while Running or frozen in Fault.
-    buffer: StateBuffer,
+    pub(crate) buffer: StateBuffer,
     /// The newest accepted IMU reading, in every mode.
-    latest_imu: Option<ImuReading>,
-    last_fused_capture_ns: Option<u64>,
+    pub(crate) latest_imu: Option<ImuReading>,
+    pub(crate) last_fused_capture_ns: Option<u64>,
     /// Where the mocap timeout counts from: the last fused capture, or a reset.
-    timeout_reference_ns: u64,
-    consecutive_rejections: u32,
-    fused_count: u64,
-    rejected_count: u64,
+    pub(crate) timeout_reference_ns: u64,
+    pub(crate) consecutive_rejections: u32,
+    pub(crate) fused_count: u64,
+    pub(crate) rejected_count: u64,
 }
 
 impl Estimator {

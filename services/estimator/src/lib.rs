@@ -28,6 +28,7 @@
 mod buffer;
 pub mod config;
 mod estimator;
+mod handover;
 mod noise;
 mod propagation;
 pub mod state;

@@ -8,7 +8,7 @@ use voliro_estimator::{
 use voliro_runtime::convert::{array, quaternion, vector, wxyz};
 use voliro_runtime::prelude::*;
 
-use interfaces::{ImuSample, MocapPose, StateEstimate};
+use interfaces::{EstimatorState, ImuSample, MocapPose, StateEstimate, Topic};
 
 #[derive(clap::Parser)]
 struct Args {
@@ -97,6 +97,22 @@ impl Task for EstimatorTask {
     }
 }
 
+impl Swappable for EstimatorTask {
+    type State = EstimatorState;
+
+    fn state_topic() -> Topic<EstimatorState> {
+        interfaces::ESTIMATOR_STATE
+    }
+
+    fn snapshot(&self) -> EstimatorState {
+        self.estimator.snapshot()
+    }
+
+    fn restore(&mut self, state: &EstimatorState) -> Result<(), String> {
+        self.estimator.restore(state)
+    }
+}
+
 fn run_service(args: Args) -> anyhow::Result<()> {
     let config: EstimatorConfig = load_config(
         &args.service.config_dir,
@@ -105,7 +121,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     )?;
     let estimator = Estimator::new(&config)?;
     let bus = Bus::open("estimator", &args.service)?;
-    let mut imu = bus.waking_subscriber(interfaces::IMU, 4)?;
+    // Deep enough that a late wake-up on a loaded machine loses no sample.
+    let mut imu = bus.waking_subscriber(interfaces::IMU, 64)?;
     let mut task = EstimatorTask {
         estimator,
         mocap: bus.subscriber(interfaces::MOCAP, 16)?,
@@ -113,7 +130,12 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         refused_imu: 0,
         refused_mocap: 0,
     };
-    run(&bus, &mut imu, &mut task, RunOptions::default()).context("estimator loop")?;
+    // Every IMU sample is integrated: a skipped one would be a gap in the state.
+    let options = RunOptions {
+        trigger_policy: TriggerPolicy::EverySample,
+        ..Default::default()
+    };
+    run_swappable(&bus, &mut imu, &mut task, options, &args.service).context("estimator loop")?;
     Ok(())
 }
 

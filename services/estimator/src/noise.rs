@@ -81,6 +81,25 @@ impl NoiseMonitor {
         self.weight = self.weight * (1.0 - alpha) + alpha;
     }
 
+    /// Its running state: the last two readings, the weighted PSD sums and their weight.
+    pub fn parts(&self) -> ([Option<ImuReading>; 2], Vector3<f64>, Vector3<f64>, f64) {
+        (self.previous, self.gyro_sum, self.accel_sum, self.weight)
+    }
+
+    /// Continues from another monitor's [`Self::parts`].
+    pub fn set_parts(
+        &mut self,
+        previous: [Option<ImuReading>; 2],
+        gyro_sum: Vector3<f64>,
+        accel_sum: Vector3<f64>,
+        weight: f64,
+    ) {
+        self.previous = previous;
+        self.gyro_sum = gyro_sum;
+        self.accel_sum = accel_sum;
+        self.weight = weight;
+    }
+
     /// The measured PSDs, once there is at least one difference.
     pub fn measured(&self) -> Option<MeasuredNoise> {
         (self.weight > 0.0).then(|| MeasuredNoise {

@@ -69,6 +69,19 @@ impl PositionControlConfig {
     }
 }
 
+/// Why a handed-over state cannot be continued from.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RestoreError {
+    #[error("the integral is not finite")]
+    NonFinite,
+    #[error("the integral on axis {axis} is {value_m_s2} m/s², beyond this controller's limit of {limit_m_s2} m/s²")]
+    BeyondLimit {
+        axis: usize,
+        value_m_s2: f64,
+        limit_m_s2: f64,
+    },
+}
+
 /// The estimated state the controller needs.
 #[derive(Debug, Clone, Copy)]
 pub struct PositionState {
@@ -114,6 +127,35 @@ impl PositionController {
     /// The integral term, m/s², for logging and tests.
     pub fn integral_m_s2(&self) -> Vector3<f64> {
         self.integral_m_s2
+    }
+
+    /// The stamp of the estimate the integral was last advanced at.
+    pub fn last_stamp_ns(&self) -> Option<u64> {
+        self.last_stamp_ns
+    }
+
+    /// Continues from another instance's integral and stamp (a hot-swap or a restart). An
+    /// integral this controller's limit would never have reached is refused, not clipped: the
+    /// instance is not the one to continue from it.
+    pub fn restore(
+        &mut self,
+        integral_m_s2: Vector3<f64>,
+        last_stamp_ns: Option<u64>,
+    ) -> Result<(), RestoreError> {
+        if !integral_m_s2.iter().all(|v| v.is_finite()) {
+            return Err(RestoreError::NonFinite);
+        }
+        let limit = self.config.integral_limit_m_s2;
+        if let Some(axis) = (0..3).find(|&a| integral_m_s2[a].abs() > limit) {
+            return Err(RestoreError::BeyondLimit {
+                axis,
+                value_m_s2: integral_m_s2[axis],
+                limit_m_s2: limit,
+            });
+        }
+        self.integral_m_s2 = integral_m_s2;
+        self.last_stamp_ns = last_stamp_ns;
+        Ok(())
     }
 
     /// The body-frame force for this estimate, N. `dt` comes from the estimate stamps.
@@ -242,6 +284,39 @@ mod tests {
             c.update(&state, &reference);
         }
         assert!(c.integral_m_s2().x <= 2.0 + 1e-12 && c.integral_m_s2().x > 1.99);
+    }
+
+    #[test]
+    fn a_restored_controller_continues_exactly_and_refuses_what_its_limit_forbids() {
+        let reference = hold(Vector3::new(0.3, -0.2, 0.1));
+        let mut state = at_rest(UnitQuaternion::identity());
+        let mut original = PositionController::new(config(), 1.0);
+        for k in 0..500 {
+            state.stamp_ns = k * 1_000_000;
+            original.update(&state, &reference);
+        }
+        let mut successor = PositionController::new(config(), 1.0);
+        successor
+            .restore(original.integral_m_s2(), original.last_stamp_ns())
+            .unwrap();
+        for k in 500..1000 {
+            state.stamp_ns = k * 1_000_000;
+            assert_eq!(
+                original.update(&state, &reference),
+                successor.update(&state, &reference)
+            );
+        }
+        let err = successor
+            .restore(Vector3::new(0.0, 2.5, 0.0), None)
+            .unwrap_err();
+        assert!(
+            matches!(err, RestoreError::BeyondLimit { axis: 1, .. }),
+            "{err}"
+        );
+        assert_eq!(
+            successor.restore(Vector3::new(f64::NAN, 0.0, 0.0), None),
+            Err(RestoreError::NonFinite)
+        );
     }
 
     #[test]

@@ -7,11 +7,14 @@ use anyhow::Context;
 use voliro_position_control::{
     PositionControlConfig, PositionController, PositionReference, PositionState,
 };
-use voliro_runtime::convert::{array, quaternion, vector};
+use voliro_runtime::convert::array;
+use voliro_runtime::convert::{quaternion, vector};
 use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
-use interfaces::{EstimatorStatus, ForceSetpoint, PoseSetpoint, StateEstimate};
+use interfaces::{
+    EstimatorStatus, ForceSetpoint, PoseSetpoint, PositionControlState, StateEstimate, Topic,
+};
 
 #[derive(clap::Parser)]
 struct Args {
@@ -73,6 +76,30 @@ impl Task for PositionControl {
     }
 }
 
+impl Swappable for PositionControl {
+    type State = PositionControlState;
+
+    fn state_topic() -> Topic<PositionControlState> {
+        interfaces::POSITION_CONTROL_STATE
+    }
+
+    fn snapshot(&self) -> PositionControlState {
+        PositionControlState {
+            integral_m_s2: array(&self.controller.integral_m_s2()),
+            last_stamp_ns: self.controller.last_stamp_ns().unwrap_or(0),
+            has_last_stamp: self.controller.last_stamp_ns().is_some() as u32,
+            ..Default::default()
+        }
+    }
+
+    fn restore(&mut self, state: &PositionControlState) -> Result<(), String> {
+        let last_stamp_ns = (state.has_last_stamp != 0).then_some(state.last_stamp_ns);
+        self.controller
+            .restore(vector(&state.integral_m_s2), last_stamp_ns)
+            .map_err(|e| e.to_string())
+    }
+}
+
 fn run_service(args: Args) -> anyhow::Result<()> {
     let dir = &args.service.config_dir;
     let vehicle: VehicleParams = load_config(dir, "vehicle.toml", VehicleParams::validate)?;
@@ -90,16 +117,12 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         force: bus.publisher(interfaces::FORCE_SETPOINT)?,
         lockstep_timeout: args.service.lockstep_wait(),
     };
-    run(
-        &bus,
-        &mut estimates,
-        &mut task,
-        RunOptions {
-            deadline,
-            ..Default::default()
-        },
-    )
-    .context("position-control loop")?;
+    let options = RunOptions {
+        deadline,
+        ..Default::default()
+    };
+    run_swappable(&bus, &mut estimates, &mut task, options, &args.service)
+        .context("position-control loop")?;
     Ok(())
 }
 

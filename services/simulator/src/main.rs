@@ -15,8 +15,8 @@ use voliro_simulator::{ActuatorInput, SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
 
 use interfaces::{
-    ActuatorCommand, ActuatorState, ForceSetpoint, GroundTruth, ImuSample, MocapPose, PoseSetpoint,
-    StateEstimate, WrenchSetpoint,
+    ActuatorCommand, ActuatorState, ForceSetpoint, GroundTruth, ImuSample, LockstepControl,
+    LockstepPhase, MocapPose, PoseSetpoint, StateEstimate, WrenchSetpoint,
 };
 
 #[derive(clap::Parser)]
@@ -32,6 +32,11 @@ struct Args {
     /// Processes (comma-separated) that must report Running before the first step.
     #[arg(long, value_delimiter = ',')]
     wait_for: Vec<String>,
+    /// Lockstep: pause after the command of the first cycle at or after each of these
+    /// simulated times (s, comma-separated) until the supervisor says to resume, so that it
+    /// can kill or swap a process at an exact instant.
+    #[arg(long, value_delimiter = ',')]
+    pause_at_s: Vec<f64>,
     /// Write the run's report (steps, chain latency) here as JSON when it ends.
     #[arg(long)]
     report: Option<std::path::PathBuf>,
@@ -161,10 +166,62 @@ impl ChainWatch {
     }
 }
 
+/// Lockstep pauses for the supervisor (`--pause-at-s`).
+struct Pauses {
+    /// Pause instants still ahead, ns, ascending.
+    at_ns: std::collections::VecDeque<u64>,
+    control: Subscriber<LockstepControl>,
+    announce: Publisher<LockstepControl>,
+}
+
+impl Pauses {
+    /// Longest a pause may last before the run is given up, wall clock.
+    const LIMIT: Duration = Duration::from_secs(120);
+
+    /// After the command of cycle `now_ns`: if a pause is due, says so and waits for the
+    /// supervisor's resume. Every stage is idle meanwhile (lockstep).
+    fn hold_if_due(&mut self, now_ns: u64) -> Result<(), TaskError> {
+        if self.at_ns.front().is_none_or(|&at| at > now_ns) {
+            return Ok(());
+        }
+        while self.at_ns.front().is_some_and(|&at| at <= now_ns) {
+            self.at_ns.pop_front();
+        }
+        let paused = LockstepControl {
+            phase: LockstepPhase::Paused,
+            cycle_stamp_ns: now_ns,
+            ..Default::default()
+        };
+        self.announce.publish(paused, now_ns, now_ns)?;
+        tracing::info!(
+            t_s = now_ns as f64 * 1e-9,
+            "lockstep paused for the supervisor"
+        );
+        let start = Instant::now();
+        loop {
+            let mut resumed = false;
+            self.control.receive_each(|m| {
+                resumed |= m.phase == LockstepPhase::Resume && m.cycle_stamp_ns == now_ns;
+            })?;
+            if resumed {
+                return Ok(());
+            }
+            if start.elapsed() > Self::LIMIT || shutdown_requested() {
+                return Err(TaskError::Fatal(format!(
+                    "lockstep paused at t = {:.3} s: no resume from the supervisor",
+                    now_ns as f64 * 1e-9
+                )));
+            }
+            self.control.wait(Duration::from_millis(20))?;
+        }
+    }
+}
+
 struct Lockstep {
     sim: Simulator,
     outputs: Outputs,
     watch: ChainWatch,
+    pauses: Pauses,
     end_ns: Option<u64>,
     published_at: Instant,
     first_publish: Option<Instant>,
@@ -201,6 +258,7 @@ impl Task for Lockstep {
         if self.end_ns.is_some_and(|end| now_ns >= end) {
             return Ok(Flow::Finish);
         }
+        self.pauses.hold_if_due(now_ns)?;
         self.sim.step();
         self.published_at = Instant::now();
         self.outputs.publish(&mut self.sim)?;
@@ -216,6 +274,18 @@ impl Task for Lockstep {
             silent_for.as_secs_f64()
         )))
     }
+}
+
+fn pause_times_ns(times_s: &[f64]) -> anyhow::Result<std::collections::VecDeque<u64>> {
+    let mut ns = Vec::new();
+    for &t in times_s {
+        if !(t.is_finite() && t >= 0.0) {
+            anyhow::bail!("--pause-at-s {t}: must be a finite time >= 0");
+        }
+        ns.push((t * 1e9).round() as u64);
+    }
+    ns.sort_unstable();
+    Ok(ns.into())
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -270,6 +340,11 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 setpoint: bus.subscriber(interfaces::POSE_SETPOINT, 2)?,
                 force: bus.subscriber(interfaces::FORCE_SETPOINT, 2)?,
                 wrench: bus.subscriber(interfaces::WRENCH_SETPOINT, 2)?,
+            },
+            pauses: Pauses {
+                at_ns: pause_times_ns(&args.pause_at_s)?,
+                control: bus.waking_subscriber(interfaces::LOCKSTEP_CONTROL, 16)?,
+                announce: bus.status_publisher(interfaces::LOCKSTEP_CONTROL)?,
             },
             end_ns,
             published_at: Instant::now(),

@@ -47,6 +47,13 @@ pub fn listener(bus: &Bus, topic: &str, count: usize, timeout: Duration) -> anyh
         t if t == ifc::HEALTH.name => listen(bus, ifc::HEALTH, count, timeout),
         t if t == ifc::TILT_STATE.name => listen(bus, ifc::TILT_STATE, count, timeout),
         t if t == ifc::ESC_STATUS.name => listen(bus, ifc::ESC_STATUS, count, timeout),
+        t if t == ifc::HANDOVER.name => listen(bus, ifc::HANDOVER, count, timeout),
+        t if t == ifc::SUPERVISOR_REQUEST.name => {
+            listen(bus, ifc::SUPERVISOR_REQUEST, count, timeout)
+        }
+        t if t == ifc::SUPERVISOR_EVENT.name => listen(bus, ifc::SUPERVISOR_EVENT, count, timeout),
+        t if t == ifc::STACK_STATUS.name => listen(bus, ifc::STACK_STATUS, count, timeout),
+        t if t == ifc::LOCKSTEP_CONTROL.name => listen(bus, ifc::LOCKSTEP_CONTROL, count, timeout),
         other => anyhow::bail!(
             "no topic `{other}`; the topics are: {}",
             ifc::ALL_TOPIC_NAMES.join(", ")

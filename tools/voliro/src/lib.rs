@@ -1,5 +1,5 @@
 //! The `voliro` command's library: launching and recording a flight of the whole stack
-//! (`sim`, `stack`, `recorder`), flight logs with their metrics and plots, one-shot allocation
+//! (`sim`, `schedule`, `recorder`; the processes are run by `voliro_supervisor`), flight logs with their metrics and plots, one-shot allocation
 //! (`alloc`), and the estimator run offline on recorded files (`offline`).
 
 pub mod alloc;
@@ -12,5 +12,5 @@ pub mod metrics;
 pub mod offline;
 pub mod plots;
 pub mod recorder;
+pub mod schedule;
 pub mod sim;
-pub mod stack;

@@ -7,8 +7,10 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use voliro_cli::hardware::HardwareMode;
+use voliro_cli::schedule::{self, ActionKind};
 use voliro_cli::sim::{self, SimOptions};
 use voliro_runtime::prelude::*;
+use voliro_supervisor::SwapTo;
 
 #[derive(Parser)]
 #[command(name = "voliro", about = "The Voliro flight stack's command-line tool")]
@@ -54,6 +56,24 @@ enum Command {
         /// differ). Always real time.
         #[arg(long, value_enum, default_value_t = HardwareArg::Simulated)]
         hardware: HardwareArg,
+        /// Hot-swap `<process>` at simulated time `<t_s>` (lockstep): a new instance takes
+        /// over its state at that cycle boundary. Repeatable.
+        #[arg(long, value_name = "PROCESS@T_S")]
+        swap: Vec<String>,
+        /// The binary the swapped-in instances run (default: the same).
+        #[arg(long)]
+        swap_binary: Option<PathBuf>,
+        /// The config directory the swapped-in instances read (default: the same).
+        #[arg(long)]
+        swap_config_dir: Option<PathBuf>,
+        /// SIGKILL `<process>` at simulated time `<t_s>` (lockstep); the supervisor restarts it
+        /// per its policy, resuming from its last state. Repeatable.
+        #[arg(long, value_name = "PROCESS@T_S")]
+        kill: Vec<String>,
+        /// SIGSTOP `<process>` at simulated time `<t_s>` (lockstep): a hang, which the
+        /// simulator names after the lockstep timeout. Repeatable.
+        #[arg(long, value_name = "PROCESS@T_S")]
+        hang: Vec<String>,
     },
     /// Allocate one body-frame wrench and print rotor speeds and tilts.
     Alloc {
@@ -129,13 +149,7 @@ fn bin_dir() -> anyhow::Result<PathBuf> {
 
 /// A node of its own for an inspecting tool, on the stack's namespace.
 fn inspector_bus(config_dir: Option<&std::path::Path>, namespace: &str) -> anyhow::Result<Bus> {
-    let args = ServiceArgs {
-        config_dir: sim::find_config_dir(config_dir, &bin_dir()?)?,
-        namespace: namespace.into(),
-        instance_id: None,
-        lockstep: false,
-        lockstep_timeout_s: 1.0,
-    };
+    let args = ServiceArgs::new(sim::find_config_dir(config_dir, &bin_dir()?)?, namespace);
     Ok(Bus::open(
         &format!("voliro-inspect-{}", std::process::id()),
         &args,
@@ -154,8 +168,27 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             lockstep_timeout_s,
             realtime,
             hardware,
+            swap,
+            swap_binary,
+            swap_config_dir,
+            kill,
+            hang,
         } => {
             let bin_dir = bin_dir()?;
+            let mut schedule = Vec::new();
+            for text in &swap {
+                schedule.push(schedule::parse(ActionKind::Swap, text)?);
+            }
+            for text in &kill {
+                schedule.push(schedule::parse(ActionKind::Kill, text)?);
+            }
+            for text in &hang {
+                schedule.push(schedule::parse(ActionKind::Hang, text)?);
+            }
+            let absolute = |p: PathBuf| -> anyhow::Result<PathBuf> {
+                p.canonicalize()
+                    .with_context(|| format!("{}: not found", p.display()))
+            };
             let config_dir = sim::find_config_dir(config_dir.as_deref(), &bin_dir)?;
             let log_dir = match log {
                 Some(dir) => {
@@ -177,6 +210,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 hardware: match hardware {
                     HardwareArg::Simulated => HardwareMode::Simulated,
                     HardwareArg::Emulated => HardwareMode::Emulated,
+                },
+                schedule,
+                swap_to: SwapTo {
+                    binary: swap_binary.map(absolute).transpose()?,
+                    config_dir: swap_config_dir.map(absolute).transpose()?,
                 },
             };
             let result = sim::run(&options)?;

@@ -15,7 +15,8 @@ use crate::flight_log::FlightLog;
 use crate::hardware::{self, HardwareMode};
 use crate::metrics::{self, FlightMetrics};
 use crate::recorder::Recorder;
-use crate::stack::{ProcessInfo, Stack, StackConfig};
+use crate::schedule::{self, Scheduled, Scheduler};
+use voliro_supervisor::{ActionRecord, Ended, ProcessSpec, StackConfig, Supervisor, SwapTo};
 
 /// How long the simulator may take to bring up the emulated hardware.
 const ENDPOINT_TIMEOUT: Duration = Duration::from_secs(30);
@@ -72,8 +73,21 @@ pub struct SimResult {
     #[serde(flatten)]
     pub metrics: FlightMetrics,
     pub chain_latency_us: LatencySummary,
+    /// The active instance of every process at the end of the flight.
     pub processes: Vec<ProcessInfo>,
+    /// `--swap`: each swap, its instant, the instances and the outcome (`done` or why not).
+    pub swaps: Vec<ActionRecord>,
+    /// `--kill`: each kill, its instant, the dead and the restarted instance, the outcome and
+    /// the time from the death to the restarted instance's first output.
+    pub kills: Vec<ActionRecord>,
     pub log_dir: Option<PathBuf>,
+}
+
+/// A started process, for the JSON report.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProcessInfo {
+    pub name: String,
+    pub pid: u32,
 }
 
 pub struct SimOptions {
@@ -87,6 +101,10 @@ pub struct SimOptions {
     pub realtime: bool,
     /// Emulated hardware implies real time.
     pub hardware: HardwareMode,
+    /// Swaps and kills at simulated instants (lockstep only).
+    pub schedule: Vec<Scheduled>,
+    /// What a scheduled swap swaps to.
+    pub swap_to: SwapTo,
 }
 
 pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
@@ -104,6 +122,17 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         "vehicle.toml",
         voliro_vehicle::VehicleParams::validate,
     )?;
+    // The hardware drivers run only when there is hardware to drive.
+    let processes_to_run: Vec<_> = stack
+        .processes
+        .iter()
+        .filter(|p| emulated || !p.only_with_hardware)
+        .collect();
+    let names: Vec<&str> = processes_to_run.iter().map(|p| p.name.as_str()).collect();
+    if !options.schedule.is_empty() && realtime {
+        bail!("--swap and --kill act at a simulated instant: lockstep only (on a running stack, use `voliro swap`)");
+    }
+    schedule::validate(&options.schedule, &stack, &names, scenario.duration_s())?;
 
     // Process logs go to the log directory, or to a scratch directory of this run.
     let work_dir = match &options.log_dir {
@@ -125,23 +154,17 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         .map_or(options.config_dir.clone(), |d| d.config_dir.clone());
 
     let service_args = ServiceArgs {
-        config_dir: config_dir.clone(),
-        namespace: options.namespace.clone(),
-        instance_id: None,
         lockstep: !realtime,
         lockstep_timeout_s: options.lockstep_timeout_s,
+        ..ServiceArgs::new(config_dir.clone(), options.namespace.clone())
     };
     let bus = Bus::open("voliro", &service_args)?;
     // Subscribe before anything publishes, so that the log starts at the first cycle.
     let mut recorder = Recorder::new(&bus)?;
     let mut health = HealthReporter::new(&bus)?;
+    let mut scheduler = Scheduler::new(&bus, options.schedule.clone(), options.swap_to.clone())?;
 
-    let mut common = vec![
-        "--config-dir".to_string(),
-        config_dir.display().to_string(),
-        "--namespace".into(),
-        options.namespace.clone(),
-    ];
+    let mut common = vec!["--namespace".to_string(), options.namespace.clone()];
     if !realtime {
         common.extend([
             "--lockstep".into(),
@@ -149,16 +172,10 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             options.lockstep_timeout_s.to_string(),
         ]);
     }
-    // The hardware drivers run only when there is hardware to drive.
-    let processes_to_run: Vec<_> = stack
-        .processes
+    let peers: Vec<String> = names
         .iter()
-        .filter(|p| emulated || !p.only_with_hardware)
-        .collect();
-    let peers: Vec<String> = processes_to_run
-        .iter()
-        .map(|p| p.name.clone())
-        .filter(|n| n != "simulator")
+        .filter(|n| **n != "simulator")
+        .map(|n| n.to_string())
         .chain(std::iter::once("voliro".to_string()))
         .collect();
     let args_of = |name: &str| {
@@ -177,6 +194,11 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
                 if let Some(seed) = options.seed {
                     args.extend(["--seed".into(), seed.to_string()]);
                 }
+                let pauses = schedule::pause_times(&options.schedule);
+                if !pauses.is_empty() {
+                    let list: Vec<String> = pauses.iter().map(f64::to_string).collect();
+                    args.extend(["--pause-at-s".into(), list.join(",")]);
+                }
                 if let Some(dirs) = &run_dirs {
                     args.extend([
                         "--hardware".into(),
@@ -190,40 +212,40 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         }
         args
     };
-    let log_of = |name: &str| work_dir.join(format!("{name}.log"));
-    // Real time only: in lockstep the machine's load changes the speed, never the result.
-    let priority_of = |name: &str| stack.realtime_priority(name).filter(|_| realtime);
-    let mut processes = Stack::new(&options.bin_dir);
+    let specs = processes_to_run
+        .iter()
+        .map(|p| {
+            let spec = ProcessSpec {
+                name: p.name.clone(),
+                binary: options.bin_dir.join(&p.name),
+                config_dir: config_dir.clone(),
+                args: args_of(&p.name),
+                log_file: work_dir.join(format!("{}.log", p.name)),
+                // Real time only: in lockstep the machine's load changes the speed, never the
+                // result.
+                realtime_priority: p.realtime_priority.filter(|_| realtime),
+            };
+            (spec, (*p).clone())
+        })
+        .collect();
+    let mut supervisor = Supervisor::new(&service_args, specs)?;
     if let Some(dirs) = &run_dirs {
         // The simulator owns the emulated devices: it goes first, and the drivers start once
         // it has said where its flight controller listens.
-        processes.spawn(
-            "simulator",
-            &args_of("simulator"),
-            &log_of("simulator"),
-            priority_of("simulator"),
-        )?;
+        supervisor.start("simulator")?;
         let fc =
-            hardware::wait_for_endpoint(&dirs.hardware_dir, ENDPOINT_TIMEOUT, || match processes
-                .newly_exited()
+            hardware::wait_for_endpoint(&dirs.hardware_dir, ENDPOINT_TIMEOUT, || match supervisor
+                .poll()?
                 .into_iter()
                 .next()
             {
-                Some((name, status)) => Err(process_failure(&work_dir, &name, "exited", &status)),
+                Some(e) => Err(process_failure(&e, "exited")),
                 None => Ok(()),
             })?;
         hardware::point_bridge_at(&dirs.config_dir, fc)?;
     }
-    for process in processes_to_run
-        .iter()
-        .filter(|p| !(emulated && p.name == "simulator"))
-    {
-        processes.spawn(
-            &process.name,
-            &args_of(&process.name),
-            &log_of(&process.name),
-            priority_of(&process.name),
-        )?;
+    for name in names.iter().filter(|n| !(emulated && **n == "simulator")) {
+        supervisor.start(name)?;
     }
     health.state = voliro_interfaces::HealthState::Running;
 
@@ -237,20 +259,16 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             health.publish()?;
             last_health = Instant::now();
         }
-        let exited = processes.newly_exited();
-        if let Some((name, status)) = exited.iter().find(|(n, _)| n != "simulator") {
-            break Err(process_failure(
-                &work_dir,
-                name,
-                "exited during the flight",
-                status,
-            ));
+        let mut ended = supervisor.poll()?;
+        ended.extend(scheduler.serve(&mut supervisor, &mut recorder)?);
+        if let Some(e) = ended.iter().find(|e| e.name != "simulator") {
+            break Err(process_failure(e, "ended during the flight"));
         }
-        if let Some((name, status)) = exited.iter().find(|(n, _)| n == "simulator") {
-            if status.success() {
+        if let Some(e) = ended.iter().find(|e| e.name == "simulator") {
+            if e.ending.success() {
                 break Ok(());
             }
-            break Err(process_failure(&work_dir, name, "failed", status));
+            break Err(process_failure(e, "failed"));
         }
         // Emulated hardware: the report marks the end of the flight; the simulator keeps its
         // devices up until it is stopped, after the drivers.
@@ -260,15 +278,17 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         std::thread::sleep(Duration::from_millis(2));
     };
     recorder.drain()?;
+    let processes = supervisor.processes();
+    let records = supervisor.records().to_vec();
     // The emulated devices live in the simulator: it stops last, so that no driver sees its
     // port vanish.
     let last = emulated.then_some("simulator");
-    let stopped = processes.stop_all(Duration::from_secs(5), last);
+    let stopped = supervisor.stop_all(Duration::from_secs(5), last);
     outcome?;
-    for (name, status) in &stopped {
-        match status {
-            Some(s) if s.success() => {}
-            other => tracing::warn!(process = %name, status = ?other, "did not stop cleanly"),
+    for (name, ending) in &stopped {
+        match ending {
+            Some(e) if e.success() => {}
+            other => tracing::warn!(process = %name, ending = ?other, "did not stop cleanly"),
         }
     }
     let losses = recorder.losses();
@@ -294,6 +314,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         crate::flight_log::write_csv_dir(&log, dir)?;
         crate::plots::write_all(&log, dir, vehicle.max_rotor_speed_rad_s())?;
     }
+    let (swaps, kills): (Vec<_>, Vec<_>) = records.into_iter().partition(|r| r.is_swap);
     Ok(SimResult {
         scenario: options.scenario.clone(),
         seed: report.seed,
@@ -308,7 +329,12 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         incomplete_cycles,
         metrics: flight_metrics,
         chain_latency_us: report.chain_latency_us,
-        processes: processes.processes(),
+        processes: processes
+            .into_iter()
+            .map(|(name, pid)| ProcessInfo { name, pid })
+            .collect(),
+        swaps,
+        kills,
         log_dir: options.log_dir.clone(),
     })
 }
@@ -331,22 +357,18 @@ fn rebase(log: &mut FlightLog, offset_ns: i64) {
 }
 
 /// An error naming the process, quoting the last error it logged, and pointing at its log.
-fn process_failure(
-    work_dir: &Path,
-    name: &str,
-    what: &str,
-    status: &std::process::ExitStatus,
-) -> anyhow::Error {
-    let log = work_dir.join(format!("{name}.log"));
-    let last_error = std::fs::read_to_string(&log).ok().and_then(|text| {
-        text.lines()
-            .rev()
-            .find(|l| l.contains("ERROR"))
-            .map(str::to_string)
-    });
-    match last_error {
-        Some(line) => anyhow::anyhow!("{name} {what} ({status}): {line} (log: {})", log.display()),
-        None => anyhow::anyhow!("{name} {what} ({status}); see {}", log.display()),
+fn process_failure(ended: &Ended, what: &str) -> anyhow::Error {
+    let how = ended.ending.describe();
+    let name = &ended.name;
+    let log = ended.log.display();
+    let gave_up = if ended.gave_up {
+        " after reaching its restart limit"
+    } else {
+        ""
+    };
+    match &ended.last_error {
+        Some(line) => anyhow::anyhow!("{name} {what}{gave_up} ({how}): {line} (log: {log})"),
+        None => anyhow::anyhow!("{name} {what}{gave_up} ({how}); see {log}"),
     }
 }
 

@@ -98,13 +98,7 @@ impl Harness {
         )
         .expect("vehicle.toml parses");
 
-        let args = ServiceArgs {
-            config_dir: dir.clone(),
-            namespace: namespace.clone(),
-            instance_id: None,
-            lockstep: false,
-            lockstep_timeout_s: 5.0,
-        };
+        let args = ServiceArgs::new(dir.clone(), namespace.clone());
         // The bus first, so that no sample the bridge publishes is missed.
         let allocator = Allocator::spawn(args.clone());
         let bus = Bus::open("esc-bridge-test", &args).expect("opening the bus");

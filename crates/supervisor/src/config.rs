@@ -1,0 +1,316 @@
+//! `config/stack.toml`: the one description of the stack. Which processes exist, what each
+//! triggers on and publishes, and what operations need of each: its restart policy and limit,
+//! whether it may be hot-swapped, how long it may be silent before it counts as hung, and what
+//! the vehicle does while it is missing. `voliro sim`, `voliro launch` and the systemd units
+//! are all made from it.
+
+use serde::Deserialize;
+
+/// The whole stack.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StackConfig {
+    #[serde(rename = "process")]
+    pub processes: Vec<ProcessConfig>,
+}
+
+/// When a process that has ended is started again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Never: its end ends the run (the simulated world).
+    Never,
+    /// When it exits non-zero or is killed (a crash, a hang the supervisor killed).
+    OnFailure,
+    /// Whenever it ends while the stack runs, even with exit 0.
+    Always,
+}
+
+impl RestartPolicy {
+    /// As systemd's `Restart=` spells it.
+    pub fn systemd(self) -> &'static str {
+        match self {
+            Self::Never => "no",
+            Self::OnFailure => "on-failure",
+            Self::Always => "always",
+        }
+    }
+}
+
+/// At most `count` restarts within any `within_s` seconds; one more and the process stays down.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestartLimit {
+    pub count: u32,
+    pub within_s: f64,
+}
+
+/// What the vehicle does while the process is missing (dead, hung, restarting). The reaction
+/// is carried out by the processes that remain; this says what it is, for the operator, the
+/// documentation and the tests.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WhenMissing {
+    /// How long its last output is held, s.
+    pub hold_s: f64,
+    /// The failsafe after that, in words (ARCHITECTURE.md's table has the same).
+    pub then: String,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessConfig {
+    /// The binary's name, which is also the node's and the process's name.
+    pub name: String,
+    pub trigger: String,
+    #[serde(default)]
+    pub reads: Vec<String>,
+    pub publishes: Vec<String>,
+    /// A hardware driver: started only when there is hardware to drive (`--hardware emulated`
+    /// or `real`, the vehicle), never in plain simulation.
+    #[serde(default)]
+    pub only_with_hardware: bool,
+    /// `SCHED_FIFO` priority (1–99) in real-time runs, passed as `VOLIRO_REALTIME_PRIORITY`
+    /// (see `voliro_runtime::realtime`); none: normal scheduling. Lockstep runs ignore it.
+    #[serde(default)]
+    pub realtime_priority: Option<u8>,
+    pub restart: RestartPolicy,
+    /// Required unless `restart = "never"`.
+    #[serde(default)]
+    pub restart_limit: Option<RestartLimit>,
+    /// Whether `voliro swap` may replace it while the vehicle flies (the runtime hands its
+    /// state over; see `voliro_runtime::handover`).
+    #[serde(default)]
+    pub hot_swap: bool,
+    /// Longest silence of its health in real time before the supervisor calls it hung, kills
+    /// it and restarts it, s. It also gives systemd's `WatchdogSec=`.
+    pub hang_timeout_s: f64,
+    pub when_missing: WhenMissing,
+}
+
+/// A `stack.toml` that makes no sense: the message names the key.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct StackConfigError(pub String);
+
+/// Longest time setting accepted, s: anything longer is a typo, not a choice.
+const MAX_PERIOD_S: f64 = 3600.0;
+
+impl StackConfig {
+    pub fn process(&self, name: &str) -> Option<&ProcessConfig> {
+        self.processes.iter().find(|p| p.name == name)
+    }
+
+    /// The `SCHED_FIFO` priority of process `name`, if the graph gives it one.
+    pub fn realtime_priority(&self, name: &str) -> Option<u8> {
+        self.process(name).and_then(|p| p.realtime_priority)
+    }
+
+    /// The process that publishes `topic`, if one does.
+    pub fn producer_of(&self, topic: &str) -> Option<&ProcessConfig> {
+        self.processes
+            .iter()
+            .find(|p| p.publishes.iter().any(|t| t == topic))
+    }
+
+    pub fn validate(&self) -> Result<(), StackConfigError> {
+        let fail = |s: String| Err(StackConfigError(s));
+        if self.processes.is_empty() {
+            return fail("`process`: the stack has no processes".into());
+        }
+        for (i, p) in self.processes.iter().enumerate() {
+            let key = |k: &str| format!("`process[{i}].{k}` ({})", p.name);
+            if self.processes[..i].iter().any(|q| q.name == p.name) {
+                return fail(format!("`process[{i}].name` = {:?}: listed twice", p.name));
+            }
+            if let Some(priority) = p.realtime_priority.filter(|r| !(1..=99).contains(r)) {
+                return fail(format!(
+                    "{} = {priority}: must be 1..=99 (SCHED_FIFO)",
+                    key("realtime_priority")
+                ));
+            }
+            match (p.restart, p.restart_limit) {
+                (RestartPolicy::Never, Some(_)) => {
+                    return fail(format!(
+                        "{}: a limit on restarts that never happen (restart = \"never\")",
+                        key("restart_limit")
+                    ))
+                }
+                (RestartPolicy::Never, None) => {}
+                (_, None) => {
+                    return fail(format!(
+                        "{}: missing; a process that restarts needs a limit, or a crash loop \
+                         never ends",
+                        key("restart_limit")
+                    ))
+                }
+                (_, Some(limit)) => {
+                    if limit.count == 0 {
+                        return fail(format!(
+                            "{} = 0: allows no restart; use restart = \"never\"",
+                            key("restart_limit.count")
+                        ));
+                    }
+                    if !(limit.within_s.is_finite()
+                        && limit.within_s > 0.0
+                        && limit.within_s <= MAX_PERIOD_S)
+                    {
+                        return fail(format!(
+                            "{} = {}: must be > 0 and <= {MAX_PERIOD_S} s",
+                            key("restart_limit.within_s"),
+                            limit.within_s
+                        ));
+                    }
+                }
+            }
+            if p.hot_swap && !swappable(&p.name) {
+                return fail(format!(
+                    "{} = true: {} cannot hand its state over (the swappable processes are {})",
+                    key("hot_swap"),
+                    p.name,
+                    voliro_interfaces::SWAPPABLE_PROCESSES
+                        .iter()
+                        .map(|(name, _)| *name)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+            }
+            for (k, v, min) in [
+                ("hang_timeout_s", p.hang_timeout_s, 0.2),
+                ("when_missing.hold_s", p.when_missing.hold_s, 0.0),
+            ] {
+                if !(v.is_finite() && v >= min && v <= MAX_PERIOD_S) {
+                    return fail(format!(
+                        "{} = {v}: must be within {min}..={MAX_PERIOD_S} s",
+                        key(k)
+                    ));
+                }
+            }
+            if p.when_missing.then.trim().is_empty() {
+                return fail(format!(
+                    "{}: say what the vehicle does once the hold is over",
+                    key("when_missing.then")
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Whether the runtime can hand this process's state over.
+pub fn swappable(name: &str) -> bool {
+    voliro_interfaces::SWAPPABLE_PROCESSES
+        .iter()
+        .any(|(process, _)| *process == name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ESTIMATOR: &str = "[[process]]\nname = \"estimator\"\ntrigger = \"sensors/imu\"\n\
+        publishes = []\nhang_timeout_s = 1.0\nwhen_missing = { hold_s = 0.05, then = \"land\" }\n";
+
+    fn stack(extra: &str) -> Result<StackConfig, String> {
+        let text = format!("{ESTIMATOR}{extra}");
+        let config: StackConfig = toml::from_str(&text).map_err(|e| e.to_string())?;
+        config.validate().map(|()| config).map_err(|e| e.0)
+    }
+
+    const RESTARTS: &str =
+        "restart = \"on-failure\"\nrestart_limit = { count = 3, within_s = 10.0 }\n";
+
+    #[test]
+    fn a_realtime_priority_outside_sched_fifo_is_refused_by_name() {
+        assert_eq!(
+            stack(RESTARTS).unwrap().processes[0].realtime_priority,
+            None
+        );
+        let with = |extra: &str| stack(&format!("{RESTARTS}{extra}"));
+        assert_eq!(
+            with("realtime_priority = 60").unwrap().processes[0].realtime_priority,
+            Some(60)
+        );
+        for bad in ["0", "100"] {
+            let e = with(&format!("realtime_priority = {bad}")).unwrap_err();
+            assert!(e.contains("process[0].realtime_priority"), "{e}");
+        }
+        // Not a u8 at all: the TOML parse names the key.
+        assert!(with("realtime_priority = -1")
+            .unwrap_err()
+            .contains("realtime_priority"));
+    }
+
+    #[test]
+    fn restart_policies_that_make_no_sense_are_refused_by_name() {
+        let e = stack("restart = \"sometimes\"").unwrap_err();
+        assert!(e.contains("restart") && e.contains("sometimes"), "{e}");
+        let e = stack("restart = \"on-failure\"").unwrap_err();
+        assert!(
+            e.contains("process[0].restart_limit") && e.contains("missing"),
+            "{e}"
+        );
+        let e = stack("restart = \"always\"\nrestart_limit = { count = 0, within_s = 1.0 }")
+            .unwrap_err();
+        assert!(e.contains("restart_limit.count"), "{e}");
+        let e = stack("restart = \"always\"\nrestart_limit = { count = -2, within_s = 1.0 }")
+            .unwrap_err();
+        assert!(e.contains("count"), "{e}");
+        let e = stack("restart = \"always\"\nrestart_limit = { count = 2, within_s = -1.0 }")
+            .unwrap_err();
+        assert!(e.contains("restart_limit.within_s"), "{e}");
+        let e = stack("restart = \"never\"\nrestart_limit = { count = 2, within_s = 1.0 }")
+            .unwrap_err();
+        assert!(e.contains("never"), "{e}");
+        let e = stack(&format!("{RESTARTS}restart_after_s = 1")).unwrap_err();
+        assert!(
+            e.contains("restart_after_s"),
+            "an unknown key must be named: {e}"
+        );
+    }
+
+    #[test]
+    fn only_a_process_that_can_hand_its_state_over_may_be_swapped() {
+        assert!(stack(&format!("{RESTARTS}hot_swap = true")).is_ok());
+        let text = ESTIMATOR.replace("\"estimator\"", "\"simulator\"");
+        let config: StackConfig =
+            toml::from_str(&format!("{text}restart = \"never\"\nhot_swap = true")).unwrap();
+        let e = config.validate().unwrap_err().0;
+        assert!(
+            e.contains("process[0].hot_swap") && e.contains("simulator"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_shipped_stack_is_valid_and_orders_the_priorities_as_px4_does() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let text = std::fs::read_to_string(dir.join("stack.toml")).unwrap();
+        let config: StackConfig = toml::from_str(&text).unwrap();
+        config.validate().unwrap();
+        let priority = |name: &str| {
+            config
+                .realtime_priority(name)
+                .unwrap_or_else(|| panic!("{name} has no realtime_priority"))
+        };
+        for p in &config.processes {
+            priority(&p.name);
+        }
+        assert!(priority("simulator") > priority("tilt-driver"));
+        assert!(priority("tilt-driver") > priority("estimator"));
+        assert!(priority("estimator") > priority("attitude-control"));
+        // Every swappable control process is declared swappable, and the world never restarts.
+        for name in [
+            "position-control",
+            "attitude-control",
+            "allocator",
+            "commander",
+        ] {
+            assert!(config.process(name).unwrap().hot_swap, "{name}");
+        }
+        assert_eq!(
+            config.process("simulator").unwrap().restart,
+            RestartPolicy::Never
+        );
+    }
+}

@@ -1,0 +1,196 @@
+//! Hot-swap and restart: the handover protocol's messages, and the state each swappable process
+//! hands to its successor.
+//!
+//! Every swappable process publishes its internal state, stamped with the cycle it follows, on
+//! its state topic (`handover/<process>`, e.g. [`crate::POSITION_CONTROL_STATE`]) at the end of
+//! every cycle. The supervisor keeps the newest one, so the state outlives the process: a
+//! restarted instance resumes from the dead one's last cycle. (An iceoryx2 blackboard would
+//! keep it too, but a killed writer leaves its entry locked: iceoryx2 0.10 releases an entry's
+//! producer only when the handle is dropped, and dead-node cleanup does not.) A replacement
+//! takes the running instance's state at a cycle boundary; the protocol between the two
+//! instances of a swap runs on [`crate::HANDOVER`]:
+//!
+//! 1. the new instance restores the state, announces itself (`Standby`) and computes every
+//!    cycle beside the active one without publishing, checking each output (`ShadowOk`);
+//! 2. after its shadow cycles it asks for control (`Request`);
+//! 3. the active instance, at the top of its next cycle, answers no more: it leaves the
+//!    state of its last answered cycle k on its state topic and says so (`Released`, k);
+//! 4. the new instance restores k, answers k+1 onwards, and says so (`TookOver`); the old one
+//!    exits. If the new one dies or stays silent instead, the old one takes control back
+//!    (`Reclaimed`). A new instance that cannot take the state, or computes a bad output in
+//!    its shadow cycles, says why (`Abort`) and exits; the old one never stopped.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::messages::Header;
+
+/// What one handover message says.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("voliro::HandoverKind::v2")]
+pub enum HandoverKind {
+    /// A new instance has restored the state of `cycle_stamp_ns` and runs in shadow.
+    #[default]
+    Standby,
+    /// The new instance's shadow output for `cycle_stamp_ns` passed its checks.
+    ShadowOk,
+    /// The new instance could not compute `cycle_stamp_ns` in shadow (no state of the cycle
+    /// before it yet): not a verdict, but the active instance need not wait for one.
+    ShadowSkipped,
+    /// The new instance's shadow cycles are done (the last one `cycle_stamp_ns`): it asks the
+    /// active instance for control.
+    Request,
+    /// The active instance answered up to `cycle_stamp_ns` and will answer nothing later; the
+    /// state topic's newest sample is its state after that cycle.
+    Released,
+    /// The new instance answered `cycle_stamp_ns`, its first cycle: the swap is done.
+    TookOver,
+    /// The new instance gives up (`reason`); the active instance keeps control.
+    Abort,
+    /// The old instance took control back after `cycle_stamp_ns` (the new one died or went
+    /// silent after the release).
+    Reclaimed,
+}
+
+/// One step of the handover protocol, on [`HANDOVER`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("voliro::HandoverMessage::v2")]
+pub struct HandoverMessage {
+    pub header: Header,
+    /// The process both instances are of, NUL-padded ASCII.
+    pub process: [u8; 32],
+    pub kind: HandoverKind,
+    /// The instance the message is addressed to (0: any instance of `process`).
+    pub to_instance_id: u32,
+    /// The sender's process id, so that the peer can tell whether it is still alive.
+    pub sender_pid: u32,
+    pub reserved: u32,
+    pub cycle_stamp_ns: u64,
+    /// Why (`Abort`, `Reclaimed`), NUL-padded UTF-8.
+    pub reason: [u8; 128],
+}
+
+impl Default for HandoverMessage {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            process: [0; 32],
+            kind: HandoverKind::default(),
+            to_instance_id: 0,
+            sender_pid: 0,
+            reserved: 0,
+            cycle_stamp_ns: 0,
+            reason: [0; 128],
+        }
+    }
+}
+
+/// The position controller's state: its integrator and the stamp its `dt` counts from.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("voliro::PositionControlState::v2")]
+pub struct PositionControlState {
+    /// `cycle_stamp_ns`: the cycle this state follows (0: never written).
+    pub header: Header,
+    /// The integral term per world axis, m/s².
+    pub integral_m_s2: [f64; 3],
+    /// Stamp of the estimate the integral was last advanced at, ns; valid if `has_last_stamp`.
+    pub last_stamp_ns: u64,
+    pub has_last_stamp: u32,
+    pub reserved: u32,
+}
+
+/// The commander's state: where its mission clock starts.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("voliro::CommanderState::v2")]
+pub struct CommanderState {
+    pub header: Header,
+    /// Stack time at which the scenario's t = 0 lies, ns; valid if `started`.
+    pub mission_start_ns: u64,
+    pub started: u32,
+    pub reserved: u32,
+}
+
+/// The state of a stage that keeps nothing between cycles (attitude control, allocation): only
+/// the cycle it last answered, so that a successor neither answers it again nor skips the next.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("voliro::CycleOnlyState::v2")]
+pub struct CycleOnlyState {
+    pub header: Header,
+}
+
+/// One IMU reading inside the estimator's state.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("voliro::ImuReadingState::v2")]
+pub struct ImuReadingState {
+    pub stamp_ns: u64,
+    pub gyro_rad_s: [f64; 3],
+    pub accel_m_s2: [f64; 3],
+    /// 0: no reading.
+    pub valid: u32,
+    pub reserved: u32,
+}
+
+/// The estimator's state: the newest filter state with its full covariance, the IMU noise it
+/// has measured, and its bookkeeping. The older states of its latency buffer are not part of
+/// it (0.5 s of them would be ~1 MB a cycle): a successor's buffer starts at the handed-over
+/// state, so a pose captured before it is fused at that state instead.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("voliro::EstimatorState::v2")]
+pub struct EstimatorState {
+    pub header: Header,
+    /// 0 initializing, 1 running, 2 fault.
+    pub mode: u32,
+    pub consecutive_rejections: u32,
+    /// Stamp of the filter state, ns.
+    pub stamp_ns: u64,
+    /// p (3), v (3), q_wb (w, x, y, z), gyro bias (3), accel bias (3).
+    pub nominal: [f64; 16],
+    /// The 15×15 error-state covariance, row-major.
+    pub covariance: [f64; 225],
+    /// The reading the filter state was propagated with last.
+    pub state_last_imu: ImuReadingState,
+    /// The newest accepted reading.
+    pub latest_imu: ImuReadingState,
+    /// The noise monitor's last two readings and its averaged PSDs.
+    pub noise_previous: [ImuReadingState; 2],
+    pub noise_gyro_psd: [f64; 3],
+    pub noise_accel_psd: [f64; 3],
+    pub noise_weight: f64,
+    pub last_fused_capture_ns: u64,
+    pub has_last_fused_capture: u32,
+    pub reserved: u32,
+    pub timeout_reference_ns: u64,
+    pub fused_count: u64,
+    pub rejected_count: u64,
+}
+
+impl Default for EstimatorState {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            mode: 0,
+            consecutive_rejections: 0,
+            stamp_ns: 0,
+            nominal: [0.0; 16],
+            covariance: [0.0; 225],
+            state_last_imu: ImuReadingState::default(),
+            latest_imu: ImuReadingState::default(),
+            noise_previous: [ImuReadingState::default(); 2],
+            noise_gyro_psd: [0.0; 3],
+            noise_accel_psd: [0.0; 3],
+            noise_weight: 0.0,
+            last_fused_capture_ns: 0,
+            has_last_fused_capture: 0,
+            reserved: 0,
+            timeout_reference_ns: 0,
+            fused_count: 0,
+            rejected_count: 0,
+        }
+    }
+}

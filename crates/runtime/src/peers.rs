@@ -6,7 +6,7 @@ use voliro_interfaces::{Health, HealthState, HEALTH};
 
 use crate::bus::{Bus, BusError};
 use crate::ports::Subscriber;
-use crate::task::shutdown_requested;
+use crate::task::{shutdown_requested, HealthReporter};
 
 /// Why the peers did not all come up.
 #[derive(Debug, thiserror::Error)]
@@ -40,9 +40,16 @@ pub fn wait_until_running(
     timeout: Duration,
 ) -> Result<(), PeersError> {
     let mut health: Subscriber<Health> = bus.waking_subscriber(HEALTH, 64)?;
+    // This process says it is starting meanwhile, so that a supervisor sees it alive.
+    let mut own = HealthReporter::new(bus)?;
+    let mut last_report: Option<Instant> = None;
     let mut missing: Vec<String> = names.to_vec();
     let start = Instant::now();
     while !missing.is_empty() {
+        if last_report.is_none_or(|at| at.elapsed() >= Duration::from_millis(100)) {
+            own.publish()?;
+            last_report = Some(Instant::now());
+        }
         if shutdown_requested() {
             return Err(PeersError::Interrupted(missing));
         }

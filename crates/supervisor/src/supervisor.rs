@@ -150,6 +150,8 @@ pub struct Supervisor {
     last_status: Instant,
     status_changed: bool,
     pub(crate) records: Vec<ActionRecord>,
+    /// Every restart done: process, new pid, death to first output.
+    restarts: Vec<(String, u32, Duration)>,
     started: Instant,
 }
 
@@ -195,6 +197,7 @@ impl Supervisor {
             last_status: Instant::now(),
             status_changed: true,
             records: Vec::new(),
+            restarts: Vec::new(),
             started: Instant::now(),
         })
     }
@@ -243,6 +246,11 @@ impl Supervisor {
     /// The swaps and kills done on request.
     pub fn records(&self) -> &[ActionRecord] {
         &self.records
+    }
+
+    /// Every restart done: process, new pid, and the time from the death to its first output.
+    pub fn restarts(&self) -> &[(String, u32, Duration)] {
+        &self.restarts
     }
 
     /// Whether `name`'s active instance runs: it reported Running (so it has resumed its
@@ -533,6 +541,7 @@ impl Supervisor {
                 health.resumed_after_cycle_ns
             );
             tracing::info!(process = %member.spec.name, pid, instance = id, %detail, "restart done");
+            self.restarts.push((member.spec.name.clone(), pid, latency));
             self.members[index].restarting = None;
             self.members[index].run_state = ProcessRunState::Running;
             self.status_changed = true;

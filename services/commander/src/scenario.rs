@@ -22,9 +22,15 @@ pub struct Scenario {
     /// The metrics are computed over `[scored_from_s, scored_until_s]`.
     pub scored_from_s: f64,
     pub scored_until_s: f64,
-    /// At least two keyframes, in strictly increasing time. The scenario ends at the last.
+    /// At least two keyframes, in strictly increasing time. The scenario ends at the last,
+    /// unless it is `endless`.
     #[serde(rename = "keyframe")]
     pub keyframes: Vec<Keyframe>,
+    /// Hold the last keyframe for ever and never report `finished`: the mission of a stack
+    /// that runs until it is stopped (`voliro launch`). `voliro sim` flies it to the last
+    /// keyframe.
+    #[serde(default)]
+    pub endless: bool,
 }
 
 /// Why a scenario cannot be flown.

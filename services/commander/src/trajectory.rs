@@ -94,7 +94,7 @@ impl Trajectory {
             attitude: euler_zxy_to_quaternion(euler.x, euler.y, euler.z),
             body_rate_rad_s: euler_zxy_rates_to_body_rate(euler.y, euler.z, &euler_rate),
             scored: t_s >= self.scenario.scored_from_s && t_s <= self.scenario.scored_until_s,
-            finished: t_s >= end_s,
+            finished: !self.scenario.endless && t_s >= end_s,
         }
     }
 }
@@ -119,6 +119,7 @@ mod tests {
                 k(4.0, [1.0, -2.0, -1.5], [30.0, 20.0, 180.0]),
                 k(10.0, [1.0, -2.0, -1.5], [30.0, 20.0, 180.0]),
             ],
+            endless: false,
         }
     }
 
@@ -166,6 +167,30 @@ mod tests {
             UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
         assert!(mid.attitude.angle_to(&expected) < 1e-12);
         assert!(t.sample(2.0).attitude.angle_to(&expected) > 0.1);
+    }
+
+    #[test]
+    fn an_endless_scenario_holds_its_last_keyframe_and_never_finishes() {
+        let k = |t_s, position_m| Keyframe {
+            t_s,
+            position_m,
+            yaw_roll_pitch_deg: [0.0; 3],
+        };
+        let mut scenario = Scenario {
+            description: "hold".into(),
+            scored_from_s: 1.0,
+            scored_until_s: 2.0,
+            keyframes: vec![k(0.0, [0.0, 0.0, 0.0]), k(2.0, [0.0, 0.0, -1.5])],
+            endless: true,
+        };
+        scenario.validate().unwrap();
+        let t = Trajectory::new(scenario.clone());
+        let late = t.sample(1e6);
+        assert!(!late.finished);
+        assert_eq!(late.position_m, Vector3::new(0.0, 0.0, -1.5));
+        assert_eq!(late.velocity_m_s, Vector3::zeros());
+        scenario.endless = false;
+        assert!(Trajectory::new(scenario).sample(2.0).finished);
     }
 
     #[test]

@@ -25,6 +25,9 @@ pub enum HardwareMode {
     Simulated,
     /// Emulated flight controller and drives, with the real esc-bridge and tilt-driver.
     Emulated,
+    /// The vehicle's own flight controller and drives, on the ports its config names; no
+    /// simulator (`voliro launch` only).
+    Real,
 }
 
 impl HardwareMode {
@@ -32,6 +35,7 @@ impl HardwareMode {
         match self {
             Self::Simulated => "simulated",
             Self::Emulated => "emulated",
+            Self::Real => "real",
         }
     }
 }

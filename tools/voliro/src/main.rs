@@ -75,6 +75,91 @@ enum Command {
         #[arg(long, value_name = "PROCESS@T_S")]
         hang: Vec<String>,
     },
+    /// Run the stack in real time until SIGINT or SIGTERM, supervised: a process that dies or
+    /// hangs is restarted with its state; `voliro swap` replaces one in flight.
+    Launch {
+        /// The mission: config/scenarios/<name>.toml (`hold` never ends).
+        #[arg(long, default_value = "hold")]
+        scenario: String,
+        /// `simulated`: the simulator is the vehicle. `emulated`: the real tilt-driver and
+        /// esc-bridge in front of emulated devices. `real`: the vehicle's own flight controller
+        /// and drives, on the ports of the config.
+        #[arg(long, value_enum, default_value_t = LaunchHardware::Simulated)]
+        hardware: LaunchHardware,
+        /// The stack's namespace on the bus.
+        #[arg(long, default_value = "default")]
+        namespace: String,
+        #[arg(long)]
+        config_dir: Option<PathBuf>,
+        /// The processes' logs (default: a scratch directory named after the namespace).
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// Stop by itself after this much wall time, s.
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// Print what the stack did as one JSON line when it stops.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Each process of a running stack: its state, pid, restarts and active instance.
+    Status {
+        #[arg(long, default_value = "default")]
+        namespace: String,
+        #[arg(long)]
+        json: bool,
+        #[arg(long)]
+        config_dir: Option<PathBuf>,
+    },
+    /// Replace a process of a running stack (`voliro launch`, `voliro sim --realtime`) by a new
+    /// instance that takes over its state at a cycle boundary.
+    Swap {
+        /// position-control, attitude-control, allocator, commander or estimator.
+        process: String,
+        /// The new instance's binary (default: the running one's).
+        #[arg(long)]
+        binary: Option<PathBuf>,
+        /// The new instance's config directory (default: the running one's).
+        #[arg(long)]
+        config_dir: Option<PathBuf>,
+        #[arg(long, default_value = "default")]
+        namespace: String,
+        /// Longest wait for the outcome, s.
+        #[arg(long, default_value_t = 60.0)]
+        timeout_s: f64,
+        #[arg(long)]
+        json: bool,
+        /// The config directory whose stack.toml describes the running stack (default:
+        /// ./config, else the checkout's).
+        #[arg(long)]
+        stack_dir: Option<PathBuf>,
+    },
+    /// Write the stack's systemd units (one service per process and voliro.target) and the
+    /// vehicle's iceoryx2.toml, made from stack.toml.
+    Systemd {
+        /// Where to write them.
+        #[arg(long)]
+        out: PathBuf,
+        /// Where the binaries are installed on the vehicle (absolute).
+        #[arg(long, default_value = "/opt/voliro/bin")]
+        bin_dir: PathBuf,
+        /// Where the config is installed on the vehicle (absolute).
+        #[arg(long, default_value = "/etc/voliro")]
+        install_config_dir: PathBuf,
+        #[arg(long, default_value = "default")]
+        namespace: String,
+        /// The unprivileged user (and group) the stack runs as.
+        #[arg(long, default_value = "voliro")]
+        user: String,
+        /// Which processes: `real` (the drivers, no simulator), `emulated`, or `simulated`.
+        #[arg(long, value_enum, default_value_t = LaunchHardware::Real)]
+        hardware: LaunchHardware,
+        #[arg(long, default_value = "hold")]
+        scenario: String,
+        /// The config directory the units are made from (default: ./config, else the
+        /// checkout's).
+        #[arg(long)]
+        config_dir: Option<PathBuf>,
+    },
     /// Allocate one body-frame wrench and print rotor speeds and tilts.
     Alloc {
         /// Force in the body frame, N.
@@ -137,6 +222,22 @@ enum Command {
 enum HardwareArg {
     Simulated,
     Emulated,
+}
+
+/// `voliro launch --hardware`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum LaunchHardware {
+    Simulated,
+    Emulated,
+    Real,
+}
+
+fn launch_hardware(hardware: LaunchHardware) -> HardwareMode {
+    match hardware {
+        LaunchHardware::Simulated => HardwareMode::Simulated,
+        LaunchHardware::Emulated => HardwareMode::Emulated,
+        LaunchHardware::Real => HardwareMode::Real,
+    }
 }
 
 fn bin_dir() -> anyhow::Result<PathBuf> {
@@ -222,6 +323,107 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string(&result)?);
             } else {
                 println!("{}", serde_json::to_string_pretty(&result)?);
+            }
+            Ok(())
+        }
+        Command::Launch {
+            scenario,
+            hardware,
+            namespace,
+            config_dir,
+            log,
+            duration_s,
+            json,
+        } => {
+            let bin_dir = bin_dir()?;
+            let options = voliro_cli::launch::LaunchOptions {
+                scenario,
+                hardware: launch_hardware(hardware),
+                config_dir: sim::find_config_dir(config_dir.as_deref(), &bin_dir)?,
+                bin_dir,
+                namespace,
+                log_dir: log,
+                duration_s,
+            };
+            let summary = voliro_cli::launch::run(&options)?;
+            if json {
+                println!("{}", serde_json::to_string(&summary)?);
+            } else {
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+            }
+            Ok(())
+        }
+        Command::Status {
+            namespace,
+            json,
+            config_dir,
+        } => {
+            let bus = inspector_bus(config_dir.as_deref(), &namespace)?;
+            let status = voliro_cli::ops::stack_status(&bus)?;
+            if json {
+                let lines = voliro_cli::ops::status_lines(&status);
+                println!("{}", serde_json::to_string(&lines)?);
+            } else {
+                voliro_cli::ops::print_status(&status);
+            }
+            Ok(())
+        }
+        Command::Swap {
+            process,
+            binary,
+            config_dir,
+            namespace,
+            timeout_s,
+            json,
+            stack_dir,
+        } => {
+            let dir = sim::find_config_dir(stack_dir.as_deref(), &bin_dir()?)?;
+            let stack: voliro_supervisor::StackConfig =
+                load_config(&dir, "stack.toml", voliro_supervisor::StackConfig::validate)?;
+            let bus = inspector_bus(Some(&dir), &namespace)?;
+            let request = voliro_cli::ops::SwapRequest {
+                process,
+                binary,
+                config_dir,
+                timeout: std::time::Duration::from_secs_f64(timeout_s.max(0.0)),
+            };
+            let outcome = voliro_cli::ops::swap(&bus, &stack, &request)?;
+            if json {
+                println!("{}", serde_json::to_string(&outcome)?);
+            } else {
+                println!("{}", outcome.detail);
+            }
+            if !outcome.done {
+                anyhow::bail!("swap of {} refused: {}", outcome.process, outcome.detail);
+            }
+            Ok(())
+        }
+        Command::Systemd {
+            out,
+            bin_dir,
+            install_config_dir,
+            namespace,
+            user,
+            hardware,
+            scenario,
+            config_dir,
+        } => {
+            let source = sim::find_config_dir(config_dir.as_deref(), &self::bin_dir()?)?;
+            let stack: voliro_supervisor::StackConfig = load_config(
+                &source,
+                "stack.toml",
+                voliro_supervisor::StackConfig::validate,
+            )?;
+            let options = voliro_cli::systemd_units::UnitOptions {
+                bin_dir,
+                config_dir: install_config_dir,
+                namespace,
+                user,
+                hardware: launch_hardware(hardware),
+                scenario,
+            };
+            for path in voliro_cli::systemd_units::write_units(&stack, &source, &options, &out)? {
+                println!("{}", path.display());
             }
             Ok(())
         }

@@ -12,14 +12,12 @@ use voliro_runtime::prelude::*;
 use voliro_runtime::task::HealthReporter;
 
 use crate::flight_log::FlightLog;
-use crate::hardware::{self, HardwareMode};
+use crate::hardware::HardwareMode;
 use crate::metrics::{self, FlightMetrics};
 use crate::recorder::Recorder;
 use crate::schedule::{self, Scheduled, Scheduler};
-use voliro_supervisor::{ActionRecord, Ended, ProcessSpec, StackConfig, Supervisor, SwapTo};
-
-/// How long the simulator may take to bring up the emulated hardware.
-const ENDPOINT_TIMEOUT: Duration = Duration::from_secs(30);
+use crate::stack_plan::{self, PlanOptions};
+use voliro_supervisor::{ActionRecord, Ended, StackConfig, Supervisor, SwapTo};
 
 /// What the simulator reports at the end of a lockstep run (written by the simulator as JSON).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -122,13 +120,11 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         "vehicle.toml",
         voliro_vehicle::VehicleParams::validate,
     )?;
-    // The hardware drivers run only when there is hardware to drive.
-    let processes_to_run: Vec<_> = stack
-        .processes
+    let names: Vec<String> = stack_plan::selected(&stack, options.hardware)
         .iter()
-        .filter(|p| emulated || !p.only_with_hardware)
+        .map(|p| p.name.clone())
         .collect();
-    let names: Vec<&str> = processes_to_run.iter().map(|p| p.name.as_str()).collect();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
     if !options.schedule.is_empty() && realtime {
         bail!("--swap and --kill act at a simulated instant: lockstep only (on a running stack, use `voliro swap`)");
     }
@@ -143,110 +139,37 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         .with_context(|| format!("cannot create {}", work_dir.display()))?;
     let report_path = work_dir.join("simulator-report.json");
     let _ = std::fs::remove_file(&report_path);
-    // Emulated hardware: the run's own config, in which only the port names differ.
-    let run_dirs = if emulated {
-        Some(hardware::prepare(&options.config_dir, &work_dir)?)
-    } else {
-        None
-    };
-    let config_dir = run_dirs
-        .as_ref()
-        .map_or(options.config_dir.clone(), |d| d.config_dir.clone());
+    let pauses = schedule::pause_times(&options.schedule);
+    let plan = stack_plan::plan(
+        &stack,
+        &PlanOptions {
+            scenario: &options.scenario,
+            seed: options.seed,
+            bin_dir: &options.bin_dir,
+            config_dir: &options.config_dir,
+            work_dir: &work_dir,
+            namespace: &options.namespace,
+            lockstep_timeout_s: (!realtime).then_some(options.lockstep_timeout_s),
+            hardware: options.hardware,
+            duration_s: Some(scenario.duration_s()),
+            report: Some(&report_path),
+            pauses: &pauses,
+            extra_peers: &["voliro"],
+        },
+    )?;
 
     let service_args = ServiceArgs {
         lockstep: !realtime,
         lockstep_timeout_s: options.lockstep_timeout_s,
-        ..ServiceArgs::new(config_dir.clone(), options.namespace.clone())
+        ..ServiceArgs::new(plan.config_dir.clone(), options.namespace.clone())
     };
     let bus = Bus::open("voliro", &service_args)?;
     // Subscribe before anything publishes, so that the log starts at the first cycle.
     let mut recorder = Recorder::new(&bus)?;
     let mut health = HealthReporter::new(&bus)?;
     let mut scheduler = Scheduler::new(&bus, options.schedule.clone(), options.swap_to.clone())?;
-
-    let mut common = vec!["--namespace".to_string(), options.namespace.clone()];
-    if !realtime {
-        common.extend([
-            "--lockstep".into(),
-            "--lockstep-timeout-s".into(),
-            options.lockstep_timeout_s.to_string(),
-        ]);
-    }
-    let peers: Vec<String> = names
-        .iter()
-        .filter(|n| **n != "simulator")
-        .map(|n| n.to_string())
-        .chain(std::iter::once("voliro".to_string()))
-        .collect();
-    let args_of = |name: &str| {
-        let mut args = common.clone();
-        match name {
-            "commander" => args.extend(["--scenario".into(), options.scenario.clone()]),
-            "simulator" => {
-                args.extend([
-                    "--duration-s".into(),
-                    scenario.duration_s().to_string(),
-                    "--wait-for".into(),
-                    peers.join(","),
-                    "--report".into(),
-                    report_path.display().to_string(),
-                ]);
-                if let Some(seed) = options.seed {
-                    args.extend(["--seed".into(), seed.to_string()]);
-                }
-                let pauses = schedule::pause_times(&options.schedule);
-                if !pauses.is_empty() {
-                    let list: Vec<String> = pauses.iter().map(f64::to_string).collect();
-                    args.extend(["--pause-at-s".into(), list.join(",")]);
-                }
-                if let Some(dirs) = &run_dirs {
-                    args.extend([
-                        "--hardware".into(),
-                        "emulated".into(),
-                        "--hardware-dir".into(),
-                        dirs.hardware_dir.display().to_string(),
-                    ]);
-                }
-            }
-            _ => {}
-        }
-        args
-    };
-    let specs = processes_to_run
-        .iter()
-        .map(|p| {
-            let spec = ProcessSpec {
-                name: p.name.clone(),
-                binary: options.bin_dir.join(&p.name),
-                config_dir: config_dir.clone(),
-                args: args_of(&p.name),
-                log_file: work_dir.join(format!("{}.log", p.name)),
-                // Real time only: in lockstep the machine's load changes the speed, never the
-                // result.
-                realtime_priority: p.realtime_priority.filter(|_| realtime),
-            };
-            (spec, (*p).clone())
-        })
-        .collect();
-    let mut supervisor = Supervisor::new(&service_args, specs)?;
-    if let Some(dirs) = &run_dirs {
-        // The simulator owns the emulated devices: it goes first, and the drivers start once
-        // it has said where its flight controller listens.
-        supervisor.start("simulator")?;
-        let fc =
-            hardware::wait_for_endpoint(&dirs.hardware_dir, ENDPOINT_TIMEOUT, || match supervisor
-                .poll()?
-                .into_iter()
-                .next()
-            {
-                Some(e) => Err(process_failure(&e, "exited")),
-                None => Ok(()),
-            })?;
-        hardware::point_bridge_at(&dirs.config_dir, fc)?;
-    }
-    for name in names.iter().filter(|n| !(emulated && **n == "simulator")) {
-        supervisor.start(name)?;
-    }
+    let mut supervisor = Supervisor::new(&service_args, plan.specs.clone())?;
+    stack_plan::start(&plan, &mut supervisor, |e| process_failure(e, "exited"))?;
     health.state = voliro_interfaces::HealthState::Running;
 
     let mut last_health = Instant::now() - Duration::from_secs(1);

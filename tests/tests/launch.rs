@@ -1,0 +1,290 @@
+//! `voliro launch`: the stack in real time, supervised, until it is stopped; `voliro status`
+//! and `voliro swap` on it. Real time depends on the machine's load, so these tests assert only
+//! what load cannot change: a swap is done and no cycle is answered twice, a killed process is
+//! restarted, bad input is refused and changes nothing that runs. How well it flies meanwhile
+//! is measured, not asserted (ARCHITECTURE.md, "Rates and figures").
+
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use voliro_system_tests::{bin_dir, config_copy, config_dir, scratch_dir};
+
+fn voliro(args: &[&str]) -> Output {
+    Command::new(bin_dir().join("voliro"))
+        .args(args)
+        .output()
+        .expect("run voliro")
+}
+
+fn stderr_of(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+/// A launched stack, stopped (SIGTERM) when dropped.
+struct Launched {
+    child: Option<Child>,
+    namespace: String,
+}
+
+impl Launched {
+    fn start(tag: &str, config: &Path) -> Self {
+        let namespace = format!("{tag}{}", std::process::id());
+        let log = scratch_dir(&format!("launch-{tag}"));
+        let child = Command::new(bin_dir().join("voliro"))
+            .args([
+                "launch",
+                "--namespace",
+                &namespace,
+                "--json",
+                "--duration-s",
+                "300",
+            ])
+            .arg("--log")
+            .arg(&log)
+            .arg("--config-dir")
+            .arg(config)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start voliro launch");
+        Self {
+            child: Some(child),
+            namespace,
+        }
+    }
+
+    /// `voliro status --json`, once every process reports Running.
+    fn running(&self) -> serde_json::Value {
+        let start = Instant::now();
+        loop {
+            let output = voliro(&["status", "--namespace", &self.namespace, "--json"]);
+            if output.status.success() {
+                let stdout = String::from_utf8_lossy(&output.stdout);
+                let status: serde_json::Value =
+                    serde_json::from_str(stdout.lines().last().unwrap_or("null")).unwrap();
+                let all = status
+                    .as_array()
+                    .is_some_and(|ps| !ps.is_empty() && ps.iter().all(|p| p["state"] == "Running"));
+                if all {
+                    return status;
+                }
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "the stack never ran: {}",
+                stderr_of(&output)
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    fn pid_of(status: &serde_json::Value, process: &str) -> u64 {
+        status
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == process)
+            .and_then(|p| p["pid"].as_u64())
+            .unwrap_or_else(|| panic!("no {process} in {status}"))
+    }
+
+    /// Stops the stack and returns its summary.
+    fn stop(mut self) -> serde_json::Value {
+        let child = self.child.take().unwrap();
+        unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+        let output = child.wait_with_output().unwrap();
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        assert!(
+            output.status.success(),
+            "launch failed: {}",
+            stderr_of(&output)
+        );
+        serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
+    }
+}
+
+impl Drop for Launched {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            let _ = child.wait();
+        }
+    }
+}
+
+#[test]
+fn a_launched_stack_survives_a_swap_and_a_kill_and_answers_no_cycle_twice() {
+    let stack = Launched::start("launch", &config_dir());
+    let before = stack.running();
+    let ns = stack.namespace.clone();
+    let swap = voliro(&["swap", "attitude-control", "--namespace", &ns, "--json"]);
+    assert!(swap.status.success(), "swap failed: {}", stderr_of(&swap));
+    let outcome: serde_json::Value = serde_json::from_str(
+        String::from_utf8_lossy(&swap.stdout)
+            .lines()
+            .last()
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(outcome["done"], true, "{outcome}");
+    let after_swap = stack.running();
+    let old = Launched::pid_of(&before, "attitude-control");
+    let new = Launched::pid_of(&after_swap, "attitude-control");
+    assert_ne!(old, new);
+    assert_eq!(outcome["new_pid"].as_u64(), Some(new));
+    // A crash of the swapped-in instance: restarted, with its state.
+    unsafe { libc::kill(new as i32, libc::SIGKILL) };
+    let start = Instant::now();
+    let restarted = loop {
+        let status = stack.running();
+        let p = Launched::pid_of(&status, "attitude-control");
+        if p != new {
+            break status;
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "never restarted");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let entry = restarted
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "attitude-control")
+        .unwrap();
+    assert_eq!(entry["restarts"], 1, "{restarted}");
+    let summary = stack.stop();
+    assert_eq!(summary["swaps"][0]["outcome"], "done", "{summary}");
+    let restarts = summary["restarts"].as_array().unwrap();
+    assert_eq!(restarts.len(), 1, "{summary}");
+    assert_eq!(restarts[0]["process"], "attitude-control");
+    assert!(restarts[0]["death_to_first_output_ms"].as_f64().unwrap() > 0.0);
+    // However late a stage was, no cycle got two commands: the swap's boundary is exact.
+    assert_eq!(summary["duplicate_commands"], 0, "{summary}");
+    assert!(summary["answered"].as_u64().unwrap() > 1000, "{summary}");
+    assert_eq!(summary["down"].as_array().unwrap().len(), 0, "{summary}");
+}
+
+#[test]
+fn bad_input_to_launch_and_swap_is_refused_and_changes_nothing_that_runs() {
+    let stack = Launched::start("refuse", &config_dir());
+    let before = stack.running();
+    let ns = stack.namespace.clone();
+    let refused = |args: &[&str], named: &str| {
+        let output = voliro(args);
+        assert!(!output.status.success(), "{args:?} was accepted");
+        let stderr = stderr_of(&output);
+        assert!(stderr.contains(named), "{args:?}: {stderr}");
+    };
+    refused(
+        &["swap", "navigator", "--namespace", &ns],
+        "no process \"navigator\"",
+    );
+    refused(
+        &["swap", "simulator", "--namespace", &ns],
+        "may not be hot-swapped",
+    );
+    refused(
+        &[
+            "swap",
+            "allocator",
+            "--namespace",
+            &ns,
+            "--binary",
+            "/nonexistent/allocator",
+        ],
+        "not found",
+    );
+    refused(
+        &[
+            "swap",
+            "allocator",
+            "--namespace",
+            &ns,
+            "--config-dir",
+            "/nonexistent",
+        ],
+        "not found",
+    );
+    refused(
+        &["swap", "allocator", "--namespace", "nostack-here"],
+        "no stack is running",
+    );
+    refused(
+        &["launch", "--namespace", &ns, "--duration-s", "5"],
+        "already runs",
+    );
+    refused(
+        &[
+            "launch",
+            "--scenario",
+            "nowhere",
+            "--namespace",
+            "elsewhere",
+            "--duration-s",
+            "5",
+        ],
+        "nowhere.toml",
+    );
+    let bad = config_copy("bad-policy");
+    let path = bad.join("stack.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(
+        &path,
+        text.replacen(
+            "count = 5, within_s = 10.0",
+            "count = -1, within_s = 10.0",
+            1,
+        ),
+    )
+    .unwrap();
+    let bad_dir = bad.to_str().unwrap();
+    refused(
+        &[
+            "launch",
+            "--namespace",
+            "elsewhere",
+            "--config-dir",
+            bad_dir,
+            "--duration-s",
+            "5",
+        ],
+        "count",
+    );
+    std::fs::write(
+        &path,
+        text.replacen(
+            "hot_swap = true",
+            "hot_swap = true\nswap_when = \"never\"",
+            1,
+        ),
+    )
+    .unwrap();
+    refused(
+        &[
+            "launch",
+            "--namespace",
+            "elsewhere",
+            "--config-dir",
+            bad_dir,
+            "--duration-s",
+            "5",
+        ],
+        "swap_when",
+    );
+    // Nothing of that touched the stack: the same processes run, none restarted.
+    let after = stack.running();
+    for p in before.as_array().unwrap() {
+        let name = p["name"].as_str().unwrap();
+        assert_eq!(
+            Launched::pid_of(&after, name),
+            p["pid"].as_u64().unwrap(),
+            "{name}"
+        );
+    }
+    let summary = stack.stop();
+    assert!(summary["swaps"].as_array().unwrap().is_empty(), "{summary}");
+    assert!(
+        summary["restarts"].as_array().unwrap().is_empty(),
+        "{summary}"
+    );
+}

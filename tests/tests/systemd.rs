@@ -1,0 +1,309 @@
+//! The stack as system services: the units `voliro systemd` writes pass `systemd-analyze
+//! verify`; a service tells systemd READY=1 once it runs and WATCHDOG=1 only while it cycles;
+//! and no other user can open the stack's iceoryx2 services.
+
+use std::os::unix::net::UnixDatagram;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use voliro_runtime::prelude::*;
+use voliro_system_tests::{bin_dir, config_dir, scratch_dir};
+
+#[test]
+fn the_generated_units_pass_systemd_analyze_verify() {
+    let out = scratch_dir("units");
+    for hardware in ["real", "simulated"] {
+        let dir = out.join(hardware);
+        let status = Command::new(bin_dir().join("voliro"))
+            .args(["systemd", "--out"])
+            .arg(&dir)
+            .arg("--bin-dir")
+            .arg(bin_dir().canonicalize().unwrap())
+            .arg("--install-config-dir")
+            .arg(config_dir().canonicalize().unwrap())
+            .args(["--hardware", hardware, "--config-dir"])
+            .arg(config_dir())
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let units: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| {
+                p.extension()
+                    .is_some_and(|e| e == "service" || e == "target")
+            })
+            .collect();
+        let expected = if hardware == "real" { 8 } else { 7 };
+        assert_eq!(units.len(), expected, "{units:?}");
+        let verify = Command::new("systemd-analyze")
+            .arg("verify")
+            .args(&units)
+            .output()
+            .expect(
+                "systemd-analyze not found: install Debian's `systemd` package (tools/test does)",
+            );
+        let stderr = String::from_utf8_lossy(&verify.stderr);
+        assert!(verify.status.success(), "{hardware}: {stderr}");
+        // What verify tolerates but the vehicle must not: a unit that runs as root.
+        for unit in &units {
+            let text = std::fs::read_to_string(unit).unwrap();
+            assert!(!text.contains("User=root"), "{}", unit.display());
+        }
+    }
+}
+
+/// Datagrams on the test's notification socket, as text.
+fn next_notification(socket: &UnixDatagram) -> Option<String> {
+    let mut buffer = [0u8; 512];
+    match socket.recv(&mut buffer) {
+        Ok(n) => Some(String::from_utf8_lossy(&buffer[..n]).into_owned()),
+        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => None,
+        Err(e) if e.kind() == std::io::ErrorKind::TimedOut => None,
+        Err(e) => panic!("notification socket: {e}"),
+    }
+}
+
+#[test]
+fn a_service_says_ready_and_pings_the_watchdog_only_while_it_cycles() {
+    let dir = scratch_dir("notify");
+    let socket_path = dir.join("notify.sock");
+    let socket = UnixDatagram::bind(&socket_path).unwrap();
+    socket
+        .set_read_timeout(Some(Duration::from_millis(20)))
+        .unwrap();
+    let namespace = format!("notify{}", std::process::id());
+    // A 200 ms watchdog: the runtime pings at most every 100 ms, and only after a cycle.
+    let mut service = Command::new(bin_dir().join("commander"))
+        .args([
+            "--scenario",
+            "hover",
+            "--namespace",
+            &namespace,
+            "--config-dir",
+        ])
+        .arg(config_dir())
+        .env("NOTIFY_SOCKET", &socket_path)
+        .env("WATCHDOG_USEC", "200000")
+        .env_remove("WATCHDOG_PID")
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let bus = Bus::open("notify-test", &ServiceArgs::new(config_dir(), namespace)).unwrap();
+    let mut imu = bus.publisher(interfaces::IMU).unwrap();
+    let mut received: Vec<String> = Vec::new();
+    let start = Instant::now();
+    while !received.iter().any(|m| m.contains("READY=1")) {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "no READY=1: {received:?}"
+        );
+        received.extend(next_notification(&socket));
+    }
+    assert!(
+        !received.iter().any(|m| m.contains("WATCHDOG=1")),
+        "a ping before any cycle ran: {received:?}"
+    );
+    // The trigger comes: cycles run, the watchdog is pinged.
+    let mut pings = 0;
+    let mut stamp_ns = 1_000_000u64;
+    let start = Instant::now();
+    while pings < 3 {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "too few pings: {pings}"
+        );
+        let sample = interfaces::ImuSample {
+            sample_stamp_ns: stamp_ns,
+            accel_m_s2: [0.0, 0.0, -9.81],
+            ..Default::default()
+        };
+        imu.publish(sample, stamp_ns, stamp_ns).unwrap();
+        stamp_ns += 1_000_000;
+        if let Some(m) = next_notification(&socket) {
+            pings += m.matches("WATCHDOG=1").count();
+        }
+    }
+    // The trigger stops: at most the one ping owed for the cycles just run, then none. Ten
+    // watchdog periods leave room for any scheduling delay of that one.
+    let mut after = 0;
+    let quiet_from = Instant::now();
+    while quiet_from.elapsed() < Duration::from_secs(2) {
+        if let Some(m) = next_notification(&socket) {
+            after += m.matches("WATCHDOG=1").count();
+        }
+    }
+    assert!(after <= 1, "{after} pings after the trigger stopped");
+    unsafe { libc::kill(service.id() as i32, libc::SIGTERM) };
+    let status = service.wait().unwrap();
+    assert!(status.success(), "{status}");
+}
+
+/// The uid and gid of `nobody`.
+const NOBODY: u32 = 65534;
+
+/// Starts `program` as `nobody` (the test must run as root).
+fn as_nobody(program: &Path, args: &[&str]) -> std::process::Child {
+    use std::os::unix::process::CommandExt;
+    let mut command = Command::new(program);
+    command.args(args);
+    // SAFETY: setgid/setuid are async-signal-safe; they change only the child.
+    unsafe {
+        command.pre_exec(|| {
+            if libc::setgroups(0, std::ptr::null()) != 0
+                || libc::setgid(NOBODY) != 0
+                || libc::setuid(NOBODY) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    command
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn another_user_cannot_open_the_stacks_services() {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: switching to another user needs root (CI runs as root)");
+        return;
+    }
+    // A copy of the binary and config that `nobody` may read, so that what fails is the bus.
+    let dir = scratch_dir("other-user");
+    let voliro = dir.join("voliro");
+    std::fs::copy(bin_dir().join("voliro"), &voliro).unwrap();
+    let config = dir.join("config");
+    std::fs::create_dir_all(&config).unwrap();
+    std::fs::copy(
+        config_dir().join("iceoryx2.toml"),
+        config.join("iceoryx2.toml"),
+    )
+    .unwrap();
+    std::fs::copy(config_dir().join("stack.toml"), config.join("stack.toml")).unwrap();
+    let open_up = |p: &Path, mode: u32| {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(p, std::fs::Permissions::from_mode(mode)).unwrap();
+    };
+    for p in [&dir, &config] {
+        open_up(p, 0o755);
+    }
+    open_up(&voliro, 0o755);
+    for f in ["iceoryx2.toml", "stack.toml"] {
+        open_up(&config.join(f), 0o644);
+    }
+    // The stack: a publisher of this user's, as every process of the stack is.
+    let namespace = format!("private{}", std::process::id());
+    let bus = Bus::open("owner", &ServiceArgs::new(config_dir(), namespace.clone())).unwrap();
+    let mut imu = bus.publisher(interfaces::IMU).unwrap();
+    imu.publish(interfaces::ImuSample::default(), 1, 1).unwrap();
+    // Its owner can listen to it (the check below would pass for any failure otherwise).
+    let listen = |config: &Path| {
+        vec![
+            "listener".to_string(),
+            "sensors/imu".into(),
+            "--namespace".into(),
+            namespace.clone(),
+            "--timeout-s".into(),
+            "3".into(),
+            "--config-dir".into(),
+            config.display().to_string(),
+        ]
+    };
+    let own_args = listen(&config);
+    let own_args: Vec<&str> = own_args.iter().map(String::as_str).collect();
+    let own = Command::new(&voliro)
+        .args(&own_args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let other = as_nobody(&voliro, &own_args);
+    // The listeners wait for samples: keep publishing until both have ended.
+    let mut own = Some(own);
+    let mut own_output = None;
+    let mut other = Some(other);
+    let mut other_output = None;
+    let mut k = 2;
+    let start = Instant::now();
+    while own.is_some() || other.is_some() {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the listeners never ended"
+        );
+        imu.publish(interfaces::ImuSample::default(), k, k).unwrap();
+        k += 1;
+        std::thread::sleep(Duration::from_millis(5));
+        for (child, output) in [(&mut own, &mut own_output), (&mut other, &mut other_output)] {
+            if child
+                .as_mut()
+                .is_some_and(|c| c.try_wait().unwrap().is_some())
+            {
+                *output = Some(child.take().unwrap().wait_with_output().unwrap());
+            }
+        }
+    }
+    let publishing = (own_output.unwrap(), other_output.unwrap());
+    let (own, other) = publishing;
+    assert!(
+        own.status.success(),
+        "the owner could not listen: {}",
+        String::from_utf8_lossy(&own.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&other.stderr);
+    assert!(
+        !other.status.success(),
+        "nobody listened to the stack's IMU"
+    );
+    // iceoryx2 refuses it its node already (its directories are the owner's; it reports an
+    // InternalError), so nothing of the stack is reachable through the bus.
+    assert!(
+        stderr.contains("cannot create the iceoryx2 node")
+            || stderr.contains("Permission")
+            || stderr.contains("cannot open service"),
+        "nobody failed, but not on the bus: {stderr}"
+    );
+    // Nor around it: the shared memory behind every service is the owner's alone, and opening
+    // any of it as nobody is refused by the kernel. The one exception is iceoryx2's node
+    // counter (`*.global_mgmt`), which iceoryx2 0.10 opens to every user on purpose, so that
+    // users can share a domain; it holds a counter for node ids, none of the stack's data.
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|name| name.starts_with("iox2_") && !name.ends_with(".global_mgmt"))
+        .map(|name| format!("/dev/shm/{name}"))
+        .collect();
+    assert!(!shm.is_empty(), "no iceoryx2 shared memory found");
+    for path in &shm {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode & 0o077, 0, "{path} is open to others: {mode:o}");
+    }
+    let probe = "import os, sys\n\
+                 opened = []\n\
+                 for p in sys.argv[1:]:\n    \
+                     try:\n        os.close(os.open(p, os.O_RDONLY)); opened.append(p)\n    \
+                     except PermissionError: pass\n\
+                 print(len(sys.argv) - 1, opened); sys.exit(1 if opened else 0)";
+    let mut args = vec!["-c", probe];
+    args.extend(shm.iter().map(String::as_str));
+    let python = Path::new("/usr/bin/env");
+    let mut env_args = vec!["python3"];
+    env_args.extend(args);
+    let output = as_nobody(python, &env_args).wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "nobody opened the stack's memory: {stdout}{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    // The probe really tried every file (an interpreter nobody cannot run would pass too).
+    assert_eq!(stdout.trim(), format!("{} []", shm.len()), "{stdout}");
+}

@@ -1,0 +1,262 @@
+//! `voliro launch`: the stack in real time until SIGINT or SIGTERM, supervised: a process that
+//! dies or hangs is restarted per its policy with its state, `voliro swap` replaces one in
+//! flight, `voliro status` shows them. By default the simulated vehicle flies the endless
+//! `hold` scenario; `--hardware emulated` puts the real drivers in front of emulated devices,
+//! `--hardware real` drives the vehicle's own.
+//!
+//! On exit it reports what the stack did: every cycle the IMU started and whether a command
+//! answered it, once, and every restart and swap.
+
+use std::collections::BTreeSet;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use serde::Serialize;
+use voliro_commander::Scenario;
+use voliro_runtime::bus::{list_nodes, NodeLiveness};
+use voliro_runtime::prelude::*;
+use voliro_supervisor::{ActionRecord, Ended, StackConfig, Supervisor};
+
+use crate::hardware::HardwareMode;
+use crate::stack_plan::{self, PlanOptions};
+
+pub struct LaunchOptions {
+    pub scenario: String,
+    pub hardware: HardwareMode,
+    pub config_dir: PathBuf,
+    pub bin_dir: PathBuf,
+    pub namespace: String,
+    /// Process logs; default a scratch directory named after the namespace.
+    pub log_dir: Option<PathBuf>,
+    /// Stop by itself after this much wall time, s (measurements, tests).
+    pub duration_s: Option<f64>,
+}
+
+/// What `voliro launch --json` prints when it stops.
+#[derive(Debug, Clone, Serialize)]
+pub struct LaunchSummary {
+    pub namespace: String,
+    pub hardware: &'static str,
+    pub wall_time_s: f64,
+    /// Cycles the IMU started while the stack ran.
+    pub cycles: usize,
+    /// Of those, cycles an actuator command answered.
+    pub answered: usize,
+    /// Cycles no command answered (a stage skipped the sample, or was down), the last 50 ms
+    /// before the stop not counted.
+    pub unanswered: usize,
+    /// Where they were: runs of consecutive unanswered cycles, on the stack clock.
+    pub unanswered_spans: Vec<Span>,
+    /// Commands refused because their cycle had been answered already, or came from a
+    /// superseded instance: a cycle answered twice shows here.
+    pub duplicate_commands: u64,
+    /// Every swap asked for with `voliro swap`.
+    pub swaps: Vec<ActionRecord>,
+    /// Every restart: process, pid, and the time from the death to the first output.
+    pub restarts: Vec<RestartRecord>,
+    /// Processes that ended for good (restart limit).
+    pub down: Vec<String>,
+    pub log_dir: PathBuf,
+}
+
+/// A run of consecutive cycles.
+#[derive(Debug, Clone, Serialize)]
+pub struct Span {
+    pub from_s: f64,
+    pub to_s: f64,
+    pub cycles: usize,
+}
+
+/// The runs of consecutive entries of `cycles` (ascending) for which `missing` holds.
+fn spans(cycles: &[u64], missing: impl Fn(u64) -> bool) -> Vec<Span> {
+    let mut spans: Vec<Span> = Vec::new();
+    let mut in_span = false;
+    for &c in cycles {
+        if !missing(c) {
+            in_span = false;
+            continue;
+        }
+        let t_s = c as f64 * 1e-9;
+        match spans.last_mut() {
+            Some(span) if in_span => {
+                span.to_s = t_s;
+                span.cycles += 1;
+            }
+            _ => spans.push(Span {
+                from_s: t_s,
+                to_s: t_s,
+                cycles: 1,
+            }),
+        }
+        in_span = true;
+    }
+    spans
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RestartRecord {
+    pub process: String,
+    pub pid: u32,
+    pub death_to_first_output_ms: f64,
+}
+
+/// Whether a stack already runs in `namespace`: one of its nodes is alive.
+fn running_node(config_dir: &std::path::Path, namespace: &str) -> anyhow::Result<Option<String>> {
+    let suffix = format!("@{namespace}");
+    Ok(list_nodes(config_dir)?
+        .into_iter()
+        .find(|n| n.state == NodeLiveness::Alive && n.name.ends_with(&suffix))
+        .map(|n| n.name))
+}
+
+pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
+    let started = Instant::now();
+    // Everything is checked before anything starts: a bad file changes nothing that runs.
+    let stack: StackConfig = load_config(&options.config_dir, "stack.toml", StackConfig::validate)?;
+    let _: Scenario = load_config(
+        &options.config_dir,
+        &format!("scenarios/{}.toml", options.scenario),
+        Scenario::validate,
+    )?;
+    if let Some(node) = running_node(&options.config_dir, &options.namespace)? {
+        bail!(
+            "a stack already runs in namespace {:?} ({node} is alive): stop it, or launch in \
+             another namespace",
+            options.namespace
+        );
+    }
+    let work_dir = options.log_dir.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("voliro-launch-{}", options.namespace))
+    });
+    std::fs::create_dir_all(&work_dir)
+        .with_context(|| format!("cannot create {}", work_dir.display()))?;
+    let plan = stack_plan::plan(
+        &stack,
+        &PlanOptions {
+            scenario: &options.scenario,
+            seed: None,
+            bin_dir: &options.bin_dir,
+            config_dir: &options.config_dir,
+            work_dir: &work_dir,
+            namespace: &options.namespace,
+            lockstep_timeout_s: None,
+            hardware: options.hardware,
+            duration_s: None,
+            report: None,
+            pauses: &[],
+            extra_peers: &[],
+        },
+    )?;
+    for (spec, _) in &plan.specs {
+        voliro_supervisor::child::check_binary(&spec.binary)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", spec.name))?;
+    }
+    let service_args = ServiceArgs::new(plan.config_dir.clone(), options.namespace.clone());
+    let bus = Bus::open("voliro-launch", &service_args)?;
+    // Deep enough for the 2 ms between polls at 1 kHz, with margin for a slow poll.
+    let mut imu = bus.subscriber(voliro_interfaces::IMU, 512)?;
+    let mut commands = bus.subscriber(voliro_interfaces::ACTUATOR_COMMAND, 512)?;
+    let mut supervisor = Supervisor::new(&service_args, plan.specs.clone())?;
+    stack_plan::start(&plan, &mut supervisor, ended_error)?;
+    tracing::info!(
+        namespace = %options.namespace,
+        hardware = options.hardware.name(),
+        scenario = %options.scenario,
+        logs = %work_dir.display(),
+        "stack launched: supervised until SIGINT or SIGTERM"
+    );
+    let mut cycles = BTreeSet::new();
+    let mut answered = BTreeSet::new();
+    let mut down = Vec::new();
+    let deadline = options.duration_s.map(Duration::from_secs_f64);
+    let outcome = loop {
+        if shutdown_requested() {
+            tracing::info!("termination requested: stopping the stack");
+            break Ok(());
+        }
+        if deadline.is_some_and(|d| started.elapsed() >= d) {
+            break Ok(());
+        }
+        for e in supervisor.poll()? {
+            if e.name == "simulator" {
+                return finish(supervisor, Err(ended_error(&e))).map(|_| unreachable!());
+            }
+            tracing::error!(
+                process = %e.name,
+                ending = %e.ending.describe(),
+                "down for good: the stack runs without it"
+            );
+            down.push(e.name.clone());
+        }
+        imu.receive_each(|m| {
+            cycles.insert(m.header.cycle_stamp_ns);
+        })?;
+        commands.receive_each(|m| {
+            answered.insert(m.header.cycle_stamp_ns);
+        })?;
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let records = supervisor.records().to_vec();
+    let restarts = supervisor
+        .restarts()
+        .iter()
+        .map(|(process, pid, latency)| RestartRecord {
+            process: process.clone(),
+            pid: *pid,
+            death_to_first_output_ms: latency.as_secs_f64() * 1e3,
+        })
+        .collect();
+    finish(supervisor, outcome)?;
+    // The chain needs a few ms to answer the newest samples: those are not counted.
+    let horizon = cycles
+        .last()
+        .map_or(0, |last| last.saturating_sub(50_000_000));
+    let counted: Vec<u64> = cycles.iter().copied().filter(|&c| c <= horizon).collect();
+    let unanswered = counted.iter().filter(|c| !answered.contains(c)).count();
+    let unanswered_spans = spans(&counted, |c| !answered.contains(&c));
+    Ok(LaunchSummary {
+        namespace: options.namespace.clone(),
+        hardware: options.hardware.name(),
+        wall_time_s: started.elapsed().as_secs_f64(),
+        cycles: counted.len(),
+        answered: counted.len() - unanswered,
+        unanswered,
+        unanswered_spans,
+        duplicate_commands: commands.duplicates(),
+        swaps: records.into_iter().filter(|r| r.is_swap).collect(),
+        restarts,
+        down,
+        log_dir: work_dir,
+    })
+}
+
+fn finish(mut supervisor: Supervisor, outcome: anyhow::Result<()>) -> anyhow::Result<()> {
+    // The simulator (with emulated hardware, the devices) stops last, so no driver sees its
+    // port vanish.
+    supervisor.stop_all(Duration::from_secs(5), Some("simulator"));
+    outcome
+}
+
+fn ended_error(e: &Ended) -> anyhow::Error {
+    let quote = e.last_error.as_deref().unwrap_or("");
+    anyhow::anyhow!(
+        "{} ended ({}) {quote} (log: {})",
+        e.name,
+        e.ending.describe(),
+        e.log.display()
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn spans_are_the_runs_of_missing_cycles() {
+        let cycles: Vec<u64> = (1..=10).map(|k| k * 1_000_000).collect();
+        let missing = [2, 3, 4, 8].map(|k: u64| k * 1_000_000);
+        let spans = super::spans(&cycles, |c| missing.contains(&c));
+        assert_eq!(spans.len(), 2);
+        assert_eq!((spans[0].cycles, spans[1].cycles), (3, 1));
+        assert!((spans[0].from_s - 0.002).abs() < 1e-12 && (spans[0].to_s - 0.004).abs() < 1e-12);
+    }
+}

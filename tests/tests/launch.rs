@@ -54,8 +54,17 @@ impl Launched {
         }
     }
 
+    /// `voliro status --json`, once every process that is up reports Running.
+    fn running_or_degraded(&self) -> serde_json::Value {
+        self.status_where(|p| p["state"] == "Running" || p["state"] == "Down")
+    }
+
     /// `voliro status --json`, once every process reports Running.
     fn running(&self) -> serde_json::Value {
+        self.status_where(|p| p["state"] == "Running")
+    }
+
+    fn status_where(&self, ok: impl Fn(&serde_json::Value) -> bool) -> serde_json::Value {
         let start = Instant::now();
         loop {
             let output = voliro(&["status", "--namespace", &self.namespace, "--json"]);
@@ -65,7 +74,7 @@ impl Launched {
                     serde_json::from_str(stdout.lines().last().unwrap_or("null")).unwrap();
                 let all = status
                     .as_array()
-                    .is_some_and(|ps| !ps.is_empty() && ps.iter().all(|p| p["state"] == "Running"));
+                    .is_some_and(|ps| !ps.is_empty() && ps.iter().all(&ok));
                 if all {
                     return status;
                 }
@@ -287,4 +296,87 @@ fn bad_input_to_launch_and_swap_is_refused_and_changes_nothing_that_runs() {
         summary["restarts"].as_array().unwrap().is_empty(),
         "{summary}"
     );
+}
+
+/// The simulator's cycle count in a status: the simulated time it has flown, ms.
+fn simulated_ms(status: &serde_json::Value) -> u64 {
+    status
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "simulator")
+        .and_then(|p| p["cycles"].as_u64())
+        .unwrap()
+}
+
+/// Waits until the simulated vehicle has flown `ms` of simulated time.
+fn wait_until_simulated(stack: &Launched, ms: u64) {
+    let start = Instant::now();
+    while simulated_ms(&stack.running_or_degraded()) < ms {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the flight never got there"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn without_its_commander_the_vehicle_holds_its_last_setpoint() {
+    // The commander is not restarted: the stack flies on without it.
+    let config = config_copy("no-commander");
+    let path = config.join("stack.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let at = text.find("name = \"commander\"").unwrap();
+    let (head, tail) = text.split_at(at);
+    let tail = tail.replacen(
+        "restart = \"on-failure\"\nrestart_limit = { count = 5, within_s = 10.0 }",
+        "restart = \"never\"",
+        1,
+    );
+    std::fs::write(&path, format!("{head}{tail}")).unwrap();
+    let stack = Launched::start("orphan", &config);
+    let status = stack.running();
+    // Up at 1.5 m (the climb ends at 5 s), then the commander dies.
+    wait_until_simulated(&stack, 7_000);
+    let commander = Launched::pid_of(&status, "commander");
+    unsafe { libc::kill(commander as i32, libc::SIGKILL) };
+    wait_until_simulated(&stack, 11_000);
+    let summary = stack.stop();
+    assert_eq!(
+        summary["down"],
+        serde_json::json!(["commander"]),
+        "{summary}"
+    );
+    assert_eq!(summary["crashed"], false, "{summary}");
+    // Held at the last setpoint (1.5 m up); how precisely depends on the machine's load.
+    let z = summary["final_position_m"][2].as_f64().unwrap();
+    assert!((-2.0..=-1.0).contains(&z), "{summary}");
+}
+
+/// The figures of the notes: 60 s of hover in real time with one swap of attitude-control (at
+/// about 20 s) and one SIGKILL of it (at about 40 s). It prints what the stack did and asserts
+/// nothing that load could change. `tools/test -- --ignored sixty_seconds --nocapture`.
+#[test]
+#[ignore = "a one-minute real-time measurement: run it on a quiet machine"]
+fn sixty_seconds_of_hover_with_a_swap_and_a_kill() {
+    let stack = Launched::start("sixty", &config_dir());
+    stack.running();
+    let start = Instant::now();
+    let at = |s: u64| {
+        while start.elapsed() < Duration::from_secs(s) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    };
+    at(20);
+    let ns = stack.namespace.clone();
+    let swap = voliro(&["swap", "attitude-control", "--namespace", &ns, "--json"]);
+    println!("swap: {}", String::from_utf8_lossy(&swap.stdout).trim());
+    at(40);
+    let pid = Launched::pid_of(&stack.running(), "attitude-control");
+    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+    at(60);
+    let summary = stack.stop();
+    println!("{}", serde_json::to_string_pretty(&summary).unwrap());
+    assert_eq!(summary["duplicate_commands"], 0);
 }

@@ -129,10 +129,17 @@ impl<T: Message> Publisher<T> {
             }
         }
         if let Some(gate) = gate_closed {
-            // A replacement in shadow: its output is checked, never sent.
+            // A replacement in shadow: its output is checked, never sent. It is still written
+            // into a loaned sample, which is then dropped unsent: the first sends after the
+            // takeover then find their shared memory mapped and warm, not page-faulting.
             if !message.is_finite() {
                 gate.refuse(format!("`{}`: a non-finite output", self.service));
             }
+            let sample = self
+                .publisher
+                .loan_uninit()
+                .map_err(|e| self.io("loan", e))?;
+            drop(sample.write_payload(message));
             gate.held.set(gate.held.get() + 1);
             return Ok(());
         }

@@ -23,6 +23,9 @@ pub struct AttitudeControlConfig {
     pub max_body_rate_rad_s: f64,
     /// Deadline on the force setpoint (the trigger), s.
     pub force_deadline_s: f64,
+    /// A pose setpoint older than this (against the force's cycle) is not flown: the vehicle
+    /// holds the last setpoint's attitude without its feed-forward rate, s.
+    pub setpoint_max_age_s: f64,
 }
 
 /// A config value that makes no sense.
@@ -48,8 +51,27 @@ impl AttitudeControlConfig {
         positive("k_attitude_per_s", &self.k_attitude_per_s)?;
         positive("k_rate_per_s", &self.k_rate_per_s)?;
         positive("max_body_rate_rad_s", &[self.max_body_rate_rad_s])?;
-        positive("force_deadline_s", &[self.force_deadline_s])
+        positive("force_deadline_s", &[self.force_deadline_s])?;
+        positive("setpoint_max_age_s", &[self.setpoint_max_age_s])
     }
+}
+
+/// The reference for a setpoint `age_ns` old: past `max_age_ns` the commander has stopped, and
+/// the vehicle holds the last setpoint's attitude at rest, without the feed-forward rate of a
+/// manoeuvre nobody flies any more. `true` while holding.
+pub fn reference_for_age(
+    reference: AttitudeReference,
+    age_ns: u64,
+    max_age_ns: u64,
+) -> (AttitudeReference, bool) {
+    if age_ns <= max_age_ns {
+        return (reference, false);
+    }
+    let hold = AttitudeReference {
+        attitude: reference.attitude,
+        body_rate_rad_s: Vector3::zeros(),
+    };
+    (hold, true)
 }
 
 /// The estimated rotational state.
@@ -144,12 +166,27 @@ mod tests {
     use super::*;
     use std::f64::consts::PI;
 
+    #[test]
+    fn a_stale_setpoint_is_held_without_its_feed_forward_rate() {
+        let turning = AttitudeReference {
+            attitude: UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.2),
+            body_rate_rad_s: Vector3::new(0.0, 0.6, 0.0),
+        };
+        let ms = 1_000_000u64;
+        let (r, holding) = reference_for_age(turning, 500 * ms, 500 * ms);
+        assert!(!holding && r.body_rate_rad_s == turning.body_rate_rad_s);
+        let (r, holding) = reference_for_age(turning, 501 * ms, 500 * ms);
+        assert!(holding && r.attitude == turning.attitude);
+        assert_eq!(r.body_rate_rad_s, Vector3::zeros());
+    }
+
     fn controller(com_offset_m: Vector3<f64>) -> AttitudeController {
         AttitudeController::new(
             AttitudeControlConfig {
                 k_attitude_per_s: [6.0, 6.0, 4.0],
                 k_rate_per_s: [20.0, 20.0, 10.0],
                 max_body_rate_rad_s: 3.0,
+                setpoint_max_age_s: 0.5,
                 force_deadline_s: 0.05,
             },
             Matrix3::from_diagonal(&Vector3::new(0.03, 0.04, 0.09)),

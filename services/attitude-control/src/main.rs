@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use voliro_attitude_control::{
-    AttitudeControlConfig, AttitudeController, AttitudeReference, AttitudeState,
+    reference_for_age, AttitudeControlConfig, AttitudeController, AttitudeReference, AttitudeState,
 };
 use voliro_runtime::convert::{array, quaternion, vector};
 use voliro_runtime::prelude::*;
@@ -23,6 +23,10 @@ struct Args {
 
 struct AttitudeControl {
     controller: AttitudeController,
+    /// Oldest setpoint flown, ns (older: hold).
+    setpoint_max_age_ns: u64,
+    /// Whether the last cycle held (for the log only).
+    holding: bool,
     estimates: Subscriber<StateEstimate>,
     setpoints: Subscriber<PoseSetpoint>,
     wrench: Publisher<WrenchSetpoint>,
@@ -44,10 +48,24 @@ impl Task for AttitudeControl {
                     attitude: quaternion(&estimate.attitude_q_wxyz),
                     body_rate_rad_s: vector(&estimate.body_rate_rad_s),
                 };
-                let reference = AttitudeReference {
+                let commanded = AttitudeReference {
                     attitude: quaternion(&setpoint.attitude_q_wxyz),
                     body_rate_rad_s: vector(&setpoint.body_rate_rad_s),
                 };
+                let age_ns = cycle.saturating_sub(setpoint.header.cycle_stamp_ns);
+                let (reference, holding) =
+                    reference_for_age(commanded, age_ns, self.setpoint_max_age_ns);
+                if holding != std::mem::replace(&mut self.holding, holding) {
+                    if holding {
+                        tracing::warn!(
+                            setpoint_cycle_ns = setpoint.header.cycle_stamp_ns,
+                            cycle_ns = cycle,
+                            "pose setpoints stopped: holding the last attitude, at rest"
+                        );
+                    } else {
+                        tracing::info!(cycle_ns = cycle, "pose setpoints are back");
+                    }
+                }
                 array(
                     &self
                         .controller
@@ -103,6 +121,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let deadline = Duration::from_secs_f64(config.force_deadline_s);
     let mut forces = bus.waking_subscriber(interfaces::FORCE_SETPOINT, 4)?;
     let mut task = AttitudeControl {
+        setpoint_max_age_ns: (config.setpoint_max_age_s * 1e9).round() as u64,
+        holding: false,
         controller: AttitudeController::new(
             config,
             vehicle.inertia(),

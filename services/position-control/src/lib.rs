@@ -28,6 +28,9 @@ pub struct PositionControlConfig {
     pub max_dt_s: f64,
     /// Deadline on the state estimate, s.
     pub estimate_deadline_s: f64,
+    /// A pose setpoint older than this (against the estimate's cycle) is not used: the
+    /// vehicle holds the position where it was when the setpoints stopped, s.
+    pub setpoint_max_age_s: f64,
 }
 
 /// A config value that makes no sense.
@@ -57,6 +60,7 @@ impl PositionControlConfig {
         for (key, v) in [
             ("max_dt_s", self.max_dt_s),
             ("estimate_deadline_s", self.estimate_deadline_s),
+            ("setpoint_max_age_s", self.setpoint_max_age_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ConfigError {
@@ -97,6 +101,27 @@ pub struct PositionReference {
     pub position_m: Vector3<f64>,
     pub velocity_m_s: Vector3<f64>,
     pub acceleration_m_s2: Vector3<f64>,
+}
+
+/// The reference for a setpoint `age_ns` old. Once it is older than `max_age_ns` the
+/// commander has stopped (its process died or hangs): hold its last position, at rest. Its
+/// feed-forward is not flown on: it belongs to a trajectory nobody follows any more. The last
+/// setpoint is the one the vehicle tracked within millimetres, so the hold needs no state of
+/// its own (and a swapped-in controller holds the same point). `true` while holding.
+pub fn reference_for_age(
+    reference: PositionReference,
+    age_ns: u64,
+    max_age_ns: u64,
+) -> (PositionReference, bool) {
+    if age_ns <= max_age_ns {
+        return (reference, false);
+    }
+    let hold = PositionReference {
+        position_m: reference.position_m,
+        velocity_m_s: Vector3::zeros(),
+        acceleration_m_s2: Vector3::zeros(),
+    };
+    (hold, true)
 }
 
 /// The PID with its integral state.
@@ -206,6 +231,7 @@ mod tests {
             integral_limit_m_s2: 2.0,
             max_dt_s: 0.05,
             estimate_deadline_s: 0.05,
+            setpoint_max_age_s: 0.5,
         }
     }
 
@@ -317,6 +343,21 @@ mod tests {
             successor.restore(Vector3::new(f64::NAN, 0.0, 0.0), None),
             Err(RestoreError::NonFinite)
         );
+    }
+
+    #[test]
+    fn a_stale_setpoint_becomes_a_hold_at_its_position_at_rest() {
+        let moving = PositionReference {
+            position_m: Vector3::new(1.0, 0.0, -1.5),
+            velocity_m_s: Vector3::new(0.5, 0.0, 0.0),
+            acceleration_m_s2: Vector3::new(0.1, 0.0, 0.0),
+        };
+        let ms = 1_000_000u64;
+        let (r, holding) = reference_for_age(moving, 500 * ms, 500 * ms);
+        assert!(!holding && r.velocity_m_s == moving.velocity_m_s);
+        let (r, holding) = reference_for_age(moving, 501 * ms, 500 * ms);
+        assert!(holding && r.position_m == moving.position_m);
+        assert_eq!(r.velocity_m_s + r.acceleration_m_s2, Vector3::zeros());
     }
 
     #[test]

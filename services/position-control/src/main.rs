@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use voliro_position_control::{
-    PositionControlConfig, PositionController, PositionReference, PositionState,
+    reference_for_age, PositionControlConfig, PositionController, PositionReference, PositionState,
 };
 use voliro_runtime::convert::array;
 use voliro_runtime::convert::{quaternion, vector};
@@ -24,6 +24,10 @@ struct Args {
 
 struct PositionControl {
     controller: PositionController,
+    /// Oldest setpoint flown, ns (older: hold).
+    setpoint_max_age_ns: u64,
+    /// Whether the last cycle held (for the log only).
+    holding: bool,
     setpoints: Subscriber<PoseSetpoint>,
     force: Publisher<ForceSetpoint>,
     lockstep_timeout: Option<Duration>,
@@ -48,11 +52,26 @@ impl Task for PositionControl {
                     velocity_m_s: vector(&estimate.velocity_m_s),
                     attitude: quaternion(&estimate.attitude_q_wxyz),
                 };
-                let reference = PositionReference {
+                let commanded = PositionReference {
                     position_m: vector(&sp.position_m),
                     velocity_m_s: vector(&sp.velocity_m_s),
                     acceleration_m_s2: vector(&sp.acceleration_m_s2),
                 };
+                let age_ns = cycle.saturating_sub(sp.header.cycle_stamp_ns);
+                let (reference, holding) =
+                    reference_for_age(commanded, age_ns, self.setpoint_max_age_ns);
+                if holding != std::mem::replace(&mut self.holding, holding) {
+                    if holding {
+                        tracing::warn!(
+                            setpoint_cycle_ns = sp.header.cycle_stamp_ns,
+                            cycle_ns = cycle,
+                            position_m = ?reference.position_m,
+                            "pose setpoints stopped: holding the last one's position, at rest"
+                        );
+                    } else {
+                        tracing::info!(cycle_ns = cycle, "pose setpoints are back");
+                    }
+                }
                 array(&self.controller.update(&state, &reference))
             }
             _ => {
@@ -112,6 +131,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let deadline = Duration::from_secs_f64(config.estimate_deadline_s);
     let mut estimates = bus.waking_subscriber(interfaces::STATE_ESTIMATE, 4)?;
     let mut task = PositionControl {
+        setpoint_max_age_ns: (config.setpoint_max_age_s * 1e9).round() as u64,
+        holding: false,
         controller: PositionController::new(config, vehicle.mass_kg),
         setpoints: bus.waking_subscriber(interfaces::POSE_SETPOINT, 4)?,
         force: bus.publisher(interfaces::FORCE_SETPOINT)?,

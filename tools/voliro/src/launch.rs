@@ -57,6 +57,10 @@ pub struct LaunchSummary {
     pub restarts: Vec<RestartRecord>,
     /// Processes that ended for good (restart limit).
     pub down: Vec<String>,
+    /// Simulated vehicle only: whether it hit the ground too hard, and where it was at the end
+    /// (NED, m).
+    pub crashed: Option<bool>,
+    pub final_position_m: Option<[f64; 3]>,
     pub log_dir: PathBuf,
 }
 
@@ -157,6 +161,8 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
     // Deep enough for the 2 ms between polls at 1 kHz, with margin for a slow poll.
     let mut imu = bus.subscriber(voliro_interfaces::IMU, 512)?;
     let mut commands = bus.subscriber(voliro_interfaces::ACTUATOR_COMMAND, 512)?;
+    let mut truth = bus.subscriber(voliro_interfaces::GROUND_TRUTH, 512)?;
+    let mut crashed = false;
     let mut supervisor = Supervisor::new(&service_args, plan.specs.clone())?;
     stack_plan::start(&plan, &mut supervisor, ended_error)?;
     tracing::info!(
@@ -195,6 +201,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
         commands.receive_each(|m| {
             answered.insert(m.header.cycle_stamp_ns);
         })?;
+        truth.receive_each(|m| crashed |= m.crashed != 0)?;
         std::thread::sleep(Duration::from_millis(2));
     };
     let records = supervisor.records().to_vec();
@@ -227,6 +234,8 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
         swaps: records.into_iter().filter(|r| r.is_swap).collect(),
         restarts,
         down,
+        crashed: truth.latest().map(|_| crashed),
+        final_position_m: truth.latest().map(|t| t.position_m),
         log_dir: work_dir,
     })
 }

@@ -380,3 +380,45 @@ fn sixty_seconds_of_hover_with_a_swap_and_a_kill() {
     println!("{}", serde_json::to_string_pretty(&summary).unwrap());
     assert_eq!(summary["duplicate_commands"], 0);
 }
+
+#[test]
+fn a_hung_process_is_found_killed_and_restarted_and_leaves_no_dead_node() {
+    let stack = Launched::start("hang", &config_dir());
+    let before = stack.running();
+    let frozen = Launched::pid_of(&before, "allocator");
+    // SIGSTOP: alive, holding its ports, answering nothing; its health falls silent.
+    unsafe { libc::kill(frozen as i32, libc::SIGSTOP) };
+    let start = Instant::now();
+    loop {
+        let status = stack.running();
+        if Launched::pid_of(&status, "allocator") != frozen {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the hang was never found"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let ns = stack.namespace.clone();
+    let summary = stack.stop();
+    let hung: Vec<&serde_json::Value> = summary["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["kind"] == "Hung")
+        .collect();
+    assert_eq!(hung.len(), 1, "{summary}");
+    assert_eq!(hung[0]["process"], "allocator");
+    assert!(
+        hung[0]["detail"].as_str().unwrap().contains("silent"),
+        "{summary}"
+    );
+    assert_eq!(summary["restarts"][0]["process"], "allocator", "{summary}");
+    // The killed instance's node was cleaned up, and the rest stopped cleanly.
+    let nodes = voliro(&["nodes", "--config-dir", config_dir().to_str().unwrap()]);
+    let listing = String::from_utf8_lossy(&nodes.stdout);
+    let suffix = format!("@{ns}");
+    let left: Vec<&str> = listing.lines().filter(|l| l.contains(&suffix)).collect();
+    assert!(left.is_empty(), "nodes left behind: {left:?}");
+}

@@ -297,3 +297,40 @@ fn a_schedule_that_makes_no_sense_is_refused_before_anything_starts() {
         );
     }
 }
+
+#[test]
+fn a_swap_to_a_controller_that_cannot_take_the_state_is_refused_and_changes_nothing() {
+    // A plant 10% heavier than the controllers think: the position integral holds about
+    // 1 m/s² at 10 s. A replacement whose integral limit is lower cannot continue from it.
+    let plant = config_copy("heavier-plant");
+    let path = plant.join("simulator.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, text.replace("mass_scale = 1.0", "mass_scale = 1.1")).unwrap();
+    let tight = config_copy("tight-integral");
+    std::fs::copy(&path, tight.join("simulator.toml")).unwrap();
+    let gains = tight.join("position-control.toml");
+    let text = std::fs::read_to_string(&gains).unwrap();
+    let tighter = text.replace("integral_limit_m_s2 = 2.0", "integral_limit_m_s2 = 0.2");
+    assert_ne!(text, tighter);
+    std::fs::write(&gains, tighter).unwrap();
+    let without = scratch_dir("heavier-without");
+    json_of(&sim_output(&plant, "hover", SEED, &without, &[]));
+    let with = scratch_dir("heavier-with");
+    let json = json_of(&sim_output(
+        &plant,
+        "hover",
+        SEED,
+        &with,
+        &[
+            "--swap",
+            "position-control@10",
+            "--swap-config-dir",
+            tight.to_str().unwrap(),
+        ],
+    ));
+    let outcome = only(&json, "swaps")["outcome"].as_str().unwrap().to_string();
+    assert!(outcome.contains("cannot take the state"), "{json}");
+    assert!(outcome.contains("beyond this controller's limit"), "{json}");
+    let differing = differing_logs(&without, &with);
+    assert!(differing.is_empty(), "a refused swap changed {differing:?}");
+}

@@ -36,7 +36,8 @@ fn the_generated_units_pass_systemd_analyze_verify() {
                     .is_some_and(|e| e == "service" || e == "target")
             })
             .collect();
-        let expected = if hardware == "real" { 8 } else { 7 };
+        // Every process of the selection, the keeper and the target.
+        let expected = if hardware == "real" { 9 } else { 8 };
         assert_eq!(units.len(), expected, "{units:?}");
         let verify = Command::new("systemd-analyze")
             .arg("verify")
@@ -306,4 +307,104 @@ fn another_user_cannot_open_the_stacks_services() {
     );
     // The probe really tried every file (an interpreter nobody cannot run would pass too).
     assert_eq!(stdout.trim(), format!("{} []", shm.len()), "{stdout}");
+}
+
+#[test]
+fn a_process_restarted_without_a_supervisor_resumes_from_the_state_the_keeper_kept() {
+    // As under systemd: `voliro keeper` beside a position-control started with --resume, then
+    // killed and started again, as systemd would.
+    let namespace = format!("keeper{}", std::process::id());
+    let spawn = |program: &str, args: &[&str]| {
+        Command::new(bin_dir().join(program))
+            .args(args)
+            .args(["--namespace", &namespace, "--config-dir"])
+            .arg(config_dir())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut keeper = spawn("voliro", &["keeper"]);
+    let control = |namespace: &str| -> Vec<String> {
+        let _ = namespace;
+        ["--resume", "--handover-timeout-s", "2"]
+            .map(String::from)
+            .to_vec()
+    };
+    let args = control(&namespace);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut first = spawn("position-control", &args);
+    let bus = Bus::open(
+        "keeper-test",
+        &ServiceArgs::new(config_dir(), namespace.clone()),
+    )
+    .unwrap();
+    let mut estimates = bus.publisher(interfaces::STATE_ESTIMATE).unwrap();
+    let mut setpoints = bus.publisher(interfaces::POSE_SETPOINT).unwrap();
+    let mut forces = bus.subscriber(interfaces::FORCE_SETPOINT, 256).unwrap();
+    let mut health = bus.subscriber(interfaces::HEALTH, 256).unwrap();
+    // One cycle: the setpoint 0.2 m north of a tracking estimate, so the integral grows.
+    let mut cycle_ns = 1_000_000u64;
+    let mut step = |cycle_ns: u64| {
+        let setpoint = interfaces::PoseSetpoint {
+            position_m: [0.2, 0.0, -1.5],
+            attitude_q_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        setpoints.publish(setpoint, cycle_ns, cycle_ns).unwrap();
+        let estimate = interfaces::StateEstimate {
+            status: interfaces::EstimatorStatus::Tracking,
+            position_m: [0.0, 0.0, -1.5],
+            attitude_q_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        estimates.publish(estimate, cycle_ns, cycle_ns).unwrap();
+    };
+    let start = Instant::now();
+    let mut answered = 0;
+    while answered < 300 {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "position-control never answered"
+        );
+        step(cycle_ns);
+        cycle_ns += 1_000_000;
+        std::thread::sleep(Duration::from_millis(1));
+        forces.receive_each(|_| answered += 1).unwrap();
+    }
+    let last_answered = forces.latest().unwrap().header.cycle_stamp_ns;
+    unsafe { libc::kill(first.id() as i32, libc::SIGKILL) };
+    first.wait().unwrap();
+    // The keeper sees the state stop, and offers it; the next instance takes it.
+    std::thread::sleep(Duration::from_millis(100));
+    let mut second = spawn("position-control", &args);
+    let start = Instant::now();
+    let resumed = loop {
+        let mut resumed = None;
+        health
+            .receive_each(|h| {
+                let name = voliro_runtime::text::text(&h.name);
+                if name == "position-control" && h.pid == second.id() {
+                    resumed = Some(h.resumed_after_cycle_ns);
+                }
+            })
+            .unwrap();
+        if let Some(r) = resumed.filter(|&r| r != 0) {
+            break r;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "the new instance never resumed"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    // It resumed after the last cycle the dead one answered (its state of that cycle went out
+    // right after its force).
+    assert!(
+        resumed == last_answered || resumed + 1_000_000 == last_answered,
+        "resumed after {resumed} ns, the dead instance answered up to {last_answered} ns"
+    );
+    for child in [&mut second, &mut keeper] {
+        unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+        assert!(child.wait().unwrap().success());
+    }
 }

@@ -439,7 +439,8 @@ impl HealthReporter {
         })
     }
 
-    pub(crate) fn record_cycle(&mut self, compute: Duration) {
+    /// Counts a cycle that took `compute`.
+    pub fn record_cycle(&mut self, compute: Duration) {
         self.cycles += 1;
         self.max_cycle_compute = self.max_cycle_compute.max(compute);
     }

@@ -61,40 +61,59 @@ pub fn listener(bus: &Bus, topic: &str, count: usize, timeout: Duration) -> anyh
     }
 }
 
-/// Prints a table of every process's health once a second, for `duration`.
+/// Prints a table of every process instance's health once a second, for `duration`. Two
+/// instances of one process (a hot-swap's replacement beside the active one) are two rows;
+/// an instance that stopped reporting for 2 s is dropped.
 pub fn top(bus: &Bus, duration: Duration) -> anyhow::Result<()> {
     let mut health: Subscriber<ifc::Health> = bus.waking_subscriber(ifc::HEALTH, 256)?;
-    // Per process: the newest report, and the report one refresh ago (for the cycle rate).
-    let mut latest: BTreeMap<String, ifc::Health> = BTreeMap::new();
-    let mut previous: BTreeMap<String, (Instant, u64)> = BTreeMap::new();
+    // Per instance: the newest report and when it came, and the cycles one refresh ago.
+    type Key = (String, u32);
+    let mut latest: BTreeMap<Key, (Instant, ifc::Health)> = BTreeMap::new();
+    let mut previous: BTreeMap<Key, (Instant, u64)> = BTreeMap::new();
     let start = Instant::now();
     let mut next_print = Instant::now() + Duration::from_secs(1);
     while start.elapsed() < duration && !shutdown_requested() {
         health.receive_each(|h| {
-            latest.insert(health_name(h), *h);
+            let key = (health_name(h), h.header.instance_id);
+            latest.insert(key, (Instant::now(), *h));
         })?;
         if Instant::now() >= next_print {
             next_print += Duration::from_secs(1);
+            latest.retain(|_, (seen, _)| seen.elapsed() < Duration::from_secs(2));
             println!(
-                "{:<18} {:>7} {:<15} {:>10} {:>9} {:>8} {:>8} {:>6} {:>9}",
-                "process", "pid", "state", "cycles", "rate/s", "late", "refused", "lost", "max µs"
+                "{:<18} {:>9} {:>7} {:<9} {:<15} {:>10} {:>9} {:>8} {:>8} {:>6} {:>6} {:>9}",
+                "process",
+                "instance",
+                "pid",
+                "role",
+                "state",
+                "cycles",
+                "rate/s",
+                "late",
+                "refused",
+                "lost",
+                "dupl.",
+                "max µs"
             );
             let now = Instant::now();
-            for (name, h) in &latest {
-                let rate = previous.get(name).map_or(0.0, |(at, cycles)| {
+            for (key, (_, h)) in &latest {
+                let rate = previous.get(key).map_or(0.0, |(at, cycles)| {
                     (h.cycles.saturating_sub(*cycles)) as f64 / (now - *at).as_secs_f64()
                 });
-                previous.insert(name.clone(), (now, h.cycles));
+                previous.insert(key.clone(), (now, h.cycles));
                 println!(
-                    "{:<18} {:>7} {:<15} {:>10} {:>9.0} {:>8} {:>8} {:>6} {:>9}",
-                    name,
+                    "{:<18} {:>9} {:>7} {:<9} {:<15} {:>10} {:>9.0} {:>8} {:>8} {:>6} {:>6} {:>9}",
+                    key.0,
+                    key.1,
                     h.pid,
+                    format!("{:?}", h.role),
                     format!("{:?}", h.state),
                     h.cycles,
                     rate,
                     h.deadline_misses,
                     h.rejected_inputs,
                     h.lost_messages,
+                    h.duplicate_inputs,
                     h.max_cycle_compute_us
                 );
             }

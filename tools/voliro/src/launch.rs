@@ -61,7 +61,24 @@ pub struct LaunchSummary {
     /// (NED, m).
     pub crashed: Option<bool>,
     pub final_position_m: Option<[f64; 3]>,
+    /// Simulated vehicle only: the largest distance between the true position and the
+    /// setpoint of the same cycle, from the scenario's `scored_from_s` on, m.
+    pub max_position_error_m: Option<f64>,
+    /// Every death, hang and swap the supervisor reported, with the largest position error in
+    /// the second after it (simulated vehicle only).
+    pub events: Vec<EventRecord>,
     pub log_dir: PathBuf,
+}
+
+/// One supervisor event, placed on the stack clock.
+#[derive(Debug, Clone, Serialize)]
+pub struct EventRecord {
+    pub kind: String,
+    pub process: String,
+    /// The newest cycle when the launcher saw it, s.
+    pub at_s: f64,
+    pub detail: String,
+    pub max_position_error_m_next_1s: Option<f64>,
 }
 
 /// A run of consecutive cycles.
@@ -118,7 +135,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
     let started = Instant::now();
     // Everything is checked before anything starts: a bad file changes nothing that runs.
     let stack: StackConfig = load_config(&options.config_dir, "stack.toml", StackConfig::validate)?;
-    let _: Scenario = load_config(
+    let scenario: Scenario = load_config(
         &options.config_dir,
         &format!("scenarios/{}.toml", options.scenario),
         Scenario::validate,
@@ -162,7 +179,13 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
     let mut imu = bus.subscriber(voliro_interfaces::IMU, 512)?;
     let mut commands = bus.subscriber(voliro_interfaces::ACTUATOR_COMMAND, 512)?;
     let mut truth = bus.subscriber(voliro_interfaces::GROUND_TRUTH, 512)?;
+    let mut setpoints = bus.subscriber(voliro_interfaces::POSE_SETPOINT, 512)?;
+    let mut events = bus.subscriber(voliro_interfaces::SUPERVISOR_EVENT, 64)?;
     let mut crashed = false;
+    // Per cycle: the setpoint's position (waiting for the truth), then the error.
+    let mut setpoint_at: std::collections::BTreeMap<u64, [f64; 3]> = Default::default();
+    let mut errors: Vec<(u64, f64)> = Vec::new();
+    let mut marks: Vec<(String, String, u64, String)> = Vec::new();
     let mut supervisor = Supervisor::new(&service_args, plan.specs.clone())?;
     stack_plan::start(&plan, &mut supervisor, ended_error)?;
     tracing::info!(
@@ -201,7 +224,34 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
         commands.receive_each(|m| {
             answered.insert(m.header.cycle_stamp_ns);
         })?;
-        truth.receive_each(|m| crashed |= m.crashed != 0)?;
+        setpoints.receive_each(|m| {
+            setpoint_at.insert(m.header.cycle_stamp_ns, m.position_m);
+        })?;
+        truth.receive_each(|m| {
+            crashed |= m.crashed != 0;
+            let cycle = m.header.cycle_stamp_ns;
+            if let Some(sp) = setpoint_at.remove(&cycle) {
+                let error: f64 = (0..3).map(|i| (m.position_m[i] - sp[i]).powi(2)).sum();
+                errors.push((cycle, error.sqrt()));
+            }
+            // A setpoint whose truth never came (a skipped cycle) is not kept for ever.
+            setpoint_at.retain(|&c, _| c + 1_000_000_000 > cycle);
+        })?;
+        let newest = cycles.last().copied().unwrap_or(0);
+        events.receive_each(|e| {
+            use voliro_interfaces::SupervisorEventKind as K;
+            if matches!(
+                e.kind,
+                K::Exited | K::Hung | K::SwapDone | K::SwapRefused | K::GaveUp
+            ) {
+                marks.push((
+                    format!("{:?}", e.kind),
+                    voliro_runtime::text::text(&e.process),
+                    newest,
+                    voliro_runtime::text::text(&e.detail),
+                ));
+            }
+        })?;
         std::thread::sleep(Duration::from_millis(2));
     };
     let records = supervisor.records().to_vec();
@@ -215,6 +265,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
         })
         .collect();
     finish(supervisor, outcome)?;
+    let scored_from_ns = (scenario.scored_from_s * 1e9) as u64;
     // The chain needs a few ms to answer the newest samples: those are not counted.
     let horizon = cycles
         .last()
@@ -236,8 +287,28 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
         down,
         crashed: truth.latest().map(|_| crashed),
         final_position_m: truth.latest().map(|t| t.position_m),
+        max_position_error_m: max_error(&errors, scored_from_ns, u64::MAX),
+        events: marks
+            .into_iter()
+            .map(|(kind, process, at, detail)| EventRecord {
+                kind,
+                process,
+                at_s: at as f64 * 1e-9,
+                detail,
+                max_position_error_m_next_1s: max_error(&errors, at, at + 1_000_000_000),
+            })
+            .collect(),
         log_dir: work_dir,
     })
+}
+
+/// The largest error of the cycles in [from, until), if there are any.
+fn max_error(errors: &[(u64, f64)], from_ns: u64, until_ns: u64) -> Option<f64> {
+    errors
+        .iter()
+        .filter(|(c, _)| (from_ns..until_ns).contains(c))
+        .map(|(_, e)| *e)
+        .reduce(f64::max)
 }
 
 fn finish(mut supervisor: Supervisor, outcome: anyhow::Result<()>) -> anyhow::Result<()> {

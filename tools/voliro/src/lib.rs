@@ -8,6 +8,7 @@ pub mod euler;
 pub mod flight_log;
 pub mod hardware;
 pub mod inspect;
+pub mod keeper;
 pub mod launch;
 pub mod metrics;
 pub mod offline;

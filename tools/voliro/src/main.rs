@@ -160,6 +160,14 @@ enum Command {
         #[arg(long)]
         config_dir: Option<PathBuf>,
     },
+    /// Keep the handover state of a stack run by systemd, so that a restarted unit resumes
+    /// from its dead instance's last cycle (`voliro launch` does this itself).
+    Keeper {
+        #[arg(long, default_value = "default")]
+        namespace: String,
+        #[arg(long)]
+        config_dir: Option<PathBuf>,
+    },
     /// Allocate one body-frame wrench and print rotor speeds and tilts.
     Alloc {
         /// Force in the body frame, N.
@@ -426,6 +434,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", path.display());
             }
             Ok(())
+        }
+        Command::Keeper {
+            namespace,
+            config_dir,
+        } => {
+            let dir = sim::find_config_dir(config_dir.as_deref(), &bin_dir()?)?;
+            let bus = Bus::open("keeper", &ServiceArgs::new(dir, namespace))?;
+            voliro_cli::keeper::run(&bus)
         }
         Command::Alloc {
             force,

@@ -10,6 +10,8 @@
 //!   it triggers on and reads.
 //! - `CPUSchedulingPolicy=fifo` at its `realtime_priority`.
 //! - It runs as the unprivileged user `voliro`, never root; logs go to the journal.
+//! - A swappable process starts with `--resume`, after `voliro-keeper.service`, which keeps
+//!   its handover state: a unit systemd restarts resumes from its dead instance's last cycle.
 //! - iceoryx2 has no access rights of its own: it creates its files owner-only (0600, unless
 //!   built with its `dev_permissions` feature, which this stack does not enable), and
 //!   `UMask=0077` makes its directories owner-only too, so no other user can open the stack's
@@ -48,6 +50,9 @@ fn unit_name(process: &str) -> String {
     format!("voliro-{process}.service")
 }
 
+/// The state keeper's unit (`voliro keeper`): without it a restarted unit starts from zero.
+const KEEPER: &str = "voliro-keeper.service";
+
 /// The running processes that produce what `process` triggers on or reads: it wants them,
 /// and starts after them. The graph is a loop, closed by the actuator command: a process that
 /// takes the command (a driver, the simulated world) starts without waiting for the allocator,
@@ -75,10 +80,14 @@ fn producers<'a>(
 
 fn service(stack: &StackConfig, p: &ProcessConfig, running: &[&str], o: &UnitOptions) -> String {
     let mut unit = String::new();
-    let after: Vec<String> = producers(stack, p, running)
+    let swappable = voliro_supervisor::config::swappable(&p.name);
+    let mut after: Vec<String> = producers(stack, p, running)
         .iter()
         .map(|n| unit_name(n))
         .collect();
+    if swappable {
+        after.insert(0, KEEPER.to_string());
+    }
     let _ = writeln!(
         unit,
         "# Made by `voliro systemd` from stack.toml; edit stack.toml, not this file."
@@ -110,6 +119,11 @@ fn service(stack: &StackConfig, p: &ProcessConfig, running: &[&str], o: &UnitOpt
     );
     if p.name == "commander" {
         let _ = write!(exec, " --scenario {}", o.scenario);
+    }
+    if swappable {
+        // A restart resumes from the state the keeper kept; on a first start there is none,
+        // and the process starts from its initial state after this wait.
+        let _ = write!(exec, " --resume --handover-timeout-s 1");
     }
     let _ = writeln!(unit, "{exec}");
     let _ = writeln!(unit, "Restart={}", p.restart.systemd());
@@ -153,8 +167,47 @@ fn seconds(s: f64) -> String {
     format!("{}ms", (s * 1e3).round() as u64)
 }
 
+fn keeper(o: &UnitOptions) -> String {
+    format!(
+        "# Made by `voliro systemd` from stack.toml; edit stack.toml, not this file.\n\
+         [Unit]\n\
+         Description=Voliro flight stack: the handover state of its processes, for their restarts\n\
+         PartOf=voliro.target\n\
+         \n\
+         [Service]\n\
+         Type=notify\n\
+         NotifyAccess=main\n\
+         ExecStart={} keeper --config-dir {} --namespace {}\n\
+         Restart=always\n\
+         RestartSec=50ms\n\
+         WatchdogSec=1s\n\
+         User={user}\n\
+         Group={user}\n\
+         UMask=0077\n\
+         RuntimeDirectory={RUNTIME_DIRECTORY}\n\
+         RuntimeDirectoryPreserve=yes\n\
+         RuntimeDirectoryMode=0700\n\
+         StandardOutput=journal\n\
+         StandardError=journal\n\
+         SyslogIdentifier=voliro-keeper\n\
+         NoNewPrivileges=yes\n\
+         PrivateTmp=yes\n\
+         ProtectSystem=strict\n\
+         ProtectHome=yes\n\
+         \n\
+         [Install]\n\
+         WantedBy=voliro.target\n",
+        o.bin_dir.join("voliro").display(),
+        o.config_dir.display(),
+        o.namespace,
+        user = o.user,
+    )
+}
+
 fn target(running: &[&str]) -> String {
-    let units: Vec<String> = running.iter().map(|n| unit_name(n)).collect();
+    let units: Vec<String> = std::iter::once(KEEPER.to_string())
+        .chain(running.iter().map(|n| unit_name(n)))
+        .collect();
     format!(
         "# Made by `voliro systemd` from stack.toml; edit stack.toml, not this file.\n\
          [Unit]\n\
@@ -216,6 +269,10 @@ pub fn write_units(
             .with_context(|| format!("cannot write {}", path.display()))?;
         written.push(path);
     }
+    let path = out.join(KEEPER);
+    std::fs::write(&path, keeper(options))
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    written.push(path);
     let path = out.join("voliro.target");
     std::fs::write(&path, target(&running))
         .with_context(|| format!("cannot write {}", path.display()))?;
@@ -285,7 +342,21 @@ mod tests {
             &running,
             &options(HardwareMode::Real),
         );
-        assert!(e.contains("After=voliro-esc-bridge.service"), "{e}");
+        assert!(
+            e.contains("After=voliro-keeper.service voliro-esc-bridge.service"),
+            "{e}"
+        );
+        // A driver owns hardware and has no state to resume.
+        let driver = service(
+            &stack,
+            stack.process("tilt-driver").unwrap(),
+            &running,
+            &options(HardwareMode::Real),
+        );
+        assert!(
+            !driver.contains("--resume") && !driver.contains("keeper"),
+            "{driver}"
+        );
         assert!(!unit.contains("User=root"));
     }
 

@@ -1,0 +1,89 @@
+//! `voliro keeper`: the state keeper of a stack run by systemd, where no supervisor is. It
+//! keeps the newest handover state of every swappable process (as `voliro launch`'s
+//! supervisor does) and, once a process has stopped publishing, offers it to the next
+//! instance: the units start those with `--resume`, so a unit that systemd restarts resumes
+//! from its dead instance's last cycle instead of from zero.
+//!
+//! It takes each state out every 2 ms, before the dead process's memory is cleaned up (the
+//! next instance does that when it starts, `RestartSec` after the death). A state is offered
+//! only while it is fresh (`MAX_OFFER_AGE`): a process stopped on purpose and started much
+//! later starts from its initial state.
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+use voliro_runtime::prelude::*;
+use voliro_runtime::systemd::SystemdNotifier;
+use voliro_runtime::task::HealthReporter;
+use voliro_supervisor::keeper::StateKeeper;
+
+/// A state whose cycle has not moved for this long belongs to a process that stopped.
+const STOPPED_AFTER: Duration = Duration::from_millis(20);
+/// A state older than this is not offered: it belongs to another flight.
+const MAX_OFFER_AGE: Duration = Duration::from_secs(10);
+
+struct Kept {
+    cycle_ns: u64,
+    changed: Instant,
+    offered: bool,
+}
+
+pub fn run(bus: &Bus) -> anyhow::Result<()> {
+    let names: Vec<&str> = voliro_interfaces::SWAPPABLE_PROCESSES
+        .iter()
+        .map(|(name, _)| *name)
+        .collect();
+    let mut keeper = StateKeeper::open(bus, &names)?;
+    let mut health = HealthReporter::new(bus)?;
+    let mut systemd = SystemdNotifier::from_env();
+    health.state = voliro_interfaces::HealthState::Running;
+    health.publish()?;
+    systemd.ready();
+    tracing::info!(
+        namespace = bus.namespace(),
+        "keeping the handover state of {names:?}"
+    );
+    let mut kept: HashMap<&str, Kept> = HashMap::new();
+    let mut last_health = Instant::now();
+    let mut rounds = 0u64;
+    while !shutdown_requested() {
+        for &name in &names {
+            let Some(cycle_ns) = keeper.capture(name)? else {
+                continue;
+            };
+            let entry = kept.entry(name).or_insert(Kept {
+                cycle_ns,
+                changed: Instant::now(),
+                offered: false,
+            });
+            if entry.cycle_ns != cycle_ns {
+                *entry = Kept {
+                    cycle_ns,
+                    changed: Instant::now(),
+                    offered: false,
+                };
+            }
+            let stopped = entry.changed.elapsed();
+            if !entry.offered && stopped >= STOPPED_AFTER && stopped <= MAX_OFFER_AGE {
+                entry.offered = keeper.offer(name)?;
+                tracing::info!(
+                    process = name,
+                    after_cycle_ns = cycle_ns,
+                    "it stopped publishing: its state is kept for its next instance"
+                );
+            }
+        }
+        keeper.deliver()?;
+        rounds += 1;
+        // The watchdog counts rounds: a keeper that stops taking states out is restarted.
+        health.record_cycle(Duration::ZERO);
+        systemd.progress(rounds);
+        if last_health.elapsed() >= Duration::from_millis(100) {
+            health.publish()?;
+            last_health = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    systemd.stopping();
+    Ok(())
+}

@@ -25,12 +25,15 @@ fn stderr_of(output: &Output) -> String {
 struct Launched {
     child: Option<Child>,
     namespace: String,
+    /// Where `voliro launch` writes its own log.
+    stderr: std::path::PathBuf,
 }
 
 impl Launched {
     fn start(tag: &str, config: &Path) -> Self {
         let namespace = format!("{tag}{}", std::process::id());
         let log = scratch_dir(&format!("launch-{tag}"));
+        let stderr = log.join("launch.stderr");
         let child = Command::new(bin_dir().join("voliro"))
             .args([
                 "launch",
@@ -45,12 +48,13 @@ impl Launched {
             .arg("--config-dir")
             .arg(config)
             .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
+            .stderr(std::fs::File::create(&stderr).unwrap())
             .spawn()
             .expect("start voliro launch");
         Self {
             child: Some(child),
             namespace,
+            stderr,
         }
     }
 
@@ -81,8 +85,9 @@ impl Launched {
             }
             assert!(
                 start.elapsed() < Duration::from_secs(60),
-                "the stack never ran: {}",
-                stderr_of(&output)
+                "the stack never ran: {}\nvoliro launch said: {}",
+                stderr_of(&output),
+                std::fs::read_to_string(&self.stderr).unwrap_or_default()
             );
             std::thread::sleep(Duration::from_millis(100));
         }
@@ -247,8 +252,8 @@ fn bad_input_to_launch_and_swap_is_refused_and_changes_nothing_that_runs() {
     )
     .unwrap();
     let bad_dir = bad.to_str().unwrap();
-    refused(
-        &[
+    let launch_bad = |named: &str| {
+        let args = [
             "launch",
             "--namespace",
             "elsewhere",
@@ -256,30 +261,17 @@ fn bad_input_to_launch_and_swap_is_refused_and_changes_nothing_that_runs() {
             bad_dir,
             "--duration-s",
             "5",
-        ],
-        "count",
+        ];
+        refused(&args, named);
+    };
+    launch_bad("count");
+    let unknown_key = text.replacen(
+        "hot_swap = true",
+        "hot_swap = true\nswap_when = \"never\"",
+        1,
     );
-    std::fs::write(
-        &path,
-        text.replacen(
-            "hot_swap = true",
-            "hot_swap = true\nswap_when = \"never\"",
-            1,
-        ),
-    )
-    .unwrap();
-    refused(
-        &[
-            "launch",
-            "--namespace",
-            "elsewhere",
-            "--config-dir",
-            bad_dir,
-            "--duration-s",
-            "5",
-        ],
-        "swap_when",
-    );
+    std::fs::write(&path, unknown_key).unwrap();
+    launch_bad("swap_when");
     // Nothing of that touched the stack: the same processes run, none restarted.
     let after = stack.running();
     for p in before.as_array().unwrap() {

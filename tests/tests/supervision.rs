@@ -328,7 +328,10 @@ fn a_swap_to_a_controller_that_cannot_take_the_state_is_refused_and_changes_noth
             tight.to_str().unwrap(),
         ],
     ));
-    let outcome = only(&json, "swaps")["outcome"].as_str().unwrap().to_string();
+    let outcome = only(&json, "swaps")["outcome"]
+        .as_str()
+        .unwrap()
+        .to_string();
     assert!(outcome.contains("cannot take the state"), "{json}");
     assert!(outcome.contains("beyond this controller's limit"), "{json}");
     let differing = differing_logs(&without, &with);

@@ -282,31 +282,42 @@ fn another_user_cannot_open_the_stacks_services() {
         .map(|name| format!("/dev/shm/{name}"))
         .collect();
     assert!(!shm.is_empty(), "no iceoryx2 shared memory found");
+    // (Other tests' stacks come and go meanwhile: a file that vanished is not counted.)
     for path in &shm {
         use std::os::unix::fs::PermissionsExt;
-        let mode = std::fs::metadata(path).unwrap().permissions().mode() & 0o777;
+        let Ok(meta) = std::fs::metadata(path) else {
+            continue;
+        };
+        let mode = meta.permissions().mode() & 0o777;
         assert_eq!(mode & 0o077, 0, "{path} is open to others: {mode:o}");
     }
     let probe = "import os, sys\n\
-                 opened = []\n\
+                 refused, vanished, opened = 0, 0, []\n\
                  for p in sys.argv[1:]:\n    \
                      try:\n        os.close(os.open(p, os.O_RDONLY)); opened.append(p)\n    \
-                     except PermissionError: pass\n\
-                 print(len(sys.argv) - 1, opened); sys.exit(1 if opened else 0)";
-    let mut args = vec!["-c", probe];
+                     except PermissionError: refused += 1\n    \
+                     except FileNotFoundError: vanished += 1\n\
+                 print(refused, vanished, opened); sys.exit(1 if opened else 0)";
+    let mut args = vec!["python3", "-c", probe];
     args.extend(shm.iter().map(String::as_str));
-    let python = Path::new("/usr/bin/env");
-    let mut env_args = vec!["python3"];
-    env_args.extend(args);
-    let output = as_nobody(python, &env_args).wait_with_output().unwrap();
+    let output = as_nobody(Path::new("/usr/bin/env"), &args)
+        .wait_with_output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(
         output.status.success(),
         "nobody opened the stack's memory: {stdout}{}",
         String::from_utf8_lossy(&output.stderr)
     );
-    // The probe really tried every file (an interpreter nobody cannot run would pass too).
-    assert_eq!(stdout.trim(), format!("{} []", shm.len()), "{stdout}");
+    // The probe really tried (an interpreter nobody cannot run would pass too): this test's
+    // own stack's files, at least, were there and refused.
+    let counts: Vec<usize> = stdout
+        .split_whitespace()
+        .take(2)
+        .map(|n| n.parse().unwrap())
+        .collect();
+    assert!(counts[0] >= 1, "nothing was refused: {stdout}");
+    assert_eq!(counts[0] + counts[1], shm.len(), "{stdout}");
 }
 
 #[test]

@@ -282,11 +282,7 @@ impl Supervisor {
     /// process would. In real time the supervisor then finds it hung; in lockstep the
     /// simulator names the stage that stopped answering.
     pub fn freeze(&mut self, name: &str) -> bool {
-        let Some(pid) = self
-            .member_index(name)
-            .and_then(|i| self.members[i].active.as_ref())
-            .map(|a| a.pid)
-        else {
+        let Some((_, pid)) = self.active_pid(name) else {
             return false;
         };
         tracing::warn!(
@@ -298,6 +294,12 @@ impl Supervisor {
         true
     }
 
+    /// The member index and the active instance's pid of `name`, if it runs.
+    fn active_pid(&self, name: &str) -> Option<(usize, u32)> {
+        let index = self.member_index(name)?;
+        Some((index, self.members[index].active.as_ref()?.pid))
+    }
+
     /// The cycle `name`'s newest handover state follows (it is kept from now on).
     pub fn kept_state_cycle(&mut self, name: &str) -> anyhow::Result<Option<u64>> {
         Ok(self.keeper.capture(name)?)
@@ -306,10 +308,7 @@ impl Supervisor {
     /// Kills `name` with SIGKILL, as a crash would; the supervisor then restarts it per its
     /// policy. `record`: report it under `kills` (lockstep: at `at_s`, after `cycle_ns`).
     pub fn kill(&mut self, name: &str, at_s: Option<f64>, cycle_ns: Option<u64>) -> bool {
-        let Some(index) = self.member_index(name) else {
-            return false;
-        };
-        let Some(pid) = self.members[index].active.as_ref().map(|i| i.pid) else {
+        let Some((index, pid)) = self.active_pid(name) else {
             return false;
         };
         self.records.push(ActionRecord {

@@ -122,10 +122,23 @@ pub struct RestartRecord {
     pub death_to_first_output_ms: f64,
 }
 
-/// Whether a stack already runs in `namespace`: one of its nodes is alive.
+/// Whether a stack already runs in `namespace`: one of its nodes is alive. Listing the nodes
+/// can fail while another process's node is being created or removed: it is tried again.
 fn running_node(config_dir: &std::path::Path, namespace: &str) -> anyhow::Result<Option<String>> {
     let suffix = format!("@{namespace}");
-    Ok(list_nodes(config_dir)?
+    let mut attempt = 0;
+    let nodes = loop {
+        match list_nodes(config_dir) {
+            Ok(nodes) => break nodes,
+            Err(e) if attempt < 20 => {
+                tracing::debug!(error = %e, "listing the nodes failed; trying again");
+                attempt += 1;
+                std::thread::sleep(Duration::from_millis(25));
+            }
+            Err(e) => return Err(e).context("cannot tell whether a stack already runs"),
+        }
+    };
+    Ok(nodes
         .into_iter()
         .find(|n| n.state == NodeLiveness::Alive && n.name.ends_with(&suffix))
         .map(|n| n.name))

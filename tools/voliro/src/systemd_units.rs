@@ -329,9 +329,12 @@ mod tests {
         assert!(unit.contains("User=voliro") && unit.contains("UMask=0077"));
         // It triggers on the estimate and reads the commander's setpoint.
         assert!(
-            unit.contains("After=voliro-commander.service voliro-estimator.service"),
+            unit.contains(
+                "After=voliro-keeper.service voliro-commander.service voliro-estimator.service"
+            ),
             "{unit}"
         );
+        assert!(unit.contains("--resume --handover-timeout-s 1"), "{unit}");
         assert!(unit.contains(
             "ExecStart=/opt/voliro/bin/position-control --config-dir /etc/voliro --namespace vehicle"
         ));

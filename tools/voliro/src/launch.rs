@@ -122,10 +122,20 @@ pub struct RestartRecord {
     pub death_to_first_output_ms: f64,
 }
 
-/// Whether a stack already runs in `namespace`: one of its nodes is alive. Listing the nodes
-/// can fail while another process's node is being created or removed: it is tried again.
-fn running_node(config_dir: &std::path::Path, namespace: &str) -> anyhow::Result<Option<String>> {
+/// Whether a stack already runs in `namespace`: a node of its supervisor or of one of its
+/// processes is alive (a tool looking at it, `voliro status` say, is not a stack). Listing
+/// the nodes can fail while another process's node is being created or removed: it is tried
+/// again.
+fn running_node(
+    config_dir: &std::path::Path,
+    namespace: &str,
+    stack: &StackConfig,
+) -> anyhow::Result<Option<String>> {
     let suffix = format!("@{namespace}");
+    let of_a_stack = |name: &str| {
+        let process = name.split('#').next().unwrap_or("");
+        process == "supervisor" || stack.process(process).is_some()
+    };
     let mut attempt = 0;
     let nodes = loop {
         match list_nodes(config_dir) {
@@ -140,7 +150,9 @@ fn running_node(config_dir: &std::path::Path, namespace: &str) -> anyhow::Result
     };
     Ok(nodes
         .into_iter()
-        .find(|n| n.state == NodeLiveness::Alive && n.name.ends_with(&suffix))
+        .find(|n| {
+            n.state == NodeLiveness::Alive && n.name.ends_with(&suffix) && of_a_stack(&n.name)
+        })
         .map(|n| n.name))
 }
 
@@ -153,7 +165,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
         &format!("scenarios/{}.toml", options.scenario),
         Scenario::validate,
     )?;
-    if let Some(node) = running_node(&options.config_dir, &options.namespace)? {
+    if let Some(node) = running_node(&options.config_dir, &options.namespace, &stack)? {
         bail!(
             "a stack already runs in namespace {:?} ({node} is alive): stop it, or launch in \
              another namespace",

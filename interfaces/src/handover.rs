@@ -23,6 +23,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::messages::Header;
+use crate::ROTOR_COUNT;
 
 /// What one handover message says.
 #[repr(C)]
@@ -113,13 +114,27 @@ pub struct CommanderState {
     pub reserved: u32,
 }
 
-/// The state of a stage that keeps nothing between cycles (attitude control, allocation): only
-/// the cycle it last answered, so that a successor neither answers it again nor skips the next.
+/// The state of a stage that keeps nothing between cycles (attitude control): only the cycle
+/// it last answered, so that a successor neither answers it again nor skips the next.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("voliro::CycleOnlyState::v2")]
 pub struct CycleOnlyState {
     pub header: Header,
+}
+
+/// The allocator's state: the command it sent last, which it holds for a cycle whose wrench it
+/// must refuse.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("voliro::AllocatorState::v2")]
+pub struct AllocatorState {
+    pub header: Header,
+    /// 0: no command sent yet.
+    pub has_command: u32,
+    pub reserved: u32,
+    pub rotor_speed_rad_s: [f64; ROTOR_COUNT],
+    pub tilt_rad: [f64; ROTOR_COUNT],
 }
 
 /// One IMU reading inside the estimator's state.

@@ -13,12 +13,14 @@
 //! open the service instead of misreading its memory.
 
 pub mod drivers;
+pub mod faults;
 pub mod handover;
 pub mod messages;
 pub mod services;
 pub mod supervisor;
 
 pub use drivers::*;
+pub use faults::*;
 pub use handover::*;
 pub use messages::*;
 pub use services::*;

@@ -3,6 +3,7 @@
 use core::marker::PhantomData;
 
 use crate::drivers::*;
+use crate::faults::*;
 use crate::handover::*;
 use crate::messages::*;
 use crate::supervisor::*;
@@ -146,12 +147,16 @@ pub const STACK_STATUS: Topic<StackStatus> =
     Topic::new("system/stack_status", QOS_STATUS, Delivery::Stream);
 pub const LOCKSTEP_CONTROL: Topic<LockstepControl> =
     Topic::new("sim/lockstep_control", QOS_STATUS, Delivery::Stream);
+pub const FAULT_REQUEST: Topic<FaultRequest> =
+    Topic::new("system/fault/request", QOS_STATUS, Delivery::Stream);
+pub const FAULT_STATUS: Topic<FaultStatus> =
+    Topic::new("system/fault/status", QOS_STATUS, Delivery::Stream);
 
 pub const POSITION_CONTROL_STATE: Topic<PositionControlState> =
     Topic::new("handover/position-control", QOS_STATE, Delivery::Stream);
 pub const ATTITUDE_CONTROL_STATE: Topic<CycleOnlyState> =
     Topic::new("handover/attitude-control", QOS_STATE, Delivery::Stream);
-pub const ALLOCATOR_STATE: Topic<CycleOnlyState> =
+pub const ALLOCATOR_STATE: Topic<AllocatorState> =
     Topic::new("handover/allocator", QOS_STATE, Delivery::Stream);
 pub const COMMANDER_STATE: Topic<CommanderState> =
     Topic::new("handover/commander", QOS_STATE, Delivery::Stream);
@@ -159,7 +164,7 @@ pub const ESTIMATOR_STATE: Topic<EstimatorState> =
     Topic::new("handover/estimator", QOS_STATE, Delivery::Stream);
 
 /// Every topic's name, for tools that list the graph.
-pub const ALL_TOPIC_NAMES: [&str; 17] = [
+pub const ALL_TOPIC_NAMES: [&str; 19] = [
     IMU.name,
     MOCAP.name,
     STATE_ESTIMATE.name,
@@ -177,6 +182,8 @@ pub const ALL_TOPIC_NAMES: [&str; 17] = [
     SUPERVISOR_EVENT.name,
     STACK_STATUS.name,
     LOCKSTEP_CONTROL.name,
+    FAULT_REQUEST.name,
+    FAULT_STATUS.name,
 ];
 
 /// The processes that hand their state over (hot-swap, restart), and their state topics.

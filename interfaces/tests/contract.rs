@@ -36,6 +36,37 @@ macro_rules! layout {
 
 fn every_payload() -> Vec<(String, String)> {
     vec![
+        layout!(AllocatorState {
+            header,
+            has_command,
+            reserved,
+            rotor_speed_rad_s,
+            tilt_rad
+        }),
+        layout!(FaultParam { key, value }),
+        layout!(FaultAction),
+        layout!(FaultRequest {
+            header,
+            fault_id,
+            action,
+            param_count,
+            target,
+            kind,
+            duration_ns,
+            params
+        }),
+        layout!(FaultState),
+        layout!(FaultStatus {
+            header,
+            fault_id,
+            state,
+            applied_by_pid,
+            target,
+            kind,
+            start_cycle_ns,
+            end_cycle_ns,
+            reason
+        }),
         layout!(Header {
             stamp_ns,
             cycle_stamp_ns,

@@ -216,7 +216,7 @@ fn a_swap_to_a_build_that_publishes_nan_is_refused_in_shadow_and_changes_nothing
     let nan = script(
         "publishes-nan",
         &format!(
-            "exec {} --fault nan:control/force_setpoint \"$@\"",
+            "exec {} --fault wrong:control/force_setpoint \"$@\"",
             real.display()
         ),
     );

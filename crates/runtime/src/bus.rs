@@ -1,5 +1,6 @@
 //! The process's iceoryx2 node, and typed ports opened with the QoS from `interfaces`.
 
+use std::cell::RefCell;
 use std::path::Path;
 use std::rc::Rc;
 
@@ -7,9 +8,9 @@ use iceoryx2::prelude::*;
 use voliro_interfaces::Topic;
 
 use crate::args::ServiceArgs;
-use crate::faults::FaultSpec;
+use crate::faults::FaultTable;
 use crate::message::Message;
-use crate::ports::{OutputGate, Publisher, Subscriber};
+use crate::ports::{OutputGate, PortFaults, Publisher, Subscriber};
 
 /// A failure of the middleware, with what we were doing when it happened.
 #[derive(Debug, thiserror::Error)]
@@ -48,7 +49,18 @@ pub struct Bus {
     instance_id: u32,
     process_name: String,
     gate: Rc<OutputGate>,
-    faults: Vec<FaultSpec>,
+    faults: Rc<FaultTable>,
+    /// Every topic this process has a port on, and which side.
+    ports: Rc<RefCell<Vec<(String, PortSide)>>>,
+    /// Lockstep: a sample a port does not deliver is replaced by the last one that passed.
+    lockstep: bool,
+}
+
+/// Which side of a topic a port is on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PortSide {
+    Publisher,
+    Subscriber,
 }
 
 impl Bus {
@@ -92,7 +104,9 @@ impl Bus {
             instance_id,
             process_name: process_name.into(),
             gate: Rc::new(OutputGate::new()),
-            faults: args.faults.clone(),
+            faults: Rc::new(FaultTable::new(args.faults.clone())),
+            ports: Rc::default(),
+            lockstep: args.lockstep,
         })
     }
 
@@ -103,6 +117,22 @@ impl Bus {
 
     pub(crate) fn output_gate_handle(&self) -> Rc<OutputGate> {
         self.gate.clone()
+    }
+
+    /// The faults injected into this process (see `crate::faults`).
+    pub fn fault_table(&self) -> Rc<FaultTable> {
+        self.faults.clone()
+    }
+
+    pub(crate) fn port_registry(&self) -> Rc<RefCell<Vec<(String, PortSide)>>> {
+        self.ports.clone()
+    }
+
+    fn register(&self, topic: &str, side: PortSide) {
+        let mut ports = self.ports.borrow_mut();
+        if !ports.iter().any(|(t, s)| t == topic && *s == side) {
+            ports.push((topic.to_string(), side));
+        }
     }
 
     /// Cleans up the iceoryx2 resources of nodes whose processes died. Returns how many.
@@ -167,19 +197,14 @@ impl Bus {
         } else {
             None
         };
-        let faults = self
-            .faults
-            .iter()
-            .filter(|f| f.topic == topic.name)
-            .cloned()
-            .collect();
+        self.register(topic.name, PortSide::Publisher);
         Ok(Publisher::new(
             name,
             publisher,
             notifier,
             gate,
             self.instance_id,
-            faults,
+            PortFaults::new(topic.name, self.faults.clone(), self.lockstep),
         ))
     }
 
@@ -190,7 +215,13 @@ impl Bus {
         buffer_size: usize,
     ) -> Result<Subscriber<T>, BusError> {
         let (name, subscriber) = self.create_subscriber(&topic, buffer_size)?;
-        Ok(Subscriber::new(name, subscriber, None, topic.delivery))
+        Ok(Subscriber::new(
+            name,
+            subscriber,
+            None,
+            topic.delivery,
+            PortFaults::new(topic.name, self.faults.clone(), self.lockstep),
+        ))
     }
 
     /// A subscriber that can also sleep until its topic is published: a trigger input, or an
@@ -211,6 +242,7 @@ impl Bus {
             subscriber,
             Some(listener),
             topic.delivery,
+            PortFaults::new(topic.name, self.faults.clone(), self.lockstep),
         ))
     }
 
@@ -226,6 +258,7 @@ impl Bus {
         BusError,
     > {
         let name = topic.service_name(&self.namespace);
+        self.register(topic.name, PortSide::Subscriber);
         let subscriber = self
             .open_pubsub(topic, &name)?
             .subscriber_builder()

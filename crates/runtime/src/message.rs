@@ -12,6 +12,26 @@ pub trait Message: Copy + core::fmt::Debug + ZeroCopySend + 'static {
     fn is_finite(&self) -> bool;
     /// Puts a NaN into the first value (fault injection); a message without one is unchanged.
     fn poison(&mut self);
+    /// Overwrites every floating-point value with the bits of `random(i)` for its index i
+    /// (fault injection: garbage on the wire).
+    fn garble(&mut self, random: &mut dyn FnMut(usize) -> u64);
+    /// Shifts the stamps a consumer takes time from: the publication stamp, and the sampling
+    /// stamp of a sensor message (fault injection: a skewed clock). The cycle stamp stays.
+    fn skew_stamps(&mut self, by_ns: i64) {
+        let h = self.header_mut();
+        h.stamp_ns = h.stamp_ns.saturating_add_signed(by_ns);
+    }
+}
+
+fn garble_array<const N: usize>(
+    values: &mut [f64; N],
+    next: &mut dyn FnMut(usize) -> u64,
+    index: &mut usize,
+) {
+    for v in values.iter_mut() {
+        *v = f64::from_bits(next(*index));
+        *index += 1;
+    }
 }
 
 fn all_finite<const N: usize>(values: &[f64; N]) -> bool {
@@ -31,9 +51,21 @@ macro_rules! message {
                 true
             }
             fn poison(&mut self) {}
+            fn garble(&mut self, _random: &mut dyn FnMut(usize) -> u64) {}
         }
     };
+    ($ty:ty, $first:ident $(, $field:ident)*; sampled at $stamp:ident) => {
+        message!(@impl $ty, $first $(, $field)*;
+            fn skew_stamps(&mut self, by_ns: i64) {
+                self.header.stamp_ns = self.header.stamp_ns.saturating_add_signed(by_ns);
+                self.$stamp = self.$stamp.saturating_add_signed(by_ns);
+            }
+        );
+    };
     ($ty:ty, $first:ident $(, $field:ident)*) => {
+        message!(@impl $ty, $first $(, $field)*;);
+    };
+    (@impl $ty:ty, $first:ident $(, $field:ident)*; $($extra:item)*) => {
         impl Message for $ty {
             fn header(&self) -> &Header {
                 &self.header
@@ -47,12 +79,18 @@ macro_rules! message {
             fn poison(&mut self) {
                 self.$first[0] = f64::NAN;
             }
+            fn garble(&mut self, random: &mut dyn FnMut(usize) -> u64) {
+                let mut index = 0;
+                garble_array(&mut self.$first, random, &mut index);
+                $(garble_array(&mut self.$field, random, &mut index);)*
+            }
+            $($extra)*
         }
     };
 }
 
-message!(ImuSample, gyro_rad_s, accel_m_s2);
-message!(MocapPose, position_m, attitude_q_wxyz);
+message!(ImuSample, gyro_rad_s, accel_m_s2; sampled at sample_stamp_ns);
+message!(MocapPose, position_m, attitude_q_wxyz; sampled at capture_stamp_ns);
 message!(
     StateEstimate,
     position_m,
@@ -80,7 +118,13 @@ message!(
     achieved_force_body_n,
     achieved_moment_body_n_m
 );
-message!(ActuatorState, rotor_speed_rad_s, tilt_rad, tilt_rate_rad_s);
+message!(
+    ActuatorState,
+    rotor_speed_rad_s,
+    tilt_rad,
+    tilt_rate_rad_s;
+    sampled at measured_stamp_ns
+);
 message!(
     GroundTruth,
     position_m,
@@ -97,6 +141,7 @@ message!(HandoverMessage);
 message!(PositionControlState, integral_m_s2);
 message!(CommanderState);
 message!(CycleOnlyState);
+message!(AllocatorState, rotor_speed_rad_s, tilt_rad);
 message!(
     EstimatorState,
     nominal,
@@ -108,6 +153,8 @@ message!(SupervisorRequest);
 message!(SupervisorEvent);
 message!(StackStatus);
 message!(LockstepControl);
+message!(FaultRequest);
+message!(FaultStatus);
 
 #[cfg(test)]
 mod tests {

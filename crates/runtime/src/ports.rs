@@ -12,7 +12,7 @@ use iceoryx2::prelude::*;
 use voliro_interfaces::Delivery;
 
 use crate::bus::BusError;
-use crate::faults::{FaultSpec, MessageFault};
+use crate::faults::{mix, unit, Effects, FaultTable};
 use crate::message::Message;
 
 type IoxPublisher<T> = iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>;
@@ -29,8 +29,42 @@ pub struct Publisher<T: Message> {
     gate: Option<Rc<OutputGate>>,
     instance_id: u32,
     seq: u64,
-    /// Injected faults on this topic (tests only; see `crate::faults`).
-    faults: Vec<FaultSpec>,
+    /// Injected faults on this topic (see `crate::faults`).
+    faults: PortFaults,
+}
+
+/// A port's view of the process's injected faults.
+pub struct PortFaults {
+    topic: &'static str,
+    table: Rc<FaultTable>,
+    lockstep: bool,
+}
+
+impl PortFaults {
+    pub(crate) fn new(topic: &'static str, table: Rc<FaultTable>, lockstep: bool) -> Self {
+        Self {
+            topic,
+            table,
+            lockstep,
+        }
+    }
+
+    fn effects(&self, cycle_ns: u64) -> Effects {
+        if self.table.is_empty() {
+            return Effects::default();
+        }
+        self.table.effects(self.topic, cycle_ns)
+    }
+}
+
+/// Corruption on the wire: a NaN, or random bytes in every value (seeded on the cycle stamp).
+fn corrupt<T: Message>(message: &mut T, effects: &Effects, cycle_ns: u64) {
+    if effects.wrong {
+        message.poison();
+    }
+    if effects.garbage {
+        message.garble(&mut |i| mix(cycle_ns ^ mix(i as u64)));
+    }
 }
 
 /// Whether this process instance's outputs go out. A replacement in shadow (hot-swap) computes
@@ -84,7 +118,7 @@ impl<T: Message> Publisher<T> {
         notifier: Option<Notifier<ipc::Service>>,
         gate: Option<Rc<OutputGate>>,
         instance_id: u32,
-        faults: Vec<FaultSpec>,
+        faults: PortFaults,
     ) -> Self {
         Self {
             service,
@@ -118,16 +152,11 @@ impl<T: Message> Publisher<T> {
             });
         }
         // Injected faults act after the publisher's own check, as corruption on the way would.
-        for fault in self
-            .faults
-            .iter()
-            .filter(|f| f.from_ns <= cycle_stamp_ns && cycle_stamp_ns < f.until_ns)
-        {
-            match fault.kind {
-                MessageFault::Nan => message.poison(),
-                MessageFault::Drop => return Ok(()),
-            }
+        let effects = self.faults.effects(cycle_stamp_ns);
+        if effects.off {
+            return Ok(());
         }
+        corrupt(&mut message, &effects, cycle_stamp_ns);
         if let Some(gate) = gate_closed {
             // A replacement in shadow: its output is checked, never sent. It is still written
             // into a loaned sample, which is then dropped unsent: the first sends after the
@@ -223,6 +252,14 @@ pub struct Subscriber<T: Message> {
     rejected: u64,
     lost: u64,
     duplicates: u64,
+    faults: PortFaults,
+    /// Fault state: the sample a `stuck` fault repeats, the samples a `delayed` one holds back,
+    /// and how many a `slow` one has counted.
+    frozen: Option<T>,
+    delayed: std::collections::VecDeque<T>,
+    counted: u64,
+    /// Samples an injected fault kept from the task.
+    fault_dropped: u64,
 }
 
 impl<T: Message> Subscriber<T> {
@@ -231,6 +268,7 @@ impl<T: Message> Subscriber<T> {
         subscriber: IoxSubscriber<T>,
         listener: Option<Listener<ipc::Service>>,
         delivery: Delivery,
+        faults: PortFaults,
     ) -> Self {
         Self {
             service,
@@ -244,7 +282,65 @@ impl<T: Message> Subscriber<T> {
             rejected: 0,
             lost: 0,
             duplicates: 0,
+            faults,
+            frozen: None,
+            delayed: Default::default(),
+            counted: 0,
+            fault_dropped: 0,
         }
+    }
+
+    /// Samples an injected fault kept from the task (dropped, or replaced in lockstep).
+    pub fn fault_dropped(&self) -> u64 {
+        self.fault_dropped
+    }
+
+    /// What the active faults make of `sample`: None if it does not pass.
+    fn apply_faults(&mut self, mut sample: T, effects: &Effects) -> Option<T> {
+        let header = *sample.header();
+        let cycle = header.cycle_stamp_ns;
+        self.counted += 1;
+        let dropped = effects.off
+            || effects
+                .keep_every
+                .is_some_and(|n| !self.counted.is_multiple_of(n.max(1)))
+            || effects
+                .drop_probability
+                .is_some_and(|p| unit(cycle ^ 0x5eed) < p);
+        if dropped {
+            return None;
+        }
+        if let Some(cycles) = effects.delay_cycles {
+            self.delayed.push_back(sample);
+            while self.delayed.len() > cycles + 1 {
+                self.delayed.pop_front();
+            }
+            sample = *self.delayed.front().expect("just pushed");
+        } else {
+            self.delayed.clear();
+        }
+        if effects.stuck {
+            sample = *self.frozen.get_or_insert(sample);
+        } else {
+            self.frozen = None;
+        }
+        // Old content goes out as this cycle's sample: the consumer cannot tell by the stamps.
+        *sample.header_mut() = header;
+        if let Some(skew) = effects.skew_ns {
+            sample.skew_stamps(skew);
+        }
+        Some(sample)
+    }
+
+    /// Lockstep: a sample the port does not deliver is replaced by the last one that passed,
+    /// stamped as the lost one, so that the chain still answers the cycle.
+    fn stand_in(&self, lost: &voliro_interfaces::Header) -> Option<T> {
+        if !self.faults.lockstep {
+            return None;
+        }
+        let mut stand_in = self.latest?;
+        *stand_in.header_mut() = *lost;
+        Some(stand_in)
     }
 
     /// Samples refused because their cycle had been answered already (or was older), or
@@ -322,16 +418,29 @@ impl<T: Message> Subscriber<T> {
                 }
             };
             self.track_sequence(sample.header());
-            if !sample.is_finite() {
+            let mut sample = sample;
+            let header = *sample.header();
+            let effects = self.faults.effects(header.cycle_stamp_ns);
+            corrupt(&mut sample, &effects, header.cycle_stamp_ns);
+            let passed = if !sample.is_finite() {
                 self.rejected += 1;
                 tracing::warn!(
                     service = %self.service,
-                    seq = sample.header().seq,
-                    publisher = sample.header().instance_id,
+                    seq = header.seq,
+                    publisher = header.instance_id,
                     "refused a non-finite sample"
                 );
+                None
+            } else if effects.any() {
+                let passed = self.apply_faults(sample, &effects);
+                self.fault_dropped += passed.is_none() as u64;
+                passed
+            } else {
+                Some(sample)
+            };
+            let Some(sample) = passed.or_else(|| self.stand_in(&header)) else {
                 continue;
-            }
+            };
             if !self.take_for_cycle(sample.header()) {
                 self.duplicates += 1;
                 tracing::debug!(
@@ -341,6 +450,10 @@ impl<T: Message> Subscriber<T> {
                     "refused a sample of a cycle already answered, or of a superseded instance"
                 );
                 continue;
+            }
+            if effects.duplicate && !self.take_for_cycle(sample.header()) {
+                // The second copy, refused as an answered cycle.
+                self.duplicates += 1;
             }
             each(&sample);
             self.latest = Some(sample);

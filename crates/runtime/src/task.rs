@@ -8,6 +8,7 @@ use iceoryx2_bb_posix::signal::SignalHandler;
 use voliro_interfaces::{Health, HealthState, InstanceRole, HEALTH};
 
 use crate::bus::{Bus, BusError};
+use crate::faults::desk::FaultDesk;
 use crate::message::Message;
 use crate::ports::{Publisher, Subscriber};
 use crate::systemd::SystemdNotifier;
@@ -193,6 +194,8 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
 ) -> Result<RunSummary, TaskError> {
     let mut health = HealthReporter::new(bus)?;
     let mut systemd = SystemdNotifier::from_env();
+    let mut faults = FaultDesk::new(bus)?;
+    let fault_table = bus.fault_table();
     // The signal handler must exist before the first wait, or an early SIGTERM kills us
     // without cleanup.
     shutdown_requested();
@@ -265,6 +268,8 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
                 tracing::info!(service = trigger.service(), "trigger input is back");
                 health.publish()?;
             }
+            let cycle_ns = sample.header().cycle_stamp_ns;
+            faults.tick(cycle_ns);
             match hook.before_cycle(task, sample, &mut health)? {
                 Decision::Run => {}
                 Decision::Skip => {
@@ -290,6 +295,14 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
                 }
             };
             hook.after_cycle(task, sample, &outcome, &mut health)?;
+            // An injected `slow` fault: compute that takes longer, as a busy wait would.
+            let extra_s = fault_table.extra_compute_s(cycle_ns);
+            if extra_s > 0.0 {
+                let until = started + Duration::from_secs_f64(extra_s);
+                while Instant::now() < until {
+                    std::hint::spin_loop();
+                }
+            }
             let first = health.cycles == 0;
             health.record_cycle(started.elapsed());
             if first {

@@ -5,6 +5,7 @@
 
 pub mod child;
 pub mod config;
+pub mod faults;
 pub mod keeper;
 pub mod supervisor;
 pub mod swap;

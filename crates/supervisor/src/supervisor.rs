@@ -142,6 +142,10 @@ pub struct Supervisor {
     events_out: Publisher<SupervisorEvent>,
     status_out: Publisher<ifc::StackStatus>,
     pub(crate) requests_in: Subscriber<ifc::SupervisorRequest>,
+    pub(crate) fault_requests: Subscriber<ifc::FaultRequest>,
+    pub(crate) fault_status_out: Publisher<ifc::FaultStatus>,
+    /// Injected hangs in progress.
+    pub(crate) hangs: Vec<crate::faults::Hang>,
     next_instance_id: u32,
     /// Lockstep: a stage may wait seconds for its input; silence is not a hang there (the
     /// simulator names a stalled stage).
@@ -188,6 +192,9 @@ impl Supervisor {
             events_out: bus.status_publisher(ifc::SUPERVISOR_EVENT)?,
             status_out: bus.status_publisher(ifc::STACK_STATUS)?,
             requests_in: bus.subscriber(ifc::SUPERVISOR_REQUEST, 16)?,
+            fault_requests: bus.subscriber(ifc::FAULT_REQUEST, 16)?,
+            fault_status_out: bus.status_publisher(ifc::FAULT_STATUS)?,
+            hangs: Vec::new(),
             keeper,
             bus,
             members,
@@ -294,6 +301,11 @@ impl Supervisor {
         true
     }
 
+    /// The active instance's pid of `name`, if it runs.
+    pub(crate) fn active_pid_of(&self, name: &str) -> Option<u32> {
+        self.active_pid(name).map(|(_, pid)| pid)
+    }
+
     /// The member index and the active instance's pid of `name`, if it runs.
     fn active_pid(&self, name: &str) -> Option<(usize, u32)> {
         let index = self.member_index(name)?;
@@ -342,6 +354,7 @@ impl Supervisor {
         }
         self.watch_first_outputs();
         self.serve_requests()?;
+        self.serve_faults()?;
         if self.members.iter().any(|m| m.restarting.is_some()) {
             self.keeper.deliver()?;
         }

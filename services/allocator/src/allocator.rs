@@ -73,6 +73,13 @@ pub enum AllocationError {
     /// The computation produced a non-finite number (inputs of absurd magnitude).
     #[error("allocation became non-finite (requested wrench too large to represent)")]
     NonFiniteResult,
+    /// The requested force is beyond anything a controller could ask for (ten times all rotors
+    /// at full thrust): a corrupt input, not a demand to saturate on.
+    #[error("requested force of {norm_n} N is beyond ten times the vehicle's total thrust ({limit_n} N): not a plausible input")]
+    ImplausibleForce { norm_n: f64, limit_n: f64 },
+    /// The requested moment is beyond ten times the largest the rotors can make.
+    #[error("requested moment of {norm_n_m} N m is beyond ten times the rotors' largest ({limit_n_m} N m): not a plausible input")]
+    ImplausibleMoment { norm_n_m: f64, limit_n_m: f64 },
 }
 
 /// Static effectiveness, its solver and the limits; `allocate` is allocation-free.
@@ -131,6 +138,9 @@ impl Allocator {
         wrench.fixed_rows_mut::<3>(0).copy_from(&force_body_n);
         wrench.fixed_rows_mut::<3>(3).copy_from(&moment_body_n_m);
         let solution = self.solver.solve(&wrench);
+        if solution.forces.iter().any(|f| !f.is_finite()) {
+            return Err(AllocationError::NonFiniteResult);
+        }
 
         let mut thrust_n = [0.0; N];
         let mut tilt_rad = [0.0; N];
@@ -209,6 +219,27 @@ impl Allocator {
         if moment.iter().any(|v| !v.is_finite()) {
             return Err(AllocationError::NonFiniteMoment((*moment).into()));
         }
+        // Every rotor at full thrust, along one direction: the most force there is; and at the
+        // arm's end, about the centre: the most moment. Ten times those is no demand a
+        // controller makes, however saturated; garbage on the wire is far beyond them.
+        let total_n = N as f64 * self.max_thrust_n;
+        let limit_n = 10.0 * total_n;
+        if force.norm() > limit_n {
+            return Err(AllocationError::ImplausibleForce {
+                norm_n: force.norm(),
+                limit_n,
+            });
+        }
+        let e = &self.effectiveness;
+        let drag_arm_m =
+            e.drag_coefficient_n_m_s2_per_rad2() / e.thrust_coefficient_n_s2_per_rad2();
+        let limit_n_m = 10.0 * total_n * (e.arm_length_m() + drag_arm_m);
+        if moment.norm() > limit_n_m {
+            return Err(AllocationError::ImplausibleMoment {
+                norm_n_m: moment.norm(),
+                limit_n_m,
+            });
+        }
         let limit = self.tilt_travel_rad + self.config.measured_tilt_margin_rad;
         for (rotor, &value_rad) in measured_tilt_rad.iter().enumerate() {
             if !value_rad.is_finite() {
@@ -265,6 +296,11 @@ impl Allocator {
             }
         }
         Ok(())
+    }
+
+    /// Commanded tilts stay within ±this, rad.
+    pub fn command_travel_rad(&self) -> f64 {
+        self.command_travel_rad
     }
 
     pub fn max_rotor_speed_rad_s(&self) -> f64 {

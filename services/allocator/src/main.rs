@@ -11,7 +11,7 @@ use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
 use interfaces::{
-    ActuatorCommand, ActuatorState, CycleOnlyState, TiltState, Topic, WrenchSetpoint,
+    ActuatorCommand, ActuatorState, AllocatorState, TiltState, Topic, WrenchSetpoint,
 };
 
 #[derive(clap::Parser)]
@@ -27,8 +27,11 @@ struct AllocatorTask {
     /// simulator's actuator state is used exactly as before.
     tilt_state: Subscriber<TiltState>,
     command: Publisher<ActuatorCommand>,
-    /// The newest command computed (rotor speeds, tilts), for the shadow check.
+    /// The newest command computed (rotor speeds, tilts): held for a cycle whose wrench is
+    /// refused, and checked in shadow.
     last_command: Option<([f64; 6], [f64; 6])>,
+    /// Wrenches refused (non-finite results, implausible values).
+    refused_wrenches: u64,
     lockstep_timeout: Option<Duration>,
 }
 
@@ -53,14 +56,14 @@ impl Task for AllocatorTask {
             // where they were homed.
             measured.map_or([0.0; 6], |m| m.tilt_rad)
         };
-        let allocation = self
-            .allocator
-            .allocate(
-                vector(&wrench.force_body_n),
-                vector(&wrench.moment_body_n_m),
-                &tilt,
-            )
-            .map_err(|e| TaskError::Input(format!("cycle {cycle} ns: {e}")))?;
+        let allocation = match self.allocator.allocate(
+            vector(&wrench.force_body_n),
+            vector(&wrench.moment_body_n_m),
+            &tilt,
+        ) {
+            Ok(allocation) => allocation,
+            Err(e) => return self.hold(wrench, &tilt, &e.to_string()),
+        };
         if allocation.wrench_saturated {
             tracing::debug!(
                 cycle_ns = cycle,
@@ -86,23 +89,73 @@ impl Task for AllocatorTask {
     }
 
     fn rejected_inputs(&self) -> u64 {
-        self.measured.rejected() + self.tilt_state.rejected()
+        self.measured.rejected() + self.tilt_state.rejected() + self.refused_wrenches
     }
 }
 
-/// Nothing carries over between cycles; the handover says only which cycle was answered last.
-impl Swappable for AllocatorTask {
-    type State = CycleOnlyState;
+impl AllocatorTask {
+    /// A wrench that cannot be allocated (corrupt, absurd) is refused, and the cycle is still
+    /// answered: the actuators keep the last command (before any: the rotors stay idle, the
+    /// tilts where they are). A command of zero thrust in flight is never the answer to a bad
+    /// input.
+    fn hold(
+        &mut self,
+        wrench: &WrenchSetpoint,
+        measured_tilt_rad: &[f64; 6],
+        reason: &str,
+    ) -> Result<Flow, TaskError> {
+        let cycle = wrench.header.cycle_stamp_ns;
+        self.refused_wrenches += 1;
+        tracing::warn!(
+            cycle_ns = cycle,
+            reason,
+            "wrench refused: holding the last command"
+        );
+        let (rotor_speed_rad_s, tilt_rad) = self.last_command.unwrap_or((
+            [0.0; 6],
+            measured_tilt_rad.map(|t| {
+                t.clamp(
+                    -self.allocator.command_travel_rad(),
+                    self.allocator.command_travel_rad(),
+                )
+            }),
+        ));
+        self.command.publish(
+            ActuatorCommand {
+                rotor_speed_rad_s,
+                tilt_rad,
+                // Not what the wrench asked: what the held command makes is not recomputed.
+                wrench_saturated: 1,
+                ..Default::default()
+            },
+            wrench.header.stamp_ns,
+            cycle,
+        )?;
+        Ok(Flow::Continue)
+    }
+}
 
-    fn state_topic() -> Topic<CycleOnlyState> {
+/// The last command carries over (it is what a refused wrench holds).
+impl Swappable for AllocatorTask {
+    type State = AllocatorState;
+
+    fn state_topic() -> Topic<AllocatorState> {
         interfaces::ALLOCATOR_STATE
     }
 
-    fn snapshot(&self) -> CycleOnlyState {
-        CycleOnlyState::default()
+    fn snapshot(&self) -> AllocatorState {
+        let (rotor_speed_rad_s, tilt_rad) = self.last_command.unwrap_or_default();
+        AllocatorState {
+            has_command: self.last_command.is_some() as u32,
+            rotor_speed_rad_s,
+            tilt_rad,
+            ..Default::default()
+        }
     }
 
-    fn restore(&mut self, _state: &CycleOnlyState) -> Result<(), String> {
+    fn restore(&mut self, state: &AllocatorState) -> Result<(), String> {
+        self.last_command =
+            (state.has_command != 0).then_some((state.rotor_speed_rad_s, state.tilt_rad));
         Ok(())
     }
 
@@ -127,6 +180,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         tilt_state: bus.subscriber(interfaces::TILT_STATE, 4)?,
         command: bus.publisher(interfaces::ACTUATOR_COMMAND)?,
         last_command: None,
+        refused_wrenches: 0,
         lockstep_timeout: args.service.lockstep_wait(),
     };
     run_swappable(

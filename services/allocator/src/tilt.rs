@@ -6,6 +6,14 @@ use std::f64::consts::TAU;
 /// The angle equal to `target_rad` modulo 2π, within ±`travel_rad`, nearest `measured_rad`.
 /// `travel_rad` must be at least π, so that every direction has an equivalent within it.
 pub fn nearest_equivalent(target_rad: f64, measured_rad: f64, travel_rad: f64) -> f64 {
+    // A caller's non-finite input must not reach the clamp below (which panics on NaN): the
+    // tilt then stays where it is measured.
+    if !measured_rad.is_finite() {
+        return 0.0;
+    }
+    if !target_rad.is_finite() {
+        return measured_rad.clamp(-travel_rad, travel_rad);
+    }
     // |target + 2πk − measured| is convex in k, so rounding and then clamping k to the
     // admissible range gives the admissible minimiser.
     let k_min = ((-travel_rad - target_rad) / TAU).ceil();
@@ -31,6 +39,13 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
     use std::f64::consts::PI;
+
+    #[test]
+    fn a_non_finite_target_keeps_the_measured_tilt_instead_of_panicking() {
+        assert_eq!(nearest_equivalent(f64::NAN, 1.0, TAU), 1.0);
+        assert_eq!(nearest_equivalent(f64::INFINITY, 7.0, TAU), TAU);
+        assert_eq!(nearest_equivalent(0.5, f64::NAN, TAU), 0.0);
+    }
 
     #[test]
     fn near_plus_350_a_target_of_minus_5_becomes_plus_355() {

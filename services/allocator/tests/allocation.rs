@@ -330,3 +330,33 @@ fn at_90_degrees_pitch_rotors_one_and_two_carry_the_weight() {
     assert_limits(&out);
     assert!(wrench_error(&produced(&out), &force, &Vector3::zeros()) < 1e-9 * force.norm());
 }
+
+/// Found by injecting garbage into the wrench setpoint of a flying stack: a finite but absurd
+/// wrench made the solver's forces NaN, and the tilt's clamp panicked. Now it is refused.
+#[test]
+fn an_absurd_wrench_is_refused_not_a_panic() {
+    let params = params();
+    let allocator = allocator(&shipped_config());
+    let tilts = [0.0; 6];
+    for (force, moment) in [
+        (Vector3::new(1e300, -1e300, 1e300), Vector3::zeros()),
+        (Vector3::new(0.0, 0.0, -30.0), Vector3::new(1e200, 0.0, 0.0)),
+        (
+            Vector3::new(f64::MAX, 0.0, 0.0),
+            Vector3::new(0.0, f64::MAX, 0.0),
+        ),
+    ] {
+        let result = allocator.allocate(force, moment, &tilts);
+        assert!(
+            matches!(
+                result,
+                Err(AllocationError::ImplausibleForce { .. })
+                    | Err(AllocationError::ImplausibleMoment { .. })
+            ),
+            "{force:?} {moment:?}: {result:?}"
+        );
+    }
+    // Five times the largest thrust is still an input, saturated but allocated.
+    let big = Vector3::new(0.0, 0.0, -5.0 * 6.0 * params.max_thrust_per_rotor_n);
+    assert!(allocator.allocate(big, Vector3::zeros(), &tilts).is_ok());
+}

@@ -5,6 +5,7 @@
 pub mod alloc;
 pub mod drive_monitor;
 pub mod euler;
+pub mod fault;
 pub mod flight_log;
 pub mod hardware;
 pub mod inspect;

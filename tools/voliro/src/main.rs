@@ -160,6 +160,34 @@ enum Command {
         #[arg(long)]
         config_dir: Option<PathBuf>,
     },
+    /// Inject a fault into a running stack; exits 0 only once the process that applies it says
+    /// it is in effect. `--list` prints every target and kind that exists.
+    Fault {
+        /// `<process>` (crash, hang, slow) or `<process>:<topic>` (its samples of that topic).
+        #[arg(required_unless_present_any = ["list", "end"])]
+        target: Option<String>,
+        /// off, stuck, garbage, wrong, slow, delayed, intermittent, duplicate, skew; crash, hang.
+        #[arg(required_unless_present_any = ["list", "end"])]
+        kind: Option<String>,
+        /// How long it lasts, s (default: until ended).
+        #[arg(long = "for")]
+        for_s: Option<f64>,
+        /// A parameter of the kind, `<key>=<value>` (its unit is in the key). Repeatable.
+        #[arg(long = "param")]
+        params: Vec<String>,
+        /// End the fault with this id (the id a start printed) on `<target>`.
+        #[arg(long, requires = "target")]
+        end: Option<u64>,
+        /// Print every target and kind that exists, with their parameters.
+        #[arg(long)]
+        list: bool,
+        #[arg(long, default_value = "default")]
+        namespace: String,
+        #[arg(long)]
+        json: bool,
+        #[arg(long)]
+        config_dir: Option<PathBuf>,
+    },
     /// Keep the handover state of a stack run by systemd, so that a restarted unit resumes
     /// from its dead instance's last cycle (`voliro launch` does this itself).
     Keeper {
@@ -432,6 +460,47 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             for path in voliro_cli::systemd_units::write_units(&stack, &source, &options, &out)? {
                 println!("{}", path.display());
+            }
+            Ok(())
+        }
+        Command::Fault {
+            target,
+            kind,
+            for_s,
+            params,
+            end,
+            list,
+            namespace,
+            json,
+            config_dir,
+        } => {
+            if list {
+                print!("{}", voliro_cli::fault::list());
+                return Ok(());
+            }
+            let dir = sim::find_config_dir(config_dir.as_deref(), &bin_dir()?)?;
+            let stack = voliro_cli::fault::load_stack(&dir)?;
+            let bus = inspector_bus(Some(&dir), &namespace)?;
+            let args = voliro_cli::fault::FaultArgs {
+                target: target.unwrap_or_default(),
+                kind: kind.unwrap_or_default(),
+                for_s,
+                params,
+                end,
+            };
+            let outcome = voliro_cli::fault::run(&bus, &stack, &args)?;
+            if json {
+                println!("{}", serde_json::to_string(&outcome)?);
+            } else {
+                println!(
+                    "fault {} {} on {}: {} by pid {} from cycle {} ns",
+                    outcome.fault_id,
+                    outcome.kind,
+                    outcome.target,
+                    outcome.state,
+                    outcome.applied_by_pid,
+                    outcome.start_cycle_ns
+                );
             }
             Ok(())
         }

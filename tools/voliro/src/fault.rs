@@ -1,0 +1,196 @@
+//! `voliro fault <target> <kind> [--for S] [--param KEY=VALUE ...]`: break a running stack on
+//! purpose, and get an honest answer. The target and kind are checked against the catalog
+//! and the stack's description before anything is sent; a fault is reported applied only when
+//! the process that applies it says it is in effect. `voliro fault --list` prints the catalog.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use serde::Serialize;
+use voliro_interfaces::{
+    self as ifc, FaultAction, FaultParam, FaultRequest, FaultState, FaultStatus,
+};
+use voliro_runtime::faults::catalog::{self, Kind};
+use voliro_runtime::faults::spec::{check_params, parse_param};
+use voliro_runtime::prelude::*;
+use voliro_runtime::text::{fits, fixed, text};
+use voliro_supervisor::StackConfig;
+
+/// How long the applier may take to answer.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// What was asked.
+pub struct FaultArgs {
+    pub target: String,
+    pub kind: String,
+    pub for_s: Option<f64>,
+    pub params: Vec<String>,
+    /// End the fault with this id instead of starting one.
+    pub end: Option<u64>,
+}
+
+/// The answer, as `--json` prints it.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultOutcome {
+    pub fault_id: u64,
+    pub target: String,
+    pub kind: String,
+    pub state: String,
+    pub applied_by_pid: u32,
+    pub start_cycle_ns: u64,
+    pub reason: String,
+}
+
+/// The kind `kind` of `target`, checked against the catalog and the stack's description.
+fn resolve(stack: &StackConfig, target: &str, kind: &str) -> anyhow::Result<&'static Kind> {
+    let processes: Vec<&str> = stack.processes.iter().map(|p| p.name.as_str()).collect();
+    let (process, topic) = match target.split_once(':') {
+        Some((p, t)) => (p, Some(t)),
+        None => (target, None),
+    };
+    let Some(config) = stack.process(process) else {
+        bail!(
+            "no target {target:?}: the targets are <process> and <process>:<topic>, the processes {} (see `voliro fault --list`)",
+            processes.join(", ")
+        );
+    };
+    let Some(topic) = topic else {
+        let kinds = ["crash", "hang", "slow"];
+        let found = catalog::CATALOG
+            .iter()
+            .filter(|c| c.pattern == "<process>")
+            .flat_map(|c| c.kinds.iter())
+            .find(|k| k.name == kind);
+        return found.ok_or_else(|| {
+            anyhow::anyhow!(
+                "nothing implements `{kind}` of a process; its kinds: {}",
+                kinds.join(", ")
+            )
+        });
+    };
+    if !ifc::ALL_TOPIC_NAMES.contains(&topic) {
+        bail!(
+            "no topic {topic:?}; the topics are {}",
+            ifc::ALL_TOPIC_NAMES.join(", ")
+        );
+    }
+    let publishes = config.publishes.iter().any(|t| t == topic);
+    let receives = config.trigger == topic || config.reads.iter().any(|t| t == topic);
+    if !publishes && !receives {
+        bail!("{process} neither publishes nor receives {topic} (stack.toml)");
+    }
+    let kind = catalog::message_kind(kind).ok_or_else(|| {
+        let kinds: Vec<&str> = catalog::MESSAGE_KINDS.iter().map(|k| k.name).collect();
+        anyhow::anyhow!(
+            "nothing implements `{kind}` of a message; the kinds: {}",
+            kinds.join(", ")
+        )
+    })?;
+    if publishes && !["wrong", "garbage", "off"].contains(&kind.name) {
+        bail!(
+            "{process} publishes {topic}: `{}` acts on an input; give the process that receives it",
+            kind.name
+        );
+    }
+    Ok(kind)
+}
+
+/// Checks, sends, waits for the applier's answer.
+pub fn run(bus: &Bus, stack: &StackConfig, args: &FaultArgs) -> anyhow::Result<FaultOutcome> {
+    if !fits::<48>(&args.target) {
+        bail!("target {:?}: longer than a request carries", args.target);
+    }
+    let (kind, given) = if args.end.is_some() {
+        (None, Vec::new())
+    } else {
+        let kind = resolve(stack, &args.target, &args.kind)?;
+        let given: Vec<(String, f64)> = args
+            .params
+            .iter()
+            .map(|p| parse_param(p))
+            .collect::<Result<_, _>>()
+            .map_err(anyhow::Error::msg)?;
+        let checked = check_params(kind, &given).map_err(anyhow::Error::msg)?;
+        (Some(kind), checked)
+    };
+    if let Some(for_s) = args.for_s {
+        if !(for_s.is_finite() && for_s > 0.0) {
+            bail!("--for {for_s}: must be a positive time in seconds");
+        }
+    }
+    // A stack must be running: its supervisor's status says so.
+    crate::ops::stack_status(bus)?;
+    let fault_id = args
+        .end
+        .unwrap_or_else(|| (std::process::id() as u64) << 32 | (monotonic_ns() & 0xffff_ffff));
+    let mut request = FaultRequest {
+        fault_id,
+        action: if args.end.is_some() {
+            FaultAction::End
+        } else {
+            FaultAction::Start
+        },
+        target: fixed(&args.target),
+        kind: fixed(kind.map_or(args.kind.as_str(), |k| k.name)),
+        duration_ns: args.for_s.map_or(0, |s| (s * 1e9).round() as u64),
+        param_count: given.len() as u32,
+        ..Default::default()
+    };
+    for (slot, (key, value)) in request.params.iter_mut().zip(&given) {
+        *slot = FaultParam {
+            key: fixed(key),
+            value: *value,
+        };
+    }
+    let mut answers: Subscriber<FaultStatus> = bus.waking_subscriber(ifc::FAULT_STATUS, 256)?;
+    let mut requests = bus.status_publisher(ifc::FAULT_REQUEST)?;
+    requests.publish(request, monotonic_ns(), 0)?;
+    let wanted = if args.end.is_some() {
+        FaultState::Ended
+    } else {
+        FaultState::Applied
+    };
+    let start = Instant::now();
+    while start.elapsed() < ANSWER_TIMEOUT && !shutdown_requested() {
+        let mut answer = None;
+        answers.receive_each(|s| {
+            let final_answer = s.state == wanted || s.state == FaultState::Refused;
+            if s.fault_id == fault_id && final_answer {
+                answer = Some(*s);
+            }
+        })?;
+        if let Some(s) = answer {
+            let outcome = FaultOutcome {
+                fault_id,
+                target: text(&s.target),
+                kind: text(&s.kind),
+                state: format!("{:?}", s.state),
+                applied_by_pid: s.applied_by_pid,
+                start_cycle_ns: s.start_cycle_ns,
+                reason: text(&s.reason),
+            };
+            if s.state == FaultState::Refused {
+                bail!(
+                    "fault refused by pid {}: {}",
+                    s.applied_by_pid,
+                    outcome.reason
+                );
+            }
+            return Ok(outcome);
+        }
+        answers.wait(Duration::from_millis(50))?;
+    }
+    bail!(
+        "no process acknowledged fault {fault_id} within {ANSWER_TIMEOUT:?}: it is not known to be in effect"
+    )
+}
+
+/// `voliro fault --list`.
+pub fn list() -> String {
+    catalog::describe()
+}
+
+/// The targets named in a `voliro fault` error are the stack's: checked with its description.
+pub fn load_stack(config_dir: &std::path::Path) -> anyhow::Result<StackConfig> {
+    load_config(config_dir, "stack.toml", StackConfig::validate).context("the stack's description")
+}

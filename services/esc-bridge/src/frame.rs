@@ -193,4 +193,6 @@ fn parse(counters: &mut DecodeCounters, frame: &[u8]) -> Option<Frame> {
 }
 
 #[cfg(test)]
+mod fuzz;
+#[cfg(test)]
 mod tests;

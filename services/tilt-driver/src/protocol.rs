@@ -52,7 +52,7 @@ pub enum Malformed {
     /// A CR inside the line (a lost LF merged two answers).
     #[error("CR inside a line")]
     StrayCr,
-    /// Longer than [`MAX_LINE_BYTES`] without an LF.
+    /// Longer than [`MAX_LINE_BYTES`] before its CR LF.
     #[error("line longer than {MAX_LINE_BYTES} bytes")]
     TooLong,
     /// An empty line.
@@ -128,7 +128,7 @@ impl LineSplitter {
     /// The next complete line, classified.
     pub fn next_line(&mut self) -> Option<Result<Answer, Malformed>> {
         let Some(lf) = self.buffer.iter().position(|b| *b == b'\n') else {
-            if self.buffer.len() > MAX_LINE_BYTES {
+            if text_len(&self.buffer) > MAX_LINE_BYTES {
                 self.buffer.clear();
                 let first = !self.discarding;
                 self.discarding = true;
@@ -141,6 +141,10 @@ impl LineSplitter {
             return self.next_line();
         }
         let body = &line[..line.len() - 1];
+        // The same limit as above, or the answer would depend on how the bytes were read.
+        if text_len(body) > MAX_LINE_BYTES {
+            return Some(Err(Malformed::TooLong));
+        }
         let Some(body) = body.strip_suffix(b"\r") else {
             return Some(Err(Malformed::MissingCr));
         };
@@ -149,6 +153,12 @@ impl LineSplitter {
         }
         Some(classify(body))
     }
+}
+
+/// The length of a line's text, not counting the CR that may end it: a CR still waiting for
+/// its LF does not make the longest answer too long.
+fn text_len(line: &[u8]) -> usize {
+    line.len() - usize::from(line.ends_with(b"\r"))
 }
 
 #[cfg(test)]
@@ -213,5 +223,40 @@ mod tests {
         assert_eq!(s.next_line(), None);
         s.push(b"xx\r\nOK\r\n");
         assert_eq!(s.next_line(), Some(Ok(Answer::Ok)));
+    }
+
+    // Found by tests/fuzz.rs: the length was checked only while a line waited for its LF, so
+    // an overlong line that came in one read with its CR LF passed as text (or, without its CR,
+    // as a missing CR), and the same bytes in two reads were too long.
+    #[test]
+    fn an_overlong_line_is_too_long_even_when_its_lf_comes_in_the_same_read() {
+        let long = [b'x'; MAX_LINE_BYTES + 1];
+        for line in [[&long[..], b"\r\n"].concat(), [&long[..], b"\n"].concat()] {
+            let mut whole = LineSplitter::default();
+            whole.push(&line);
+            assert_eq!(whole.next_line(), Some(Err(Malformed::TooLong)));
+            let mut split = LineSplitter::default();
+            split.push(&line[..MAX_LINE_BYTES + 1]);
+            assert_eq!(split.next_line(), Some(Err(Malformed::TooLong)));
+            split.push(&line[MAX_LINE_BYTES + 1..]);
+            assert_eq!(split.next_line(), None);
+        }
+    }
+
+    // The same bug from the other side, also found by tests/fuzz.rs: the longest answer was
+    // too long when its LF came a read after its CR.
+    #[test]
+    fn the_longest_answer_is_read_whether_its_cr_and_lf_come_together_or_apart() {
+        let mut line = vec![b'x'; MAX_LINE_BYTES];
+        line.extend_from_slice(b"\r\n");
+        for cut in [MAX_LINE_BYTES, MAX_LINE_BYTES + 1, line.len()] {
+            let mut s = LineSplitter::default();
+            s.push(&line[..cut]);
+            let early = s.next_line();
+            s.push(&line[cut..]);
+            let readings: Vec<_> = early.into_iter().chain(s.next_line()).collect();
+            let longest = Ok(Answer::Text("x".repeat(MAX_LINE_BYTES)));
+            assert_eq!(readings, [longest], "cut after {cut} bytes");
+        }
     }
 }

@@ -131,7 +131,7 @@ pub fn check_command(cmd: &ActuatorInput, model: &ActuatorModel) -> Result<(), C
 
 /// One rotor, exactly: n(t) = n_des + (n − n_des) e^(−t/τ). The time constant is chosen once per
 /// step, which is exact because n approaches n_des monotonically and never crosses it.
-fn advance_rotor(n: f64, n_des: f64, model: &ActuatorModel, dt_s: f64) -> f64 {
+pub(crate) fn advance_rotor(n: f64, n_des: f64, model: &ActuatorModel, dt_s: f64) -> f64 {
     let tau = if n_des > n {
         model.rotor_time_constant_up_s
     } else {
@@ -145,7 +145,7 @@ fn advance_rotor(n: f64, n_des: f64, model: &ActuatorModel, dt_s: f64) -> f64 {
 /// drive's discrete position loop holds it; the velocity loop's first-order response to it is
 /// exact, so the rate never leaves [ω, ω_cmd] and never exceeds the limit. Reaching the travel
 /// stop zeroes the rate.
-fn advance_tilt(
+pub(crate) fn advance_tilt(
     alpha: f64,
     rate: f64,
     alpha_des: f64,

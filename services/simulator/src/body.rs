@@ -187,6 +187,19 @@ pub fn rk4_step(
     dt_s: f64,
     mass: &MassProperties,
 ) -> RigidBodyState {
+    rk4_step_with(state, wrench, dt_s, mass, |_, w| *w)
+}
+
+/// [`rk4_step`] with a wrench that also depends on the state (drag on the velocity): each
+/// stage's wrench is `stage_wrench(stage state, input wrench at the stage's time)`, so the
+/// state-dependent part is as accurate as the rest of the step.
+pub fn rk4_step_with(
+    state: &RigidBodyState,
+    wrench: &WrenchOverStep,
+    dt_s: f64,
+    mass: &MassProperties,
+    stage_wrench: impl Fn(&RigidBodyState, &BodyWrench) -> BodyWrench,
+) -> RigidBodyState {
     let q0 = state.attitude;
     let f = |y: &Chart, w: &BodyWrench| -> Chart {
         let stage = RigidBodyState {
@@ -195,7 +208,7 @@ pub fn rk4_step(
             attitude: q0 * exp_rotation(&y.theta),
             body_rate_rad_s: y.w,
         };
-        let d = derivatives(&stage, w, mass);
+        let d = derivatives(&stage, &stage_wrench(&stage, w), mass);
         Chart {
             p: d.velocity_m_s,
             v: d.acceleration_m_s2,

@@ -1,8 +1,11 @@
-//! The simulator's configuration (`config/simulator.toml`): rates, sensor noise, the ground and
-//! the starting pose. Declared once with units, validated on load.
+//! The simulator's configuration (`config/simulator.toml`): rates, sensor noise, the ground,
+//! the starting pose, the plant's mismatch and the air. Declared once with units, validated on
+//! load.
 
 use serde::Deserialize;
 use voliro_vehicle::VehicleParams;
+
+use crate::aero::AeroConfig;
 
 /// Nanoseconds per second, for turning rates and durations into integer stamps.
 const NS_PER_S: f64 = 1e9;
@@ -57,6 +60,9 @@ pub struct SimConfig {
     /// How the simulated vehicle differs from vehicle.toml, which the controllers use.
     #[serde(default)]
     pub plant: PlantMismatch,
+    /// The body's drag and the air (`[aero]`).
+    #[serde(default)]
+    pub aero: AeroConfig,
 }
 
 /// The simulated vehicle against the one the controllers are tuned for (`[plant]`): each factor
@@ -273,7 +279,8 @@ impl SimConfig {
             "ground_friction_time_constant_s",
             self.ground_friction_time_constant_s,
         )?;
-        self.plant.validate()
+        self.plant.validate()?;
+        self.aero.validate()
     }
 
     /// One IMU period, ns. Meaningful once [`Self::validate`] has passed.
@@ -321,6 +328,10 @@ mod tests {
         assert_eq!(c.mocap_period_ns(), 100_000_000);
         assert_eq!(c.mocap_latency_ns(), 30_000_000);
         assert!(c.starts_on_ground());
+        // A config without `[aero]` gets the shipped one; drag in still air stays off, so that
+        // the figures from before drag existed are reproduced.
+        assert_eq!(c.aero, crate::AeroConfig::default());
+        assert!(!c.aero.still_air_drag);
         // The estimator must have something to estimate.
         assert!(c.initial_gyro_bias_rad_s.iter().all(|&b| b != 0.0));
         assert!(c.initial_accel_bias_m_s2.iter().all(|&b| b != 0.0));

@@ -1,15 +1,29 @@
 //! The whole vehicle as plain data ([`VehicleState`]) and one pure integration substep
-//! ([`substep`]): actuators, rotor wrench, rigid body and ground, in that causal order.
+//! ([`substep`]): actuators, rotor wrench and drag, rigid body and ground, in that causal order.
 
 use nalgebra::{Matrix3, Vector3};
 use voliro_vehicle::{RotorGeometry, VehicleParams};
 
 use crate::actuators::{advance_actuators, ActuatorInput, ActuatorModel, ActuatorReading};
+use crate::aero::AeroConfig;
 use crate::body::{
-    derivatives, rk4_step, BodyWrench, MassProperties, RigidBodyState, WrenchOverStep,
+    derivatives, rk4_step, rk4_step_with, BodyWrench, MassProperties, RigidBodyState,
+    WrenchOverStep,
 };
+use crate::faults::ActuatorFaults;
 use crate::ground::{GroundModel, Touchdown};
 use crate::SimConfig;
+
+/// What acts on the physics from outside the healthy vehicle during a step: actuator faults
+/// and the wind. The default is neither, and then the physics takes the healthy vehicle's code
+/// path: its results are bit for bit those from before faults existed.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Disturbance {
+    /// Rotor and tilt faults; `None`: all twelve actuators healthy.
+    pub actuators: Option<ActuatorFaults>,
+    /// The wind at the vehicle, in W, m/s; `None`: still air.
+    pub wind_w_m_s: Option<Vector3<f64>>,
+}
 
 /// Everything that evolves in the physics.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -31,6 +45,7 @@ pub struct Model {
     pub com_offset_m: Vector3<f64>,
     pub actuators: ActuatorModel,
     pub ground: GroundModel,
+    pub aero: AeroConfig,
 }
 
 impl Model {
@@ -56,6 +71,7 @@ impl Model {
                 max_ground_tilt_rad: config.max_ground_tilt_rad,
                 friction_time_constant_s: config.ground_friction_time_constant_s,
             },
+            aero: config.aero,
         }
     }
 
@@ -71,6 +87,38 @@ impl Model {
         }
     }
 
+    /// The rotors' wrench under the actuator faults of `d`.
+    fn rotor_wrench_in(&self, actuators: &ActuatorReading, d: &Disturbance) -> BodyWrench {
+        match &d.actuators {
+            None => self.rotor_wrench(actuators),
+            Some(faults) => faults.rotor_wrench(self, actuators),
+        }
+    }
+
+    /// `rotors` plus the drag on `body` in the air `air_w` (if drag acts).
+    fn with_drag(
+        &self,
+        body: &RigidBodyState,
+        rotors: &BodyWrench,
+        air_w: Option<&Vector3<f64>>,
+    ) -> BodyWrench {
+        match air_w {
+            None => *rotors,
+            Some(air) => BodyWrench {
+                force_n: rotors.force_n + self.aero.drag_force_b(body, air),
+                moment_n_m: rotors.moment_n_m,
+            },
+        }
+    }
+
+    /// Every force and moment on the body but gravity and the ground, in B, about the centre
+    /// of gravity: the rotors (under `d`'s faults) and the drag.
+    pub fn applied_wrench(&self, state: &VehicleState, d: &Disturbance) -> BodyWrench {
+        let rotors = self.rotor_wrench_in(&state.actuators, d);
+        let air = self.aero.air_velocity_w(d.wind_w_m_s);
+        self.with_drag(&state.body, &rotors, air.as_ref())
+    }
+
     /// Whether a vehicle in `state` is held by the ground right now.
     fn is_resting(&self, state: &VehicleState, wrench: &BodyWrench) -> bool {
         state.on_ground
@@ -82,14 +130,21 @@ impl Model {
     /// The true acceleration of the centre of gravity in W, m/s², ground reaction included:
     /// what an accelerometer senses (after subtracting gravity).
     pub fn acceleration_w(&self, state: &VehicleState) -> Vector3<f64> {
+        self.motion(state, &Disturbance::default()).0
+    }
+
+    /// The true accelerations under `d`: of the centre of gravity in W, m/s², and the angular
+    /// one in B, rad/s², ground reaction included.
+    pub fn motion(&self, state: &VehicleState, d: &Disturbance) -> (Vector3<f64>, Vector3<f64>) {
         if state.crashed {
-            return Vector3::zeros();
+            return (Vector3::zeros(), Vector3::zeros());
         }
-        let wrench = self.rotor_wrench(&state.actuators);
+        let wrench = self.applied_wrench(state, d);
         if self.is_resting(state, &wrench) {
-            self.ground.resting_acceleration(&state.body).0
+            self.ground.resting_acceleration(&state.body)
         } else {
-            derivatives(&state.body, &wrench, &self.mass).acceleration_m_s2
+            let dx = derivatives(&state.body, &wrench, &self.mass);
+            (dx.acceleration_m_s2, dx.angular_acceleration_rad_s2)
         }
     }
 }
@@ -105,8 +160,24 @@ pub fn substep(
     model: &Model,
     dt_s: f64,
 ) -> (VehicleState, Option<Touchdown>) {
-    let act_mid = advance_actuators(&state.actuators, cmd, &model.actuators, 0.5 * dt_s);
-    let act_end = advance_actuators(&state.actuators, cmd, &model.actuators, dt_s);
+    substep_in(state, cmd, model, &Disturbance::default(), dt_s)
+}
+
+/// [`substep`] under the disturbance `d`, held over the step. Drag, which depends on the
+/// state, is evaluated at each RK4 stage.
+pub fn substep_in(
+    state: &VehicleState,
+    cmd: &ActuatorInput,
+    model: &Model,
+    d: &Disturbance,
+    dt_s: f64,
+) -> (VehicleState, Option<Touchdown>) {
+    let advance = |dt| match &d.actuators {
+        None => advance_actuators(&state.actuators, cmd, &model.actuators, dt),
+        Some(faults) => faults.advance(&state.actuators, cmd, &model.actuators, dt),
+    };
+    let act_mid = advance(0.5 * dt_s);
+    let act_end = advance(dt_s);
     let mut next = VehicleState {
         actuators: act_end,
         ..*state
@@ -116,18 +187,24 @@ pub fn substep(
         next.body.body_rate_rad_s = Vector3::zeros();
         return (next, None);
     }
-    let start = model.rotor_wrench(&state.actuators);
-    if model.is_resting(state, &start) {
+    let start = model.rotor_wrench_in(&state.actuators, d);
+    let air = model.aero.air_velocity_w(d.wind_w_m_s);
+    if model.is_resting(state, &model.with_drag(&state.body, &start, air.as_ref())) {
         next.body = model.ground.rest(&state.body, dt_s);
         return (next, None);
     }
     // Airborne, or lifting off this step: thrust exceeds weight.
     let wrench = WrenchOverStep {
         start,
-        mid: model.rotor_wrench(&act_mid),
-        end: model.rotor_wrench(&act_end),
+        mid: model.rotor_wrench_in(&act_mid, d),
+        end: model.rotor_wrench_in(&act_end, d),
     };
-    next.body = rk4_step(&state.body, &wrench, dt_s, &model.mass);
+    next.body = match air {
+        None => rk4_step(&state.body, &wrench, dt_s, &model.mass),
+        Some(air) => rk4_step_with(&state.body, &wrench, dt_s, &model.mass, |stage, w| {
+            model.with_drag(stage, w, Some(&air))
+        }),
+    };
     next.on_ground = false;
     if !model.ground.in_contact(&next.body) {
         return (next, None);

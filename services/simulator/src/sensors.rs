@@ -9,6 +9,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 
 use crate::body::{exp_rotation, gravity_w, RigidBodyState};
+use crate::faults::MocapFaults;
 use crate::SimConfig;
 
 /// One IMU sample, in B.
@@ -144,22 +145,58 @@ impl MocapModel {
     /// every step; capture instants are whole multiples of its step). Position noise is
     /// Gaussian per axis; attitude noise is a small body-frame rotation vector.
     pub fn capture_if_due<R: Rng>(&mut self, now_ns: u64, body: &RigidBodyState, rng: &mut R) {
+        self.capture_if_due_with(now_ns, body, rng, None);
+    }
+
+    /// [`Self::capture_if_due`] under mocap faults. A capture lost to a dropout still draws
+    /// its noise, so that the generator's sequence does not depend on the faults.
+    pub fn capture_if_due_with<R: Rng>(
+        &mut self,
+        now_ns: u64,
+        body: &RigidBodyState,
+        rng: &mut R,
+        faults: Option<&MocapFaults>,
+    ) {
+        if faults.is_some_and(|f| f.dropout) {
+            // The link is down too: what would arrive now is lost.
+            while self
+                .in_flight
+                .front()
+                .is_some_and(|p| p.arrival_stamp_ns <= now_ns)
+            {
+                self.in_flight.pop_front();
+            }
+        }
         if now_ns < self.next_capture_ns {
             return;
         }
         let position_noise = normal3(rng) * self.position_std_m;
         let attitude_noise = normal3(rng) * self.attitude_std_rad;
+        self.next_capture_ns = now_ns.saturating_add(self.period_ns);
+        let mut position_m = body.position_m + position_noise;
+        let mut arrival_stamp_ns = now_ns.saturating_add(self.latency_ns);
+        if let Some(f) = faults {
+            if f.dropout {
+                return;
+            }
+            position_m += f.offset_w_m;
+            arrival_stamp_ns = arrival_stamp_ns.saturating_add(f.extra_latency_ns);
+        }
+        // One link, in order: a pose never overtakes an earlier one when the latency shrinks
+        // (with a constant latency the arrivals increase anyway).
+        if let Some(last) = self.in_flight.back() {
+            arrival_stamp_ns = arrival_stamp_ns.max(last.arrival_stamp_ns);
+        }
         if self.in_flight.len() >= MOCAP_QUEUE_CAPACITY {
             self.in_flight.pop_front();
             self.dropped += 1;
         }
         self.in_flight.push_back(MocapReading {
             capture_stamp_ns: now_ns,
-            arrival_stamp_ns: now_ns.saturating_add(self.latency_ns),
-            position_m: body.position_m + position_noise,
+            arrival_stamp_ns,
+            position_m,
             attitude: body.attitude * exp_rotation(&attitude_noise),
         });
-        self.next_capture_ns = now_ns.saturating_add(self.period_ns);
     }
 
     /// The oldest pose that has arrived by `now_ns`, if any.

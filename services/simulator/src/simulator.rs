@@ -8,8 +8,9 @@ use voliro_vehicle::{ParamError, VehicleParams};
 
 use crate::actuators::{check_command, ActuatorInput, ActuatorReading, CommandError};
 use crate::body::RigidBodyState;
+use crate::faults::FaultSet;
 use crate::ground::Touchdown;
-use crate::model::{substep, Model, VehicleState};
+use crate::model::{substep_in, Disturbance, Model, VehicleState};
 use crate::sensors::{ImuBias, ImuModel, ImuReading, MocapModel, MocapReading};
 use crate::{SimConfig, SimConfigError};
 
@@ -28,9 +29,10 @@ pub enum SimError {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TruthState {
     pub time_ns: u64,
-    /// Centre of gravity in W (NED), m.
+    /// The vehicle's centre of gravity (the body frame's origin) in W (NED), m. A payload moves
+    /// the composite CoG, not this.
     pub position_m: Vector3<f64>,
-    /// In W, m/s.
+    /// Of the same point, in W, m/s.
     pub velocity_m_s: Vector3<f64>,
     /// `q_wb`.
     pub attitude: UnitQuaternion<f64>,
@@ -58,6 +60,10 @@ pub struct Simulator {
     mocap: MocapModel,
     last_touchdown: Option<Touchdown>,
     rng: ChaCha8Rng,
+    faults: FaultSet,
+    /// What the faults do to the physics over the present step (recomputed at each step's
+    /// start and whenever a fault starts or ends).
+    disturbance: Disturbance,
 }
 
 impl Simulator {
@@ -102,6 +108,8 @@ impl Simulator {
             mocap: MocapModel::new(config),
             last_touchdown: None,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            faults: FaultSet::new(seed),
+            disturbance: Disturbance::default(),
         };
         sim.sample_sensors();
         Ok(sim)
@@ -135,11 +143,23 @@ impl Simulator {
     }
 
     /// Advances one IMU period in `physics_substeps` substeps, then samples the IMU (after one
-    /// period of bias random walk) and, at capture instants, the mocap.
+    /// period of bias random walk) and, at capture instants, the mocap. With faults in force,
+    /// their turbulence first moves on one period, and it and the faults hold over the period.
     pub fn step(&mut self) {
+        if !self.faults.is_empty() {
+            let period_s = self.imu_period_ns as f64 * 1e-9;
+            self.faults.advance_wind(&self.state.body, period_s);
+            self.disturbance = self.faults.disturbance(&self.state.body);
+        }
+        let model = self.faults.payload().map_or(&self.model, |p| &p.model);
         for _ in 0..self.substeps {
-            let (next, touchdown) =
-                substep(&self.state, &self.command, &self.model, self.substep_s);
+            let (next, touchdown) = substep_in(
+                &self.state,
+                &self.command,
+                model,
+                &self.disturbance,
+                self.substep_s,
+            );
             self.state = next;
             if touchdown.is_some() {
                 self.last_touchdown = touchdown;
@@ -151,6 +171,9 @@ impl Simulator {
     }
 
     fn sample_sensors(&mut self) {
+        if !self.faults.is_empty() {
+            return self.sample_faulty_sensors();
+        }
         let accel_w = self.model.acceleration_w(&self.state);
         self.imu = self
             .imu_model
@@ -177,6 +200,9 @@ impl Simulator {
     /// The oldest mocap pose that has arrived by now (capture + latency ≤ time), if any. Call
     /// it until it returns `None` to drain the poses in order.
     pub fn take_mocap(&mut self) -> Option<MocapReading> {
+        if self.faults.mocap().is_some_and(|m| m.dropout) {
+            return None;
+        }
         self.mocap.take(self.time_ns)
     }
 
@@ -186,7 +212,7 @@ impl Simulator {
     }
 
     pub fn truth(&self) -> TruthState {
-        let b = &self.state.body;
+        let b = &self.body_frame();
         TruthState {
             time_ns: self.time_ns,
             position_m: b.position_m,
@@ -203,9 +229,17 @@ impl Simulator {
         self.state.actuators
     }
 
-    /// The IMU's true biases now.
+    /// The IMU's true biases now: the configured ones after their random walk, plus the
+    /// bias steps of [`crate::VehicleFault::ImuBias`] faults.
     pub fn imu_bias(&self) -> ImuBias {
-        self.imu_model.bias()
+        let walking = self.imu_model.bias();
+        match self.faults.bias_step() {
+            None => walking,
+            Some((gyro, accel)) => ImuBias {
+                gyro_rad_s: walking.gyro_rad_s + gyro,
+                accel_m_s2: walking.accel_m_s2 + accel,
+            },
+        }
     }
 
     /// The last touchdown (speed, tilt, whether it crashed), if the gear ever reached the
@@ -214,17 +248,25 @@ impl Simulator {
         self.last_touchdown
     }
 
-    /// The full physical state.
+    /// The full physical state. With a payload, the body state is the composite CoG's.
     pub fn state(&self) -> &VehicleState {
         &self.state
     }
 
-    /// The constant physics.
+    /// The constant physics of the vehicle without payloads.
     pub fn model(&self) -> &Model {
         &self.model
     }
 }
 
+mod fault_api;
+
+#[cfg(test)]
+mod tests_faults_actuators;
+#[cfg(test)]
+mod tests_faults_body;
+#[cfg(test)]
+mod tests_faults_sensors;
 #[cfg(test)]
 mod tests_flight;
 #[cfg(test)]

@@ -312,6 +312,16 @@ impl Supervisor {
         Some((index, self.members[index].active.as_ref()?.pid))
     }
 
+    /// Lets a frozen `name` go on (SIGCONT).
+    pub fn thaw(&mut self, name: &str) -> bool {
+        let Some((_, pid)) = self.active_pid(name) else {
+            return false;
+        };
+        tracing::info!(process = name, pid, "letting it go on with SIGCONT");
+        signal(pid, libc::SIGCONT);
+        true
+    }
+
     /// The cycle `name`'s newest handover state follows (it is kept from now on).
     pub fn kept_state_cycle(&mut self, name: &str) -> anyhow::Result<Option<u64>> {
         Ok(self.keeper.capture(name)?)

@@ -11,5 +11,5 @@
 pub mod scenario;
 pub mod trajectory;
 
-pub use scenario::{Keyframe, Scenario, ScenarioError};
+pub use scenario::{Keyframe, Scenario, ScenarioError, ScenarioFault};
 pub use trajectory::{euler_zxy_to_quaternion, PoseSample, Trajectory};

@@ -31,6 +31,25 @@ pub struct Scenario {
     /// keyframe.
     #[serde(default)]
     pub endless: bool,
+    /// Faults at simulated instants (`voliro sim` applies them; the commander ignores them).
+    #[serde(default, rename = "fault")]
+    pub faults: Vec<ScenarioFault>,
+}
+
+/// A fault of a scenario: `target` and `kind` as `voliro fault` takes them.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFault {
+    /// When it starts, simulated s.
+    pub at_s: f64,
+    /// How long it lasts, s; none: to the end of the flight.
+    #[serde(default)]
+    pub for_s: Option<f64>,
+    pub target: String,
+    pub kind: String,
+    /// The kind's parameters, by key (their units are in the keys).
+    #[serde(default)]
+    pub params: std::collections::BTreeMap<String, f64>,
 }
 
 /// Why a scenario cannot be flown.
@@ -48,6 +67,14 @@ pub enum ScenarioError {
     /// The first keyframe is not at t = 0.
     #[error("`keyframe[0].t_s` = {0}: the first keyframe must be at 0 s")]
     FirstNotAtZero(f64),
+    /// A fault's time makes no sense.
+    #[error("`fault[{index}].{key}` = {value}: must be finite, >= 0 and inside the flight ({end_s} s); `for_s` > 0")]
+    BadFaultTime {
+        index: usize,
+        key: &'static str,
+        value: f64,
+        end_s: f64,
+    },
     /// The scored window is empty or outside the scenario.
     #[error("`scored_from_s`/`scored_until_s` = {from_s}/{until_s}: must satisfy 0 <= from < until <= the last keyframe's time ({end_s})")]
     BadScoredWindow {
@@ -86,6 +113,24 @@ impl Scenario {
             return Err(ScenarioError::FirstNotAtZero(self.keyframes[0].t_s));
         }
         let end_s = self.duration_s();
+        for (index, f) in self.faults.iter().enumerate() {
+            if !(f.at_s.is_finite() && f.at_s >= 0.0 && f.at_s < end_s) {
+                return Err(ScenarioError::BadFaultTime {
+                    index,
+                    key: "at_s",
+                    value: f.at_s,
+                    end_s,
+                });
+            }
+            if let Some(for_s) = f.for_s.filter(|d| !(d.is_finite() && *d > 0.0)) {
+                return Err(ScenarioError::BadFaultTime {
+                    index,
+                    key: "for_s",
+                    value: for_s,
+                    end_s,
+                });
+            }
+        }
         if !(self.scored_from_s >= 0.0
             && self.scored_from_s < self.scored_until_s
             && self.scored_until_s <= end_s)

@@ -14,6 +14,7 @@ pub mod actuators;
 pub mod aero;
 pub mod body;
 pub mod config;
+pub mod fault_desk;
 pub mod faults;
 pub mod ground;
 pub mod hardware;

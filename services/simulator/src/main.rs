@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use voliro_runtime::convert::{array, wxyz};
 use voliro_runtime::prelude::*;
+use voliro_simulator::fault_desk::{ScheduledFault, VehicleFaultDesk};
 use voliro_simulator::{ActuatorInput, SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
 
@@ -37,6 +38,11 @@ struct Args {
     /// can kill or swap a process at an exact instant.
     #[arg(long, value_delimiter = ',')]
     pause_at_s: Vec<f64>,
+    /// A fault of the simulated vehicle at simulated instants,
+    /// `<kind>:<target>@<from_s>..<until_s>[,<key>=<value>...]` (`voliro fault --list`).
+    /// Repeatable.
+    #[arg(long = "vehicle-fault", value_name = "SPEC")]
+    vehicle_faults: Vec<ScheduledFault>,
     /// Write the run's report (steps, chain latency) here as JSON when it ends.
     #[arg(long)]
     report: Option<std::path::PathBuf>,
@@ -221,6 +227,7 @@ struct Lockstep {
     sim: Simulator,
     outputs: Outputs,
     watch: ChainWatch,
+    faults: VehicleFaultDesk,
     pauses: Pauses,
     end_ns: Option<u64>,
     published_at: Instant,
@@ -259,6 +266,7 @@ impl Task for Lockstep {
             return Ok(Flow::Finish);
         }
         self.pauses.hold_if_due(now_ns)?;
+        self.faults.tick(&mut self.sim, now_ns);
         self.sim.step();
         self.published_at = Instant::now();
         self.outputs.publish(&mut self.sim)?;
@@ -341,6 +349,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 force: bus.subscriber(interfaces::FORCE_SETPOINT, 2)?,
                 wrench: bus.subscriber(interfaces::WRENCH_SETPOINT, 2)?,
             },
+            faults: VehicleFaultDesk::new(&bus, args.vehicle_faults.clone())?,
             pauses: Pauses {
                 at_ns: pause_times_ns(&args.pause_at_s)?,
                 control: bus.waking_subscriber(interfaces::LOCKSTEP_CONTROL, 16)?,
@@ -369,6 +378,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         let mut latencies_us = Vec::new();
         outputs.publish(&mut sim)?;
         published.push_back((sim.time_ns(), Instant::now()));
+        let mut faults = VehicleFaultDesk::new(&bus, args.vehicle_faults.clone())?;
         run_paced(&bus, period, || {
             commands.receive_each(|command| {
                 let cycle = command.header.cycle_stamp_ns;
@@ -384,6 +394,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             if end_ns.is_some_and(|end| sim.time_ns() >= end) {
                 return Ok(Flow::Finish);
             }
+            let now_ns = sim.time_ns();
+            faults.tick(&mut sim, now_ns);
             sim.step();
             outputs.publish(&mut sim)?;
             published.push_back((sim.time_ns(), Instant::now()));

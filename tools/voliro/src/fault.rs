@@ -42,7 +42,18 @@ pub struct FaultOutcome {
 }
 
 /// The kind `kind` of `target`, checked against the catalog and the stack's description.
-fn resolve(stack: &StackConfig, target: &str, kind: &str) -> anyhow::Result<&'static Kind> {
+pub fn resolve(stack: &StackConfig, target: &str, kind: &str) -> anyhow::Result<&'static Kind> {
+    if let Some((class, _)) = catalog::vehicle_target(target) {
+        let kinds: Vec<&str> = class.kinds.iter().map(|k| k.name).collect();
+        return catalog::vehicle_kind(target, kind)
+            .map(|(k, _)| k)
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "nothing implements `{kind}` of {target}; its kinds: {}",
+                    kinds.join(", ")
+                )
+            });
+    }
     let processes: Vec<&str> = stack.processes.iter().map(|p| p.name.as_str()).collect();
     let (process, topic) = match target.split_once(':') {
         Some((p, t)) => (p, Some(t)),
@@ -50,7 +61,7 @@ fn resolve(stack: &StackConfig, target: &str, kind: &str) -> anyhow::Result<&'st
     };
     let Some(config) = stack.process(process) else {
         bail!(
-            "no target {target:?}: the targets are <process> and <process>:<topic>, the processes {} (see `voliro fault --list`)",
+            "no target {target:?}: the targets are <process>, <process>:<topic>, rotor-<1..6>, tilt-<1..6>, mocap, imu, wind and payload; the processes {} (see `voliro fault --list`)",
             processes.join(", ")
         );
     };
@@ -118,8 +129,18 @@ pub fn run(bus: &Bus, stack: &StackConfig, args: &FaultArgs) -> anyhow::Result<F
             bail!("--for {for_s}: must be a positive time in seconds");
         }
     }
-    // A stack must be running: its supervisor's status says so.
-    crate::ops::stack_status(bus)?;
+    // A stack must be running: its supervisor's status says so. A fault of the simulated
+    // vehicle needs the simulator in it.
+    let status = crate::ops::stack_status(bus)?;
+    let simulated = crate::ops::status_lines(&status)
+        .iter()
+        .any(|p| p.name == "simulator" && p.state == "Running");
+    if catalog::vehicle_target(&args.target).is_some() && !simulated {
+        bail!(
+            "{} is part of the simulated vehicle, and no simulator runs in this stack",
+            args.target
+        );
+    }
     let fault_id = args
         .end
         .unwrap_or_else(|| (std::process::id() as u64) << 32 | (monotonic_ns() & 0xffff_ffff));

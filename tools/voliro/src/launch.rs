@@ -192,6 +192,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
             report: None,
             pauses: &[],
             extra_peers: &[],
+            extra_args: &Default::default(),
         },
     )?;
     for (spec, _) in &plan.specs {

@@ -17,6 +17,7 @@ pub mod ops;
 pub mod plots;
 pub mod recorder;
 pub mod schedule;
+pub mod scheduled_faults;
 pub mod sim;
 pub mod stack_plan;
 pub mod systemd_units;

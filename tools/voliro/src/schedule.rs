@@ -19,6 +19,8 @@ pub enum ActionKind {
     Kill,
     /// SIGSTOP: the process stays, but answers nothing (a hang).
     Hang,
+    /// SIGCONT: a hang ends (a scenario's hang fault with a duration).
+    Continue,
 }
 
 impl ActionKind {
@@ -27,6 +29,7 @@ impl ActionKind {
             Self::Swap => "--swap",
             Self::Kill => "--kill",
             Self::Hang => "--hang",
+            Self::Continue => "a hang's end",
         }
     }
 }
@@ -217,6 +220,10 @@ impl Scheduler {
             }
             ActionKind::Hang => {
                 supervisor.freeze(name);
+                Ok(Vec::new())
+            }
+            ActionKind::Continue => {
+                supervisor.thaw(name);
                 Ok(Vec::new())
             }
             ActionKind::Swap => {

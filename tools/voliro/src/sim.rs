@@ -16,6 +16,7 @@ use crate::hardware::HardwareMode;
 use crate::metrics::{self, FlightMetrics};
 use crate::recorder::Recorder;
 use crate::schedule::{self, Scheduled, Scheduler};
+use crate::scheduled_faults;
 use crate::stack_plan::{self, PlanOptions};
 use voliro_supervisor::{ActionRecord, Ended, StackConfig, Supervisor, SwapTo};
 
@@ -78,6 +79,9 @@ pub struct SimResult {
     /// `--kill`: each kill, its instant, the dead and the restarted instance, the outcome and
     /// the time from the death to the restarted instance's first output.
     pub kills: Vec<ActionRecord>,
+    /// The scenario's `[[fault]]`s: when each started and ended, whether its applier
+    /// acknowledged it, and the stack's first sign of it.
+    pub faults: Vec<scheduled_faults::FaultReport>,
     pub log_dir: Option<PathBuf>,
 }
 
@@ -125,10 +129,16 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         .map(|p| p.name.clone())
         .collect();
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
-    if !options.schedule.is_empty() && realtime {
-        bail!("--swap and --kill act at a simulated instant: lockstep only (on a running stack, use `voliro swap`)");
+    let fault_plan = scheduled_faults::plan(&scenario, &stack, &names)?;
+    if emulated && !fault_plan.faults.is_empty() {
+        bail!("the scenario's faults act at simulated instants: emulated hardware runs on the bridge's clock (use `voliro fault` on it)");
     }
-    schedule::validate(&options.schedule, &stack, &names, scenario.duration_s())?;
+    let mut actions = options.schedule.clone();
+    actions.extend(fault_plan.actions.iter().cloned());
+    if !actions.is_empty() && realtime {
+        bail!("--swap, --kill and a scenario's crash or hang act at a simulated instant: lockstep only (on a running stack, use `voliro swap` or `voliro fault`)");
+    }
+    schedule::validate(&actions, &stack, &names, scenario.duration_s())?;
 
     // Process logs go to the log directory, or to a scratch directory of this run.
     let work_dir = match &options.log_dir {
@@ -139,7 +149,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         .with_context(|| format!("cannot create {}", work_dir.display()))?;
     let report_path = work_dir.join("simulator-report.json");
     let _ = std::fs::remove_file(&report_path);
-    let pauses = schedule::pause_times(&options.schedule);
+    let pauses = schedule::pause_times(&actions);
     let plan = stack_plan::plan(
         &stack,
         &PlanOptions {
@@ -155,6 +165,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             report: Some(&report_path),
             pauses: &pauses,
             extra_peers: &["voliro"],
+            extra_args: &fault_plan.args,
         },
     )?;
 
@@ -167,7 +178,9 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     // Subscribe before anything publishes, so that the log starts at the first cycle.
     let mut recorder = Recorder::new(&bus)?;
     let mut health = HealthReporter::new(&bus)?;
-    let mut scheduler = Scheduler::new(&bus, options.schedule.clone(), options.swap_to.clone())?;
+    let mut scheduler = Scheduler::new(&bus, actions, options.swap_to.clone())?;
+    let mut fault_status = bus.subscriber(voliro_interfaces::FAULT_STATUS, 256)?;
+    let mut statuses: Vec<voliro_interfaces::FaultStatus> = Vec::new();
     let mut supervisor = Supervisor::new(&service_args, plan.specs.clone())?;
     stack_plan::start(&plan, &mut supervisor, |e| process_failure(e, "exited"))?;
     health.state = voliro_interfaces::HealthState::Running;
@@ -178,6 +191,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             break Err(anyhow::anyhow!("interrupted"));
         }
         recorder.drain()?;
+        fault_status.receive_each(|s| statuses.push(*s))?;
         if last_health.elapsed() >= Duration::from_millis(100) {
             health.publish()?;
             last_health = Instant::now();
@@ -201,6 +215,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         std::thread::sleep(Duration::from_millis(2));
     };
     recorder.drain()?;
+    fault_status.receive_each(|s| statuses.push(*s))?;
     let processes = supervisor.processes();
     let records = supervisor.records().to_vec();
     // The emulated devices live in the simulator: it stops last, so that no driver sees its
@@ -237,6 +252,18 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         crate::flight_log::write_csv_dir(&log, dir)?;
         crate::plots::write_all(&log, dir, vehicle.max_rotor_speed_rad_s())?;
     }
+    let faults = scheduled_faults::report(
+        &fault_plan,
+        &statuses,
+        |f| {
+            records
+                .iter()
+                .find(|r| !r.is_swap && r.process == f.target && r.at_s == Some(f.at_s))
+                .map(|r| r.outcome.clone())
+                .or_else(|| (f.kind == "hang").then(|| "done".to_string()))
+        },
+        |f| first_sign(&log, f.at_s),
+    );
     let (swaps, kills): (Vec<_>, Vec<_>) = records.into_iter().partition(|r| r.is_swap);
     Ok(SimResult {
         scenario: options.scenario.clone(),
@@ -258,8 +285,32 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             .collect(),
         swaps,
         kills,
+        faults,
         log_dir: options.log_dir.clone(),
     })
+}
+
+/// The first sign in the flight that the stack noticed something after `from_s`: the estimator
+/// leaving Tracking. (The failsafe reactions the fault issue asks for will add their own.)
+fn first_sign(log: &FlightLog, from_s: f64) -> Option<(f64, String)> {
+    let was_tracking = log
+        .estimate
+        .iter()
+        .rev()
+        .find(|r| r.t_s < from_s)
+        .is_some_and(|r| r.tracking);
+    if !was_tracking {
+        return None;
+    }
+    log.estimate
+        .iter()
+        .find(|r| r.t_s >= from_s && !r.tracking)
+        .map(|r| {
+            (
+                r.t_s,
+                "the estimator left Tracking; no failsafe followed".to_string(),
+            )
+        })
 }
 
 /// Emulated hardware stamps a cycle on the bridge's clock (simulated time + `offset_ns`): the

@@ -33,6 +33,8 @@ pub struct PlanOptions<'a> {
     pub pauses: &'a [f64],
     /// Extra processes the simulator waits for before its first step (the recorder).
     pub extra_peers: &'a [&'a str],
+    /// Extra arguments per process (a scenario's faults).
+    pub extra_args: &'a std::collections::BTreeMap<String, Vec<String>>,
 }
 
 /// The processes to run and where their config is.
@@ -89,6 +91,7 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackP
         .collect();
     let args_of = |name: &str| {
         let mut args = common.clone();
+        args.extend(options.extra_args.get(name).into_iter().flatten().cloned());
         match name {
             "commander" => args.extend(["--scenario".into(), options.scenario.to_string()]),
             "simulator" => {

@@ -146,6 +146,214 @@ const PROCESS_KINDS_RUNTIME: &[Kind] = &[kind(
     )],
 )];
 
+const ROTOR_KINDS: &[Kind] = &[
+    kind(
+        "off",
+        Some("OFF"),
+        "the motor stops; its thrust and drag torque decay with its time constant",
+        &[],
+    ),
+    kind(
+        "weak",
+        Some("WRONG"),
+        "thrust and drag torque scaled (a chipped prop, a weak ESC)",
+        &[param("thrust_scale", "0..1", 0.0, 1.0, None)],
+    ),
+];
+
+const TILT_KINDS: &[Kind] = &[
+    kind("stuck", Some("STUCK"), "the tilt stays where it is, whatever is commanded", &[]),
+    kind(
+        "slow",
+        Some("SLOW"),
+        "the drive moves at a fraction of its speed",
+        &[param("rate_scale", "fraction of the normal speed", 0.01, 0.99, None)],
+    ),
+    kind(
+        "wrong",
+        Some("WRONG"),
+        "the true tilt is off the drive's by an offset its reading does not show (a slipped coupling)",
+        &[param("offset_rad", "offset, rad", -std::f64::consts::PI, std::f64::consts::PI, None)],
+    ),
+];
+
+const MOCAP_KINDS: &[Kind] = &[
+    kind("off", Some("OFF"), "no poses at all (dropout)", &[]),
+    kind(
+        "wrong",
+        Some("WRONG"),
+        "every pose captured from now on is shifted in W (a jump)",
+        &[
+            param("north_m", "shift north, m", -100.0, 100.0, Some(0.0)),
+            param("east_m", "shift east, m", -100.0, 100.0, Some(0.0)),
+            param("down_m", "shift down, m", -100.0, 100.0, Some(0.0)),
+        ],
+    ),
+    kind(
+        "delayed",
+        Some("DELAYED"),
+        "poses arrive later, still in order",
+        &[param("extra_s", "added latency, s", 0.0, 10.0, None)],
+    ),
+];
+
+const IMU_KINDS: &[Kind] = &[
+    kind(
+        "drift",
+        Some("DRIFT"),
+        "a bias step on top of the configured bias, in B",
+        &[
+            param(
+                "gyro_x_rad_s",
+                "gyro bias step, rad/s",
+                -10.0,
+                10.0,
+                Some(0.0),
+            ),
+            param(
+                "gyro_y_rad_s",
+                "gyro bias step, rad/s",
+                -10.0,
+                10.0,
+                Some(0.0),
+            ),
+            param(
+                "gyro_z_rad_s",
+                "gyro bias step, rad/s",
+                -10.0,
+                10.0,
+                Some(0.0),
+            ),
+            param(
+                "accel_x_m_s2",
+                "accel bias step, m/s²",
+                -100.0,
+                100.0,
+                Some(0.0),
+            ),
+            param(
+                "accel_y_m_s2",
+                "accel bias step, m/s²",
+                -100.0,
+                100.0,
+                Some(0.0),
+            ),
+            param(
+                "accel_z_m_s2",
+                "accel bias step, m/s²",
+                -100.0,
+                100.0,
+                Some(0.0),
+            ),
+        ],
+    ),
+    kind(
+        "noise",
+        None,
+        "extra white noise per sample",
+        &[
+            param(
+                "gyro_std_rad_s",
+                "standard deviation, rad/s",
+                0.0,
+                10.0,
+                Some(0.0),
+            ),
+            param(
+                "accel_std_m_s2",
+                "standard deviation, m/s²",
+                0.0,
+                100.0,
+                Some(0.0),
+            ),
+        ],
+    ),
+    kind(
+        "vibration",
+        None,
+        "a sinusoid on the accelerometer (rotor vibration, aliased as sampled)",
+        &[
+            param("accel_amplitude_m_s2", "amplitude, m/s²", 0.0, 100.0, None),
+            param("frequency_hz", "frequency, Hz", 0.0, 10_000.0, None),
+        ],
+    ),
+    kind(
+        "stuck",
+        Some("STUCK"),
+        "one axis repeats its value (0..2 gyro x, y, z; 3..5 accel x, y, z)",
+        &[param("axis", "0..5", 0.0, 5.0, None)],
+    ),
+    kind(
+        "clip",
+        None,
+        "readings saturate at a full scale too small",
+        &[
+            param(
+                "gyro_range_rad_s",
+                "full scale, rad/s",
+                0.01,
+                100.0,
+                Some(100.0),
+            ),
+            param(
+                "accel_range_m_s2",
+                "full scale, m/s²",
+                0.01,
+                1000.0,
+                Some(1000.0),
+            ),
+        ],
+    ),
+];
+
+const WIND_KINDS: &[Kind] = &[kind(
+    "on",
+    None,
+    "a mean wind in W with Dryden turbulence, and the body drag it causes",
+    &[
+        param(
+            "north_m_s",
+            "mean wind toward north, m/s",
+            -100.0,
+            100.0,
+            Some(0.0),
+        ),
+        param(
+            "east_m_s",
+            "mean wind toward east, m/s",
+            -100.0,
+            100.0,
+            Some(0.0),
+        ),
+        param(
+            "down_m_s",
+            "mean wind downwards, m/s",
+            -100.0,
+            100.0,
+            Some(0.0),
+        ),
+        param(
+            "turbulence_std_m_s",
+            "turbulence intensity, m/s",
+            0.0,
+            20.0,
+            Some(0.0),
+        ),
+    ],
+)];
+
+const PAYLOAD_KINDS: &[Kind] = &[kind(
+    "on",
+    None,
+    "a mass attached at an offset from the centre of gravity, in B (dropped when it ends)",
+    &[
+        param("mass_kg", "mass, kg", 0.0, 100.0, None),
+        param("x_m", "offset forward, m", -1.0, 1.0, Some(0.0)),
+        param("y_m", "offset right, m", -1.0, 1.0, Some(0.0)),
+        param("z_m", "offset down, m", -1.0, 1.0, Some(0.0)),
+    ],
+)];
+
 /// Everything that can be broken.
 pub const CATALOG: &[TargetClass] = &[
     TargetClass {
@@ -166,7 +374,74 @@ pub const CATALOG: &[TargetClass] = &[
         applier: Applier::Process,
         kinds: PROCESS_KINDS_RUNTIME,
     },
+    TargetClass {
+        pattern: "rotor-<1..6>",
+        doc: "a rotor of the simulated vehicle",
+        applier: Applier::Simulator,
+        kinds: ROTOR_KINDS,
+    },
+    TargetClass {
+        pattern: "tilt-<1..6>",
+        doc: "a tilt drive of the simulated vehicle",
+        applier: Applier::Simulator,
+        kinds: TILT_KINDS,
+    },
+    TargetClass {
+        pattern: "mocap",
+        doc: "the motion capture of the simulated world",
+        applier: Applier::Simulator,
+        kinds: MOCAP_KINDS,
+    },
+    TargetClass {
+        pattern: "imu",
+        doc: "the simulated IMU",
+        applier: Applier::Simulator,
+        kinds: IMU_KINDS,
+    },
+    TargetClass {
+        pattern: "wind",
+        doc: "the air of the simulated world",
+        applier: Applier::Simulator,
+        kinds: WIND_KINDS,
+    },
+    TargetClass {
+        pattern: "payload",
+        doc: "a load on the simulated vehicle",
+        applier: Applier::Simulator,
+        kinds: PAYLOAD_KINDS,
+    },
 ];
+
+/// The class of a vehicle target (`rotor-3`, `mocap`, ...) and its part number, if it is one.
+pub fn vehicle_target(target: &str) -> Option<(&'static TargetClass, Option<usize>)> {
+    let (name, number) = match target.rsplit_once('-') {
+        Some((name, n)) if n.chars().all(|c| c.is_ascii_digit()) && !n.is_empty() => {
+            (name, n.parse::<usize>().ok())
+        }
+        _ => (target, None),
+    };
+    let class = CATALOG.iter().find(|c| {
+        c.applier == Applier::Simulator
+            && match number {
+                Some(_) => c.pattern == format!("{name}-<1..6>"),
+                None => c.pattern == name,
+            }
+    })?;
+    if number.is_some_and(|n| !(1..=6).contains(&n)) {
+        return None;
+    }
+    Some((class, number))
+}
+
+/// The kind `kind` of vehicle target `target`, if something implements it.
+pub fn vehicle_kind(target: &str, kind: &str) -> Option<(&'static Kind, Option<usize>)> {
+    let (class, number) = vehicle_target(target)?;
+    class
+        .kinds
+        .iter()
+        .find(|k| k.name == kind)
+        .map(|k| (k, number))
+}
 
 /// The kind `name` that a process's own runtime applies to its loop, if there is one.
 pub fn loop_kind(name: &str) -> Option<&'static Kind> {

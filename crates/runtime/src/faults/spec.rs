@@ -95,35 +95,64 @@ pub fn parse_param(text: &str) -> Result<(String, f64), String> {
     Ok((key.trim().to_string(), value))
 }
 
+/// The parts of `<kind>:<target>[@<from_s>..<until_s>][,<key>=<value>...]`, unchecked
+/// against the catalog. `id=<n>` among the parameters is the fault's id in the run's report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpecParts {
+    pub id: u64,
+    pub kind: String,
+    pub target: String,
+    pub from_ns: u64,
+    pub until_ns: u64,
+    pub params: Vec<(String, f64)>,
+}
+
+pub fn parse_parts(text: &str) -> Result<SpecParts, String> {
+    let usage = "expected <kind>:<target>[@<from_s>..<until_s>][,<key>=<value>...]";
+    let mut parts = text.split(',');
+    let head = parts.next().unwrap_or_default();
+    let mut params: Vec<(String, f64)> = parts
+        .map(parse_param)
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("fault {text:?}: {e}"))?;
+    let id = match params.iter().position(|(k, _)| k == "id") {
+        Some(i) => {
+            let (_, v) = params.remove(i);
+            if !(v.is_finite() && v >= 0.0 && v.fract() == 0.0) {
+                return Err(format!("fault {text:?}: `id` must be a whole number"));
+            }
+            v as u64
+        }
+        None => 0,
+    };
+    let (kind, rest) = head
+        .split_once(':')
+        .ok_or_else(|| format!("fault {text:?}: {usage}"))?;
+    let (target, window) = match rest.split_once('@') {
+        Some((target, window)) => (target, Some(window)),
+        None => (rest, None),
+    };
+    let (from_ns, until_ns) = match window {
+        None => (0, u64::MAX),
+        Some(window) => parse_window(window).map_err(|e| format!("fault {text:?}: {e}"))?,
+    };
+    Ok(SpecParts {
+        id,
+        kind: kind.into(),
+        target: target.into(),
+        from_ns,
+        until_ns,
+        params,
+    })
+}
+
 impl FromStr for FaultSpec {
     type Err = String;
 
     fn from_str(text: &str) -> Result<Self, String> {
-        let usage = "expected <kind>:<topic>[@<from_s>..<until_s>][,<key>=<value>...]";
-        let mut parts = text.split(',');
-        let head = parts.next().unwrap_or_default();
-        let mut given: Vec<(String, f64)> = parts
-            .map(parse_param)
-            .collect::<Result<_, _>>()
-            .map_err(|e| format!("fault {text:?}: {e}"))?;
-        // `id=<n>`: the fault's id in the run's report (not a parameter of the kind).
-        let id = match given.iter().position(|(k, _)| k == "id") {
-            Some(i) => {
-                let (_, v) = given.remove(i);
-                if !(v.is_finite() && v >= 0.0 && v.fract() == 0.0) {
-                    return Err(format!("fault {text:?}: `id` must be a whole number"));
-                }
-                v as u64
-            }
-            None => 0,
-        };
-        let (kind_name, rest) = head
-            .split_once(':')
-            .ok_or_else(|| format!("fault {text:?}: {usage}"))?;
-        let (topic, window) = match rest.split_once('@') {
-            Some((topic, window)) => (topic, Some(window)),
-            None => (rest, None),
-        };
+        let parts = parse_parts(text)?;
+        let topic = parts.target.as_str();
+        let kind_name = parts.kind.as_str();
         let of_loop = topic == "process";
         let kind = if of_loop {
             catalog::loop_kind(kind_name)
@@ -148,17 +177,14 @@ impl FromStr for FaultSpec {
                 voliro_interfaces::ALL_TOPIC_NAMES.join(", ")
             ));
         }
-        let (from_ns, until_ns) = match window {
-            None => (0, u64::MAX),
-            Some(window) => parse_window(window).map_err(|e| format!("fault {text:?}: {e}"))?,
-        };
-        let params = check_params(kind, &given).map_err(|e| format!("fault {text:?}: {e}"))?;
+        let params =
+            check_params(kind, &parts.params).map_err(|e| format!("fault {text:?}: {e}"))?;
         Ok(Self {
-            id,
+            id: parts.id,
             kind,
             topic: if of_loop { String::new() } else { topic.into() },
-            from_ns,
-            until_ns,
+            from_ns: parts.from_ns,
+            until_ns: parts.until_ns,
             params,
         })
     }

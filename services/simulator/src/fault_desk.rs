@@ -1,0 +1,304 @@
+//! The simulator's fault desk: the faults of the simulated vehicle, scheduled (a scenario's
+//! `[[fault]]`, given as `--vehicle-fault`, started and ended at exact simulated instants) or
+//! requested live (`voliro fault rotor-3 off`, started at the next step). It answers on
+//! `system/fault/status` when each fault takes effect and when it ends, as every applier does.
+
+use voliro_runtime::faults::catalog;
+use voliro_runtime::faults::spec::{check_params, parse_parts};
+use voliro_runtime::prelude::interfaces::{
+    FaultAction, FaultRequest, FaultState, FaultStatus, FAULT_REQUEST, FAULT_STATUS,
+};
+use voliro_runtime::prelude::*;
+use voliro_runtime::text::{fixed, text};
+
+use crate::faults::VehicleFault;
+use crate::Simulator;
+
+/// One fault of the vehicle, with its window in simulated time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScheduledFault {
+    pub id: u64,
+    pub target: String,
+    pub kind: String,
+    pub fault: VehicleFault,
+    pub from_ns: u64,
+    pub until_ns: u64,
+    started: bool,
+    ended: bool,
+}
+
+/// The vehicle fault of `target` and `kind` with `params` (checked against the catalog).
+pub fn vehicle_fault(
+    target: &str,
+    kind: &str,
+    given: &[(String, f64)],
+) -> Result<VehicleFault, String> {
+    let (spec, number) = catalog::vehicle_kind(target, kind).ok_or_else(|| {
+        format!("nothing implements `{kind}` of `{target}` (see `voliro fault --list`)")
+    })?;
+    let params = check_params(spec, given)?;
+    let p = |key: &str| {
+        params
+            .iter()
+            .find(|(k, _)| *k == key)
+            .map_or(0.0, |(_, v)| *v)
+    };
+    let rotor = number.unwrap_or(0);
+    let name = target.rsplit_once('-').map_or(target, |(name, _)| name);
+    Ok(match (name, kind) {
+        ("rotor", "off") => VehicleFault::RotorOff { rotor },
+        ("rotor", "weak") => VehicleFault::RotorWeak {
+            rotor,
+            thrust_scale: p("thrust_scale"),
+        },
+        ("tilt", "stuck") => VehicleFault::TiltStuck { rotor },
+        ("tilt", "slow") => VehicleFault::TiltSlow {
+            rotor,
+            rate_scale: p("rate_scale"),
+        },
+        ("tilt", "wrong") => VehicleFault::TiltOffset {
+            rotor,
+            offset_rad: p("offset_rad"),
+        },
+        ("mocap", "off") => VehicleFault::MocapDropout,
+        ("mocap", "wrong") => VehicleFault::MocapOffset {
+            offset_m: [p("north_m"), p("east_m"), p("down_m")],
+        },
+        ("mocap", "delayed") => VehicleFault::MocapLatency {
+            extra_s: p("extra_s"),
+        },
+        ("imu", "drift") => VehicleFault::ImuBias {
+            gyro_rad_s: [p("gyro_x_rad_s"), p("gyro_y_rad_s"), p("gyro_z_rad_s")],
+            accel_m_s2: [p("accel_x_m_s2"), p("accel_y_m_s2"), p("accel_z_m_s2")],
+        },
+        ("imu", "noise") => VehicleFault::ImuNoise {
+            gyro_std_rad_s: p("gyro_std_rad_s"),
+            accel_std_m_s2: p("accel_std_m_s2"),
+        },
+        ("imu", "vibration") => VehicleFault::ImuVibration {
+            accel_amplitude_m_s2: p("accel_amplitude_m_s2"),
+            frequency_hz: p("frequency_hz"),
+        },
+        ("imu", "stuck") => VehicleFault::ImuStuck {
+            axis: p("axis").round() as usize,
+        },
+        ("imu", "clip") => VehicleFault::ImuClip {
+            gyro_range_rad_s: p("gyro_range_rad_s"),
+            accel_range_m_s2: p("accel_range_m_s2"),
+        },
+        ("wind", "on") => VehicleFault::Wind {
+            mean_m_s: [p("north_m_s"), p("east_m_s"), p("down_m_s")],
+            turbulence_std_m_s: p("turbulence_std_m_s"),
+        },
+        ("payload", "on") => VehicleFault::Payload {
+            extra_mass_kg: p("mass_kg"),
+            cog_offset_m: [p("x_m"), p("y_m"), p("z_m")],
+        },
+        _ => {
+            return Err(format!(
+                "the catalog lists `{kind}` of `{target}`, the simulator has no model of it"
+            ))
+        }
+    })
+}
+
+impl std::str::FromStr for ScheduledFault {
+    type Err = String;
+
+    /// `<kind>:<target>@<from_s>..<until_s>[,<key>=<value>...]`, e.g.
+    /// `off:rotor-1@10..inf,id=3`.
+    fn from_str(text: &str) -> Result<Self, String> {
+        let parts = parse_parts(text)?;
+        let fault = vehicle_fault(&parts.target, &parts.kind, &parts.params)
+            .map_err(|e| format!("fault {text:?}: {e}"))?;
+        Ok(Self {
+            id: parts.id,
+            target: parts.target,
+            kind: parts.kind,
+            fault,
+            from_ns: parts.from_ns,
+            until_ns: parts.until_ns,
+            started: false,
+            ended: false,
+        })
+    }
+}
+
+pub struct VehicleFaultDesk {
+    faults: Vec<ScheduledFault>,
+    requests: Subscriber<FaultRequest>,
+    status: Publisher<FaultStatus>,
+}
+
+impl VehicleFaultDesk {
+    pub fn new(bus: &Bus, scheduled: Vec<ScheduledFault>) -> Result<Self, BusError> {
+        Ok(Self {
+            faults: scheduled,
+            requests: bus.subscriber(FAULT_REQUEST, 16)?,
+            status: bus.status_publisher(FAULT_STATUS)?,
+        })
+    }
+
+    /// Before the step from `now_ns`: new requests (from now on), then starts and ends due.
+    pub fn tick(&mut self, sim: &mut Simulator, now_ns: u64) {
+        let mut requests = Vec::new();
+        if let Err(e) = self.requests.receive_each(|r| requests.push(*r)) {
+            tracing::warn!(error = %e, "cannot read fault requests");
+        }
+        for request in requests {
+            self.serve(&request, now_ns);
+        }
+        for i in 0..self.faults.len() {
+            let f = &self.faults[i];
+            if !f.started && now_ns >= f.from_ns && now_ns < f.until_ns {
+                let f = &mut self.faults[i];
+                f.started = true;
+                match sim.start_fault(f.id, f.fault.clone()) {
+                    Ok(()) => {
+                        let f = self.faults[i].clone();
+                        tracing::warn!(fault = f.id, target = %f.target, kind = %f.kind, t_s = now_ns as f64 * 1e-9, "vehicle fault starts");
+                        self.report(&f, FaultState::Applied, now_ns, "");
+                    }
+                    Err(e) => {
+                        let f = self.faults[i].clone();
+                        self.faults[i].ended = true;
+                        self.report(&f, FaultState::Refused, now_ns, &e.to_string());
+                    }
+                }
+            } else if f.started && !f.ended && now_ns >= f.until_ns {
+                self.faults[i].ended = true;
+                let f = self.faults[i].clone();
+                sim.end_fault(f.id);
+                tracing::warn!(fault = f.id, target = %f.target, kind = %f.kind, t_s = now_ns as f64 * 1e-9, "vehicle fault ends");
+                self.report(&f, FaultState::Ended, now_ns, "");
+            }
+        }
+    }
+
+    fn serve(&mut self, request: &FaultRequest, now_ns: u64) {
+        let target = text(&request.target);
+        if catalog::vehicle_target(&target).is_none() {
+            return;
+        }
+        let kind = text(&request.kind);
+        if request.action == FaultAction::End {
+            match self
+                .faults
+                .iter_mut()
+                .find(|f| f.id == request.fault_id && !f.ended)
+            {
+                Some(f) => f.until_ns = f.until_ns.min(now_ns),
+                None => self.refuse(request, "no such fault is in effect"),
+            }
+            return;
+        }
+        let given: Vec<(String, f64)> = request.params
+            [..(request.param_count as usize).min(request.params.len())]
+            .iter()
+            .map(|p| (text(&p.key), p.value))
+            .collect();
+        match vehicle_fault(&target, &kind, &given) {
+            Ok(fault) => self.faults.push(ScheduledFault {
+                id: request.fault_id,
+                target,
+                kind,
+                fault,
+                from_ns: now_ns,
+                until_ns: match request.duration_ns {
+                    0 => u64::MAX,
+                    d => now_ns.saturating_add(d),
+                },
+                started: false,
+                ended: false,
+            }),
+            Err(reason) => self.refuse(request, &reason),
+        }
+    }
+
+    fn refuse(&mut self, request: &FaultRequest, reason: &str) {
+        let status = FaultStatus {
+            fault_id: request.fault_id,
+            state: FaultState::Refused,
+            target: request.target,
+            kind: request.kind,
+            reason: fixed(reason),
+            ..Default::default()
+        };
+        self.send(status);
+    }
+
+    fn report(&mut self, f: &ScheduledFault, state: FaultState, now_ns: u64, reason: &str) {
+        let status = FaultStatus {
+            fault_id: f.id,
+            state,
+            target: fixed(&f.target),
+            kind: fixed(&f.kind),
+            start_cycle_ns: if state == FaultState::Ended {
+                f.from_ns
+            } else {
+                now_ns
+            },
+            end_cycle_ns: if state == FaultState::Ended {
+                now_ns
+            } else {
+                0
+            },
+            reason: fixed(reason),
+            ..Default::default()
+        };
+        self.send(status);
+    }
+
+    fn send(&mut self, status: FaultStatus) {
+        let status = FaultStatus {
+            applied_by_pid: std::process::id(),
+            ..status
+        };
+        if let Err(e) = self.status.publish(status, monotonic_ns(), 0) {
+            tracing::warn!(error = %e, "cannot report a fault");
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vehicle_faults_parse_from_the_catalog_and_bad_ones_are_named() {
+        let f: ScheduledFault = "weak:rotor-2@10..12,thrust_scale=0.6,id=4".parse().unwrap();
+        assert_eq!(
+            f.fault,
+            VehicleFault::RotorWeak {
+                rotor: 2,
+                thrust_scale: 0.6
+            }
+        );
+        assert_eq!(
+            (f.id, f.from_ns, f.until_ns),
+            (4, 10_000_000_000, 12_000_000_000)
+        );
+        let f: ScheduledFault = "on:wind@0..inf,north_m_s=3,turbulence_std_m_s=1"
+            .parse()
+            .unwrap();
+        assert_eq!(
+            f.fault,
+            VehicleFault::Wind {
+                mean_m_s: [3.0, 0.0, 0.0],
+                turbulence_std_m_s: 1.0
+            }
+        );
+        let f: ScheduledFault = "off:mocap@5..7".parse().unwrap();
+        assert_eq!(f.fault, VehicleFault::MocapDropout);
+        for (bad, named) in [
+            ("off:rotor-7@1..2", "rotor-7"),
+            ("melt:rotor-1@1..2", "melt"),
+            ("weak:rotor-1@1..2", "needs `thrust_scale`"),
+            ("weak:rotor-1@1..2,thrust_scale=2", "within"),
+            ("off:engine@1..2", "engine"),
+        ] {
+            let e = bad.parse::<ScheduledFault>().unwrap_err();
+            assert!(e.contains(named), "{bad}: {e}");
+        }
+    }
+}

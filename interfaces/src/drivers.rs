@@ -8,7 +8,7 @@ use crate::ROTOR_COUNT;
 /// What is wrong with one tilt drive, if anything.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::DriveFault::v2")]
+#[type_name("voliro::DriveFault::v3")]
 pub enum DriveFault {
     /// Answering and enabled.
     #[default]
@@ -27,12 +27,16 @@ pub enum DriveFault {
     PortLost,
     /// The drive answered a command with an error string.
     CommandRejected,
+    /// The drive has reset since it was homed (a brown-out: its position counter restarted at
+    /// 0 wherever the shaft stood), so its counts no longer say where the shaft is. It is not
+    /// commanded until it is homed again.
+    NeedsHoming,
 }
 
 /// The tilt drives' measured state, published by the tilt-driver.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::TiltState::v2")]
+#[type_name("voliro::TiltState::v3")]
 pub struct TiltState {
     pub header: Header,
     /// Output-shaft angle of each tilt from its cable-neutral home, rad.
@@ -51,7 +55,7 @@ pub struct TiltState {
 /// The ESC bridge's view of the flight-controller link.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::EscStatus::v2")]
+#[type_name("voliro::EscStatus::v3")]
 pub struct EscStatus {
     pub header: Header,
     /// 1 once the flight controller reports armed.
@@ -67,4 +71,9 @@ pub struct EscStatus {
     pub dropped_frames: u64,
     /// Time since the last heartbeat, ms.
     pub heartbeat_age_ms: u64,
+    /// Rotor speeds measured by the ESCs' telemetry, rad/s, rotor order 1..6; valid when
+    /// `rotor_speed_stamp_ns` is not 0.
+    pub rotor_speed_rad_s: [f64; ROTOR_COUNT],
+    /// When the ESCs measured them, on the stack clock, ns; 0: no telemetry.
+    pub rotor_speed_stamp_ns: u64,
 }

@@ -28,7 +28,7 @@ use crate::ROTOR_COUNT;
 /// What one handover message says.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::HandoverKind::v2")]
+#[type_name("voliro::HandoverKind::v3")]
 pub enum HandoverKind {
     /// A new instance has restored the state of `cycle_stamp_ns` and runs in shadow.
     #[default]
@@ -56,7 +56,7 @@ pub enum HandoverKind {
 /// One step of the handover protocol, on [`HANDOVER`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::HandoverMessage::v2")]
+#[type_name("voliro::HandoverMessage::v3")]
 pub struct HandoverMessage {
     pub header: Header,
     /// The process both instances are of, NUL-padded ASCII.
@@ -90,7 +90,7 @@ impl Default for HandoverMessage {
 /// The position controller's state: its integrator and the stamp its `dt` counts from.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::PositionControlState::v2")]
+#[type_name("voliro::PositionControlState::v3")]
 pub struct PositionControlState {
     /// `cycle_stamp_ns`: the cycle this state follows (0: never written).
     pub header: Header,
@@ -105,7 +105,7 @@ pub struct PositionControlState {
 /// The commander's state: where its mission clock starts.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CommanderState::v2")]
+#[type_name("voliro::CommanderState::v3")]
 pub struct CommanderState {
     pub header: Header,
     /// Stack time at which the scenario's t = 0 lies, ns; valid if `started`.
@@ -118,7 +118,7 @@ pub struct CommanderState {
 /// it last answered, so that a successor neither answers it again nor skips the next.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CycleOnlyState::v2")]
+#[type_name("voliro::CycleOnlyState::v3")]
 pub struct CycleOnlyState {
     pub header: Header,
 }
@@ -127,7 +127,7 @@ pub struct CycleOnlyState {
 /// must refuse.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::AllocatorState::v2")]
+#[type_name("voliro::AllocatorState::v3")]
 pub struct AllocatorState {
     pub header: Header,
     /// 0: no command sent yet.
@@ -140,7 +140,7 @@ pub struct AllocatorState {
 /// One IMU reading inside the estimator's state.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ImuReadingState::v2")]
+#[type_name("voliro::ImuReadingState::v3")]
 pub struct ImuReadingState {
     pub stamp_ns: u64,
     pub gyro_rad_s: [f64; 3],
@@ -156,7 +156,7 @@ pub struct ImuReadingState {
 /// state, so a pose captured before it is fused at that state instead.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::EstimatorState::v2")]
+#[type_name("voliro::EstimatorState::v3")]
 pub struct EstimatorState {
     pub header: Header,
     /// 0 initializing, 1 running, 2 fault.

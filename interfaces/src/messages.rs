@@ -7,7 +7,7 @@ use crate::ROTOR_COUNT;
 /// Common header of every message.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Header::v2")]
+#[type_name("voliro::Header::v3")]
 pub struct Header {
     /// When this message was published, on the stack clock.
     pub stamp_ns: u64,
@@ -26,7 +26,7 @@ pub struct Header {
 /// One IMU sample, in the body frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ImuSample::v2")]
+#[type_name("voliro::ImuSample::v3")]
 pub struct ImuSample {
     pub header: Header,
     /// When the sensor sampled.
@@ -42,7 +42,7 @@ pub struct ImuSample {
 /// cameras saw it, `header.stamp_ns` when it was published.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::MocapPose::v2")]
+#[type_name("voliro::MocapPose::v3")]
 pub struct MocapPose {
     pub header: Header,
     pub capture_stamp_ns: u64,
@@ -55,7 +55,7 @@ pub struct MocapPose {
 /// Health of an estimate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::EstimatorStatus::v2")]
+#[type_name("voliro::EstimatorStatus::v3")]
 pub enum EstimatorStatus {
     /// No mocap fix yet: the state is not usable for control.
     #[default]
@@ -64,14 +64,21 @@ pub enum EstimatorStatus {
     Tracking,
     /// Mocap has been missing longer than the configured timeout: dead reckoning on the IMU.
     MocapTimeout,
-    /// A measurement or the state was rejected as non-finite or inconsistent.
+    /// A measurement or the state was rejected as non-finite or inconsistent. Not usable.
     Fault,
+    /// IMU samples have been refused or missing for less than the estimator's IMU timeout:
+    /// the state is carried over the gap on a stand-in (the last good sample) with inflated
+    /// process noise, and mocap still corrects it. Usable, but not `Tracking`.
+    ImuDegraded,
+    /// IMU samples have been refused or missing for longer than the IMU timeout: the state is
+    /// not being propagated. Not usable.
+    ImuLost,
 }
 
 /// The estimator's state, published once per IMU sample.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::StateEstimate::v2")]
+#[type_name("voliro::StateEstimate::v3")]
 pub struct StateEstimate {
     pub header: Header,
     pub status: EstimatorStatus,
@@ -98,7 +105,7 @@ pub struct StateEstimate {
 /// The pose the commander wants, with its derivatives as feed-forward.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::PoseSetpoint::v2")]
+#[type_name("voliro::PoseSetpoint::v3")]
 pub struct PoseSetpoint {
     pub header: Header,
     /// In W (NED), m, m/s, m/s².
@@ -113,12 +120,60 @@ pub struct PoseSetpoint {
     pub scored: u32,
     /// 1 once the scenario has finished: the stack may stop.
     pub finished: u32,
+    /// What the commander is doing (see [`FlightPhase`]).
+    pub phase: FlightPhase,
+    /// Why it is in a failsafe phase, if it is.
+    pub failsafe: FailsafeCause,
+    /// 1 while armed: the rotors may turn.
+    pub armed: u32,
+    /// 1 while the commander's land detector says the vehicle is off the ground. The
+    /// controllers' integrators run only while this is 1.
+    pub in_air: u32,
+}
+
+/// The commander's flight state machine (after PX4's commander and navigator).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("voliro::FlightPhase::v3")]
+pub enum FlightPhase {
+    /// The rotors are stopped. Zero force is commanded, and only here.
+    #[default]
+    Disarmed,
+    /// Armed on the ground, waiting for the mission's start.
+    Armed,
+    /// The mission clock runs: the scenario's trajectory (take-off included) is flown.
+    Mission,
+    /// Holding a pose at rest, for a failsafe or on request.
+    Hold,
+    /// Descending level and slowly to the ground, until touchdown; then disarmed.
+    Land,
+}
+
+/// Why the commander left the mission.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("voliro::FailsafeCause::v3")]
+pub enum FailsafeCause {
+    #[default]
+    None,
+    /// The mission's last keyframe was flown: the normal landing.
+    MissionFinished,
+    /// The estimator has been on dead reckoning (no mocap) for longer than allowed.
+    MocapLost,
+    /// The estimate is not usable (fault, IMU lost) or has stopped arriving.
+    EstimateUnusable,
+    /// The allocator flies without a rotor or a tilt it has found failed.
+    ActuatorFailed,
+    /// A process the commander depends on reports `Degraded`, or its health stopped.
+    ProcessUnhealthy,
+    /// An operator's command.
+    Commanded,
 }
 
 /// The position controller's output: the force the body must produce.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ForceSetpoint::v2")]
+#[type_name("voliro::ForceSetpoint::v3")]
 pub struct ForceSetpoint {
     pub header: Header,
     /// Total force on the body, in B, N (gravity compensation included).
@@ -131,7 +186,7 @@ pub struct ForceSetpoint {
 /// `r_off × F` term).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::WrenchSetpoint::v2")]
+#[type_name("voliro::WrenchSetpoint::v3")]
 pub struct WrenchSetpoint {
     pub header: Header,
     /// In B, N.
@@ -143,7 +198,7 @@ pub struct WrenchSetpoint {
 /// The allocator's output: what the twelve actuators must do.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorCommand::v2")]
+#[type_name("voliro::ActuatorCommand::v3")]
 pub struct ActuatorCommand {
     pub header: Header,
     /// Rotor speeds, rad/s, in the paper's rotor order 1..6, within [0, n_max].
@@ -162,7 +217,7 @@ pub struct ActuatorCommand {
 /// The actuators' measured state (from the simulator or the drivers).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorState::v2")]
+#[type_name("voliro::ActuatorState::v3")]
 pub struct ActuatorState {
     pub header: Header,
     /// When the actuators were read.
@@ -175,7 +230,7 @@ pub struct ActuatorState {
 /// The simulator's true state, for scoring and logging only. No controller may read it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::GroundTruth::v2")]
+#[type_name("voliro::GroundTruth::v3")]
 pub struct GroundTruth {
     pub header: Header,
     /// Position of the centre of gravity in W (NED), m.
@@ -198,7 +253,7 @@ pub struct GroundTruth {
 /// `header.instance_id` tells two instances of one process apart (a hot-swap runs two).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Health::v2")]
+#[type_name("voliro::Health::v3")]
 pub struct Health {
     pub header: Header,
     /// Process name, NUL-padded ASCII.
@@ -226,12 +281,14 @@ pub struct Health {
     /// The cycle this instance resumed after (the handover state it restored), 0 if it
     /// started from its initial state.
     pub resumed_after_cycle_ns: u64,
+    /// Why the state is `Degraded`, NUL-padded ASCII; empty otherwise.
+    pub detail: [u8; 32],
 }
 
 /// An instance's part in its process's output.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::InstanceRole::v2")]
+#[type_name("voliro::InstanceRole::v3")]
 pub enum InstanceRole {
     /// It publishes: the process's outputs are its outputs.
     #[default]
@@ -246,14 +303,15 @@ pub enum InstanceRole {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::HealthState::v2")]
+#[type_name("voliro::HealthState::v3")]
 pub enum HealthState {
     #[default]
     Starting,
     Running,
     /// The trigger input is late.
     DeadlineMissed,
-    /// Running, but an input or output has been refused.
+    /// Running, but the process works around something it has found wrong (an input
+    /// refused, a sensor or actuator given up): `Health.detail` says what.
     Degraded,
     Stopping,
 }

@@ -91,7 +91,7 @@ impl<T> Topic<T> {
         }
     }
 
-    /// The full iceoryx2 service name, e.g. `voliro/v2/default/sensors/imu`. The namespace
+    /// The full iceoryx2 service name, e.g. `voliro/v3/default/sensors/imu`. The namespace
     /// keeps two stacks on one machine (parallel tests) apart; the version keeps revisions
     /// apart.
     pub fn service_name(&self, namespace: &str) -> String {

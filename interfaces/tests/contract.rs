@@ -109,8 +109,14 @@ fn every_payload() -> Vec<(String, String)> {
             attitude_q_wxyz,
             body_rate_rad_s,
             scored,
-            finished
+            finished,
+            phase,
+            failsafe,
+            armed,
+            in_air
         }),
+        layout!(FlightPhase),
+        layout!(FailsafeCause),
         layout!(ForceSetpoint {
             header,
             force_body_n
@@ -160,7 +166,8 @@ fn every_payload() -> Vec<(String, String)> {
             role,
             skipped_triggers,
             duplicate_inputs,
-            resumed_after_cycle_ns
+            resumed_after_cycle_ns,
+            detail
         }),
         layout!(InstanceRole),
         layout!(HealthState),
@@ -182,7 +189,9 @@ fn every_payload() -> Vec<(String, String)> {
             reserved,
             output,
             dropped_frames,
-            heartbeat_age_ms
+            heartbeat_age_ms,
+            rotor_speed_rad_s,
+            rotor_speed_stamp_ns
         }),
         layout!(HandoverKind),
         layout!(HandoverMessage {

@@ -64,6 +64,13 @@ pub trait Task {
     fn lost_messages(&self) -> u64 {
         0
     }
+
+    /// What the task is working around, if anything: a sensor or an actuator it has given up,
+    /// a fallback it flies on. While this is `Some`, health reports `Degraded` with the
+    /// reason (its first 32 bytes), which the commander reacts to. Asked after every cycle.
+    fn degraded(&self) -> Option<String> {
+        None
+    }
 }
 
 /// Which trigger samples run a cycle.
@@ -264,7 +271,7 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
             last_trigger = Some(Instant::now());
             if deadline_reported {
                 deadline_reported = false;
-                health.state = HealthState::Running;
+                health.state = health.running_state();
                 tracing::info!(service = trigger.service(), "trigger input is back");
                 health.publish()?;
             }
@@ -295,6 +302,14 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
                 }
             };
             hook.after_cycle(task, sample, &outcome, &mut health)?;
+            let degraded = task.degraded();
+            if health.set_degraded(degraded.as_deref()) {
+                match &degraded {
+                    Some(reason) => tracing::warn!(cycle_stamp_ns = cycle_ns, %reason, "degraded"),
+                    None => tracing::info!(cycle_stamp_ns = cycle_ns, "no longer degraded"),
+                }
+                health.publish()?;
+            }
             // An injected `slow` fault: compute that takes longer, as a busy wait would.
             let extra_s = fault_table.extra_compute_s(cycle_ns);
             if extra_s > 0.0 {
@@ -429,6 +444,8 @@ pub struct HealthReporter {
     pub skipped_triggers: u64,
     pub duplicate_inputs: u64,
     pub resumed_after_cycle_ns: u64,
+    /// Why the task is degraded (NUL-padded); all zero while it is not.
+    detail: [u8; 32],
     max_cycle_compute: Duration,
     started: Instant,
 }
@@ -447,9 +464,38 @@ impl HealthReporter {
             skipped_triggers: 0,
             duplicate_inputs: 0,
             resumed_after_cycle_ns: 0,
+            detail: [0; 32],
             max_cycle_compute: Duration::ZERO,
             started: Instant::now(),
         })
+    }
+
+    /// `Running`, or `Degraded` while the task says it works around something.
+    pub fn running_state(&self) -> HealthState {
+        if self.detail == [0; 32] {
+            HealthState::Running
+        } else {
+            HealthState::Degraded
+        }
+    }
+
+    /// Records the task's degraded reason; true if that changed what health reports. A
+    /// missed deadline keeps precedence until the trigger is back.
+    pub fn set_degraded(&mut self, reason: Option<&str>) -> bool {
+        let detail = match reason {
+            // A reason that is empty still means degraded.
+            Some(reason) if reason.is_empty() => crate::text::fixed("degraded"),
+            Some(reason) => crate::text::fixed(reason),
+            None => [0; 32],
+        };
+        if detail == self.detail {
+            return false;
+        }
+        self.detail = detail;
+        if matches!(self.state, HealthState::Running | HealthState::Degraded) {
+            self.state = self.running_state();
+        }
+        true
     }
 
     /// Counts a cycle that took `compute`.
@@ -472,6 +518,7 @@ impl HealthReporter {
             skipped_triggers: self.skipped_triggers,
             duplicate_inputs: self.duplicate_inputs,
             resumed_after_cycle_ns: self.resumed_after_cycle_ns,
+            detail: self.detail,
             ..Default::default()
         };
         // Health is stamped with the process's own uptime: it is about the process, not a

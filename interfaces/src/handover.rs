@@ -22,7 +22,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::messages::Header;
+use crate::messages::{FailsafeCause, FlightPhase, Header};
 use crate::ROTOR_COUNT;
 
 /// What one handover message says.
@@ -87,7 +87,8 @@ impl Default for HandoverMessage {
     }
 }
 
-/// The position controller's state: its integrator and the stamp its `dt` counts from.
+/// The position controller's state: its integrator, the stamp its `dt` counts from, and the
+/// last attitude it knew.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("voliro::PositionControlState::v3")]
@@ -98,19 +99,42 @@ pub struct PositionControlState {
     pub integral_m_s2: [f64; 3],
     /// Stamp of the estimate the integral was last advanced at, ns; valid if `has_last_stamp`.
     pub last_stamp_ns: u64,
+    /// The last attitude of a usable estimate, `q_wb` (w, x, y, z): what a blind descent
+    /// lifts in; valid if `has_known_attitude`.
+    pub known_attitude_q_wxyz: [f64; 4],
     pub has_last_stamp: u32,
-    pub reserved: u32,
+    pub has_known_attitude: u32,
 }
 
-/// The commander's state: where its mission clock starts.
+/// The commander's state: its flight state machine (phase, mission clock, held pose, land
+/// detector), so that a successor neither restarts the mission nor forgets a failsafe.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("voliro::CommanderState::v3")]
 pub struct CommanderState {
     pub header: Header,
-    /// Stack time at which the scenario's t = 0 lies, ns; valid if `started`.
-    pub mission_start_ns: u64,
-    pub started: u32,
+    /// Stack time of the first cycle, ns; valid if `has_stack_start`.
+    pub stack_start_ns: u64,
+    /// Stack time at which mission time 0 lies, ns.
+    pub mission_origin_ns: u64,
+    /// Mission time at which the current hold began, s.
+    pub held_mission_s: f64,
+    /// When the current phase began, ns.
+    pub phase_start_ns: u64,
+    /// Since when the touchdown conditions hold, ns; valid if `has_touchdown_since`.
+    pub touchdown_since_ns: u64,
+    /// The pose held, or where the landing began: W (NED), m, and `q_wb` (w, x, y, z).
+    pub pose_position_m: [f64; 3],
+    pub pose_attitude_q_wxyz: [f64; 4],
+    /// Where the vehicle armed, W (NED), m.
+    pub armed_position_m: [f64; 3],
+    pub phase: FlightPhase,
+    pub failsafe: FailsafeCause,
+    pub armed: u32,
+    pub in_air: u32,
+    pub finished: u32,
+    pub has_stack_start: u32,
+    pub has_touchdown_since: u32,
     pub reserved: u32,
 }
 

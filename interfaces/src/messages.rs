@@ -136,12 +136,11 @@ pub struct PoseSetpoint {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("voliro::FlightPhase::v3")]
 pub enum FlightPhase {
-    /// The rotors are stopped. Zero force is commanded, and only here.
+    /// The rotors are stopped. Zero force is commanded, and only here: before lift-off or
+    /// after a touchdown.
     #[default]
     Disarmed,
-    /// Armed on the ground, waiting for the mission's start.
-    Armed,
-    /// The mission clock runs: the scenario's trajectory (take-off included) is flown.
+    /// Armed, the mission clock runs: the scenario's trajectory (take-off included) is flown.
     Mission,
     /// Holding a pose at rest, for a failsafe or on request.
     Hold,

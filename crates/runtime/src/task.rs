@@ -302,6 +302,7 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
                 }
             };
             hook.after_cycle(task, sample, &outcome, &mut health)?;
+            health.last_cycle_ns = cycle_ns;
             let degraded = task.degraded();
             if health.set_degraded(degraded.as_deref()) {
                 match &degraded {
@@ -446,6 +447,9 @@ pub struct HealthReporter {
     pub resumed_after_cycle_ns: u64,
     /// Why the task is degraded (NUL-padded); all zero while it is not.
     detail: [u8; 32],
+    /// The cycle the report is as of: its `cycle_stamp_ns`. In lockstep a report of cycle k
+    /// is out before anything of cycle k + 2 runs, so a reader can act on it deterministically.
+    pub last_cycle_ns: u64,
     max_cycle_compute: Duration,
     started: Instant,
 }
@@ -465,6 +469,7 @@ impl HealthReporter {
             duplicate_inputs: 0,
             resumed_after_cycle_ns: 0,
             detail: [0; 32],
+            last_cycle_ns: 0,
             max_cycle_compute: Duration::ZERO,
             started: Instant::now(),
         })
@@ -484,7 +489,7 @@ impl HealthReporter {
     pub fn set_degraded(&mut self, reason: Option<&str>) -> bool {
         let detail = match reason {
             // A reason that is empty still means degraded.
-            Some(reason) if reason.is_empty() => crate::text::fixed("degraded"),
+            Some("") => crate::text::fixed("degraded"),
             Some(reason) => crate::text::fixed(reason),
             None => [0; 32],
         };
@@ -521,9 +526,10 @@ impl HealthReporter {
             detail: self.detail,
             ..Default::default()
         };
-        // Health is stamped with the process's own uptime: it is about the process, not a
-        // control cycle.
+        // Health is stamped with the process's own uptime: it is about the process. Its cycle
+        // stamp says which cycle it is as of.
         let uptime_ns = self.started.elapsed().as_nanos() as u64;
-        self.publisher.publish(message, uptime_ns, 0)
+        self.publisher
+            .publish(message, uptime_ns, self.last_cycle_ns)
     }
 }

@@ -26,6 +26,9 @@ pub struct AttitudeControlConfig {
     /// A pose setpoint older than this (against the force's cycle) is not flown: the vehicle
     /// holds the last setpoint's attitude without its feed-forward rate, s.
     pub setpoint_max_age_s: f64,
+    /// An estimate older than this (against the force's cycle) is not flown on: no moment is
+    /// commanded from a state that is not current, s.
+    pub estimate_max_age_s: f64,
 }
 
 /// A config value that makes no sense.
@@ -52,7 +55,8 @@ impl AttitudeControlConfig {
         positive("k_rate_per_s", &self.k_rate_per_s)?;
         positive("max_body_rate_rad_s", &[self.max_body_rate_rad_s])?;
         positive("force_deadline_s", &[self.force_deadline_s])?;
-        positive("setpoint_max_age_s", &[self.setpoint_max_age_s])
+        positive("setpoint_max_age_s", &[self.setpoint_max_age_s])?;
+        positive("estimate_max_age_s", &[self.estimate_max_age_s])
     }
 }
 
@@ -187,6 +191,7 @@ mod tests {
                 k_rate_per_s: [20.0, 20.0, 10.0],
                 max_body_rate_rad_s: 3.0,
                 setpoint_max_age_s: 0.5,
+                estimate_max_age_s: 0.02,
                 force_deadline_s: 0.05,
             },
             Matrix3::from_diagonal(&Vector3::new(0.03, 0.04, 0.09)),

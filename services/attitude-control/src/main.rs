@@ -12,7 +12,8 @@ use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
 use interfaces::{
-    CycleOnlyState, ForceSetpoint, PoseSetpoint, StateEstimate, Topic, WrenchSetpoint,
+    CycleOnlyState, EstimatorStatus, ForceSetpoint, PoseSetpoint, StateEstimate, Topic,
+    WrenchSetpoint,
 };
 
 #[derive(clap::Parser)]
@@ -27,6 +28,10 @@ struct AttitudeControl {
     setpoint_max_age_ns: u64,
     /// Whether the last cycle held (for the log only).
     holding: bool,
+    /// Oldest estimate flown on, ns.
+    estimate_max_age_ns: u64,
+    /// Whether the last cycle had no estimate to fly on (for the log and health).
+    without_estimate: bool,
     estimates: Subscriber<StateEstimate>,
     setpoints: Subscriber<PoseSetpoint>,
     wrench: Publisher<WrenchSetpoint>,
@@ -41,6 +46,27 @@ impl Task for AttitudeControl {
         let estimate = self.estimates.cycle_input(cycle, self.lockstep_timeout)?;
         let setpoint = self.setpoints.cycle_input(cycle, self.lockstep_timeout)?;
         let force_body_n = vector(&force.force_body_n);
+        // Only a current, usable estimate is flown on: without one the moment is zero (the
+        // position loop then descends blind, level in the last attitude known).
+        let estimate = estimate.filter(|e| {
+            let usable = matches!(
+                e.status,
+                EstimatorStatus::Tracking
+                    | EstimatorStatus::MocapTimeout
+                    | EstimatorStatus::ImuDegraded
+            );
+            let age_ns = cycle.saturating_sub(e.header.cycle_stamp_ns);
+            usable && age_ns <= self.estimate_max_age_ns
+        });
+        // Only a missing estimate in flight matters: disarmed, no moment is wanted anyway.
+        let without = estimate.is_none() && force_body_n.norm() > 0.0;
+        if without != std::mem::replace(&mut self.without_estimate, without) {
+            if without {
+                tracing::warn!(cycle_ns = cycle, "no current, usable estimate: zero moment");
+            } else {
+                tracing::info!(cycle_ns = cycle, "a current, usable estimate again");
+            }
+        }
         let moment_body_n_m = match (estimate, setpoint) {
             // Zero force means the position loop wants the rotors idle: no moment either.
             (Some(estimate), Some(setpoint)) if force_body_n.norm() > 0.0 => {
@@ -90,6 +116,11 @@ impl Task for AttitudeControl {
     fn rejected_inputs(&self) -> u64 {
         self.estimates.rejected() + self.setpoints.rejected()
     }
+
+    fn degraded(&self) -> Option<String> {
+        self.without_estimate
+            .then(|| "no usable estimate".to_string())
+    }
 }
 
 /// Nothing carries over between cycles; the handover says only which cycle was answered last.
@@ -122,6 +153,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut forces = bus.waking_subscriber(interfaces::FORCE_SETPOINT, 4)?;
     let mut task = AttitudeControl {
         setpoint_max_age_ns: (config.setpoint_max_age_s * 1e9).round() as u64,
+        estimate_max_age_ns: (config.estimate_max_age_s * 1e9).round() as u64,
+        without_estimate: false,
         holding: false,
         controller: AttitudeController::new(
             config,

@@ -1,5 +1,7 @@
-//! The commander: plays a scenario, described in `config/scenarios/<name>.toml`, as a stream of
-//! pose setpoints with their derivatives as feed-forward.
+//! The commander: flies a mission, described in `config/scenarios/<name>.toml`, as a stream of
+//! pose setpoints with their derivatives as feed-forward, inside a flight state machine that
+//! arms, lands, disarms and reacts to faults (`flight`, `health`; the policy's numbers are in
+//! `config/commander.toml`).
 //!
 //! A scenario is a list of keyframes: a time, a position (NED) and an attitude given as the
 //! paper's zxy Euler angles. Between two keyframes the position and the Euler angles move on a
@@ -8,8 +10,38 @@
 //! slerping lets a keyframe pair describe a rotation of 180° or more about one axis (the flip)
 //! without ambiguity.
 
+pub mod flight;
+pub mod health;
 pub mod scenario;
 pub mod trajectory;
 
+pub use flight::{
+    Cause, EstimateQuality, EstimateView, Flight, FlightConfig, FlightOutput, FlightState,
+    Observation, Phase, Pose, Transition,
+};
+pub use health::{HealthWatch, HealthWatchConfig, Report, Verdict};
 pub use scenario::{Keyframe, Scenario, ScenarioError, ScenarioFault};
 pub use trajectory::{euler_zxy_to_quaternion, PoseSample, Trajectory};
+
+/// `config/commander.toml`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommanderConfig {
+    pub flight: FlightConfig,
+    pub health: HealthWatchConfig,
+}
+
+impl CommanderConfig {
+    pub fn validate(&self) -> Result<(), flight::FlightConfigError> {
+        self.flight.validate()?;
+        let silent_after_s = self.health.silent_after_s;
+        if !(silent_after_s.is_finite() && silent_after_s > 0.0) {
+            return Err(flight::FlightConfigError {
+                key: "health.silent_after_s",
+                value: silent_after_s,
+                expected: "must be finite and > 0",
+            });
+        }
+        Ok(())
+    }
+}

@@ -1,12 +1,22 @@
-//! The commander process: on each IMU sample (the stack's clock), the scenario's pose setpoint
-//! for that instant.
+//! The commander process: on each IMU sample (the stack's clock), the flight state machine's
+//! pose setpoint for that instant, from the mission and what the commander sees of the
+//! estimate (the previous cycle's) and of the processes' health.
+
+use std::collections::VecDeque;
+use std::time::Duration;
 
 use anyhow::Context;
-use voliro_commander::{Scenario, Trajectory};
-use voliro_runtime::convert::{array, wxyz};
+use voliro_commander::{
+    Cause, CommanderConfig, EstimateQuality, EstimateView, Flight, FlightState, HealthWatch,
+    Observation, Phase, Pose, Report, Scenario, Trajectory,
+};
+use voliro_runtime::convert::{array, quaternion, vector, wxyz};
 use voliro_runtime::prelude::*;
 
-use interfaces::{CommanderState, ImuSample, PoseSetpoint, Topic};
+use interfaces::{
+    CommanderState, EstimatorStatus, FailsafeCause, FlightPhase, Health, HealthState, ImuSample,
+    InstanceRole, PoseSetpoint, StateEstimate, Topic,
+};
 
 #[derive(clap::Parser)]
 struct Args {
@@ -18,19 +28,165 @@ struct Args {
 }
 
 struct Commander {
-    trajectory: Trajectory,
+    flight: Flight,
+    health: HealthWatch,
+    estimates: Subscriber<StateEstimate>,
+    /// The newest estimates, so that the one of the previous cycle is found even when it
+    /// arrived with an older or a newer one.
+    recent_estimates: VecDeque<StateEstimate>,
+    healths: Subscriber<Health>,
     setpoint: Publisher<PoseSetpoint>,
-    /// The stack clock at the first sample: the scenario starts there.
-    start_ns: Option<u64>,
+    /// The last two cycles run, newest first: the estimate of the first and the health as of
+    /// the second are what this cycle decides on.
+    previous_cycles_ns: [Option<u64>; 2],
+    lockstep_timeout: Option<Duration>,
+}
+
+fn quality(status: EstimatorStatus) -> EstimateQuality {
+    match status {
+        EstimatorStatus::Tracking | EstimatorStatus::ImuDegraded => EstimateQuality::Usable,
+        EstimatorStatus::MocapTimeout => EstimateQuality::DeadReckoning,
+        EstimatorStatus::Initializing | EstimatorStatus::Fault | EstimatorStatus::ImuLost => {
+            EstimateQuality::Unusable
+        }
+    }
+}
+
+fn flight_phase(phase: Phase) -> FlightPhase {
+    match phase {
+        Phase::Disarmed => FlightPhase::Disarmed,
+        Phase::Mission => FlightPhase::Mission,
+        Phase::Hold => FlightPhase::Hold,
+        Phase::Land => FlightPhase::Land,
+    }
+}
+
+fn phase_of(phase: FlightPhase) -> Phase {
+    match phase {
+        FlightPhase::Disarmed => Phase::Disarmed,
+        FlightPhase::Mission => Phase::Mission,
+        FlightPhase::Hold => Phase::Hold,
+        FlightPhase::Land => Phase::Land,
+    }
+}
+
+fn failsafe_cause(cause: Cause) -> FailsafeCause {
+    match cause {
+        Cause::None => FailsafeCause::None,
+        Cause::MissionFinished => FailsafeCause::MissionFinished,
+        Cause::ProcessUnhealthy => FailsafeCause::ProcessUnhealthy,
+        Cause::ActuatorFailed => FailsafeCause::ActuatorFailed,
+        Cause::MocapLost => FailsafeCause::MocapLost,
+        Cause::EstimateUnusable => FailsafeCause::EstimateUnusable,
+    }
+}
+
+fn cause_of(cause: FailsafeCause) -> Cause {
+    match cause {
+        FailsafeCause::None | FailsafeCause::Commanded => Cause::None,
+        FailsafeCause::MissionFinished => Cause::MissionFinished,
+        FailsafeCause::ProcessUnhealthy => Cause::ProcessUnhealthy,
+        FailsafeCause::ActuatorFailed => Cause::ActuatorFailed,
+        FailsafeCause::MocapLost => Cause::MocapLost,
+        FailsafeCause::EstimateUnusable => Cause::EstimateUnusable,
+    }
+}
+
+impl Commander {
+    /// The estimate of the previous cycle: in lockstep exactly that one, waited for (the
+    /// estimator answers every cycle); in real time the newest.
+    fn previous_estimate(&mut self) -> Result<Option<StateEstimate>, TaskError> {
+        let recent = &mut self.recent_estimates;
+        let mut keep = |e: &StateEstimate| {
+            recent.push_back(*e);
+            if recent.len() > 8 {
+                recent.pop_front();
+            }
+        };
+        self.estimates.receive_each(&mut keep)?;
+        let (Some(timeout), Some(previous_ns)) =
+            (self.lockstep_timeout, self.previous_cycles_ns[0])
+        else {
+            return Ok(self.recent_estimates.back().copied());
+        };
+        let find = |recent: &VecDeque<StateEstimate>| {
+            recent
+                .iter()
+                .rev()
+                .find(|e| e.header.cycle_stamp_ns == previous_ns)
+                .copied()
+        };
+        let start = std::time::Instant::now();
+        loop {
+            if let Some(e) = find(&self.recent_estimates) {
+                return Ok(Some(e));
+            }
+            let passed = self
+                .recent_estimates
+                .back()
+                .is_some_and(|e| e.header.cycle_stamp_ns > previous_ns);
+            if passed || start.elapsed() >= timeout {
+                return Ok(None);
+            }
+            self.estimates.wait(Duration::from_millis(20))?;
+            let recent = &mut self.recent_estimates;
+            self.estimates.receive_each(|e| {
+                recent.push_back(*e);
+                if recent.len() > 8 {
+                    recent.pop_front();
+                }
+            })?;
+        }
+    }
 }
 
 impl Task for Commander {
     type Trigger = ImuSample;
 
     fn on_trigger(&mut self, imu: &ImuSample) -> Result<Flow, TaskError> {
-        let start_ns = *self.start_ns.get_or_insert(imu.sample_stamp_ns);
-        let t_s = imu.sample_stamp_ns.saturating_sub(start_ns) as f64 * 1e-9;
-        let sample = self.trajectory.sample(t_s);
+        let now_ns = imu.sample_stamp_ns;
+        let estimate = self.previous_estimate()?.map(|e| EstimateView {
+            cycle_stamp_ns: e.header.cycle_stamp_ns,
+            quality: quality(e.status),
+            position_m: vector(&e.position_m),
+            velocity_m_s: vector(&e.velocity_m_s),
+        });
+        let health = &mut self.health;
+        self.healths.receive_each(|h| {
+            health.hear(
+                Report {
+                    process: voliro_runtime::text::text(&h.name),
+                    active: h.role == InstanceRole::Active,
+                    degraded: (h.state == HealthState::Degraded)
+                        .then(|| voliro_runtime::text::text(&h.detail)),
+                    cycle_stamp_ns: h.header.cycle_stamp_ns,
+                },
+                now_ns,
+            )
+        })?;
+        let applied_up_to_ns = match self.lockstep_timeout {
+            Some(_) => Some(self.previous_cycles_ns[1].unwrap_or(0)),
+            None => None,
+        };
+        let verdict = self.health.verdict(now_ns, applied_up_to_ns);
+        let seen = Observation {
+            estimate,
+            actuator_failed: verdict.actuator_failed,
+            unhealthy: verdict.unhealthy,
+        };
+        let (output, transitions) = self.flight.step(now_ns, &seen);
+        for t in &transitions {
+            tracing::warn!(
+                t_s = now_ns as f64 * 1e-9,
+                from = ?t.from,
+                to = ?t.to,
+                cause = ?t.cause,
+                "{}",
+                t.why
+            );
+        }
+        self.previous_cycles_ns = [Some(imu.header.cycle_stamp_ns), self.previous_cycles_ns[0]];
+        let sample = output.sample;
         self.setpoint.publish(
             PoseSetpoint {
                 position_m: array(&sample.position_m),
@@ -40,6 +196,10 @@ impl Task for Commander {
                 body_rate_rad_s: array(&sample.body_rate_rad_s),
                 scored: sample.scored as u32,
                 finished: sample.finished as u32,
+                phase: flight_phase(output.phase),
+                failsafe: failsafe_cause(output.cause),
+                armed: output.armed as u32,
+                in_air: output.in_air as u32,
                 ..Default::default()
             },
             imu.header.stamp_ns,
@@ -47,9 +207,14 @@ impl Task for Commander {
         )?;
         Ok(Flow::Continue)
     }
+
+    fn rejected_inputs(&self) -> u64 {
+        self.estimates.rejected() + self.healths.rejected()
+    }
 }
 
-/// The mission clock carries over: a successor does not restart the scenario from the ground.
+/// The flight state machine carries over: a successor neither restarts the mission from the
+/// ground nor forgets a failsafe.
 impl Swappable for Commander {
     type State = CommanderState;
 
@@ -58,34 +223,81 @@ impl Swappable for Commander {
     }
 
     fn snapshot(&self) -> CommanderState {
+        let s = self.flight.state();
         CommanderState {
-            mission_start_ns: self.start_ns.unwrap_or(0),
-            started: self.start_ns.is_some() as u32,
+            stack_start_ns: s.stack_start_ns.unwrap_or(0),
+            has_stack_start: s.stack_start_ns.is_some() as u32,
+            mission_origin_ns: s.mission_origin_ns,
+            held_mission_s: s.held_mission_s,
+            phase_start_ns: s.phase_start_ns,
+            touchdown_since_ns: s.touchdown_since_ns.unwrap_or(0),
+            has_touchdown_since: s.touchdown_since_ns.is_some() as u32,
+            pose_position_m: array(&s.pose.position_m),
+            pose_attitude_q_wxyz: wxyz(&s.pose.attitude),
+            armed_position_m: array(&s.armed_position_m),
+            phase: flight_phase(s.phase),
+            failsafe: failsafe_cause(s.cause),
+            armed: s.armed as u32,
+            in_air: s.in_air as u32,
+            finished: s.finished as u32,
             ..Default::default()
         }
     }
 
     fn restore(&mut self, state: &CommanderState) -> Result<(), String> {
-        self.start_ns = (state.started != 0).then_some(state.mission_start_ns);
+        let q = state.pose_attitude_q_wxyz;
+        let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+        if !(norm.is_finite() && (norm - 1.0).abs() < 1e-6) {
+            return Err(format!("the held attitude {q:?} is not a unit quaternion"));
+        }
+        let attitude = quaternion(&q);
+        self.flight.restore(FlightState {
+            phase: phase_of(state.phase),
+            cause: cause_of(state.failsafe),
+            armed: state.armed != 0,
+            in_air: state.in_air != 0,
+            finished: state.finished != 0,
+            stack_start_ns: (state.has_stack_start != 0).then_some(state.stack_start_ns),
+            mission_origin_ns: state.mission_origin_ns,
+            held_mission_s: state.held_mission_s,
+            phase_start_ns: state.phase_start_ns,
+            pose: Pose {
+                position_m: vector(&state.pose_position_m),
+                attitude,
+            },
+            armed_position_m: vector(&state.armed_position_m),
+            touchdown_since_ns: (state.has_touchdown_since != 0)
+                .then_some(state.touchdown_since_ns),
+        });
+        // The state follows the cycle in its header: the next estimate to read is that one's.
+        self.previous_cycles_ns = [Some(state.header.cycle_stamp_ns), None];
         Ok(())
     }
 }
 
 fn run_service(args: Args) -> anyhow::Result<()> {
+    let dir = &args.service.config_dir;
     let file = format!("scenarios/{}.toml", args.scenario);
-    let scenario: Scenario = load_config(&args.service.config_dir, &file, Scenario::validate)?;
+    let scenario: Scenario = load_config(dir, &file, Scenario::validate)?;
+    let config: CommanderConfig = load_config(dir, "commander.toml", CommanderConfig::validate)?;
     tracing::info!(
         scenario = %args.scenario,
         duration_s = scenario.duration_s(),
+        arm_at_s = scenario.arm_at_s,
         "{}",
         scenario.description
     );
     let bus = Bus::open("commander", &args.service)?;
     let mut imu = bus.waking_subscriber(interfaces::IMU, 4)?;
     let mut task = Commander {
-        trajectory: Trajectory::new(scenario),
+        flight: Flight::new(config.flight, Trajectory::new(scenario)),
+        health: HealthWatch::new(config.health),
+        estimates: bus.waking_subscriber(interfaces::STATE_ESTIMATE, 8)?,
+        recent_estimates: VecDeque::new(),
+        healths: bus.subscriber(interfaces::HEALTH, 64)?,
         setpoint: bus.publisher(interfaces::POSE_SETPOINT)?,
-        start_ns: None,
+        previous_cycles_ns: [None, None],
+        lockstep_timeout: args.service.lockstep_wait(),
     };
     run_swappable(
         &bus,

@@ -31,7 +31,13 @@ pub struct Scenario {
     /// keyframe.
     #[serde(default)]
     pub endless: bool,
-    /// Faults at simulated instants (`voliro sim` applies them; the commander ignores them).
+    /// When the vehicle arms, s after the stack's first cycle: until then it waits disarmed
+    /// on the ground (the estimator converges, no integrator runs). The mission clock, which
+    /// the keyframes and the scored window are on, starts at arming.
+    #[serde(default)]
+    pub arm_at_s: f64,
+    /// Faults at simulated instants on the stack clock, like `arm_at_s` (`voliro sim`
+    /// applies them; the commander ignores them).
     #[serde(default, rename = "fault")]
     pub faults: Vec<ScenarioFault>,
 }
@@ -67,6 +73,9 @@ pub enum ScenarioError {
     /// The first keyframe is not at t = 0.
     #[error("`keyframe[0].t_s` = {0}: the first keyframe must be at 0 s")]
     FirstNotAtZero(f64),
+    /// `arm_at_s` is not a time.
+    #[error("`arm_at_s` = {0}: must be finite and >= 0")]
+    BadArmTime(f64),
     /// A fault's time makes no sense.
     #[error("`fault[{index}].{key}` = {value}: must be finite, >= 0 and inside the flight ({end_s} s); `for_s` > 0")]
     BadFaultTime {
@@ -112,14 +121,18 @@ impl Scenario {
         if self.keyframes[0].t_s != 0.0 {
             return Err(ScenarioError::FirstNotAtZero(self.keyframes[0].t_s));
         }
+        if !(self.arm_at_s.is_finite() && self.arm_at_s >= 0.0) {
+            return Err(ScenarioError::BadArmTime(self.arm_at_s));
+        }
         let end_s = self.duration_s();
+        let flight_end_s = self.flight_end_s();
         for (index, f) in self.faults.iter().enumerate() {
-            if !(f.at_s.is_finite() && f.at_s >= 0.0 && f.at_s < end_s) {
+            if !(f.at_s.is_finite() && f.at_s >= 0.0 && f.at_s < flight_end_s) {
                 return Err(ScenarioError::BadFaultTime {
                     index,
                     key: "at_s",
                     value: f.at_s,
-                    end_s,
+                    end_s: flight_end_s,
                 });
             }
             if let Some(for_s) = f.for_s.filter(|d| !(d.is_finite() && *d > 0.0)) {
@@ -127,7 +140,7 @@ impl Scenario {
                     index,
                     key: "for_s",
                     value: for_s,
-                    end_s,
+                    end_s: flight_end_s,
                 });
             }
         }
@@ -144,8 +157,23 @@ impl Scenario {
         Ok(())
     }
 
-    /// Time of the last keyframe, s.
+    /// Time of the last keyframe, s, on the mission clock.
     pub fn duration_s(&self) -> f64 {
         self.keyframes.last().map_or(0.0, |k| k.t_s)
+    }
+
+    /// When the mission's last keyframe is reached on the stack clock if nothing holds it up,
+    /// s: arming plus the mission.
+    pub fn flight_end_s(&self) -> f64 {
+        self.arm_at_s + self.duration_s()
+    }
+
+    /// The highest keyframe above the first (the ground), m.
+    pub fn max_height_m(&self) -> f64 {
+        let ground_z_m = self.keyframes.first().map_or(0.0, |k| k.position_m[2]);
+        self.keyframes
+            .iter()
+            .map(|k| ground_z_m - k.position_m[2])
+            .fold(0.0, f64::max)
     }
 }

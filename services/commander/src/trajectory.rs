@@ -120,6 +120,7 @@ mod tests {
                 k(10.0, [1.0, -2.0, -1.5], [30.0, 20.0, 180.0]),
             ],
             endless: false,
+            arm_at_s: 0.0,
             faults: Vec::new(),
         }
     }
@@ -183,6 +184,7 @@ mod tests {
             scored_until_s: 2.0,
             keyframes: vec![k(0.0, [0.0, 0.0, 0.0]), k(2.0, [0.0, 0.0, -1.5])],
             endless: true,
+            arm_at_s: 0.0,
             faults: Vec::new(),
         };
         scenario.validate().unwrap();

@@ -31,6 +31,10 @@ pub struct PositionControlConfig {
     /// A pose setpoint older than this (against the estimate's cycle) is not used: the
     /// vehicle holds the position where it was when the setpoints stopped, s.
     pub setpoint_max_age_s: f64,
+    /// Without a usable estimate in the air, the body's force is this fraction of the weight,
+    /// straight up in the last attitude that was known: a slow open-loop descent (0.95: the
+    /// vehicle sinks at 0.49 m/s²), never zero thrust.
+    pub blind_descent_thrust_fraction: f64,
 }
 
 /// A config value that makes no sense.
@@ -68,6 +72,14 @@ impl PositionControlConfig {
                     reason: "must be finite and > 0",
                 });
             }
+        }
+        // Below ~0.8 the descent is a fall; at 1 or above it is no descent.
+        let f = self.blind_descent_thrust_fraction;
+        if !(f.is_finite() && (0.8..1.0).contains(&f)) {
+            return Err(ConfigError {
+                key: "blind_descent_thrust_fraction",
+                reason: "must be in [0.8, 1)",
+            });
         }
         Ok(())
     }
@@ -183,8 +195,28 @@ impl PositionController {
         Ok(())
     }
 
-    /// The body-frame force for this estimate, N. `dt` comes from the estimate stamps.
-    pub fn update(&mut self, state: &PositionState, reference: &PositionReference) -> Vector3<f64> {
+    /// The blind descent's body-frame force, N: `blind_descent_thrust_fraction` of the weight,
+    /// up in the world, expressed in the last attitude known to be right. The integral is
+    /// forgotten: it trimmed a state no longer seen.
+    pub fn blind_descent(&mut self, last_known_attitude: &UnitQuaternion<f64>) -> Vector3<f64> {
+        self.reset();
+        let force_world = Vector3::new(
+            0.0,
+            0.0,
+            -self.config.blind_descent_thrust_fraction * self.mass_kg * GRAVITY_M_S2,
+        );
+        last_known_attitude.inverse_transform_vector(&force_world)
+    }
+
+    /// The body-frame force for this estimate, N. `dt` comes from the estimate stamps. The
+    /// integral advances only when `integrate` (in the air: on the ground it would wind up
+    /// against the ground's reaction).
+    pub fn update(
+        &mut self,
+        state: &PositionState,
+        reference: &PositionReference,
+        integrate: bool,
+    ) -> Vector3<f64> {
         let position_error = reference.position_m - state.position_m;
         let velocity_error = reference.velocity_m_s - state.velocity_m_s;
         let dt_s = self
@@ -193,7 +225,7 @@ impl PositionController {
             .map(|last| (state.stamp_ns - last) as f64 * 1e-9)
             .filter(|&dt| dt <= self.config.max_dt_s);
         self.last_stamp_ns = Some(state.stamp_ns);
-        if let Some(dt_s) = dt_s {
+        if let Some(dt_s) = dt_s.filter(|_| integrate) {
             let limit = self.config.integral_limit_m_s2;
             for axis in 0..3 {
                 let grown = self.integral_m_s2[axis]
@@ -232,6 +264,7 @@ mod tests {
             max_dt_s: 0.05,
             estimate_deadline_s: 0.05,
             setpoint_max_age_s: 0.5,
+            blind_descent_thrust_fraction: 0.95,
         }
     }
 
@@ -258,6 +291,7 @@ mod tests {
         let f = c.update(
             &at_rest(UnitQuaternion::identity()),
             &hold(Vector3::zeros()),
+            true,
         );
         assert!((f - Vector3::new(0.0, 0.0, -3.2 * GRAVITY_M_S2)).norm() < 1e-12);
     }
@@ -266,7 +300,7 @@ mod tests {
     fn upside_down_the_lift_points_along_body_plus_z() {
         let mut c = PositionController::new(config(), 3.2);
         let flipped = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), PI);
-        let f = c.update(&at_rest(flipped), &hold(Vector3::zeros()));
+        let f = c.update(&at_rest(flipped), &hold(Vector3::zeros()), true);
         assert!((f - Vector3::new(0.0, 0.0, 3.2 * GRAVITY_M_S2)).norm() < 1e-9);
     }
 
@@ -276,12 +310,13 @@ mod tests {
         let f = c.update(
             &at_rest(UnitQuaternion::identity()),
             &hold(Vector3::new(0.5, 0.0, 0.0)),
+            true,
         );
         assert!((f.x - 2.0 * 4.0 * 0.5).abs() < 1e-12);
         // 90° yaw: north is the body's −y.
         let mut c = PositionController::new(config(), 2.0);
         let yawed = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), PI / 2.0);
-        let f = c.update(&at_rest(yawed), &hold(Vector3::new(0.5, 0.0, 0.0)));
+        let f = c.update(&at_rest(yawed), &hold(Vector3::new(0.5, 0.0, 0.0)), true);
         assert!((f.y + 4.0).abs() < 1e-12 && f.x.abs() < 1e-12);
     }
 
@@ -290,7 +325,7 @@ mod tests {
         let mut c = PositionController::new(config(), 1.0);
         let mut state = at_rest(UnitQuaternion::identity());
         state.velocity_m_s = Vector3::new(0.0, 0.0, 1.0);
-        let f = c.update(&state, &hold(Vector3::zeros()));
+        let f = c.update(&state, &hold(Vector3::zeros()), true);
         assert!((f.z - (-3.0 - GRAVITY_M_S2)).abs() < 1e-12);
     }
 
@@ -301,13 +336,13 @@ mod tests {
         let mut state = at_rest(UnitQuaternion::identity());
         for k in 0..=1000 {
             state.stamp_ns = k * 1_000_000;
-            c.update(&state, &reference);
+            c.update(&state, &reference, true);
         }
         // 1 s at 1 m error with ki = 1/s³: 1 m/s².
         assert!((c.integral_m_s2().x - 1.0).abs() < 1e-9);
         for k in 1001..=10_000 {
             state.stamp_ns = k * 1_000_000;
-            c.update(&state, &reference);
+            c.update(&state, &reference, true);
         }
         assert!(c.integral_m_s2().x <= 2.0 + 1e-12 && c.integral_m_s2().x > 1.99);
     }
@@ -319,7 +354,7 @@ mod tests {
         let mut original = PositionController::new(config(), 1.0);
         for k in 0..500 {
             state.stamp_ns = k * 1_000_000;
-            original.update(&state, &reference);
+            original.update(&state, &reference, true);
         }
         let mut successor = PositionController::new(config(), 1.0);
         successor
@@ -328,8 +363,8 @@ mod tests {
         for k in 500..1000 {
             state.stamp_ns = k * 1_000_000;
             assert_eq!(
-                original.update(&state, &reference),
-                successor.update(&state, &reference)
+                original.update(&state, &reference, true),
+                successor.update(&state, &reference, true)
             );
         }
         let err = successor
@@ -365,9 +400,44 @@ mod tests {
         let mut c = PositionController::new(config(), 1.0);
         let reference = hold(Vector3::new(1.0, 0.0, 0.0));
         let mut state = at_rest(UnitQuaternion::identity());
-        c.update(&state, &reference);
+        c.update(&state, &reference, true);
         state.stamp_ns = 1_000_000_000;
-        c.update(&state, &reference);
+        c.update(&state, &reference, true);
+        assert_eq!(c.integral_m_s2(), Vector3::zeros());
+    }
+
+    #[test]
+    fn on_the_ground_the_integral_does_not_wind_up() {
+        let mut c = PositionController::new(config(), 3.2);
+        let mut state = at_rest(UnitQuaternion::identity());
+        // Resting 15 cm below a setpoint for a second, 1 ms steps.
+        let reference = hold(Vector3::new(0.0, 0.0, -0.15));
+        for k in 0..1000 {
+            state.stamp_ns = k * 1_000_000;
+            c.update(&state, &reference, false);
+        }
+        assert_eq!(c.integral_m_s2(), Vector3::zeros());
+        for k in 1000..2000 {
+            state.stamp_ns = k * 1_000_000;
+            c.update(&state, &reference, true);
+        }
+        // In the air it integrates: ki_z e_z t = 1/s³ · (−0.15 m) · 1 s (1000 steps of 1 ms,
+        // the first from the last step on the ground).
+        assert!(
+            (c.integral_m_s2().z - (-0.15)).abs() < 1e-9,
+            "{}",
+            c.integral_m_s2()
+        );
+    }
+
+    #[test]
+    fn the_blind_descent_lifts_a_fraction_of_the_weight_straight_up_in_the_world() {
+        let mut c = PositionController::new(config(), 3.2);
+        let tilted = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0);
+        let f_body = c.blind_descent(&tilted);
+        let f_world = tilted * f_body;
+        let weight_n = 3.2 * GRAVITY_M_S2;
+        assert!((f_world - Vector3::new(0.0, 0.0, -0.95 * weight_n)).norm() < 1e-12);
         assert_eq!(c.integral_m_s2(), Vector3::zeros());
     }
 }

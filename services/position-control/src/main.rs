@@ -8,7 +8,7 @@ use voliro_position_control::{
     reference_for_age, PositionControlConfig, PositionController, PositionReference, PositionState,
 };
 use voliro_runtime::convert::array;
-use voliro_runtime::convert::{quaternion, vector};
+use voliro_runtime::convert::{quaternion, vector, wxyz};
 use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
@@ -28,9 +28,29 @@ struct PositionControl {
     setpoint_max_age_ns: u64,
     /// Whether the last cycle held (for the log only).
     holding: bool,
+    /// Whether the last cycle descended blind (for the log and health).
+    blind: bool,
+    /// The last attitude of a usable estimate.
+    known_attitude: Option<nalgebra::UnitQuaternion<f64>>,
     setpoints: Subscriber<PoseSetpoint>,
     force: Publisher<ForceSetpoint>,
     lockstep_timeout: Option<Duration>,
+}
+
+impl PositionControl {
+    fn report_blind(&mut self, blind: bool, cycle_ns: u64, status: EstimatorStatus) {
+        if blind != std::mem::replace(&mut self.blind, blind) {
+            if blind {
+                tracing::error!(
+                    cycle_ns,
+                    ?status,
+                    "no usable estimate in the air: blind descent, level in the last known attitude"
+                );
+            } else {
+                tracing::info!(cycle_ns, "the estimate is usable again");
+            }
+        }
+    }
 }
 
 impl Task for PositionControl {
@@ -41,11 +61,38 @@ impl Task for PositionControl {
         let setpoint = self.setpoints.cycle_input(cycle, self.lockstep_timeout)?;
         let usable = matches!(
             estimate.status,
-            EstimatorStatus::Tracking | EstimatorStatus::MocapTimeout
+            EstimatorStatus::Tracking
+                | EstimatorStatus::MocapTimeout
+                | EstimatorStatus::ImuDegraded
         );
-        // Without a usable estimate or a setpoint the rotors must stay idle: zero force.
-        let force_body_n = match (usable, setpoint) {
-            (true, Some(sp)) => {
+        if usable {
+            self.known_attitude = Some(quaternion(&estimate.attitude_q_wxyz));
+        }
+        let force_body_n = match (setpoint, usable) {
+            // Disarmed (or no commander yet): the rotors stop. The commander disarms only on
+            // the ground.
+            (None, _) => {
+                self.controller.reset();
+                [0.0; 3]
+            }
+            (Some(sp), _) if sp.armed == 0 => {
+                self.controller.reset();
+                [0.0; 3]
+            }
+            (Some(sp), false) => {
+                self.report_blind(sp.in_air != 0, cycle, estimate.status);
+                match (sp.in_air != 0, self.known_attitude) {
+                    (true, Some(attitude)) => array(&self.controller.blind_descent(&attitude)),
+                    // On the ground, or never known: nothing to lift in; the commander
+                    // disarms.
+                    _ => {
+                        self.controller.reset();
+                        [0.0; 3]
+                    }
+                }
+            }
+            (Some(sp), true) => {
+                self.report_blind(false, cycle, estimate.status);
                 let state = PositionState {
                     stamp_ns: estimate.header.stamp_ns,
                     position_m: vector(&estimate.position_m),
@@ -72,11 +119,7 @@ impl Task for PositionControl {
                         tracing::info!(cycle_ns = cycle, "pose setpoints are back");
                     }
                 }
-                array(&self.controller.update(&state, &reference))
-            }
-            _ => {
-                self.controller.reset();
-                [0.0; 3]
+                array(&self.controller.update(&state, &reference, sp.in_air != 0))
             }
         };
         self.force.publish(
@@ -93,6 +136,10 @@ impl Task for PositionControl {
     fn rejected_inputs(&self) -> u64 {
         self.setpoints.rejected()
     }
+
+    fn degraded(&self) -> Option<String> {
+        self.blind.then(|| "blind descent".to_string())
+    }
 }
 
 impl Swappable for PositionControl {
@@ -107,12 +154,24 @@ impl Swappable for PositionControl {
             integral_m_s2: array(&self.controller.integral_m_s2()),
             last_stamp_ns: self.controller.last_stamp_ns().unwrap_or(0),
             has_last_stamp: self.controller.last_stamp_ns().is_some() as u32,
+            known_attitude_q_wxyz: self
+                .known_attitude
+                .map_or([1.0, 0.0, 0.0, 0.0], |q| wxyz(&q)),
+            has_known_attitude: self.known_attitude.is_some() as u32,
             ..Default::default()
         }
     }
 
     fn restore(&mut self, state: &PositionControlState) -> Result<(), String> {
         let last_stamp_ns = (state.has_last_stamp != 0).then_some(state.last_stamp_ns);
+        if state.has_known_attitude != 0 {
+            let q = state.known_attitude_q_wxyz;
+            let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+            if !(norm.is_finite() && (norm - 1.0).abs() < 1e-6) {
+                return Err(format!("the known attitude {q:?} is not a unit quaternion"));
+            }
+            self.known_attitude = Some(quaternion(&q));
+        }
         self.controller
             .restore(vector(&state.integral_m_s2), last_stamp_ns)
             .map_err(|e| e.to_string())
@@ -133,6 +192,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut task = PositionControl {
         setpoint_max_age_ns: (config.setpoint_max_age_s * 1e9).round() as u64,
         holding: false,
+        blind: false,
+        known_attitude: None,
         controller: PositionController::new(config, vehicle.mass_kg),
         setpoints: bus.waking_subscriber(interfaces::POSE_SETPOINT, 4)?,
         force: bus.publisher(interfaces::FORCE_SETPOINT)?,

@@ -25,6 +25,8 @@ pub struct Touchdown {
     /// Angle between z_B and z_W at contact, rad.
     pub tilt_rad: f64,
     pub crashed: bool,
+    /// The impact's velocity change of the centre of gravity, in W, m/s.
+    pub velocity_change_w_m_s: Vector3<f64>,
 }
 
 impl GroundModel {
@@ -58,6 +60,7 @@ impl GroundModel {
                 speed_m_s,
                 tilt_rad,
                 crashed,
+                velocity_change_w_m_s: next.velocity_m_s - body.velocity_m_s,
             },
         )
     }

@@ -23,7 +23,7 @@ use voliro_simulator::hardware::{
 use voliro_simulator::{SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
 
-use interfaces::{ActuatorCommand, GroundTruth, ImuSample, MocapPose};
+use interfaces::{ActuatorCommand, GroundTruth, ImuSample, MocapPose, PoseSetpoint};
 
 use crate::Args;
 
@@ -79,6 +79,7 @@ struct BusSide {
     truth: Publisher<GroundTruth>,
     imu: Subscriber<ImuSample>,
     commands: Subscriber<ActuatorCommand>,
+    setpoints: Subscriber<PoseSetpoint>,
 }
 
 impl BusSide {
@@ -154,6 +155,7 @@ pub fn run(
         truth: bus.publisher(interfaces::GROUND_TRUTH)?,
         imu: bus.subscriber(interfaces::IMU, 64)?,
         commands: bus.subscriber(interfaces::ACTUATOR_COMMAND, 64)?,
+        setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
     };
     wait_until_running(&bus, &args.wait_for, Duration::from_secs(30))?;
     if !hw.wait_for_bridge(BRIDGE_TIMEOUT) {
@@ -194,7 +196,11 @@ pub fn run(
                 tracing::warn!(error = %e, "refused the actuator input; the previous one stays");
             }
         }
-        if end_ns.is_some_and(|end| sim.time_ns() >= end) {
+        // The commander's flag that the flight has ended (landed, disarmed) ends it here too.
+        let mut ended = false;
+        side.setpoints
+            .receive_each(|sp| ended |= sp.finished != 0)?;
+        if ended || end_ns.is_some_and(|end| sim.time_ns() >= end) {
             return Ok(Flow::Finish);
         }
         sim.step();

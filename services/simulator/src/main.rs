@@ -223,8 +223,26 @@ impl Pauses {
     }
 }
 
+/// The commander's setpoints, read for one flag: the flight has ended (landed, disarmed).
+struct MissionEnd {
+    setpoints: Subscriber<PoseSetpoint>,
+}
+
+impl MissionEnd {
+    /// Whether the commander's setpoint of cycle `cycle_ns` (or before) says the flight has
+    /// ended. In lockstep that setpoint is out before the cycle's actuator command.
+    fn reached(&mut self, cycle_ns: u64) -> Result<bool, TaskError> {
+        let mut ended = false;
+        self.setpoints.receive_each(|sp| {
+            ended |= sp.finished != 0 && sp.header.cycle_stamp_ns <= cycle_ns;
+        })?;
+        Ok(ended)
+    }
+}
+
 struct Lockstep {
     sim: Simulator,
+    mission_end: MissionEnd,
     outputs: Outputs,
     watch: ChainWatch,
     faults: VehicleFaultDesk,
@@ -263,6 +281,17 @@ impl Task for Lockstep {
             tracing::warn!(cycle_ns = now_ns, error = %e, "refused the actuator command; the previous one stays");
         }
         if self.end_ns.is_some_and(|end| now_ns >= end) {
+            tracing::warn!(
+                t_s = now_ns as f64 * 1e-9,
+                "the flight's time limit is reached before the commander reported its end"
+            );
+            return Ok(Flow::Finish);
+        }
+        if self.mission_end.reached(now_ns)? {
+            tracing::info!(
+                t_s = now_ns as f64 * 1e-9,
+                "the flight has ended: landed and disarmed"
+            );
             return Ok(Flow::Finish);
         }
         self.pauses.hold_if_due(now_ns)?;
@@ -342,6 +371,9 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let (steps, latencies_us) = if args.service.lockstep {
         let mut task = Lockstep {
             sim,
+            mission_end: MissionEnd {
+                setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
+            },
             outputs,
             watch: ChainWatch {
                 estimate: bus.subscriber(interfaces::STATE_ESTIMATE, 2)?,
@@ -379,6 +411,9 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         outputs.publish(&mut sim)?;
         published.push_back((sim.time_ns(), Instant::now()));
         let mut faults = VehicleFaultDesk::new(&bus, args.vehicle_faults.clone())?;
+        let mut mission_end = MissionEnd {
+            setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
+        };
         run_paced(&bus, period, || {
             commands.receive_each(|command| {
                 let cycle = command.header.cycle_stamp_ns;
@@ -391,7 +426,9 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     tracing::warn!(error = %e, "refused the actuator command; the previous one stays");
                 }
             }
-            if end_ns.is_some_and(|end| sim.time_ns() >= end) {
+            if end_ns.is_some_and(|end| sim.time_ns() >= end)
+                || mission_end.reached(sim.time_ns())?
+            {
                 return Ok(Flow::Finish);
             }
             let now_ns = sim.time_ns();

@@ -59,6 +59,8 @@ pub struct Simulator {
     imu: ImuReading,
     mocap: MocapModel,
     last_touchdown: Option<Touchdown>,
+    /// The last period's touchdown impulse as a mean acceleration, in W, m/s² (zero without).
+    impact_accel_w_m_s2: Vector3<f64>,
     rng: ChaCha8Rng,
     faults: FaultSet,
     /// What the faults do to the physics over the present step (recomputed at each step's
@@ -107,6 +109,7 @@ impl Simulator {
             },
             mocap: MocapModel::new(config),
             last_touchdown: None,
+            impact_accel_w_m_s2: Vector3::zeros(),
             rng: ChaCha8Rng::seed_from_u64(seed),
             faults: FaultSet::new(seed),
             disturbance: Disturbance::default(),
@@ -152,6 +155,7 @@ impl Simulator {
             self.disturbance = self.faults.disturbance(&self.state.body);
         }
         let model = self.faults.payload().map_or(&self.model, |p| &p.model);
+        let mut impact_dv_w = Vector3::zeros();
         for _ in 0..self.substeps {
             let (next, touchdown) = substep_in(
                 &self.state,
@@ -161,10 +165,16 @@ impl Simulator {
                 self.substep_s,
             );
             self.state = next;
-            if touchdown.is_some() {
+            if let Some(t) = touchdown {
+                impact_dv_w += t.velocity_change_w_m_s;
                 self.last_touchdown = touchdown;
             }
         }
+        // The touchdown is an impulse inside one substep. An accelerometer does not sample
+        // instantaneously: it integrates its input over the period (its anti-alias filter,
+        // its delta-velocity output), so the impact's velocity change shows in the period's
+        // sample as Δv / T. Without it the estimator would go on descending through the ground.
+        self.impact_accel_w_m_s2 = impact_dv_w / (self.imu_period_ns as f64 * 1e-9);
         self.time_ns = self.time_ns.saturating_add(self.imu_period_ns);
         self.imu_model.walk_bias(&mut self.rng);
         self.sample_sensors();
@@ -174,7 +184,7 @@ impl Simulator {
         if !self.faults.is_empty() {
             return self.sample_faulty_sensors();
         }
-        let accel_w = self.model.acceleration_w(&self.state);
+        let accel_w = self.model.acceleration_w(&self.state) + self.impact_accel_w_m_s2;
         self.imu = self
             .imu_model
             .sample(self.time_ns, &self.state.body, &accel_w, &mut self.rng);

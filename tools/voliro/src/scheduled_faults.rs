@@ -126,7 +126,7 @@ pub fn plan(
                         process: process.into(),
                         at_s: f.at_s,
                     });
-                    if let Some(end) = end_s.filter(|&e| e < scenario.duration_s()) {
+                    if let Some(end) = end_s.filter(|&e| e < scenario.flight_end_s()) {
                         plan.actions.push(Scheduled {
                             kind: ActionKind::Continue,
                             process: process.into(),

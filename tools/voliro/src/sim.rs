@@ -109,6 +109,15 @@ pub struct SimOptions {
     pub swap_to: SwapTo,
 }
 
+/// The longest a flight of `scenario` may run, on the stack clock, s: the mission from its
+/// arming, one hold of each kind the failsafe policy has, and the longest landing. A flight
+/// ends before, when the commander reports it has landed and disarmed.
+pub fn flight_time_limit_s(scenario: &Scenario, flight: &voliro_commander::FlightConfig) -> f64 {
+    let holds_s =
+        flight.mocap_loss_hold_s + flight.actuator_failure_hold_s + flight.unhealthy_hold_s;
+    scenario.flight_end_s() + holds_s + flight.landing_time_limit_s(scenario.max_height_m())
+}
+
 pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     let started = Instant::now();
     let emulated = options.hardware == HardwareMode::Emulated;
@@ -138,7 +147,13 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     if !actions.is_empty() && realtime {
         bail!("--swap, --kill and a scenario's crash or hang act at a simulated instant: lockstep only (on a running stack, use `voliro swap` or `voliro fault`)");
     }
-    schedule::validate(&actions, &stack, &names, scenario.duration_s())?;
+    schedule::validate(&actions, &stack, &names, scenario.flight_end_s())?;
+    let commander: voliro_commander::CommanderConfig = load_config(
+        &options.config_dir,
+        "commander.toml",
+        voliro_commander::CommanderConfig::validate,
+    )?;
+    let time_limit_s = flight_time_limit_s(&scenario, &commander.flight);
 
     // Process logs go to the log directory, or to a scratch directory of this run.
     let work_dir = match &options.log_dir {
@@ -161,7 +176,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             namespace: &options.namespace,
             lockstep_timeout_s: (!realtime).then_some(options.lockstep_timeout_s),
             hardware: options.hardware,
-            duration_s: Some(scenario.duration_s()),
+            duration_s: Some(time_limit_s),
             report: Some(&report_path),
             pauses: &pauses,
             extra_peers: &["voliro"],

@@ -82,6 +82,7 @@ impl Simulator {
     pub(super) fn sample_faulty_sensors(&mut self) {
         let model = self.faults.payload().map_or(&self.model, |p| &p.model);
         let (mut accel_w, angular_accel_b) = model.motion(&self.state, &self.disturbance);
+        accel_w += self.impact_accel_w_m_s2;
         if let Some(c) = self.faults.cog_shift_b() {
             // The IMU sits at the vehicle's CoG, −c from the composite one:
             // a_O = a_C + ω̇ × (−c) + ω × (ω × (−c)).

@@ -60,15 +60,19 @@ fn hover_with_a_heavier_vehicle_and_weaker_rotors_meets_the_bars() {
     assert!(number(&json, "attitude_rmse_deg") <= 1.0, "{json}");
 
     // The mismatch reached the physics and the integrator found the thrust it needs: over the
-    // last two seconds the rotors hold the plant's weight, Σ μ' n² = m' g, which is 1.1 / 0.95
+    // last two seconds of the mission (before its landing) the rotors hold the plant's weight, Σ μ' n² = m' g, which is 1.1 / 0.95
     // = 16% more than the model's rotor speeds squared would give.
     let config = log.parent().expect("scratch dir").join("config");
     let mass = vehicle_value(&config, "mass_kg") * MASS_SCALE;
     let mu = vehicle_value(&config, "thrust_coefficient_n_s2_per_rad2") * THRUST_COEFFICIENT_SCALE;
     let actuators = Table::read(&log.join("actuators.csv"));
     let t = actuators.column("t_s");
-    let end = actuators.rows.last().expect("rows")[t];
-    let tail: Vec<&Vec<f64>> = actuators.rows.iter().filter(|r| r[t] > end - 2.0).collect();
+    let end = number(&json, "scored_end_s");
+    let tail: Vec<&Vec<f64>> = actuators
+        .rows
+        .iter()
+        .filter(|r| r[t] > end - 2.0 && r[t] <= end)
+        .collect();
     let speed_columns: Vec<usize> = (1..=6)
         .map(|i| actuators.column(&format!("n_meas_{i}_rad_s")))
         .collect();

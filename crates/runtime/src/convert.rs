@@ -19,3 +19,11 @@ pub fn quaternion(q: &[f64; 4]) -> UnitQuaternion<f64> {
 pub fn wxyz(q: &UnitQuaternion<f64>) -> [f64; 4] {
     [q.w, q.i, q.j, q.k]
 }
+
+/// Whether `q` is a unit quaternion to the precision every publisher on the bus keeps (its
+/// norm within 1e-6 of 1). Finite is not enough for an input: garbage in every value is finite
+/// too, and `quaternion` would normalise it into some attitude.
+pub fn is_unit_quaternion(q: &[f64; 4]) -> bool {
+    let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+    (norm - 1.0).abs() < 1e-6
+}

@@ -7,7 +7,7 @@ use anyhow::Context;
 use voliro_attitude_control::{
     reference_for_age, AttitudeControlConfig, AttitudeController, AttitudeReference, AttitudeState,
 };
-use voliro_runtime::convert::{array, quaternion, vector};
+use voliro_runtime::convert::{array, is_unit_quaternion, quaternion, vector};
 use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
@@ -32,6 +32,10 @@ struct AttitudeControl {
     estimate_max_age_ns: u64,
     /// Whether the last cycle had no estimate to fly on (for the log and health).
     without_estimate: bool,
+    /// The last moment published, held for a cycle whose result is refused.
+    last_moment_body_n_m: [f64; 3],
+    /// Cycles whose result was refused.
+    refused_cycles: u64,
     estimates: Subscriber<StateEstimate>,
     setpoints: Subscriber<PoseSetpoint>,
     wrench: Publisher<WrenchSetpoint>,
@@ -101,6 +105,22 @@ impl Task for AttitudeControl {
             }
             _ => [0.0; 3],
         };
+        // Garbage in every value is finite: a moment that is not is refused, and the last one
+        // holds for this cycle (the allocator refuses what is finite but absurd).
+        let malformed = estimate.is_some_and(|e| !is_unit_quaternion(&e.attitude_q_wxyz))
+            || setpoint.is_some_and(|sp| !is_unit_quaternion(&sp.attitude_q_wxyz));
+        let moment_body_n_m = if !malformed && moment_body_n_m.iter().all(|m| m.is_finite()) {
+            self.last_moment_body_n_m = moment_body_n_m;
+            moment_body_n_m
+        } else {
+            self.refused_cycles += 1;
+            tracing::warn!(
+                cycle_ns = cycle,
+                refused = self.refused_cycles,
+                "refused a malformed estimate or setpoint, or a moment that is not finite: the last moment holds for this cycle"
+            );
+            self.last_moment_body_n_m
+        };
         self.wrench.publish(
             WrenchSetpoint {
                 force_body_n: force.force_body_n,
@@ -114,7 +134,7 @@ impl Task for AttitudeControl {
     }
 
     fn rejected_inputs(&self) -> u64 {
-        self.estimates.rejected() + self.setpoints.rejected()
+        self.estimates.rejected() + self.setpoints.rejected() + self.refused_cycles
     }
 
     fn degraded(&self) -> Option<String> {
@@ -155,6 +175,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         setpoint_max_age_ns: (config.setpoint_max_age_s * 1e9).round() as u64,
         estimate_max_age_ns: (config.estimate_max_age_s * 1e9).round() as u64,
         without_estimate: false,
+        last_moment_body_n_m: [0.0; 3],
+        refused_cycles: 0,
         holding: false,
         controller: AttitudeController::new(
             config,

@@ -49,9 +49,6 @@ pub struct FlightConfig {
     pub unhealthy_hold_s: f64,
     /// An estimate older than this is not used: it is treated as unusable, s.
     pub estimate_max_age_s: f64,
-    /// A blind landing (no usable estimate, position-control descends open loop) disarms
-    /// after this long, s: the touchdown cannot be seen.
-    pub blind_land_disarm_after_s: f64,
 }
 
 /// A key of `commander.toml` whose value cannot be.
@@ -76,7 +73,6 @@ impl FlightConfig {
             ("touchdown_s", self.touchdown_s),
             ("liftoff_height_m", self.liftoff_height_m),
             ("estimate_max_age_s", self.estimate_max_age_s),
-            ("blind_land_disarm_after_s", self.blind_land_disarm_after_s),
         ];
         let non_negative = [
             ("mocap_loss_hold_s", self.mocap_loss_hold_s),
@@ -112,7 +108,7 @@ impl FlightConfig {
         let descent_s = height_m.max(0.0) / self.land_speed_m_s
             + self.land_slow_height_m / self.land_slow_speed_m_s
             + 2.0 * self.land_ramp_s;
-        (level_s + descent_s + self.touchdown_s).max(self.blind_land_disarm_after_s) + 1.0
+        level_s + descent_s + self.touchdown_s + 1.0
     }
 }
 
@@ -527,7 +523,10 @@ impl Flight {
     }
 
     /// Touchdown (PX4's land detector, in two conditions): the setpoint has descended past the
-    /// estimate, which no longer falls. Blind, it cannot be seen: a set time ends the landing.
+    /// estimate, which no longer falls. Blind, it cannot be seen, and the commander does not
+    /// guess: a disarm in the air would drop the vehicle. The blind descent goes on until the
+    /// estimate is usable again or the operator (or the flight controller's own land detector)
+    /// disarms.
     fn watch_touchdown(
         &mut self,
         now_ns: u64,
@@ -535,14 +534,7 @@ impl Flight {
         quality: EstimateQuality,
         transitions: &mut Vec<Transition>,
     ) {
-        let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
-        if self.state.cause == Cause::EstimateUnusable || quality == EstimateQuality::Unusable {
-            if in_phase_s >= self.config.blind_land_disarm_after_s {
-                transitions.push(self.disarm(
-                    now_ns,
-                    format!("blind landing for {in_phase_s:.1} s: disarmed"),
-                ));
-            }
+        if quality == EstimateQuality::Unusable {
             return;
         }
         let Some(e) = estimate else { return };
@@ -862,12 +854,14 @@ mod tests {
             (out.phase, out.cause, out.armed),
             (Phase::Land, Cause::EstimateUnusable, true)
         );
-        let out = fly(&mut f, 6_002 * MS, 13_999 * MS, |_| {
+        // Blind, the touchdown cannot be seen: it never disarms on a guess.
+        let out = fly(&mut f, 6_002 * MS, 66_000 * MS, |_| {
             EstimateQuality::Unusable
         });
-        assert!(out.armed, "armed until the blind landing's time");
-        let out = fly(&mut f, 14_000 * MS, 14_002 * MS, |_| {
-            EstimateQuality::Unusable
+        assert!(out.armed && out.phase == Phase::Land);
+        // The estimate back: the landing goes on to a touchdown it can see.
+        let out = fly(&mut f, 66_001 * MS, 90_000 * MS, |_| {
+            EstimateQuality::Usable
         });
         assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
 

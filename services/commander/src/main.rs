@@ -10,7 +10,7 @@ use voliro_commander::{
     Cause, CommanderConfig, EstimateQuality, EstimateView, Flight, FlightState, HealthWatch,
     Observation, Phase, Pose, Report, Scenario, Trajectory,
 };
-use voliro_runtime::convert::{array, quaternion, vector, wxyz};
+use voliro_runtime::convert::{array, is_unit_quaternion, quaternion, vector, wxyz};
 use voliro_runtime::prelude::*;
 
 use interfaces::{
@@ -34,6 +34,10 @@ struct Commander {
     /// The newest estimates, so that the one of the previous cycle is found even when it
     /// arrived with an older or a newer one.
     recent_estimates: VecDeque<StateEstimate>,
+    /// The newest cycle of any estimate received, well-formed or not.
+    seen_estimate_cycle_ns: Option<u64>,
+    /// Estimates refused as malformed.
+    refused_estimates: u64,
     healths: Subscriber<Health>,
     setpoint: Publisher<PoseSetpoint>,
     /// The last two cycles run, newest first: the estimate of the first and the health as of
@@ -93,50 +97,57 @@ fn cause_of(cause: FailsafeCause) -> Cause {
 }
 
 impl Commander {
-    /// The estimate of the previous cycle: in lockstep exactly that one, waited for (the
-    /// estimator answers every cycle); in real time the newest.
-    fn previous_estimate(&mut self) -> Result<Option<StateEstimate>, TaskError> {
-        let recent = &mut self.recent_estimates;
-        let mut keep = |e: &StateEstimate| {
+    /// Takes the estimates that arrived: the well-formed ones are kept (garbage in every
+    /// value is finite; a quaternion that is not unit gives it away), the others counted.
+    fn take_estimates(&mut self) -> Result<(), TaskError> {
+        let (recent, seen, refused) = (
+            &mut self.recent_estimates,
+            &mut self.seen_estimate_cycle_ns,
+            &mut self.refused_estimates,
+        );
+        self.estimates.receive_each(|e| {
+            *seen = (*seen).max(Some(e.header.cycle_stamp_ns));
+            if !is_unit_quaternion(&e.attitude_q_wxyz) {
+                *refused += 1;
+                tracing::warn!(
+                    cycle_ns = e.header.cycle_stamp_ns,
+                    "refused a malformed estimate"
+                );
+                return;
+            }
             recent.push_back(*e);
             if recent.len() > 8 {
                 recent.pop_front();
             }
-        };
-        self.estimates.receive_each(&mut keep)?;
+        })?;
+        Ok(())
+    }
+
+    /// The estimate the cycle decides on: in lockstep the newest well-formed one of the
+    /// previous cycle or before, once that cycle's has arrived (the estimator answers every
+    /// cycle); in real time the newest.
+    fn previous_estimate(&mut self) -> Result<Option<StateEstimate>, TaskError> {
+        self.take_estimates()?;
         let (Some(timeout), Some(previous_ns)) =
             (self.lockstep_timeout, self.previous_cycles_ns[0])
         else {
             return Ok(self.recent_estimates.back().copied());
         };
-        let find = |recent: &VecDeque<StateEstimate>| {
-            recent
-                .iter()
-                .rev()
-                .find(|e| e.header.cycle_stamp_ns == previous_ns)
-                .copied()
-        };
         let start = std::time::Instant::now();
-        loop {
-            if let Some(e) = find(&self.recent_estimates) {
-                return Ok(Some(e));
-            }
-            let passed = self
-                .recent_estimates
-                .back()
-                .is_some_and(|e| e.header.cycle_stamp_ns > previous_ns);
-            if passed || start.elapsed() >= timeout {
-                return Ok(None);
-            }
+        while self
+            .seen_estimate_cycle_ns
+            .is_none_or(|seen| seen < previous_ns)
+            && start.elapsed() < timeout
+        {
             self.estimates.wait(Duration::from_millis(20))?;
-            let recent = &mut self.recent_estimates;
-            self.estimates.receive_each(|e| {
-                recent.push_back(*e);
-                if recent.len() > 8 {
-                    recent.pop_front();
-                }
-            })?;
+            self.take_estimates()?;
         }
+        Ok(self
+            .recent_estimates
+            .iter()
+            .rev()
+            .find(|e| e.header.cycle_stamp_ns <= previous_ns)
+            .copied())
     }
 }
 
@@ -209,7 +220,7 @@ impl Task for Commander {
     }
 
     fn rejected_inputs(&self) -> u64 {
-        self.estimates.rejected() + self.healths.rejected()
+        self.estimates.rejected() + self.healths.rejected() + self.refused_estimates
     }
 }
 
@@ -294,6 +305,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         health: HealthWatch::new(config.health),
         estimates: bus.waking_subscriber(interfaces::STATE_ESTIMATE, 8)?,
         recent_estimates: VecDeque::new(),
+        seen_estimate_cycle_ns: None,
+        refused_estimates: 0,
         healths: bus.subscriber(interfaces::HEALTH, 64)?,
         setpoint: bus.publisher(interfaces::POSE_SETPOINT)?,
         previous_cycles_ns: [None, None],

@@ -8,7 +8,7 @@ use voliro_position_control::{
     reference_for_age, PositionControlConfig, PositionController, PositionReference, PositionState,
 };
 use voliro_runtime::convert::array;
-use voliro_runtime::convert::{quaternion, vector, wxyz};
+use voliro_runtime::convert::{is_unit_quaternion, quaternion, vector, wxyz};
 use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
@@ -32,12 +32,56 @@ struct PositionControl {
     blind: bool,
     /// The last attitude of a usable estimate.
     known_attitude: Option<nalgebra::UnitQuaternion<f64>>,
+    /// The last force published, held for a cycle whose inputs are refused.
+    last_force_body_n: Option<[f64; 3]>,
+    /// Cycles whose inputs or result were refused.
+    refused_cycles: u64,
     setpoints: Subscriber<PoseSetpoint>,
     force: Publisher<ForceSetpoint>,
     lockstep_timeout: Option<Duration>,
 }
 
 impl PositionControl {
+    fn publish(
+        &mut self,
+        force_body_n: [f64; 3],
+        estimate: &StateEstimate,
+        cycle: u64,
+    ) -> Result<Flow, TaskError> {
+        self.force.publish(
+            ForceSetpoint {
+                force_body_n,
+                ..Default::default()
+            },
+            estimate.header.stamp_ns,
+            cycle,
+        )?;
+        Ok(Flow::Continue)
+    }
+
+    /// A cycle whose inputs or result are refused: the last force goes out again (so that the
+    /// chain still answers the cycle), and the refusal is counted. Without one yet: the blind
+    /// descent in the air, else nothing.
+    fn hold_last(
+        &mut self,
+        estimate: &StateEstimate,
+        cycle: u64,
+        what: &str,
+    ) -> Result<Flow, TaskError> {
+        self.refused_cycles += 1;
+        tracing::warn!(
+            cycle_ns = cycle,
+            refused = self.refused_cycles,
+            "refused {what}: the last force holds for this cycle"
+        );
+        let force_body_n = match (self.last_force_body_n, self.known_attitude) {
+            (Some(last), _) => last,
+            (None, Some(attitude)) => array(&self.controller.blind_descent(&attitude)),
+            (None, None) => [0.0; 3],
+        };
+        self.publish(force_body_n, estimate, cycle)
+    }
+
     fn report_blind(&mut self, blind: bool, cycle_ns: u64, status: EstimatorStatus) {
         if blind != std::mem::replace(&mut self.blind, blind) {
             if blind {
@@ -59,6 +103,13 @@ impl Task for PositionControl {
     fn on_trigger(&mut self, estimate: &StateEstimate) -> Result<Flow, TaskError> {
         let cycle = estimate.header.cycle_stamp_ns;
         let setpoint = self.setpoints.cycle_input(cycle, self.lockstep_timeout)?;
+        // Finite is not enough: garbage in every value is finite too. The estimator publishes
+        // unit quaternions; anything else is malformed, and so is an output that is not finite.
+        if !is_unit_quaternion(&estimate.attitude_q_wxyz)
+            || setpoint.is_some_and(|sp| !is_unit_quaternion(&sp.attitude_q_wxyz))
+        {
+            return self.hold_last(estimate, cycle, "a malformed estimate or setpoint");
+        }
         let usable = matches!(
             estimate.status,
             EstimatorStatus::Tracking
@@ -122,19 +173,15 @@ impl Task for PositionControl {
                 array(&self.controller.update(&state, &reference, sp.in_air != 0))
             }
         };
-        self.force.publish(
-            ForceSetpoint {
-                force_body_n,
-                ..Default::default()
-            },
-            estimate.header.stamp_ns,
-            cycle,
-        )?;
-        Ok(Flow::Continue)
+        if !force_body_n.iter().all(|f| f.is_finite()) {
+            return self.hold_last(estimate, cycle, "a force that is not finite");
+        }
+        self.last_force_body_n = Some(force_body_n);
+        self.publish(force_body_n, estimate, cycle)
     }
 
     fn rejected_inputs(&self) -> u64 {
-        self.setpoints.rejected()
+        self.setpoints.rejected() + self.refused_cycles
     }
 
     fn degraded(&self) -> Option<String> {
@@ -194,6 +241,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         holding: false,
         blind: false,
         known_attitude: None,
+        last_force_body_n: None,
+        refused_cycles: 0,
         controller: PositionController::new(config, vehicle.mass_kg),
         setpoints: bus.waking_subscriber(interfaces::POSE_SETPOINT, 4)?,
         force: bus.publisher(interfaces::FORCE_SETPOINT)?,

@@ -71,6 +71,8 @@ impl Recorder {
                 position_m: m.position_m,
                 attitude_q_wxyz: m.attitude_q_wxyz,
                 scored: m.scored != 0,
+                phase: m.phase as u32,
+                failsafe: m.failsafe as u32,
             })
         })?;
         self.estimate.receive_each(|m| {

@@ -37,7 +37,7 @@ pub struct PlannedFault {
     pub by_supervisor: bool,
 }
 
-/// One fault in `voliro sim --json`.
+/// One fault in `voliro sim --json`: a scheduled one, or one injected live with `voliro fault`.
 #[derive(Debug, Clone, Serialize)]
 pub struct FaultReport {
     pub id: u64,
@@ -171,8 +171,26 @@ pub fn report(
     supervisor_outcome: impl Fn(&PlannedFault) -> Option<String>,
     detected: impl Fn(&PlannedFault) -> Option<(f64, String)>,
 ) -> Vec<FaultReport> {
+    // Live faults (`voliro fault` on a running `voliro sim --realtime`) are reported too: the
+    // statuses of ids no plan holds.
+    let mut live: Vec<PlannedFault> = Vec::new();
+    for s in statuses {
+        let planned = plan.faults.iter().any(|f| f.id == s.fault_id);
+        if planned || live.iter().any(|f| f.id == s.fault_id) {
+            continue;
+        }
+        live.push(PlannedFault {
+            id: s.fault_id,
+            target: text(&s.target),
+            kind: text(&s.kind),
+            at_s: s.start_cycle_ns as f64 * 1e-9,
+            end_s: None,
+            by_supervisor: false,
+        });
+    }
     plan.faults
         .iter()
+        .chain(live.iter())
         .map(|f| {
             let applied = statuses
                 .iter()

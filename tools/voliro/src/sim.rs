@@ -71,6 +71,8 @@ pub struct SimResult {
     pub incomplete_cycles: usize,
     #[serde(flatten)]
     pub metrics: FlightMetrics,
+    #[serde(flatten)]
+    pub safety: crate::metrics::safety::SafetyMetrics,
     pub chain_latency_us: LatencySummary,
     /// The active instance of every process at the end of the flight.
     pub processes: Vec<ProcessInfo>,
@@ -263,6 +265,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         rebase(&mut log, offset_ns);
     }
     let flight_metrics = metrics::compute(&log).context("scoring the flight")?;
+    let safety = metrics::safety::compute(&log).context("judging the flight's safety")?;
     if let Some(dir) = &options.log_dir {
         crate::flight_log::write_csv_dir(&log, dir)?;
         crate::plots::write_all(&log, dir, vehicle.max_rotor_speed_rad_s())?;
@@ -293,6 +296,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         tilt_drives,
         incomplete_cycles,
         metrics: flight_metrics,
+        safety,
         chain_latency_us: report.chain_latency_us,
         processes: processes
             .into_iter()
@@ -305,8 +309,9 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     })
 }
 
-/// The first sign in the flight that the stack noticed something after `from_s`: the estimator
-/// leaving Tracking. (The failsafe reactions the fault issue asks for will add their own.)
+/// The first sign in the flight that the stack noticed something after `from_s` (the
+/// estimator leaving Tracking, or the commander leaving its phase), and the commander's
+/// reaction: its phases from then on, with their causes.
 fn first_sign(log: &FlightLog, from_s: f64) -> Option<(f64, String)> {
     let was_tracking = log
         .estimate
@@ -314,18 +319,64 @@ fn first_sign(log: &FlightLog, from_s: f64) -> Option<(f64, String)> {
         .rev()
         .find(|r| r.t_s < from_s)
         .is_some_and(|r| r.tracking);
-    if !was_tracking {
-        return None;
-    }
-    log.estimate
+    let estimator_s = log
+        .estimate
         .iter()
-        .find(|r| r.t_s >= from_s && !r.tracking)
-        .map(|r| {
-            (
-                r.t_s,
-                "the estimator left Tracking; no failsafe followed".to_string(),
-            )
-        })
+        .find(|r| was_tracking && r.t_s >= from_s && !r.tracking)
+        .map(|r| r.t_s);
+    let before = log.setpoint.iter().rev().find(|r| r.t_s < from_s);
+    let mut phase = before.map(|r| (r.phase, r.failsafe));
+    let mut changes: Vec<(f64, u32, u32)> = Vec::new();
+    for r in log.setpoint.iter().filter(|r| r.t_s >= from_s) {
+        if phase != Some((r.phase, r.failsafe)) {
+            phase = Some((r.phase, r.failsafe));
+            changes.push((r.t_s, r.phase, r.failsafe));
+        }
+    }
+    // A mission's normal end is no reaction to the fault.
+    let reacted: Vec<_> = changes.iter().filter(|c| c.2 != 1).collect();
+    let commander_s = reacted.first().map(|c| c.0);
+    let first_s = match (estimator_s, commander_s) {
+        (Some(a), Some(b)) => a.min(b),
+        (a, b) => a.or(b)?,
+    };
+    let mut what: Vec<String> = Vec::new();
+    if let Some(t) = estimator_s {
+        what.push(format!("the estimator left Tracking at {t:.3} s"));
+    }
+    if reacted.is_empty() {
+        what.push("the commander's phase did not change".into());
+    }
+    for (t, p, f) in changes.iter().take(6) {
+        what.push(format!(
+            "{} ({}) at {t:.3} s",
+            phase_name(*p),
+            cause_name(*f)
+        ));
+    }
+    Some((first_s, what.join("; ")))
+}
+
+fn phase_name(phase: u32) -> &'static str {
+    ["Disarmed", "Mission", "Hold", "Land"]
+        .get(phase as usize)
+        .copied()
+        .unwrap_or("?")
+}
+
+fn cause_name(cause: u32) -> &'static str {
+    [
+        "no failsafe",
+        "mission finished",
+        "mocap lost",
+        "estimate unusable",
+        "actuator failed",
+        "process unhealthy",
+        "commanded",
+    ]
+    .get(cause as usize)
+    .copied()
+    .unwrap_or("?")
 }
 
 /// Emulated hardware stamps a cycle on the bridge's clock (simulated time + `offset_ns`): the

@@ -206,22 +206,22 @@ const IMU_KINDS: &[Kind] = &[
             param(
                 "gyro_x_rad_s",
                 "gyro bias step, rad/s",
-                -10.0,
-                10.0,
+                -100.0,
+                100.0,
                 Some(0.0),
             ),
             param(
                 "gyro_y_rad_s",
                 "gyro bias step, rad/s",
-                -10.0,
-                10.0,
+                -100.0,
+                100.0,
                 Some(0.0),
             ),
             param(
                 "gyro_z_rad_s",
                 "gyro bias step, rad/s",
-                -10.0,
-                10.0,
+                -100.0,
+                100.0,
                 Some(0.0),
             ),
             param(

@@ -29,9 +29,13 @@ pub const GROUND_TRUTH_HEADER: [&str; 16] = [
     "crashed",
 ];
 
-/// Columns of `setpoint.csv`; `scored` is 0/1.
-pub const SETPOINT_HEADER: [&str; 9] =
-    ["t_s", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz", "scored"];
+/// Columns of `setpoint.csv`; `scored` is 0/1; `phase` and `failsafe` are the commander's
+/// `FlightPhase` and `FailsafeCause` as numbers (0 Disarmed, 1 Mission, 2 Hold, 3 Land; 0 none,
+/// 1 mission finished, 2 mocap lost, 3 estimate unusable, 4 actuator failed, 5 process
+/// unhealthy, 6 commanded).
+pub const SETPOINT_HEADER: [&str; 11] = [
+    "t_s", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz", "scored", "phase", "failsafe",
+];
 
 /// Columns of `estimate.csv`; `tracking` is 0/1.
 pub const ESTIMATE_HEADER: [&str; 18] = [

@@ -53,6 +53,10 @@ pub struct SetpointRow {
     pub attitude_q_wxyz: [f64; 4],
     /// The cycle counts towards the tracking metrics (the scenario's scored window).
     pub scored: bool,
+    /// The commander's flight phase, as its number (see `SETPOINT_HEADER`).
+    pub phase: u32,
+    /// The commander's failsafe cause, as its number.
+    pub failsafe: u32,
 }
 
 /// The estimator's output at one cycle.

@@ -91,6 +91,8 @@ pub fn read_csv_dir(dir: &Path) -> Result<FlightLog, ReadError> {
                 position_m: c.f64s()?,
                 attitude_q_wxyz: c.f64s()?,
                 scored: c.flag()?,
+                phase: c.u32()?,
+                failsafe: c.u32()?,
             })
         })?,
         estimate: read_file(dir, ESTIMATE_FILE, &ESTIMATE_HEADER, |c| {

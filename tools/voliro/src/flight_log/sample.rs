@@ -50,6 +50,8 @@ pub fn noisy_flip_log(cycles: usize, seed: u64) -> FlightLog {
             position_m: p_sp,
             attitude_q_wxyz: wxyz(&q_sp),
             scored,
+            phase: 1,
+            failsafe: 0,
         });
         log.ground_truth.push(GroundTruthRow {
             t_s,

@@ -130,6 +130,8 @@ fn setpoint_fields(r: &SetpointRow, out: &mut Fields) {
     out.f64s(&r.position_m);
     out.f64s(&r.attitude_q_wxyz);
     out.flag(r.scored);
+    out.u32(r.phase);
+    out.u32(r.failsafe);
 }
 
 fn estimate_fields(r: &EstimateRow, out: &mut Fields) {

@@ -5,6 +5,7 @@
 //! cycle share the IMU stamp); a missing partner is an error, never skipped.
 
 mod join;
+pub mod safety;
 
 #[cfg(test)]
 mod tests;

@@ -18,6 +18,8 @@ fn push_cycle(
         position_m: sp.0,
         attitude_q_wxyz: wxyz(&sp.1),
         scored,
+        phase: 1,
+        failsafe: 0,
     });
     log.ground_truth.push(GroundTruthRow {
         t_s,

@@ -1,0 +1,205 @@
+//! The failsafe policy, flown: each case of issue 8's table is a scenario in
+//! `config/scenarios/` with scheduled faults, flown in lockstep (so what happens does not depend
+//! on the machine's load). For every one: no crash, no cycle in the air with every rotor
+//! stopped, every fault acknowledged by the process that applied it, and the reaction the
+//! policy in ARCHITECTURE.md ("Failing safe") names.
+
+use std::path::Path;
+
+use voliro_system_tests::*;
+
+/// Flies a shipped scenario and checks what holds for every failsafe case.
+fn fly_case(scenario: &str) -> (serde_json::Value, std::path::PathBuf) {
+    let (json, dir) = fly(scenario, 2018, "failsafe");
+    check_safe(scenario, &json);
+    (json, dir)
+}
+
+fn check_safe(scenario: &str, json: &serde_json::Value) {
+    assert_eq!(json["crashed"], false, "{scenario}: crashed: {json}");
+    assert_eq!(
+        number(json, "zero_thrust_cycles_in_air"),
+        0.0,
+        "{scenario}: every rotor stopped in the air: {json}"
+    );
+    for fault in json["faults"].as_array().expect("faults") {
+        assert_eq!(fault["acknowledged"], true, "{scenario}: {fault}");
+    }
+    eprintln!(
+        "{scenario}: in the air max {:.4} m / {:.2}°, ended on the ground: {}, faults {}",
+        number(json, "in_air_max_position_error_m"),
+        number(json, "in_air_max_attitude_error_deg"),
+        json["ended_on_ground"],
+        json["faults"]
+    );
+}
+
+/// The rows of `estimate.csv` (t_s, tracking) and of `actuators.csv` (t_s, commanded rotors).
+fn column(dir: &Path, file: &str, name: &str) -> Vec<(f64, f64)> {
+    let table = Table::read(&dir.join(file));
+    let t = table.column("t_s");
+    let c = table.column(name);
+    table.rows.iter().map(|r| (r[t], r[c])).collect()
+}
+
+#[test]
+fn a_mission_ends_in_a_landing_and_a_disarm() {
+    let (json, dir) = fly_case("hover");
+    assert_eq!(json["ended_on_ground"], true, "{json}");
+    let rotor_1 = column(&dir, "actuators.csv", "n_cmd_1_rad_s");
+    let (_, last) = *rotor_1.last().unwrap();
+    assert_eq!(last, 0.0, "disarmed at the end: rotors stopped");
+}
+
+#[test]
+fn arming_late_takes_off_without_a_jump() {
+    let (late, dir) = fly_case("hover-arm-late");
+    let (on_time, _) = fly("hover", 2018, "arm-reference");
+    // Disarmed on the ground for the first 10 s: every rotor stopped.
+    let rotor_1 = column(&dir, "actuators.csv", "n_cmd_1_rad_s");
+    assert!(rotor_1
+        .iter()
+        .filter(|(t, _)| *t < 9.99)
+        .all(|(_, n)| *n == 0.0));
+    assert!(
+        rotor_1.iter().any(|(t, n)| *t > 10.0 && *n > 0.0),
+        "it armed"
+    );
+    // The take-off after 10 s on the ground tracks as well as one armed at once: no wound-up
+    // integrator, no clock that started at the first IMU sample.
+    let late_max = number(&late, "in_air_max_position_error_m");
+    let on_time_max = number(&on_time, "in_air_max_position_error_m");
+    assert!(
+        late_max <= on_time_max + 0.005,
+        "{late_max} m against {on_time_max} m"
+    );
+    assert_eq!(late["ended_on_ground"], true);
+}
+
+#[test]
+fn mocap_lost_for_two_seconds_is_held_through() {
+    let (json, _) = fly_case("hover-mocap-loss-2s");
+    assert_eq!(
+        json["ended_on_ground"], true,
+        "the mission resumed and landed: {json}"
+    );
+    assert!(
+        number(&json, "in_air_max_position_error_m") < 0.10,
+        "{json}"
+    );
+}
+
+#[test]
+fn mocap_lost_for_ten_seconds_lands_on_dead_reckoning() {
+    let (json, _) = fly_case("hover-mocap-loss-10s");
+    assert_eq!(json["ended_on_ground"], true, "it landed: {json}");
+}
+
+#[test]
+fn a_mocap_jump_neither_cuts_the_thrust_nor_crashes() {
+    let (json, _) = fly_case("hover-mocap-jump");
+    assert!(
+        number(&json, "in_air_max_position_error_m") < 0.10,
+        "{json}"
+    );
+}
+
+#[test]
+fn gyro_samples_refused_mid_flip_are_never_called_tracking() {
+    let (json, dir) = fly_case("flip-imu-refused");
+    let fault = &json["faults"][0];
+    let (from_s, to_s) = (number(fault, "start_s"), number(fault, "end_s"));
+    let tracking = column(&dir, "estimate.csv", "tracking");
+    // From the first refused sample's cycle on to the fault's end, no estimate is Tracking.
+    let during: Vec<_> = tracking
+        .iter()
+        .filter(|(t, _)| *t > from_s + 0.0015 && *t < to_s)
+        .collect();
+    assert!(!during.is_empty());
+    assert!(
+        during.iter().all(|(_, v)| *v == 0.0),
+        "Tracking while refusing the IMU"
+    );
+    assert!(
+        tracking.iter().any(|(t, v)| *t > to_s + 1.0 && *v == 1.0),
+        "it recovered"
+    );
+}
+
+#[test]
+fn the_commander_killed_mid_plus_resumes_the_mission() {
+    let (json, _) = fly_case("plus-commander-crash");
+    assert_eq!(json["kills"][0]["outcome"], "done", "{json}");
+    assert!(
+        number(&json, "in_air_max_position_error_m") < 0.05,
+        "{json}"
+    );
+    assert_eq!(json["ended_on_ground"], true);
+}
+
+#[test]
+fn hover_and_plus_fly_in_wind_with_turbulence() {
+    for scenario in ["hover-wind", "plus-wind"] {
+        let (json, _) = fly_case(scenario);
+        assert_eq!(json["ended_on_ground"], true, "{scenario}: {json}");
+    }
+}
+
+/// Garbage and a NaN on the input of every control stage, one after another, each for 20 ms:
+/// shorter than every age limit, so each is refused and held over, and no failsafe is needed.
+#[test]
+fn garbage_and_nan_on_every_control_topic_never_reach_the_actuators() {
+    let config = config_copy("garbage-nan");
+    let inputs = [
+        ("estimator", "sensors/imu"),
+        ("estimator", "sensors/mocap"),
+        ("commander", "estimation/state"),
+        ("position-control", "estimation/state"),
+        ("position-control", "control/pose_setpoint"),
+        ("attitude-control", "control/force_setpoint"),
+        ("attitude-control", "estimation/state"),
+        ("attitude-control", "control/pose_setpoint"),
+        ("allocator", "control/wrench_setpoint"),
+        ("simulator", "actuators/command"),
+    ];
+    let mut scenario = std::fs::read_to_string(config.join("scenarios/hover.toml")).unwrap();
+    let mut at_s = 8.0;
+    for (process, topic) in inputs {
+        for kind in ["garbage", "wrong"] {
+            scenario.push_str(&format!(
+                "\n[[fault]]\nat_s = {at_s:.1}\nfor_s = 0.02\ntarget = \"{process}:{topic}\"\nkind = \"{kind}\"\n"
+            ));
+            at_s += 0.5;
+        }
+    }
+    std::fs::write(config.join("scenarios/hover-garbage.toml"), scenario).unwrap();
+    let dir = scratch_dir("garbage-nan-log");
+    let json = fly_with(&config, "hover-garbage", 2018, &dir);
+    check_safe("hover-garbage", &json);
+    assert_eq!(json["faults"].as_array().unwrap().len(), inputs.len() * 2);
+    let actuators = std::fs::read_to_string(dir.join("actuators.csv")).unwrap();
+    let non_finite = actuators
+        .split([',', '\n'])
+        .filter(|v| {
+            let v = v.to_ascii_lowercase();
+            v.contains("nan") || v.contains("inf")
+        })
+        .count();
+    assert_eq!(non_finite, 0, "non-finite values in actuators.csv");
+    assert!(
+        number(&json, "in_air_max_position_error_m") < 0.05,
+        "{json}"
+    );
+    for fault in json["faults"].as_array().unwrap() {
+        let reaction = fault["reaction"].as_str().unwrap_or("");
+        assert!(
+            !reaction.contains("Hold") && !reaction.contains("Land ("),
+            "{fault}"
+        );
+    }
+    // Every stage counted what it refused: each one's log says so.
+    for (process, _) in inputs {
+        let log = std::fs::read_to_string(dir.join(format!("{process}.log"))).unwrap();
+        assert!(log.contains("refused"), "{process}: no refusal in its log");
+    }
+}

@@ -27,6 +27,12 @@ pub enum DriveFault {
     PortLost,
     /// The drive answered a command with an error string.
     CommandRejected,
+    /// The drive has reset since it was homed (a brown-out: its position counter restarted at
+    /// 0 wherever the shaft stood, its target or answer mode are back at their power-on
+    /// values), so its counts no longer say where the shaft is. The tilt-driver no longer
+    /// commands it and keeps this fault, across its own restarts too, until the drive is
+    /// re-homed explicitly (`tilt-driver --rehome <drive>`).
+    NeedsHoming,
 }
 
 /// The tilt drives' measured state, published by the tilt-driver.

@@ -1,8 +1,9 @@
 //! The `mcbl-emulator` binary's control language, one command per line on standard input:
 //!
 //! ```text
-//! fault <drive> <kind> [delay_s]   inject: no-reply | garbage | late | drop-byte |
-//!                                   overtemperature | deviation | vanish
+//! fault <drive> <kind> [seconds]   inject: no-reply | garbage | late [delay_s] |
+//!                                   late-once [delay_s] | drop-byte | overtemperature |
+//!                                   deviation | vanish | brown-out [silence_s]
 //! clear <drive> [<kind> | all]     clear one fault, or all (the default)
 //! line <line> up | down            make a whole line vanish or come back
 //! position <drive> <counts>        set the actual position (a simulator's shaft)
@@ -12,7 +13,10 @@
 
 use std::time::Duration;
 
-use crate::fault::{Fault, FaultKind, DEFAULT_LATE_REPLY_DELAY};
+use crate::fault::{
+    Fault, FaultKind, DEFAULT_BROWN_OUT_SILENCE, DEFAULT_LATE_ANSWER_DELAY,
+    DEFAULT_LATE_REPLY_DELAY,
+};
 use crate::server::Emulator;
 
 /// One parsed control command.
@@ -46,9 +50,10 @@ pub enum Control {
 #[error("{0}")]
 pub struct ControlError(pub String);
 
-pub const HELP: &str = "commands: fault <drive> <no-reply|garbage|late [delay_s]|drop-byte|\
-overtemperature|deviation|vanish> | clear <drive> [<kind>|all] | line <line> up|down | \
-position <drive> <counts> | status [<drive>] | help | quit";
+pub const HELP: &str = "commands: fault <drive> <no-reply|garbage|late [delay_s]|\
+late-once [delay_s]|drop-byte|overtemperature|deviation|vanish|brown-out [silence_s]> | \
+clear <drive> [<kind>|all] | line <line> up|down | position <drive> <counts> | \
+status [<drive>] | help | quit";
 
 /// Parses one control line. Blank lines and `#` comments give `Ok(None)`.
 pub fn parse(line: &str) -> Result<Option<Control>, ControlError> {
@@ -63,23 +68,27 @@ pub fn parse(line: &str) -> Result<Option<Control>, ControlError> {
     let control = match (verb, &words[1..]) {
         ("fault", [drive, kind, rest @ ..]) => {
             let kind: FaultKind = kind.parse().map_err(|e| ControlError(format!("{e}")))?;
-            let fault = match (kind, rest) {
-                (FaultKind::LateReply, []) => Fault::LateReply {
-                    delay: DEFAULT_LATE_REPLY_DELAY,
+            let seconds = match rest {
+                [] => None,
+                [value] => match value.parse::<f64>().ok().map(Duration::try_from_secs_f64) {
+                    Some(Ok(d)) if d <= Duration::from_secs(3600) => Some(d),
+                    Some(_) => return err("the time must be 0..=3600 s"),
+                    None => return Err(ControlError(format!("bad time `{value}`"))),
                 },
-                (FaultKind::LateReply, [delay]) => {
-                    let seconds: f64 = delay
-                        .parse()
-                        .map_err(|_| ControlError(format!("bad delay `{delay}`")))?;
-                    match Duration::try_from_secs_f64(seconds) {
-                        Ok(delay) if delay <= Duration::from_secs(3600) => {
-                            Fault::LateReply { delay }
-                        }
-                        _ => return err("the delay must be 0..=3600 s"),
-                    }
-                }
-                (_, []) => simple_fault(kind),
-                _ => return err("only `late` takes an argument"),
+                _ => return err(HELP),
+            };
+            let fault = match (kind, seconds) {
+                (FaultKind::LateReply, d) => Fault::LateReply {
+                    delay: d.unwrap_or(DEFAULT_LATE_REPLY_DELAY),
+                },
+                (FaultKind::LateAnswer, d) => Fault::LateAnswer {
+                    delay: d.unwrap_or(DEFAULT_LATE_ANSWER_DELAY),
+                },
+                (FaultKind::BrownOut, d) => Fault::BrownOut {
+                    silence: d.unwrap_or(DEFAULT_BROWN_OUT_SILENCE),
+                },
+                (_, None) => simple_fault(kind),
+                _ => return err("only `late`, `late-once` and `brown-out` take a time"),
             };
             Control::Inject {
                 drive: (*drive).into(),
@@ -116,12 +125,19 @@ pub fn parse(line: &str) -> Result<Option<Control>, ControlError> {
     Ok(Some(control))
 }
 
+/// A fault that takes no time argument.
 fn simple_fault(kind: FaultKind) -> Fault {
     match kind {
         FaultKind::NoReply => Fault::NoReply,
         FaultKind::Garbage => Fault::Garbage,
         FaultKind::LateReply => Fault::LateReply {
             delay: DEFAULT_LATE_REPLY_DELAY,
+        },
+        FaultKind::LateAnswer => Fault::LateAnswer {
+            delay: DEFAULT_LATE_ANSWER_DELAY,
+        },
+        FaultKind::BrownOut => Fault::BrownOut {
+            silence: DEFAULT_BROWN_OUT_SILENCE,
         },
         FaultKind::DroppedByte => Fault::DroppedByte,
         FaultKind::Overtemperature => Fault::Overtemperature,
@@ -210,6 +226,34 @@ mod tests {
                 kind: Some(FaultKind::Overtemperature)
             })
         );
+        assert_eq!(
+            parse("fault tilt3 late-once").unwrap(),
+            Some(Control::Inject {
+                drive: "tilt3".into(),
+                fault: Fault::LateAnswer {
+                    delay: Duration::from_millis(45)
+                }
+            })
+        );
+        assert_eq!(
+            parse("fault tilt4 brown-out 0.25").unwrap(),
+            Some(Control::Inject {
+                drive: "tilt4".into(),
+                fault: Fault::BrownOut {
+                    silence: Duration::from_millis(250)
+                }
+            })
+        );
+        assert_eq!(
+            parse("fault tilt4 brown-out").unwrap(),
+            Some(Control::Inject {
+                drive: "tilt4".into(),
+                fault: Fault::BrownOut {
+                    silence: Duration::from_millis(100)
+                }
+            })
+        );
+        assert!(parse("fault tilt4 brown-out soon").is_err());
         assert_eq!(parse("  # a comment").unwrap(), None);
         assert!(parse("fault tilt1 melted").is_err());
         assert!(parse("fault tilt1 garbage 3").is_err());

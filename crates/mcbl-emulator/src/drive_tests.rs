@@ -234,3 +234,74 @@ fn wire_faults_garble_drop_delay_or_silence_the_answers() {
         "a vanished node is deaf"
     );
 }
+
+#[test]
+fn a_brown_out_silences_the_drive_then_restarts_it_in_its_power_on_state() {
+    let mut core = line(&[0], 1);
+    for cmd in [
+        "ANSW2",
+        "SP 6000",
+        "LL 900000",
+        "LL -900000",
+        "APL1",
+        "EN",
+        "LA 3000",
+        "M",
+    ] {
+        ask(&mut core, cmd);
+    }
+    core.advance(0.1);
+    assert_eq!(ask(&mut core, "POS").as_deref(), Some("3000"));
+    core.inject(
+        0,
+        Fault::BrownOut {
+            silence: std::time::Duration::from_millis(100),
+        },
+    );
+    assert!(core.has(0, FaultKind::BrownOut));
+    assert_eq!(ask(&mut core, "POS"), None, "deaf and mute");
+    core.advance(0.05);
+    assert_eq!(ask(&mut core, "EN"), None);
+    assert!(
+        !core.drive(0).unwrap().snapshot().enabled,
+        "it heard nothing"
+    );
+    core.advance(0.06);
+    assert!(
+        !core.has(0, FaultKind::BrownOut),
+        "over once the supply is back"
+    );
+    let s = core.drive(0).unwrap().snapshot();
+    assert_eq!((s.answer_mode, s.enabled, s.target_counts), (1, false, 0));
+    assert_eq!(
+        s.position_counts, 0.0,
+        "the counter starts again where the shaft stands"
+    );
+    assert!(!s.limits_active);
+    assert_eq!(ask(&mut core, "TPOS").as_deref(), Some("0"));
+    assert_eq!(
+        ask(&mut core, "EN"),
+        None,
+        "ANSW1: commands are not confirmed"
+    );
+    // The shaft did not move: a new target moves it from where it stood.
+    ask(&mut core, "LA 500");
+    ask(&mut core, "M");
+    core.advance(0.1);
+    assert_eq!(ask(&mut core, "POS").as_deref(), Some("500"));
+}
+
+#[test]
+fn a_late_answer_delays_one_answer_and_then_clears_itself() {
+    let mut core = line(&[0], 2);
+    let delay = std::time::Duration::from_millis(45);
+    core.inject(0, Fault::LateAnswer { delay });
+    let first = core.receive(b"POS\r");
+    assert_eq!(first[0].stall, delay);
+    assert_eq!(
+        first[0].request.as_ref().map(|f| f.command.as_str()),
+        Some("POS")
+    );
+    assert!(!core.has(0, FaultKind::LateAnswer));
+    assert!(core.receive(b"POS\r")[0].stall.is_zero());
+}

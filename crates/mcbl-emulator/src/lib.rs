@@ -25,6 +25,7 @@ pub mod frame;
 pub mod line;
 pub mod memory;
 mod pty;
+pub mod record;
 pub mod server;
 pub mod shaft;
 
@@ -35,8 +36,10 @@ pub mod prelude {
     pub use crate::config::{DriveSpec, EmulatorConfig, LineSpec};
     pub use crate::drive::{answer, ost, Drive, DriveSnapshot, COUNTS_PER_MOTOR_REV};
     pub use crate::fault::{Fault, FaultKind};
-    pub use crate::line::{LineCore, ReceiveLog};
+    pub use crate::frame::HostFrame;
+    pub use crate::line::LineCore;
     pub use crate::memory::MemoryLine;
+    pub use crate::record::{ReceiveLog, SentAnswer};
     pub use crate::server::{Emulator, EmulatorError};
     pub use crate::shaft::{ExternalShaft, RateLimitedLag, ShaftInput, ShaftModel};
 }

@@ -8,7 +8,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::drive::Drive;
-use crate::fault::{collide, Fault, FaultKind, WireFaults};
+use crate::fault::{collide, Fault, FaultKind, WireAnswer, WireFaults};
 use crate::frame::{parse_frame, FrameAssembler, HostFrame};
 
 /// Bytes the recorder keeps per line before it stops recording (a guard for long benches).
@@ -20,22 +20,39 @@ pub struct Outgoing {
     pub bytes: Vec<u8>,
     /// Added to the byte timing (a late-reply fault).
     pub extra_delay: Duration,
+    /// The line is held this long before the answer starts (a late-answer fault): the answers
+    /// after it wait behind it.
+    pub stall: Duration,
+    /// The frame it answers; `None` for an asynchronous notification.
+    pub request: Option<HostFrame>,
 }
 
-/// Everything the host sent on a line, for tests to assert on.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct ReceiveLog {
-    /// Every byte, in order.
-    pub bytes: Vec<u8>,
-    /// Every frame that parsed.
-    pub frames: Vec<HostFrame>,
+impl Outgoing {
+    fn new(answer: WireAnswer, request: Option<HostFrame>) -> Self {
+        Self {
+            bytes: answer.bytes,
+            extra_delay: answer.extra_delay,
+            stall: answer.stall,
+            request,
+        }
+    }
 }
+
+pub use crate::record::{ReceiveLog, SentAnswer};
 
 /// A drive on a line, with its name and injected faults.
 pub struct EmulatedDrive {
     pub name: String,
     pub drive: Drive,
     pub wire: WireFaults,
+    /// Seconds of a brown-out left: until then the drive neither hears nor answers.
+    pub power_back_in_s: Option<f64>,
+}
+
+impl EmulatedDrive {
+    fn hears(&self, node: Option<u8>) -> bool {
+        !self.wire.absent && self.power_back_in_s.is_none() && self.drive.is_addressed(node)
+    }
 }
 
 /// The drives sharing one line.
@@ -56,6 +73,7 @@ impl LineCore {
                     name,
                     drive,
                     wire: WireFaults::default(),
+                    power_back_in_s: None,
                 })
                 .collect(),
             assembler: FrameAssembler::default(),
@@ -102,6 +120,11 @@ impl LineCore {
             Fault::Overtemperature => d.drive.set_overtemperature(true),
             Fault::DeviationError => d.drive.set_deviation_error(true),
             Fault::Vanish => d.wire.absent = true,
+            Fault::LateAnswer { delay } => d.wire.late_once = Some(delay),
+            Fault::BrownOut { silence } => {
+                d.drive.lose_power();
+                d.power_back_in_s = Some(silence.as_secs_f64());
+            }
         }
     }
 
@@ -117,6 +140,33 @@ impl LineCore {
             FaultKind::Overtemperature => d.drive.set_overtemperature(false),
             FaultKind::DeviationError => d.drive.set_deviation_error(false),
             FaultKind::Vanish => d.wire.absent = false,
+            FaultKind::LateAnswer => d.wire.late_once = None,
+            // The supply comes back now: the reset is what a brown-out is.
+            FaultKind::BrownOut => {
+                if d.power_back_in_s.take().is_some() {
+                    d.drive.power_up();
+                }
+            }
+        }
+    }
+
+    /// Whether drive `index` still has the fault: the one-shot faults (a late answer, a
+    /// brown-out) clear themselves once they have happened.
+    pub fn has(&self, index: usize, kind: FaultKind) -> bool {
+        let Some(d) = self.drives.get(index) else {
+            return false;
+        };
+        let s = d.drive.snapshot();
+        match kind {
+            FaultKind::NoReply => d.wire.no_reply,
+            FaultKind::Garbage => d.wire.garbage,
+            FaultKind::LateReply => d.wire.late.is_some(),
+            FaultKind::DroppedByte => d.wire.dropped_byte,
+            FaultKind::Overtemperature => s.status_bits & crate::drive::ost::OVERTEMPERATURE != 0,
+            FaultKind::DeviationError => s.status_bits & crate::drive::ost::DEVIATION_ERROR != 0,
+            FaultKind::Vanish => d.wire.absent,
+            FaultKind::LateAnswer => d.wire.late_once.is_some(),
+            FaultKind::BrownOut => d.power_back_in_s.is_some(),
         }
     }
 
@@ -148,42 +198,52 @@ impl LineCore {
             }
             Err(bad) => bad.node,
         };
-        let mut replies = Vec::new();
-        let mut delay = Duration::ZERO;
+        let mut replies: Vec<WireAnswer> = Vec::new();
         for d in &mut self.drives {
-            if d.wire.absent || !d.drive.is_addressed(node) {
+            if !d.hears(node) {
                 continue;
             }
             let answer = match &parsed {
                 Ok(frame) => d.drive.execute(frame),
                 Err(bad) => d.drive.reject(bad.error),
             };
-            if let Some((bytes, extra)) = answer.and_then(|a| d.wire.apply(&a, &mut self.rng)) {
-                replies.push(bytes);
-                delay = delay.max(extra);
+            if let Some(wire) = answer.and_then(|a| d.wire.apply(&a, &mut self.rng)) {
+                replies.push(wire);
             }
         }
+        let request = parsed.ok();
         match replies.len() {
             0 => None,
-            1 => replies.pop().map(|bytes| Outgoing {
-                bytes,
-                extra_delay: delay,
-            }),
-            _ => Some(Outgoing {
-                bytes: collide(&replies),
-                extra_delay: delay,
-            }),
+            1 => replies.pop().map(|a| Outgoing::new(a, request)),
+            _ => {
+                let bytes: Vec<Vec<u8>> = replies.iter().map(|r| r.bytes.clone()).collect();
+                let longest = |f: fn(&WireAnswer) -> Duration| replies.iter().map(f).max();
+                let merged = WireAnswer {
+                    bytes: collide(&bytes),
+                    extra_delay: longest(|r| r.extra_delay).unwrap_or_default(),
+                    stall: longest(|r| r.stall).unwrap_or_default(),
+                };
+                Some(Outgoing::new(merged, request))
+            }
         }
     }
 
-    /// Advances every shaft by `dt_s`; returns the asynchronous notifications that fired.
+    /// Advances every shaft by `dt_s`, and the brown-outs towards their end; returns the
+    /// asynchronous notifications that fired.
     pub fn advance(&mut self, dt_s: f64) -> Vec<Outgoing> {
         let mut out = Vec::new();
         for d in &mut self.drives {
-            if let Some(note) = d.drive.advance(dt_s) {
-                if let Some((bytes, extra_delay)) = d.wire.apply(&note, &mut self.rng) {
-                    out.push(Outgoing { bytes, extra_delay });
+            let note = d.drive.advance(dt_s);
+            if let Some(left) = &mut d.power_back_in_s {
+                *left -= dt_s.max(0.0);
+                if *left <= 0.0 {
+                    d.power_back_in_s = None;
+                    d.drive.power_up();
                 }
+                continue;
+            }
+            if let Some(wire) = note.and_then(|n| d.wire.apply(&n, &mut self.rng)) {
+                out.push(Outgoing::new(wire, None));
             }
         }
         out

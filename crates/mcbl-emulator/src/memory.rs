@@ -8,8 +8,10 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use crate::line::LineCore;
 
 /// A [`LineCore`] behind `Read + Write`. Answers are readable as soon as the frame is written;
-/// a late answer (the late-reply fault) is held back until the host writes again, so it arrives
-/// after the host has given up on it. Reading with nothing to read is `WouldBlock`.
+/// a late answer (the late-reply and late-answer faults) is held back until the host writes
+/// again, so it arrives after the host has given up on it, and ahead of the answers to what the
+/// host writes then. Reading with nothing to read is `WouldBlock`. A brown-out lasts this many
+/// writes' worth of `step_per_write_s`.
 #[derive(Clone)]
 pub struct MemoryLine {
     inner: Arc<Mutex<Inner>>,
@@ -96,7 +98,8 @@ impl Write for MemoryLine {
         let mut answers = inner.core.advance(step);
         answers.extend(inner.core.receive(buf));
         for answer in answers {
-            if answer.extra_delay.is_zero() {
+            if answer.extra_delay.is_zero() && answer.stall.is_zero() && inner.held_back.is_empty()
+            {
                 inner.readable.extend(answer.bytes);
             } else {
                 inner.held_back.extend(answer.bytes);

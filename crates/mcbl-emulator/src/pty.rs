@@ -12,14 +12,19 @@ use std::time::{Duration, Instant};
 use serialport::{SerialPort, TTYPort};
 
 use crate::line::{LineCore, Outgoing};
+use crate::record::SentAnswer;
 
 /// Longest sleep of the line thread: shafts advance and fault changes apply at least this often.
 const MAX_IDLE: Duration = Duration::from_millis(2);
+/// Answers recorded per line before the record stops (a guard for long benches).
+const RECORD_LIMIT_ANSWERS: usize = 1 << 20;
 
 /// What the line thread shares with the emulator's handle.
 pub(crate) struct LineShared {
     pub name: String,
     pub core: Mutex<LineCore>,
+    /// Every answer written, with its timing.
+    pub answers: Mutex<Vec<SentAnswer>>,
     /// Whether the line should exist (false: vanished).
     pub present: AtomicBool,
     /// The current pseudo-terminal's path, while it exists.
@@ -31,6 +36,10 @@ pub(crate) struct LineShared {
 impl LineShared {
     pub fn core(&self) -> MutexGuard<'_, LineCore> {
         self.core.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub fn answers(&self) -> MutexGuard<'_, Vec<SentAnswer>> {
+        self.answers.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     pub fn pty_path(&self) -> Option<PathBuf> {
@@ -84,6 +93,15 @@ pub(crate) fn remove_link(shared: &LineShared) {
     }
 }
 
+/// An answer waiting for its time.
+struct Pending {
+    /// When it is written.
+    due: Instant,
+    /// When its request had arrived.
+    request_at: Instant,
+    answer: Outgoing,
+}
+
 /// The timing state of one line.
 struct Timing {
     byte_time: Duration,
@@ -92,8 +110,9 @@ struct Timing {
     incoming: VecDeque<(Instant, u8)>,
     rx_clock: Instant,
     tx_free: Instant,
-    /// Answers waiting for their time, with the instant they are written.
-    outgoing: Vec<(Instant, Vec<u8>)>,
+    /// The newest answer's due time: a byte stream cannot overtake itself.
+    last_due: Instant,
+    outgoing: Vec<Pending>,
 }
 
 impl Timing {
@@ -105,6 +124,7 @@ impl Timing {
             incoming: VecDeque::new(),
             rx_clock: now,
             tx_free: now,
+            last_due: now,
             outgoing: Vec::new(),
         }
     }
@@ -115,6 +135,7 @@ impl Timing {
         self.outgoing.clear();
         self.rx_clock = now;
         self.tx_free = now;
+        self.last_due = now;
     }
 
     fn arrived(&mut self, read_at: Instant, bytes: &[u8]) {
@@ -124,12 +145,20 @@ impl Timing {
         }
     }
 
-    fn schedule(&mut self, earliest: Instant, answer: Outgoing) {
-        let start = self.tx_free.max(earliest);
+    fn schedule(&mut self, earliest: Instant, request_at: Instant, answer: Outgoing) {
+        // A stall holds the line: what is answered after it leaves after it.
+        let start = self.tx_free.max(earliest) + answer.stall;
         let n = u32::try_from(answer.bytes.len()).unwrap_or(u32::MAX);
         self.tx_free = start + self.byte_time * n;
-        self.outgoing
-            .push((self.tx_free + answer.extra_delay, answer.bytes));
+        // A late-reply delay does not hold the line, but answers still leave in order: one
+        // scheduled after a late one (the fault just cleared) must not overtake it.
+        let due = (self.tx_free + answer.extra_delay).max(self.last_due);
+        self.last_due = due;
+        self.outgoing.push(Pending {
+            due,
+            request_at,
+            answer,
+        });
     }
 
     /// When the line next has something to do: a host frame completes (only its CR can draw an
@@ -140,7 +169,7 @@ impl Timing {
             .iter()
             .find(|(_, b)| *b == b'\r')
             .map(|(t, _)| *t);
-        let tx = self.outgoing.iter().map(|(t, _)| *t).min();
+        let tx = self.outgoing.iter().map(|p| p.due).min();
         match (rx, tx) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
@@ -193,7 +222,7 @@ pub(crate) fn serve(
             let dt = now.saturating_duration_since(last_advance).as_secs_f64();
             last_advance = now;
             for note in core.advance(dt) {
-                timing.schedule(now, note);
+                timing.schedule(now, now, note);
             }
             while let Some(&(at, byte)) = timing.incoming.front() {
                 if at > now {
@@ -201,12 +230,12 @@ pub(crate) fn serve(
                 }
                 timing.incoming.pop_front();
                 if let Some(answer) = core.receive_byte(byte) {
-                    timing.schedule(at + timing.latency, answer);
+                    timing.schedule(at + timing.latency, at, answer);
                 }
             }
         }
         if let Some(p) = &mut pty {
-            write_due(p, &mut timing, now, &shared.name);
+            write_due(p, &mut timing, now, &shared);
         } else {
             timing.outgoing.clear();
         }
@@ -228,14 +257,27 @@ fn read_host(p: &mut Pty, wait: Duration, timing: &mut Timing, buf: &mut [u8], l
     }
 }
 
-fn write_due(p: &mut Pty, timing: &mut Timing, now: Instant, line: &str) {
-    timing.outgoing.sort_by_key(|(t, _)| *t);
-    let due = timing.outgoing.partition_point(|(t, _)| *t <= now);
-    for (_, bytes) in timing.outgoing.drain(..due) {
+fn write_due(p: &mut Pty, timing: &mut Timing, now: Instant, shared: &LineShared) {
+    // Due times never decrease (`schedule`), so the queue is already in order.
+    let due = timing
+        .outgoing
+        .partition_point(|pending| pending.due <= now);
+    for pending in timing.outgoing.drain(..due) {
         let _ = p.master.set_timeout(Duration::from_millis(50));
+        let bytes = pending.answer.bytes;
         if let Err(e) = p.master.write_all(&bytes) {
             // A host that stopped reading fills the pty; the answer is lost, as on a wire.
-            tracing::debug!(line, error = %e, "answer dropped");
+            tracing::debug!(line = %shared.name, error = %e, "answer dropped");
+            continue;
+        }
+        let mut answers = shared.answers();
+        if answers.len() < RECORD_LIMIT_ANSWERS {
+            answers.push(SentAnswer {
+                request: pending.answer.request,
+                bytes,
+                request_at: pending.request_at,
+                written_at: Instant::now(),
+            });
         }
     }
 }
@@ -262,24 +304,28 @@ mod tests {
         assert_eq!(timing.incoming.back().map(|(t, _)| *t), Some(t0 + ms(11)));
         // The answer to the frame ending at t0 + 4 ms: latency, then 3 bytes of 1 ms.
         let cr = t0 + ms(4);
-        timing.schedule(
-            cr + timing.latency,
-            Outgoing {
-                bytes: b"0\r\n".to_vec(),
-                extra_delay: Duration::ZERO,
-            },
-        );
+        let answer = |text: &[u8], extra_delay, stall| Outgoing {
+            bytes: text.to_vec(),
+            extra_delay,
+            stall,
+            request: None,
+        };
+        timing.schedule(cr + timing.latency, cr, answer(b"0\r\n", ms(0), ms(0)));
         let first = cr + Duration::from_micros(300) + ms(3);
-        assert_eq!(timing.outgoing[0].0, first);
+        assert_eq!(timing.outgoing[0].due, first);
+        assert_eq!(timing.outgoing[0].request_at, cr);
         // A second answer queues behind the first on the wire, plus its late-reply delay.
-        timing.schedule(
-            cr,
-            Outgoing {
-                bytes: b"OK\r\n".to_vec(),
-                extra_delay: ms(50),
-            },
-        );
-        assert_eq!(timing.outgoing[1].0, first + ms(4) + ms(50));
+        timing.schedule(cr, cr, answer(b"OK\r\n", ms(50), ms(0)));
+        assert_eq!(timing.outgoing[1].due, first + ms(4) + ms(50));
+        // One scheduled behind a late one cannot overtake it.
+        timing.schedule(cr, cr, answer(b"1\r\n", ms(0), ms(0)));
+        assert_eq!(timing.outgoing[2].due, first + ms(4) + ms(50));
+        // A stall holds the line: the answer starts after it, and so does the next one.
+        timing.schedule(cr, cr, answer(b"2\r\n", ms(0), ms(45)));
+        let stalled = first + ms(4) + ms(3) + ms(45) + ms(3);
+        assert_eq!(timing.outgoing[3].due, stalled);
+        timing.schedule(cr, cr, answer(b"3\r\n", ms(0), ms(0)));
+        assert_eq!(timing.outgoing[4].due, stalled + ms(3));
         // The next thing to happen is the CR of `POS\r` arriving, not its first byte.
         assert_eq!(timing.next_event(), Some(t0 + ms(4)));
     }

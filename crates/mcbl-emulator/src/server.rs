@@ -10,8 +10,9 @@ use std::thread::JoinHandle;
 use crate::config::{ConfigError, EmulatorConfig};
 use crate::drive::{Drive, DriveSnapshot};
 use crate::fault::{Fault, FaultKind};
-use crate::line::{LineCore, ReceiveLog};
+use crate::line::LineCore;
 use crate::pty::{open_pty, serve, LineShared};
+use crate::record::{ReceiveLog, SentAnswer};
 
 /// A failure to start the emulator or to find what a call names.
 #[derive(Debug, thiserror::Error)]
@@ -75,6 +76,7 @@ impl Emulator {
             let shared = Arc::new(LineShared {
                 name: spec.name.clone(),
                 core: std::sync::Mutex::new(LineCore::new(drives, seed)),
+                answers: std::sync::Mutex::new(Vec::new()),
                 present: AtomicBool::new(true),
                 pty_path: std::sync::Mutex::new(None),
                 link: config.link_dir.as_ref().map(|dir| dir.join(&spec.name)),
@@ -195,9 +197,27 @@ impl Emulator {
         Ok(self.line(line)?.core().log().clone())
     }
 
+    /// Clears the record of what the host sent on line `line` and of the answers.
     pub fn clear_received(&self, line: &str) -> Result<(), EmulatorError> {
-        self.line(line)?.core().clear_log();
+        let l = self.line(line)?;
+        l.core().clear_log();
+        l.answers().clear();
         Ok(())
+    }
+
+    /// Every answer written on line `line` so far, with its timing, in order.
+    pub fn answers(&self, line: &str) -> Result<Vec<SentAnswer>, EmulatorError> {
+        Ok(self.line(line)?.answers().clone())
+    }
+
+    /// Whether drive `drive` still has a fault of `kind` (a late answer or a brown-out clears
+    /// itself once it has happened).
+    pub fn has_fault(&self, drive: &str, kind: FaultKind) -> Result<bool, EmulatorError> {
+        let (line, index) = self.locate(drive)?;
+        if kind == FaultKind::Vanish && self.lines[line].core().drives().len() == 1 {
+            return Ok(!self.lines[line].present.load(Ordering::Relaxed));
+        }
+        Ok(self.lines[line].core().has(index, kind))
     }
 
     /// The names of the drives, with their line.

@@ -112,3 +112,31 @@ fn a_vanished_line_fails_the_open_port_and_returns_at_the_same_link() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn a_late_answer_holds_the_line_and_every_answer_is_recorded_with_its_timing() {
+    let config = EmulatorConfig::one_port_per_drive(&["solo"], 115_200);
+    let emulator = Emulator::start(&config).unwrap();
+    let mut port = open(&emulator.path("solo").unwrap().unwrap(), 115_200);
+    let delay = Duration::from_millis(45);
+    emulator
+        .inject("solo", Fault::LateAnswer { delay })
+        .unwrap();
+    port.write_all(b"POS\rGTYP\r").unwrap();
+    assert_eq!(read_lines(&mut port, 2), vec!["0", "MCBL 3002 S RS"]);
+    assert!(!emulator.has_fault("solo", FaultKind::LateAnswer).unwrap());
+    let answers = emulator.answers("solo").unwrap();
+    let requests: Vec<_> = answers
+        .iter()
+        .map(|a| a.request.as_ref().map(|f| f.command.clone()))
+        .collect();
+    assert_eq!(requests, vec![Some("POS".into()), Some("GTYP".into())]);
+    assert_eq!(answers[0].text(), "0");
+    // Lower bounds only: the emulator never writes early, however loaded the machine.
+    assert!(answers[0].written_at >= answers[0].request_at + delay);
+    assert!(answers[1].written_at >= answers[0].written_at, "in order");
+    assert!(
+        answers[1].request_at <= answers[0].written_at,
+        "it waited behind the first"
+    );
+}

@@ -1,20 +1,22 @@
-//! One tilt drive as the driver sees it: its setup, its fault state, and the start-up probe
-//! that checks and configures it.
+//! One tilt drive as the driver sees it: its setup, its fault state, and the signs by which a
+//! drive that has reset gives itself away. The start-up probe is in [`crate::probe`].
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-use crate::link::{Expect, Link, LinkError};
-use crate::protocol::{frame, Answer, ErrorAnswer, MAX_LINE_BYTES};
+use crate::link::LinkError;
+use crate::protocol::ErrorAnswer;
 use crate::units::{TiltConversion, TiltLimits, HALL_COUNTS_PER_MOTOR_REV};
 
-/// `OST` bits the driver acts on (manual 5.5).
-pub const OST_DEVIATION_ERROR: i64 = 1 << 5;
-pub const OST_OVERTEMPERATURE: i64 = 1 << 7;
+pub use crate::protocol::{NUMBER_ANSWER_BYTES, OK_ANSWER_BYTES};
+pub use crate::values::{OST_DEVIATION_ERROR, OST_OVERTEMPERATURE};
 
-/// Longest numeric answer: sign, ten digits, CR LF.
-pub const NUMBER_ANSWER_BYTES: usize = 13;
-/// `OK` CR LF.
-pub const OK_ANSWER_BYTES: usize = 4;
+/// A position within this of 0 counts reads as a counter that started again (the slack of the
+/// position jump check).
+pub const ZERO_TOLERANCE_COUNTS: i64 = 300;
+/// A reset shows in the position only if the shaft was at least this far from 0 counts
+/// (1.4° at the output with the 256:1 gear): nearer, a real drive's overshoot towards 0 could
+/// pass for it.
+pub const RESET_VISIBLE_COUNTS: i64 = 10 * ZERO_TOLERANCE_COUNTS;
 
 /// What is wrong with a drive (mirrors the bus's `DriveFault`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -30,13 +32,18 @@ pub enum TiltFault {
     DeviationError,
     PortLost,
     CommandRejected,
+    /// The drive has reset since it was homed: its position counter no longer tells where the
+    /// shaft is. Never cleared by the driver itself (`--rehome`, see `crate::homing`).
+    NeedsHoming,
 }
 
 impl TiltFault {
     pub fn from_link(error: &LinkError) -> Self {
         match error {
-            LinkError::Timeout { .. } => TiltFault::Timeout,
-            LinkError::Garbage { .. } | LinkError::Unexpected { .. } => TiltFault::Garbage,
+            LinkError::Timeout { .. } | LinkError::Unsettled { .. } => TiltFault::Timeout,
+            LinkError::Garbage { .. }
+            | LinkError::Unexpected { .. }
+            | LinkError::Impossible { .. } => TiltFault::Garbage,
             LinkError::Rejected {
                 error: ErrorAnswer::Overtemperature,
                 ..
@@ -75,9 +82,10 @@ impl DriveSetup {
 pub struct Reading {
     pub counts: i64,
     pub tilt_rad: f64,
-    /// When the drive sampled it, on the driver's clock, ns.
+    /// When the drive sampled it, on the driver's clock, ns: fixed when it is read, from when
+    /// its `POS` had gone out (see `Reply::sent_at`).
     pub stamp_ns: u64,
-    /// When the `POS` that produced it went out.
+    /// When the `POS` that produced it had gone out.
     pub(crate) asked_at: Instant,
 }
 
@@ -87,14 +95,25 @@ pub struct DriveSlot {
     pub setup: DriveSetup,
     pub fault: TiltFault,
     pub reading: Option<Reading>,
+    /// Where the shaft was last known to be, counts: the newest reading, or the position the
+    /// probe found.
+    pub place: Option<i64>,
     /// The count last sent with `LA`.
     pub last_target: Option<i64>,
+    /// The one before it, until an `M` for the newest went out: the drive still holds it if
+    /// that `M` was not executed.
+    pub held_target: Option<i64>,
+    /// The newest target the drive itself showed it holds (an `M` it confirmed, a `TPOS` it
+    /// answered): a drive that never took a target other than 0 can report 0 without a reset.
+    pub confirmed_target: Option<i64>,
     /// `GTYP` and `VER`, once probed.
     pub identity: Option<(String, String)>,
     /// Why the drive is faulted, for messages.
     pub reason: Option<String>,
     /// How a faulted drive is brought back when `next_probe` comes.
     pub recovery: Recovery,
+    /// A sign of a reset was seen once: the next check decides.
+    pub reset_suspected: bool,
     pub(crate) next_probe: Instant,
 }
 
@@ -108,10 +127,15 @@ pub enum Recovery {
     Resume { left: u8 },
     /// Start-up again from `ANSW`/`GTYP`: the drive's settings and state are unknown.
     Probe,
+    /// Never: the drive needs homing. It is not probed, not enabled, not sent anything.
+    Homing,
 }
 
 /// Quick checks of a drive that lost an answer before it is probed from scratch.
 pub const RESUME_ATTEMPTS: u8 = 3;
+
+/// Far enough never to come: the next probe of a drive that needs homing.
+const NEVER: Duration = Duration::from_secs(100 * 365 * 24 * 3600);
 
 impl DriveSlot {
     pub fn new(setup: DriveSetup) -> Self {
@@ -119,10 +143,14 @@ impl DriveSlot {
             setup,
             fault: TiltFault::NotReady,
             reading: None,
+            place: None,
             last_target: None,
+            held_target: None,
+            confirmed_target: None,
             identity: None,
             reason: None,
             recovery: Recovery::Probe,
+            reset_suspected: false,
             next_probe: Instant::now(),
         }
     }
@@ -130,174 +158,63 @@ impl DriveSlot {
     pub fn is_ready(&self) -> bool {
         self.fault == TiltFault::None
     }
-}
 
-/// How a drive is brought up.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ProbeSettings {
-    /// `GTYP` must contain this, case-insensitive.
-    pub expected_type: String,
-    /// End in `ANSW0` (queries only) rather than `ANSW2`.
-    pub silent: bool,
-    /// Send `HO` (define the present position as zero).
-    pub home: bool,
-    /// Ask `VER` (at start-up; a re-probe skips it).
-    pub read_version: bool,
-}
+    /// Takes `reading` as the drive's newest.
+    pub fn read(&mut self, reading: Reading) {
+        self.place = Some(reading.counts);
+        self.reading = Some(reading);
+    }
 
-/// Why a probe failed: the fault to report and what happened.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ProbeFailure {
-    pub fault: TiltFault,
-    pub reason: String,
-}
-
-impl From<LinkError> for ProbeFailure {
-    fn from(e: LinkError) -> Self {
-        Self {
-            fault: TiltFault::from_link(&e),
-            reason: e.to_string(),
+    /// A new target went out with `LA`.
+    pub fn target_sent(&mut self, counts: i64) {
+        if self.last_target != Some(counts) {
+            self.held_target = self.last_target;
+            self.last_target = Some(counts);
         }
     }
-}
 
-/// What a successful probe learnt.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ProbeReport {
-    pub device_type: String,
-    /// `None` when not asked.
-    pub version: Option<String>,
-    pub position_counts: i64,
-}
+    /// The `M` for the newest target went out (and, on a confirming line, was confirmed).
+    pub fn target_moved(&mut self) {
+        self.held_target = None;
+    }
 
-fn number(answer: Answer) -> i64 {
-    match answer {
-        Answer::Number(n) => n,
-        _ => 0,
+    /// The drive showed that it holds `counts` as its target.
+    pub fn target_confirmed(&mut self, counts: i64) {
+        self.confirmed_target = Some(counts);
     }
-}
 
-fn text(answer: Answer) -> String {
-    match answer {
-        Answer::Text(t) => t,
-        _ => String::new(),
+    /// Latches the drive as needing homing.
+    pub fn latch_homing(&mut self, reason: String) {
+        self.fault = TiltFault::NeedsHoming;
+        self.reason = Some(reason);
+        self.recovery = Recovery::Homing;
+        self.next_probe = Instant::now() + NEVER;
     }
-}
 
-/// Checks and configures one drive: answer mode, `GTYP`/`VER`, speed, acceleration, limits,
-/// its position and status, then enables it holding where it is.
-pub fn probe(
-    link: &mut Link,
-    setup: &DriveSetup,
-    settings: &ProbeSettings,
-) -> Result<ProbeReport, ProbeFailure> {
-    let n = setup.node;
-    // Whatever mode the drive is in, ANSW2 makes it confirm from now on; its own OK may or may
-    // not come, so the next query skips it.
-    link.send(&frame(n, "ANSW", Some(2)))?;
-    let device_type =
-        text(link.request(&frame(n, "GTYP", None), Expect::Text, true, MAX_LINE_BYTES)?);
-    if !device_type
-        .to_ascii_lowercase()
-        .contains(&settings.expected_type.to_ascii_lowercase())
-    {
-        return Err(ProbeFailure {
-            fault: TiltFault::NotReady,
-            reason: format!(
-                "GTYP answered `{device_type}`, expected `{}`",
-                settings.expected_type
-            ),
-        });
-    }
-    let version = if settings.read_version {
-        let answer = link.request(&frame(n, "VER", None), Expect::Text, false, MAX_LINE_BYTES)?;
-        Some(text(answer))
-    } else {
-        None
-    };
-    let (lower, upper) = setup.limits.counts(&setup.conversion);
-    let settings_frames = [
-        ("SP", setup.speed_rpm),
-        ("AC", setup.acceleration_rev_s2),
-        ("DEC", setup.acceleration_rev_s2),
-        ("LL", upper),
-        ("LL", lower),
-        ("APL", 1),
-    ];
-    for (command, value) in settings_frames {
-        link.request(
-            &frame(n, command, Some(value)),
-            Expect::Ok,
-            false,
-            OK_ANSWER_BYTES,
-        )?;
-    }
-    if settings.home {
-        link.request(&frame(n, "HO", None), Expect::Ok, false, OK_ANSWER_BYTES)?;
-    }
-    let position = number(link.request(
-        &frame(n, "POS", None),
-        Expect::Number,
-        false,
-        NUMBER_ANSWER_BYTES,
-    )?);
-    let tilt = setup.conversion.to_rad(position);
-    if let Err(e) = setup.limits.check(tilt) {
-        return Err(ProbeFailure {
-            fault: TiltFault::NotReady,
-            reason: format!("not enabled: its position {position} counts = {e}"),
-        });
-    }
-    check_status(number(link.request(
-        &frame(n, "OST", None),
-        Expect::Number,
-        false,
-        NUMBER_ANSWER_BYTES,
-    )?))?;
-    link.request(&frame(n, "EN", None), Expect::Ok, false, OK_ANSWER_BYTES)?;
-    // Hold where it is until the first fresh command.
-    link.request(
-        &frame(n, "LA", Some(position)),
-        Expect::Ok,
-        false,
-        OK_ANSWER_BYTES,
-    )?;
-    link.request(&frame(n, "M", None), Expect::Ok, false, OK_ANSWER_BYTES)?;
-    if settings.silent {
-        link.send(&frame(n, "ANSW", Some(0)))?;
-        let target = number(link.request(
-            &frame(n, "TPOS", None),
-            Expect::Number,
-            true,
-            NUMBER_ANSWER_BYTES,
-        )?);
-        if target != position {
-            return Err(ProbeFailure {
-                fault: TiltFault::CommandRejected,
-                reason: format!("TPOS {target} after LA {position}"),
-            });
+    /// Why a drive that was running reports what only a reset gives, if it does: the
+    /// power-on target 0 (`TPOS`) though it had taken another target since and none sent
+    /// lately was 0, or a position counter back at 0 although the shaft was well away from 0
+    /// and has not been sent there. A drive never probed in this driver's life has nothing to
+    /// compare with.
+    pub fn reset_sign(&self, position: Option<i64>, target: Option<i64>) -> Option<String> {
+        let last = self.last_target?;
+        let targets: Vec<i64> = [Some(last), self.held_target]
+            .into_iter()
+            .flatten()
+            .collect();
+        let moved_off_zero = self.confirmed_target.is_some_and(|c| c != 0);
+        if target == Some(0) && moved_off_zero && !targets.contains(&0) {
+            return Some(format!(
+                "TPOS 0, its power-on target, but the last targets sent were {targets:?}"
+            ));
         }
+        let p = position?;
+        // Since the shaft was last seen, it has been on its way to one of these targets.
+        let places = targets.iter().copied().chain(self.place);
+        let (low, high) = places.fold((i64::MAX, i64::MIN), |(l, h), c| (l.min(c), h.max(c)));
+        let distance_from_zero = if low > 0 { low } else { (-high).max(0) };
+        (p.abs() <= ZERO_TOLERANCE_COUNTS && distance_from_zero >= RESET_VISIBLE_COUNTS).then(|| {
+            format!("POS {p}: its counter starts from 0 again, but the shaft was between {low} and {high}")
+        })
     }
-    Ok(ProbeReport {
-        device_type,
-        version,
-        position_counts: position,
-    })
-}
-
-/// The fault an `OST` value reports, if any.
-pub fn check_status(bits: i64) -> Result<(), ProbeFailure> {
-    if bits & OST_OVERTEMPERATURE != 0 {
-        return Err(ProbeFailure {
-            fault: TiltFault::Overtemperature,
-            reason: format!("OST {bits}: over-temperature (bit 7)"),
-        });
-    }
-    if bits & OST_DEVIATION_ERROR != 0 {
-        return Err(ProbeFailure {
-            fault: TiltFault::DeviationError,
-            reason: format!("OST {bits}: deviation error (bit 5)"),
-        });
-    }
-    Ok(())
 }

@@ -13,9 +13,9 @@ use crate::line::{LineDriver, LineSettings};
 use crate::service::{drive_setup, line_settings};
 use crate::transport::IoConnector;
 
-const BAUD: u32 = 115_200;
+pub(crate) const BAUD: u32 = 115_200;
 
-fn config(ports: &[(&str, Option<u8>)]) -> TiltDriverConfig {
+pub(crate) fn config(ports: &[(&str, Option<u8>)]) -> TiltDriverConfig {
     let mut text = String::from(
         "baud_rate = 115200\ngear_ratio = 256.0\nmax_tilt_rate_rad_s = 7.85\n\
          max_tilt_acceleration_rad_s2 = 390.0\nexpected_type = \"MCBL\"\nreply_margin_s = 0.002\n\
@@ -40,7 +40,7 @@ fn config(ports: &[(&str, Option<u8>)]) -> TiltDriverConfig {
 
 /// A line driver for every drive of `config` (all on one port), on an in-memory line whose
 /// drives answer on the given nodes.
-fn rig(config: &TiltDriverConfig, answer_mode: u8) -> (LineDriver, MemoryLine) {
+pub(crate) fn rig(config: &TiltDriverConfig, answer_mode: u8) -> (LineDriver, MemoryLine) {
     let lines = config.lines();
     let (port, drives) = &lines[0];
     let emulated = drives
@@ -79,7 +79,7 @@ fn rig(config: &TiltDriverConfig, answer_mode: u8) -> (LineDriver, MemoryLine) {
     )
 }
 
-fn frames(memory: &MemoryLine) -> Vec<String> {
+pub(crate) fn frames(memory: &MemoryLine) -> Vec<String> {
     memory.with_core(|c| {
         c.log()
             .frames
@@ -93,12 +93,12 @@ fn frames(memory: &MemoryLine) -> Vec<String> {
     })
 }
 
-fn clear_log(memory: &MemoryLine) {
+pub(crate) fn clear_log(memory: &MemoryLine) {
     memory.with_core(|c| c.clear_log());
 }
 
 /// Cycles until drive 0 reports `fault`; the 2 s guard only keeps a broken build from hanging.
-fn cycle_until(driver: &mut LineDriver, tilt: &[f64; 6], fault: TiltFault) -> bool {
+pub(crate) fn cycle_until(driver: &mut LineDriver, tilt: &[f64; 6], fault: TiltFault) -> bool {
     let guard = std::time::Instant::now() + Duration::from_secs(2);
     while std::time::Instant::now() < guard {
         driver.cycle(Some(tilt));
@@ -355,8 +355,9 @@ fn one_lost_answer_is_resumed_without_a_probe_and_a_silent_drive_is_probed() {
             driver.cycle(Some(&tilt));
         }
 
-        // One answer lost: the drive is reported, checked with POS and OST only, and is back
-        // with its settings and target (no GTYP, no hold at the present position).
+        // One answer lost: the drive is reported, checked with POS, OST and TPOS once a marker
+        // has settled the line, and is back with its settings and target (no probe: no ANSW2,
+        // no hold at the present position).
         clear_log(&memory);
         memory.with_core(|c| c.inject(0, Fault::NoReply));
         assert!(cycle_until(&mut driver, &tilt, TiltFault::Timeout));
@@ -364,17 +365,18 @@ fn one_lost_answer_is_resumed_without_a_probe_and_a_silent_drive_is_probed() {
         assert!(cycle_until(&mut driver, &tilt, TiltFault::None));
         let sent = frames(&memory);
         assert!(
-            !sent.iter().any(|f| f == "GTYP" || f == "EN"),
+            !sent.iter().any(|f| f == "ANSW2" || f == "EN"),
             "{confirm}: {sent:?}"
         );
         assert!(sent.iter().any(|f| f == "OST"), "{sent:?}");
 
-        // A drive that stays silent through every quick check is probed from scratch.
+        // A drive that stays silent through every quick check is probed from scratch. Each
+        // check begins by settling the line with a marker, which a mute drive leaves unanswered.
         clear_log(&memory);
         memory.with_core(|c| c.inject(0, Fault::NoReply));
         assert!(cycle_until(&mut driver, &tilt, TiltFault::Timeout));
         let guard = std::time::Instant::now() + Duration::from_secs(2);
-        while !frames(&memory).iter().any(|f| f == "GTYP") {
+        while driver.slots()[0].recovery != crate::drive::Recovery::Probe {
             assert!(
                 std::time::Instant::now() < guard,
                 "never probed: {:?}",
@@ -382,12 +384,17 @@ fn one_lost_answer_is_resumed_without_a_probe_and_a_silent_drive_is_probed() {
             );
             driver.cycle(Some(&tilt));
         }
-        let pos_checks = frames(&memory).iter().filter(|f| *f == "POS").count();
+        let markers = frames(&memory).iter().filter(|f| *f == "GTYP").count();
         assert!(
-            pos_checks >= usize::from(crate::drive::RESUME_ATTEMPTS),
-            "{pos_checks} POS before the probe"
+            markers >= usize::from(crate::drive::RESUME_ATTEMPTS),
+            "{markers} quick checks before the probe"
         );
+        clear_log(&memory);
         memory.with_core(|c| c.clear(0, FaultKind::NoReply));
         assert!(cycle_until(&mut driver, &tilt, TiltFault::None));
+        assert!(
+            frames(&memory).iter().any(|f| f == "ANSW2"),
+            "probed from scratch"
+        );
     }
 }

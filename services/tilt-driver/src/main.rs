@@ -2,11 +2,16 @@
 //! measured tilts published as `TiltState`.
 //!
 //! Stamps: the line threads stamp each reading with this process's wall clock
-//! (`monotonic_ns`) at the moment the drive began its answer. Before publishing, the stamps are
-//! moved onto the stack clock with the offset between the newest command's header stamp and
-//! the wall clock at its arrival, so they compare with the stack's other stamps (exactly so in
-//! real time; before the first command they are the process clock).
+//! (`monotonic_ns`) when its `POS` had gone out, the earliest the drive can have sampled it.
+//! Each reading's stamp is moved onto the stack clock once, when it is first published, with
+//! the offset between the newest command's header stamp and the wall clock at its arrival, so
+//! that it compares with the stack's other stamps (exactly so in real time; before the first
+//! command they are the process clock) and does not move with later commands.
+//!
+//! Homing: see `voliro_tilt_driver::homing`. `--rehome <drive>` after putting the tilt at its
+//! zero by hand; the drives that need homing are kept in `--homing-state`.
 
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::Context;
@@ -14,7 +19,7 @@ use voliro_runtime::prelude::*;
 use voliro_tilt_driver::prelude::*;
 use voliro_vehicle::VehicleParams;
 
-use interfaces::{ActuatorCommand, DriveFault, TiltState};
+use interfaces::{ActuatorCommand, DriveFault, TiltState, ROTOR_COUNT};
 
 #[derive(clap::Parser)]
 struct Args {
@@ -23,6 +28,14 @@ struct Args {
     /// The driver's config file in the config directory.
     #[arg(long, default_value = "tilt-driver.toml")]
     config: String,
+    /// Re-home this drive at start-up (`HO`: its present position becomes 0): only after
+    /// putting its tilt where the drive is to read 0 by hand. Repeatable; `all` for every drive.
+    #[arg(long, value_name = "DRIVE")]
+    rehome: Vec<String>,
+    /// The file that keeps the drives that need homing across restarts (default: in the
+    /// temporary directory, named after the namespace).
+    #[arg(long, value_name = "FILE")]
+    homing_state: Option<PathBuf>,
 }
 
 struct TiltTask {
@@ -30,6 +43,12 @@ struct TiltTask {
     state: Publisher<TiltState>,
     /// Stack clock minus wall clock, from the newest command.
     offset_ns: i128,
+    /// Per rotor, the newest reading's wall stamp and its stack stamp, fixed when first
+    /// published.
+    stamps: [(u64, u64); ROTOR_COUNT],
+    homing: HomingState,
+    /// The drives that need homing as last written to `homing`.
+    needs_homing: Vec<String>,
 }
 
 fn fault(f: TiltFault) -> DriveFault {
@@ -42,6 +61,7 @@ fn fault(f: TiltFault) -> DriveFault {
         TiltFault::DeviationError => DriveFault::DeviationError,
         TiltFault::PortLost => DriveFault::PortLost,
         TiltFault::CommandRejected => DriveFault::CommandRejected,
+        TiltFault::NeedsHoming => DriveFault::NeedsHoming,
     }
 }
 
@@ -53,11 +73,42 @@ impl TiltTask {
         u64::try_from((i128::from(wall_ns) + self.offset_ns).max(0)).unwrap_or(0)
     }
 
+    /// The stack stamps of the readings: a reading already published keeps its stamp.
+    fn read_stamps(&mut self, wall: [u64; ROTOR_COUNT]) -> [u64; ROTOR_COUNT] {
+        for (i, &w) in wall.iter().enumerate() {
+            if self.stamps[i].0 != w {
+                self.stamps[i] = (w, self.to_stack(w));
+            }
+        }
+        self.stamps.map(|(_, s)| s)
+    }
+
+    /// Keeps the file of drives that need homing up to date.
+    fn record_homing(&mut self, faults: &[TiltFault; ROTOR_COUNT]) {
+        let mut names: Vec<String> = self
+            .driver
+            .drive_names()
+            .into_iter()
+            .filter(|(r, _)| faults[*r] == TiltFault::NeedsHoming)
+            .map(|(_, n)| n)
+            .collect();
+        names.sort();
+        if names != self.needs_homing {
+            if let Err(e) = self.homing.store(&names) {
+                tracing::error!(file = %self.homing.path().display(), error = %e,
+                    "cannot record the drives that need homing");
+                return;
+            }
+            self.needs_homing = names;
+        }
+    }
+
     fn publish(&mut self, cycle_stamp_ns: u64) -> Result<(), TaskError> {
         let s = self.driver.snapshot();
+        self.record_homing(&s.fault);
         let message = TiltState {
             tilt_rad: s.tilt_rad,
-            read_stamp_ns: s.read_stamp_ns.map(|t| self.to_stack(t)),
+            read_stamp_ns: self.read_stamps(s.read_stamp_ns),
             fault: s.fault.map(fault),
             budget_command_rate_hz: s.budget_command_rate_hz,
             achieved_command_rate_hz: s.achieved_command_rate_hz,
@@ -94,27 +145,60 @@ impl Task for TiltTask {
     }
 }
 
+/// Who needs homing and who is re-homed now: the state file's drives, less those named with
+/// `--rehome`.
+fn homing_at_start(
+    config: &TiltDriverConfig,
+    state: &HomingState,
+    rehome: &[String],
+) -> anyhow::Result<Homing> {
+    let rehome: Vec<String> = if rehome.iter().any(|r| r == "all") {
+        config.drives.iter().map(|d| d.name.clone()).collect()
+    } else {
+        rehome.to_vec()
+    };
+    let latched = state
+        .load()
+        .with_context(|| format!("reading {}", state.path().display()))?
+        .into_iter()
+        .filter(|d| !rehome.contains(d))
+        .collect();
+    Ok(Homing { latched, rehome })
+}
+
 fn run_service(args: Args) -> anyhow::Result<()> {
     let dir = &args.service.config_dir;
     let vehicle: VehicleParams = load_config(dir, "vehicle.toml", VehicleParams::validate)?;
     let config: TiltDriverConfig = load_config(dir, &args.config, TiltDriverConfig::validate)?;
+    let homing_state = args.homing_state.clone().map_or_else(
+        || HomingState::default_for(&args.service.namespace),
+        HomingState::new,
+    );
+    let homing = homing_at_start(&config, &homing_state, &args.rehome)?;
     let bus = Bus::open("tilt-driver", &args.service)?;
     let mut commands = bus.waking_subscriber(interfaces::ACTUATOR_COMMAND, 4)?;
     let state = bus.publisher(interfaces::TILT_STATE)?;
     // Start-up before the loop: a drive that does not come up is named, and the process never
     // reports Running.
-    let driver = TiltDriver::start(&config, vehicle.tilt_travel_rad, Arc::new(monotonic_ns))
+    let clock = Arc::new(monotonic_ns);
+    let driver = TiltDriver::start_homing(&config, vehicle.tilt_travel_rad, clock, &homing)
         .context("starting the tilt drives")?;
     let s = driver.snapshot();
     tracing::info!(
         budget_command_rate_hz = s.budget_command_rate_hz,
         baud = config.baud_rate,
+        needs_homing = ?homing.latched,
+        rehomed = ?homing.rehome,
         "tilt drives ready"
     );
     let mut task = TiltTask {
         driver,
         state,
         offset_ns: 0,
+        stamps: [(0, 0); ROTOR_COUNT],
+        homing: homing_state,
+        // Unknown until written: the first publish rewrites the file (a re-homed drive leaves it).
+        needs_homing: vec!["?".into()],
     };
     run(&bus, &mut commands, &mut task, RunOptions::default()).context("tilt-driver loop")?;
     Ok(())

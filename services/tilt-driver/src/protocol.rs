@@ -3,6 +3,10 @@
 
 /// Longest answer line accepted; longer input is garbage (`VER` is the longest real answer).
 pub const MAX_LINE_BYTES: usize = 80;
+/// Longest numeric answer: sign, ten digits, CR LF.
+pub const NUMBER_ANSWER_BYTES: usize = 13;
+/// `OK` CR LF.
+pub const OK_ANSWER_BYTES: usize = 4;
 
 /// The bytes of one command.
 pub fn frame(node: Option<u8>, command: &str, argument: Option<i64>) -> Vec<u8> {
@@ -120,9 +124,12 @@ impl LineSplitter {
         self.buffer.len()
     }
 
-    pub fn clear(&mut self) {
-        self.buffer.clear();
-        self.discarding = false;
+    /// Drops the line in progress, up to its LF: its tail must not pass for a line of its own.
+    pub fn drop_partial(&mut self) {
+        if !self.buffer.is_empty() {
+            self.buffer.clear();
+            self.discarding = true;
+        }
     }
 
     /// The next complete line, classified.
@@ -213,5 +220,15 @@ mod tests {
         assert_eq!(s.next_line(), None);
         s.push(b"xx\r\nOK\r\n");
         assert_eq!(s.next_line(), Some(Ok(Answer::Ok)));
+    }
+
+    #[test]
+    fn a_dropped_partial_line_takes_its_tail_with_it() {
+        let mut s = LineSplitter::default();
+        s.push(b"-366");
+        s.drop_partial();
+        s.push(b"69\r\n12\r\n");
+        assert_eq!(s.next_line(), Some(Ok(Answer::Number(12))));
+        assert_eq!(s.next_line(), None);
     }
 }

@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 use crate::budget::RateMeter;
 use crate::config::{DriveConfig, TiltDriverConfig, ROTOR_COUNT};
 use crate::drive::{DriveSetup, TiltFault};
-use crate::line::{Clock, LineDriver, LineSettings};
+use crate::homing::Homing;
+use crate::line::{is_silent, Clock, LineDriver, LineSettings};
 use crate::mailbox::{Mailbox, Posted};
 use crate::transport::{Connector, SerialConnector};
 use crate::units::{LimitError, TiltLimits};
@@ -36,6 +37,9 @@ pub enum StartError {
     /// The number of connectors does not match the config's lines.
     #[error("{lines} serial lines in the config but {connectors} connectors")]
     Connectors { lines: usize, connectors: usize },
+    /// `--rehome` or the homing state names a drive the config does not have.
+    #[error("no drive named `{0}` in the config")]
+    UnknownDrive(String),
     /// A line thread could not be spawned.
     #[error("cannot start the thread of line {port}: {source}")]
     Thread {
@@ -96,26 +100,42 @@ impl TiltDriver {
         travel_rad: f64,
         clock: Clock,
     ) -> Result<Self, StartError> {
+        Self::start_homing(config, travel_rad, clock, &Homing::default())
+    }
+
+    /// As [`TiltDriver::start`], with drives latched as needing homing or to be re-homed.
+    pub fn start_homing(
+        config: &TiltDriverConfig,
+        travel_rad: f64,
+        clock: Clock,
+        homing: &Homing,
+    ) -> Result<Self, StartError> {
         let connectors = config
             .lines()
             .into_iter()
-            .map(|(port, _)| {
+            .map(|(port, drives)| {
+                // The manual asks for XON/XOFF on rapid command sequences: a silent line sends
+                // its LA and M frames back to back, with no answer between them. A confirming
+                // line has one frame in the drive at a time and runs without it.
+                let silent = is_silent(drives.len(), config.confirm_commands);
                 Box::new(SerialConnector {
                     path: port,
                     baud_rate: config.baud_rate,
-                    xon_xoff: config.xon_xoff,
+                    xon_xoff: config.xon_xoff && silent,
                 }) as Box<dyn Connector>
             })
             .collect();
-        Self::start_with(config, travel_rad, clock, connectors)
+        Self::start_with(config, travel_rad, clock, connectors, homing)
     }
 
-    /// As [`TiltDriver::start`], with one connector per line of `config.lines()`, in order.
+    /// As [`TiltDriver::start_homing`], with one connector per line of `config.lines()`, in
+    /// order.
     pub fn start_with(
         config: &TiltDriverConfig,
         travel_rad: f64,
         clock: Clock,
         connectors: Vec<Box<dyn Connector>>,
+        homing: &Homing,
     ) -> Result<Self, StartError> {
         let lines = config.lines();
         if lines.len() != connectors.len() {
@@ -143,6 +163,17 @@ impl TiltDriver {
                 settings.clone(),
                 clock.clone(),
             ));
+        }
+        for name in &homing.latched {
+            let reason = "it needed homing when the driver last ran";
+            if !drivers.iter_mut().any(|d| d.latch_homing(name, reason)) {
+                return Err(StartError::UnknownDrive(name.clone()));
+            }
+        }
+        for name in &homing.rehome {
+            if !drivers.iter_mut().any(|d| d.rehome(name)) {
+                return Err(StartError::UnknownDrive(name.clone()));
+            }
         }
         let failures: Vec<(String, String)> = drivers.iter_mut().flat_map(|d| d.start()).collect();
         if !failures.is_empty() {
@@ -174,6 +205,14 @@ impl TiltDriver {
         };
         driver.snapshot();
         Ok(driver)
+    }
+
+    /// Every configured drive's rotor index (0-based) and name.
+    pub fn drive_names(&self) -> Vec<(usize, String)> {
+        self.limits
+            .iter()
+            .map(|(r, n, _)| (*r, n.clone()))
+            .collect()
     }
 
     /// Checks every configured tilt of `tilt_rad` and hands the command to the lines. A

@@ -59,7 +59,7 @@ fn a_bad_value_names_its_key() {
         let error = parse_config(&path, &bad, TiltDriverConfig::validate).unwrap_err();
         assert!(error.to_string().contains(key), "{to}: {error}");
     }
-    let unknown = text.replacen("xon_xoff = false", "xon_xoff = false\nparity = 1", 1);
+    let unknown = text.replacen("xon_xoff = true", "xon_xoff = true\nparity = 1", 1);
     let error = parse_config(&path, &unknown, TiltDriverConfig::validate).unwrap_err();
     assert!(error.to_string().contains("parity"), "{error}");
 }

@@ -89,3 +89,56 @@ fn the_whole_line_vanishing_loses_every_drive_and_all_come_back() {
     let back = stream_until(&driver, 0.1, |s| s.fault[..3] == [TiltFault::None; 3]);
     assert!(back.is_some(), "{:?}", driver.snapshot().fault);
 }
+
+#[test]
+fn a_browned_out_node_needs_homing_and_no_move_reaches_it() {
+    let rig = shared();
+    let driver = rig.start_driver().expect("every node comes up");
+    let at_target = stream_until(&driver, 0.4, |s| {
+        s.fault[..3] == [TiltFault::None; 3] && (s.tilt_rad[1] - 0.4).abs() < 1e-3
+    });
+    assert!(at_target.is_some(), "never at 0.4 rad");
+    rig.emulator
+        .inject(
+            "tilt2",
+            Fault::BrownOut {
+                silence: Duration::from_millis(100),
+            },
+        )
+        .unwrap();
+    // Fault-free at most with the last reading from before (the driver cannot know at once).
+    let off = rig.clock_ns(std::time::Instant::now());
+    let reported = stream_until(&driver, 0.4, |s| {
+        let fresh = s.read_stamp_ns[1] > off;
+        assert!(
+            s.fault[1] != TiltFault::None || !fresh,
+            "fault-free while off"
+        );
+        s.fault[1] == TiltFault::NeedsHoming
+    });
+    assert!(reported.is_some(), "{:?}", driver.snapshot().fault);
+    rig.emulator.clear_received("bus").unwrap();
+    let la_to_node_1 = || {
+        let log = rig.emulator.received("bus").unwrap();
+        log.frames
+            .iter()
+            .filter(|f| f.node == Some(1) && f.command == "LA")
+            .count()
+    };
+    let until = la_to_node_1() + 50;
+    // A loaded machine may time the others out now and then; they never need homing.
+    let going_on = stream_until(&driver, 0.3, |s| {
+        assert_eq!(s.fault[1], TiltFault::NeedsHoming, "latched");
+        assert!(![s.fault[0], s.fault[2]].contains(&TiltFault::NeedsHoming));
+        la_to_node_1() >= until && [s.fault[0], s.fault[2]] == [TiltFault::None; 2]
+    });
+    assert!(going_on.is_some(), "{:?}", driver.snapshot().fault);
+    let log = rig.emulator.received("bus").unwrap();
+    let reaching_node_2: Vec<_> = log
+        .frames
+        .iter()
+        .filter(|f| f.node.is_none_or(|n| n == 2))
+        .filter(|f| ["EN", "M", "HO", "V", "LA", "LR"].contains(&f.command.as_str()))
+        .collect();
+    assert!(reaching_node_2.is_empty(), "{reaching_node_2:?}");
+}

@@ -39,7 +39,8 @@ pub struct TiltDriverConfig {
     pub expected_type: String,
     /// Added to the byte time of each exchange before it counts as timed out, s.
     pub reply_margin_s: f64,
-    /// After a timeout or garbage, the line must be silent this long before it is used again, s.
+    /// On a shared line, a node silent through its marker and then this long is presumed to
+    /// have lost its answers (single lines never presume), s.
     pub resync_quiet_s: f64,
     /// How often a faulted drive (or a lost port) is probed again, s.
     pub reprobe_period_s: f64,
@@ -54,7 +55,8 @@ pub struct TiltDriverConfig {
     pub confirm_commands: bool,
     /// Send `HO` at start-up: only if the tilts were put at the cable-neutral position by hand.
     pub home_at_startup: bool,
-    /// XON/XOFF flow control on the ports (the manual asks for it on rapid command sequences).
+    /// XON/XOFF flow control on the lines that send command sequences without waiting for an
+    /// answer (`ANSW0`): the manual asks for it on rapid command sequences.
     pub xon_xoff: bool,
     #[serde(rename = "drive")]
     pub drives: Vec<DriveConfig>,

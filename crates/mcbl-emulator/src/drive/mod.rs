@@ -5,6 +5,7 @@ use crate::frame::{FrameError, HostFrame};
 use crate::shaft::{RateLimitedLag, ShaftInput, ShaftModel};
 
 mod commands;
+mod power;
 
 /// Hall counts per motor revolution (3 Hall sensors, the MCBL's resolution).
 pub const COUNTS_PER_MOTOR_REV: f64 = 3000.0;
@@ -89,6 +90,8 @@ pub struct DriveSnapshot {
 pub struct Drive {
     node: u8,
     answer_mode: u8,
+    /// `ANSW` after a power-up.
+    power_on_answer_mode: u8,
     enabled: bool,
     loaded_target: i64,
     target: i64,
@@ -124,6 +127,7 @@ impl Drive {
         Self {
             node,
             answer_mode: answer_mode.min(2),
+            power_on_answer_mode: answer_mode.min(2),
             enabled: false,
             loaded_target: 0,
             target: 0,

@@ -1,15 +1,14 @@
-//! The exchanges of a cycle (targets, positions, status) and the bookkeeping of a failure.
-
-use std::time::Instant;
+//! The exchanges of a cycle: targets out, positions back, status now and then.
 
 use super::LineDriver;
 use crate::config::ROTOR_COUNT;
-use crate::drive::{
-    check_status, Reading, Recovery, TiltFault, NUMBER_ANSWER_BYTES, OK_ANSWER_BYTES,
-    RESUME_ATTEMPTS,
-};
-use crate::link::{Expect, LinkError};
+use crate::drive::{Reading, TiltFault, NUMBER_ANSWER_BYTES, OK_ANSWER_BYTES};
+use crate::link::{Expect, LinkError, Reply};
+use crate::probe::check_status;
 use crate::protocol::{frame, Answer};
+use crate::values::Quantity;
+
+const POSITION: Expect = Expect::Number(Quantity::Position);
 
 impl LineDriver {
     pub(super) fn send_targets(
@@ -30,12 +29,14 @@ impl LineDriver {
             let counts = setup.conversion.to_counts(alpha);
             let la = frame(setup.node, "LA", Some(counts));
             self.exchange(i, &la, Expect::Ok)?;
-            self.slots[i].last_target = Some(counts);
+            self.slots[i].target_sent(counts);
             sent.push(i);
         }
         if sent.is_empty() {
             return Ok((false, refused));
         }
+        // Only when every drive of the line is ready: a broadcast would also reach a drive that
+        // is faulted or needs homing.
         let all_ready = ready.len() == self.slots.len() && sent.len() == self.slots.len();
         if self.slots.len() > 1 && all_ready {
             // Every drive starts at once; ANSW0 on all of them, so nobody answers.
@@ -44,35 +45,46 @@ impl LineDriver {
                 self.lose_port(&e);
                 return Err(());
             }
+            for &i in &sent {
+                self.slots[i].target_moved();
+            }
         } else {
             for &i in &sent {
                 let m = frame(self.slots[i].setup.node, "M", None);
-                self.exchange(i, &m, Expect::Ok)?;
+                let confirmed = self.exchange(i, &m, Expect::Ok)?.is_some();
+                let slot = &mut self.slots[i];
+                slot.target_moved();
+                if let (true, Some(target)) = (confirmed, slot.last_target) {
+                    slot.target_confirmed(target);
+                }
             }
         }
         Ok((true, refused))
     }
 
     pub(super) fn read_position(&mut self, i: usize) -> Result<(), ()> {
+        let reading = self.fetch_position(i)?;
+        self.slots[i].read(reading);
+        Ok(())
+    }
+
+    /// Drive `i`'s position, checked against what its shaft can have done; not yet taken as
+    /// its reading.
+    pub(super) fn fetch_position(&mut self, i: usize) -> Result<Reading, ()> {
         let pos = frame(self.slots[i].setup.node, "POS", None);
-        let asked = Instant::now();
-        let counts = match self.exchange(i, &pos, Expect::Number)? {
-            Some(Answer::Number(n)) => n,
-            _ => return Ok(()),
+        let reply = self.exchange(i, &pos, POSITION)?.ok_or(())?;
+        let Answer::Number(counts) = reply.answer else {
+            return Err(());
         };
-        let now = Instant::now();
-        // The drive sampled the position as it began to answer, one answer's bytes ago.
-        let answer_bytes = counts.to_string().len() as u64 + 2;
-        let byte_ns = self
-            .link
-            .as_ref()
-            .map_or(0, |l| l.byte_time().as_nanos() as u64);
-        let stamp_ns = (self.clock)().saturating_sub(answer_bytes * byte_ns);
         let slot = &self.slots[i];
+        if let Some(sign) = slot.reset_sign(Some(counts), None) {
+            self.reset_seen(i, sign);
+            return Err(());
+        }
         if let Some(previous) = slot.reading {
-            // The drive sampled both readings somewhere between asking and answering: they
-            // lie at most this far apart, however late either answer was delivered.
-            let dt = now
+            // The drive sampled both readings after their requests had gone out and before
+            // this answer was read: they lie at most this far apart.
+            let dt = std::time::Instant::now()
                 .saturating_duration_since(previous.asked_at)
                 .as_secs_f64();
             // A dropped digit looks like a jump no shaft can make.
@@ -87,56 +99,90 @@ impl LineDriver {
                 return Err(());
             }
         }
-        let slot = &mut self.slots[i];
-        slot.reading = Some(Reading {
+        Ok(Reading {
             counts,
             tilt_rad: slot.setup.conversion.to_rad(counts),
-            stamp_ns,
-            asked_at: asked,
-        });
+            stamp_ns: self.clock_at(reply.sent_at),
+            asked_at: reply.sent_at,
+        })
+    }
+
+    /// `OST`, and on a silent line `TPOS` (the commands there are never confirmed).
+    pub(super) fn poll_status(&mut self, i: usize) -> Result<(), ()> {
+        self.check_ost(i)?;
+        if self.silent {
+            let reply = self.query_target(i)?;
+            self.check_target(i, reply.0, &[self.slots[i].last_target])?;
+        }
         Ok(())
     }
 
-    pub(super) fn poll_status(&mut self, i: usize) -> Result<(), ()> {
-        let node = self.slots[i].setup.node;
-        if let Some(Answer::Number(bits)) =
-            self.exchange(i, &frame(node, "OST", None), Expect::Number)?
-        {
+    pub(super) fn check_ost(&mut self, i: usize) -> Result<(), ()> {
+        let ost = frame(self.slots[i].setup.node, "OST", None);
+        let status = Expect::Number(Quantity::Status);
+        if let Some(Answer::Number(bits)) = self.exchange(i, &ost, status)?.map(|r| r.answer) {
             if let Err(f) = check_status(bits) {
                 self.after_failure(i, f.fault, f.reason);
                 return Err(());
             }
         }
-        if self.silent {
-            if let Some(Answer::Number(target)) =
-                self.exchange(i, &frame(node, "TPOS", None), Expect::Number)?
-            {
-                let expected = self.slots[i].last_target;
-                if expected.is_some_and(|e| e != target) {
-                    let reason = format!("TPOS {target}, but LA {expected:?} was sent");
-                    self.after_failure(i, TiltFault::CommandRejected, reason);
-                    return Err(());
-                }
-            }
+        Ok(())
+    }
+
+    /// `TPOS`: the target and how many owed answers its reply showed to be missing.
+    pub(super) fn query_target(&mut self, i: usize) -> Result<(i64, u32), ()> {
+        let tpos = frame(self.slots[i].setup.node, "TPOS", None);
+        let reply = self.exchange(i, &tpos, POSITION)?.ok_or(())?;
+        match reply.answer {
+            Answer::Number(t) => Ok((t, reply.unanswered_before)),
+            _ => Err(()),
+        }
+    }
+
+    /// A drive's target must be one it was sent (`allowed`); 0 where none was is a reset.
+    pub(super) fn check_target(
+        &mut self,
+        i: usize,
+        target: i64,
+        allowed: &[Option<i64>],
+    ) -> Result<(), ()> {
+        if let Some(sign) = self.slots[i].reset_sign(None, Some(target)) {
+            self.reset_seen(i, sign);
+            return Err(());
+        }
+        let expected: Vec<i64> = allowed.iter().flatten().copied().collect();
+        if !expected.is_empty() && !expected.contains(&target) {
+            let reason = format!("TPOS {target}, but LA {expected:?} was sent");
+            self.after_failure(i, TiltFault::CommandRejected, reason);
+            return Err(());
+        }
+        if expected.contains(&target) {
+            self.slots[i].target_confirmed(target);
         }
         Ok(())
     }
 
     /// One exchange with drive `i`; a failure is recorded on the drive. `Ok(None)` for a frame
     /// that gets no answer in this line's mode.
-    fn exchange(&mut self, i: usize, bytes: &[u8], expect: Expect) -> Result<Option<Answer>, ()> {
+    pub(super) fn exchange(
+        &mut self,
+        i: usize,
+        bytes: &[u8],
+        expect: Expect,
+    ) -> Result<Option<Reply>, ()> {
+        let node = self.slots[i].setup.node;
         let Some(link) = self.link.as_mut() else {
             return Err(());
         };
         let result = if expect == Expect::Ok && self.silent {
-            link.send(bytes).map(|()| None)
+            link.send(bytes).map(|_| None)
         } else {
             let answer_bytes = if expect == Expect::Ok {
                 OK_ANSWER_BYTES
             } else {
                 NUMBER_ANSWER_BYTES
             };
-            link.request(bytes, expect, false, answer_bytes).map(Some)
+            link.request(bytes, node, expect, answer_bytes).map(Some)
         };
         result.map_err(|e| {
             if matches!(e, LinkError::Io(_)) {
@@ -147,75 +193,12 @@ impl LineDriver {
         })
     }
 
-    /// Records a fault on drive `i`; a line that may hold stray bytes is resynced first thing
-    /// next cycle.
-    pub(super) fn after_failure(&mut self, i: usize, fault: TiltFault, reason: String) {
-        if fault == TiltFault::PortLost {
-            self.lose_port_reason(reason);
-            return;
-        }
-        let transient = matches!(fault, TiltFault::Timeout | TiltFault::Garbage);
-        if transient {
-            self.dirty = true;
-        }
-        // One answer lost to a latency spike must not cost a reprobe period of tilt control, nor
-        // stop the shaft (a probe ends holding the present position): a drive that was running
-        // is first only checked again, at once, a few times; then probed at once; only a probe
-        // that fails waits the reprobe period.
-        let now = Instant::now();
-        let period = self.settings.reprobe_period;
-        let slot = &self.slots[i];
-        let (recovery, next_probe) = if !transient {
-            (Recovery::Probe, now + period)
-        } else if slot.is_ready() {
-            let left = RESUME_ATTEMPTS;
-            (Recovery::Resume { left }, now)
-        } else {
-            match slot.recovery {
-                Recovery::Resume { left } if left > 1 => (Recovery::Resume { left: left - 1 }, now),
-                Recovery::Resume { .. } => (Recovery::Probe, now),
-                Recovery::Probe => (Recovery::Probe, now + period),
-            }
-        };
-        self.set_fault(i, fault, reason);
-        self.slots[i].recovery = recovery;
-        self.slots[i].next_probe = next_probe;
-    }
-
-    /// Checks a drive that lost an answer while running: its position (which must be one the
-    /// shaft can have reached) and its status. It answers, so it is trusted again, with the
-    /// settings and target it had.
-    pub(super) fn resume(&mut self, i: usize) -> Result<(), ()> {
-        self.read_position(i)?;
-        self.poll_status(i)?;
-        let port = self.connector.port().to_string();
-        let slot = &mut self.slots[i];
-        tracing::info!(drive = %slot.setup.name, %port, after = ?slot.fault, "drive answering again");
-        slot.fault = TiltFault::None;
-        slot.reason = None;
-        Ok(())
-    }
-
-    pub(super) fn lose_port(&mut self, e: &LinkError) {
-        self.lose_port_reason(e.to_string());
-    }
-
-    fn lose_port_reason(&mut self, reason: String) {
-        self.link = None;
-        self.next_reconnect = Instant::now() + self.settings.reprobe_period;
-        for i in 0..self.slots.len() {
-            self.set_fault(i, TiltFault::PortLost, reason.clone());
-        }
-    }
-
-    pub(super) fn set_fault(&mut self, i: usize, fault: TiltFault, reason: String) {
-        let port = self.connector.port().to_string();
-        let slot = &mut self.slots[i];
-        if slot.fault != fault {
-            tracing::warn!(drive = %slot.setup.name, port = %port, fault = ?fault, %reason, "tilt drive fault");
-        }
-        // The last reading stays, with its stamp: the fault says it is no longer current.
-        slot.fault = fault;
-        slot.reason = Some(reason);
+    /// An instant on the driver's clock, ns: never later than the instant itself.
+    fn clock_at(&self, at: std::time::Instant) -> u64 {
+        // The clock is read first: `now` is then no earlier than the clock's own instant.
+        let clock_now = (self.clock)();
+        let now = std::time::Instant::now();
+        let ago = now.saturating_duration_since(at).as_nanos();
+        clock_now.saturating_sub(u64::try_from(ago).unwrap_or(u64::MAX))
     }
 }

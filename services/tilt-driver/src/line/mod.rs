@@ -11,13 +11,12 @@ use std::time::{Duration, Instant};
 
 use crate::budget::{cycle_bytes, CycleBytes, LinePlan};
 use crate::config::ROTOR_COUNT;
-use crate::drive::{
-    probe, DriveSetup, DriveSlot, ProbeFailure, ProbeSettings, Recovery, TiltFault,
-};
+use crate::drive::{DriveSetup, DriveSlot, Recovery, TiltFault};
 use crate::link::Link;
 use crate::transport::Connector;
 
 mod exchange;
+mod recovery;
 
 /// Probes of each drive at start-up before it counts as not coming up.
 pub const STARTUP_ATTEMPTS: usize = 3;
@@ -54,8 +53,11 @@ pub struct LineDriver {
     link: Option<Link>,
     settings: LineSettings,
     slots: Vec<DriveSlot>,
+    /// Drives to home (`HO`) at start-up: placed at their zero by hand (`--rehome`).
+    rehome: Vec<bool>,
     silent: bool,
-    dirty: bool,
+    /// The port was just opened: bytes from before belong to nobody.
+    fresh: bool,
     next_reconnect: Instant,
     cycle: u64,
     clock: Clock,
@@ -68,14 +70,15 @@ impl LineDriver {
         settings: LineSettings,
         clock: Clock,
     ) -> Self {
-        let silent = drives.len() > 1 || !settings.confirm_single;
+        let silent = is_silent(drives.len(), settings.confirm_single);
         Self {
             connector,
             link: None,
             settings,
+            rehome: vec![false; drives.len()],
             slots: drives.into_iter().map(DriveSlot::new).collect(),
             silent,
-            dirty: false,
+            fresh: false,
             next_reconnect: Instant::now(),
             cycle: 0,
             clock,
@@ -88,6 +91,31 @@ impl LineDriver {
 
     pub fn slots(&self) -> &[DriveSlot] {
         &self.slots
+    }
+
+    /// The line's link, while the port is open.
+    pub fn link(&self) -> Option<&Link> {
+        self.link.as_ref()
+    }
+
+    /// Reports drive `name` as needing homing from the start (it did when the driver last
+    /// ran): it is never probed, enabled or sent anything. False if no such drive.
+    pub fn latch_homing(&mut self, name: &str, reason: &str) -> bool {
+        let Some(slot) = self.slots.iter_mut().find(|s| s.setup.name == name) else {
+            return false;
+        };
+        slot.latch_homing(reason.to_string());
+        true
+    }
+
+    /// Homes drive `name` at start-up: `HO` makes its present position 0. Only for a drive
+    /// put at its zero by hand. False if no such drive.
+    pub fn rehome(&mut self, name: &str) -> bool {
+        let Some(i) = self.slots.iter().position(|s| s.setup.name == name) else {
+            return false;
+        };
+        self.rehome[i] = true;
+        true
     }
 
     pub fn plan(&self) -> LinePlan {
@@ -108,18 +136,26 @@ impl LineDriver {
     /// Opens the port and probes every drive. Returns the drives that did not come up, each
     /// with the reason.
     pub fn start(&mut self) -> Vec<(String, String)> {
+        let latched = |s: &DriveSlot| s.recovery == Recovery::Homing;
+        if self.slots.iter().all(latched) {
+            return Vec::new();
+        }
         self.next_reconnect = Instant::now();
         if !self.ensure_link() {
             let reason = format!("port {}: cannot open it", self.port());
             return self
                 .slots
                 .iter()
+                .filter(|s| !latched(s))
                 .map(|s| (s.setup.name.clone(), reason.clone()))
                 .collect();
         }
         let mut failures = Vec::new();
         for i in 0..self.slots.len() {
-            let home = self.settings.home_at_startup;
+            if self.slots[i].recovery == Recovery::Homing {
+                continue;
+            }
+            let home = self.settings.home_at_startup || self.rehome[i];
             let mut result = self.probe_slot(i, home);
             // A drive may be slow to answer once (just powered, a line still settling).
             for _ in 1..STARTUP_ATTEMPTS {
@@ -154,8 +190,9 @@ impl LineDriver {
                 let failed = match self.slots[i].recovery {
                     Recovery::Resume { .. } => self.resume(i).is_err(),
                     Recovery::Probe => self.probe_slot(i, false).is_err(),
+                    Recovery::Homing => false,
                 };
-                if failed && (self.link.is_none() || self.dirty) {
+                if failed && self.link.is_none() {
                     return outcome;
                 }
             }
@@ -163,7 +200,8 @@ impl LineDriver {
         let ready: Vec<usize> = (0..self.slots.len())
             .filter(|&i| self.slots[i].is_ready())
             .collect();
-        if ready.is_empty() {
+        // A failed check may leave answers owed: nobody else is asked before they are settled.
+        if ready.is_empty() || self.settle_line().is_err() {
             return outcome;
         }
         if let Some(tilt) = tilt {
@@ -189,7 +227,7 @@ impl LineDriver {
         outcome
     }
 
-    /// Opens the port if it is closed and a reconnect is due; resyncs a dirty line.
+    /// Opens the port if it is closed and a reconnect is due.
     fn ensure_link(&mut self) -> bool {
         if self.link.is_none() {
             let now = Instant::now();
@@ -205,9 +243,11 @@ impl LineDriver {
                         self.settings.baud_rate,
                         self.settings.reply_margin,
                     ));
-                    self.dirty = true;
+                    self.fresh = true;
                     for s in &mut self.slots {
-                        s.next_probe = now;
+                        if s.recovery != Recovery::Homing {
+                            s.next_probe = now;
+                        }
                     }
                 }
                 Err(e) => {
@@ -218,55 +258,19 @@ impl LineDriver {
                 }
             }
         }
-        if self.dirty {
-            self.dirty = false;
+        if std::mem::take(&mut self.fresh) {
             let quiet = self.settings.resync_quiet;
-            if let Some(Err(e)) = self.link.as_mut().map(|l| l.resync(quiet)) {
+            if let Some(Err(e)) = self.link.as_mut().map(|l| l.wait_quiet(quiet)) {
                 self.lose_port(&e);
                 return false;
             }
         }
         true
     }
+}
 
-    fn probe_slot(&mut self, i: usize, home: bool) -> Result<(), ProbeFailure> {
-        let settings = ProbeSettings {
-            expected_type: self.settings.expected_type.clone(),
-            silent: self.silent,
-            home,
-            // `VER` once: its long answer is only for the log.
-            read_version: self.slots[i].identity.is_none(),
-        };
-        let Some(link) = self.link.as_mut() else {
-            return Err(ProbeFailure {
-                fault: TiltFault::PortLost,
-                reason: "port closed".into(),
-            });
-        };
-        let result = probe(link, &self.slots[i].setup, &settings);
-        self.slots[i].next_probe = Instant::now() + self.settings.reprobe_period;
-        match result {
-            Ok(report) => {
-                let slot = &mut self.slots[i];
-                tracing::info!(
-                    drive = %slot.setup.name, port = self.connector.port(), device = %report.device_type,
-                    version = ?report.version, position_counts = report.position_counts, "drive ready"
-                );
-                slot.fault = TiltFault::None;
-                slot.reason = None;
-                slot.reading = None;
-                slot.last_target = Some(report.position_counts);
-                let version = report
-                    .version
-                    .or_else(|| slot.identity.take().map(|(_, v)| v))
-                    .unwrap_or_default();
-                slot.identity = Some((report.device_type, version));
-                Ok(())
-            }
-            Err(failure) => {
-                self.after_failure(i, failure.fault, failure.reason.clone());
-                Err(failure)
-            }
-        }
-    }
+/// Whether a line runs `ANSW0` (queries only): every shared line, and a single drive unless
+/// it confirms commands.
+pub fn is_silent(drives: usize, confirm_single: bool) -> bool {
+    drives > 1 || !confirm_single
 }

@@ -47,6 +47,8 @@ pub struct Rig {
     pub config: TiltDriverConfig,
     pub dir: PathBuf,
     pub lines: Vec<String>,
+    /// The drivers' clock is the time since this, ns, plus 1 (0 means "never read").
+    pub t0: Instant,
 }
 
 fn link_dir(tag: &str) -> PathBuf {
@@ -82,13 +84,23 @@ impl Rig {
             config: driver_config(baud, &drives),
             dir,
             lines,
+            t0: Instant::now(),
         }
     }
 
     pub fn start_driver(&self) -> Result<TiltDriver, StartError> {
-        let t0 = Instant::now();
+        self.start_driver_homing(&Homing::default())
+    }
+
+    pub fn start_driver_homing(&self, homing: &Homing) -> Result<TiltDriver, StartError> {
+        let t0 = self.t0;
         let clock: Clock = Arc::new(move || t0.elapsed().as_nanos() as u64 + 1);
-        TiltDriver::start(&self.config, std::f64::consts::TAU, clock)
+        TiltDriver::start_homing(&self.config, std::f64::consts::TAU, clock, homing)
+    }
+
+    /// An instant on the drivers' clock, ns.
+    pub fn clock_ns(&self, at: Instant) -> u64 {
+        at.saturating_duration_since(self.t0).as_nanos() as u64 + 1
     }
 
     /// Every `LA` argument the emulator ever received is within the drives' limits.

@@ -13,12 +13,14 @@
 //! open the service instead of misreading its memory.
 
 pub mod drivers;
+pub mod faults;
 pub mod handover;
 pub mod messages;
 pub mod services;
 pub mod supervisor;
 
 pub use drivers::*;
+pub use faults::*;
 pub use handover::*;
 pub use messages::*;
 pub use services::*;
@@ -27,7 +29,7 @@ pub use supervisor::*;
 pub use iceoryx2::prelude::ZeroCopySend;
 
 /// Bumped whenever the layout or meaning of any message changes.
-pub const INTERFACE_VERSION: u32 = 2;
+pub const INTERFACE_VERSION: u32 = 3;
 
 /// Number of rotor units (each one a rotor speed and a tilt angle).
 pub const ROTOR_COUNT: usize = 6;

@@ -36,6 +36,37 @@ macro_rules! layout {
 
 fn every_payload() -> Vec<(String, String)> {
     vec![
+        layout!(AllocatorState {
+            header,
+            has_command,
+            reserved,
+            rotor_speed_rad_s,
+            tilt_rad
+        }),
+        layout!(FaultParam { key, value }),
+        layout!(FaultAction),
+        layout!(FaultRequest {
+            header,
+            fault_id,
+            action,
+            param_count,
+            target,
+            kind,
+            duration_ns,
+            params
+        }),
+        layout!(FaultState),
+        layout!(FaultStatus {
+            header,
+            fault_id,
+            state,
+            applied_by_pid,
+            target,
+            kind,
+            start_cycle_ns,
+            end_cycle_ns,
+            reason
+        }),
         layout!(Header {
             stamp_ns,
             cycle_stamp_ns,
@@ -78,8 +109,14 @@ fn every_payload() -> Vec<(String, String)> {
             attitude_q_wxyz,
             body_rate_rad_s,
             scored,
-            finished
+            finished,
+            phase,
+            failsafe,
+            armed,
+            in_air
         }),
+        layout!(FlightPhase),
+        layout!(FailsafeCause),
         layout!(ForceSetpoint {
             header,
             force_body_n
@@ -129,7 +166,8 @@ fn every_payload() -> Vec<(String, String)> {
             role,
             skipped_triggers,
             duplicate_inputs,
-            resumed_after_cycle_ns
+            resumed_after_cycle_ns,
+            detail
         }),
         layout!(InstanceRole),
         layout!(HealthState),
@@ -151,7 +189,9 @@ fn every_payload() -> Vec<(String, String)> {
             reserved,
             output,
             dropped_frames,
-            heartbeat_age_ms
+            heartbeat_age_ms,
+            rotor_speed_rad_s,
+            rotor_speed_stamp_ns
         }),
         layout!(HandoverKind),
         layout!(HandoverMessage {

@@ -8,6 +8,7 @@ use iceoryx2_bb_posix::signal::SignalHandler;
 use voliro_interfaces::{Health, HealthState, InstanceRole, HEALTH};
 
 use crate::bus::{Bus, BusError};
+use crate::faults::desk::FaultDesk;
 use crate::message::Message;
 use crate::ports::{Publisher, Subscriber};
 use crate::systemd::SystemdNotifier;
@@ -62,6 +63,13 @@ pub trait Task {
     /// Messages lost on the task's other ports, for the health report.
     fn lost_messages(&self) -> u64 {
         0
+    }
+
+    /// What the task is working around, if anything: a sensor or an actuator it has given up,
+    /// a fallback it flies on. While this is `Some`, health reports `Degraded` with the
+    /// reason (its first 32 bytes), which the commander reacts to. Asked after every cycle.
+    fn degraded(&self) -> Option<String> {
+        None
     }
 }
 
@@ -193,6 +201,8 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
 ) -> Result<RunSummary, TaskError> {
     let mut health = HealthReporter::new(bus)?;
     let mut systemd = SystemdNotifier::from_env();
+    let mut faults = FaultDesk::new(bus)?;
+    let fault_table = bus.fault_table();
     // The signal handler must exist before the first wait, or an early SIGTERM kills us
     // without cleanup.
     shutdown_requested();
@@ -261,10 +271,12 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
             last_trigger = Some(Instant::now());
             if deadline_reported {
                 deadline_reported = false;
-                health.state = HealthState::Running;
+                health.state = health.running_state();
                 tracing::info!(service = trigger.service(), "trigger input is back");
                 health.publish()?;
             }
+            let cycle_ns = sample.header().cycle_stamp_ns;
+            faults.tick(cycle_ns);
             match hook.before_cycle(task, sample, &mut health)? {
                 Decision::Run => {}
                 Decision::Skip => {
@@ -290,6 +302,22 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
                 }
             };
             hook.after_cycle(task, sample, &outcome, &mut health)?;
+            let degraded = task.degraded();
+            if health.set_degraded(degraded.as_deref()) {
+                match &degraded {
+                    Some(reason) => tracing::warn!(cycle_stamp_ns = cycle_ns, %reason, "degraded"),
+                    None => tracing::info!(cycle_stamp_ns = cycle_ns, "no longer degraded"),
+                }
+                health.publish()?;
+            }
+            // An injected `slow` fault: compute that takes longer, as a busy wait would.
+            let extra_s = fault_table.extra_compute_s(cycle_ns);
+            if extra_s > 0.0 {
+                let until = started + Duration::from_secs_f64(extra_s);
+                while Instant::now() < until {
+                    std::hint::spin_loop();
+                }
+            }
             let first = health.cycles == 0;
             health.record_cycle(started.elapsed());
             if first {
@@ -416,6 +444,8 @@ pub struct HealthReporter {
     pub skipped_triggers: u64,
     pub duplicate_inputs: u64,
     pub resumed_after_cycle_ns: u64,
+    /// Why the task is degraded (NUL-padded); all zero while it is not.
+    detail: [u8; 32],
     max_cycle_compute: Duration,
     started: Instant,
 }
@@ -434,9 +464,38 @@ impl HealthReporter {
             skipped_triggers: 0,
             duplicate_inputs: 0,
             resumed_after_cycle_ns: 0,
+            detail: [0; 32],
             max_cycle_compute: Duration::ZERO,
             started: Instant::now(),
         })
+    }
+
+    /// `Running`, or `Degraded` while the task says it works around something.
+    pub fn running_state(&self) -> HealthState {
+        if self.detail == [0; 32] {
+            HealthState::Running
+        } else {
+            HealthState::Degraded
+        }
+    }
+
+    /// Records the task's degraded reason; true if that changed what health reports. A
+    /// missed deadline keeps precedence until the trigger is back.
+    pub fn set_degraded(&mut self, reason: Option<&str>) -> bool {
+        let detail = match reason {
+            // A reason that is empty still means degraded.
+            Some(reason) if reason.is_empty() => crate::text::fixed("degraded"),
+            Some(reason) => crate::text::fixed(reason),
+            None => [0; 32],
+        };
+        if detail == self.detail {
+            return false;
+        }
+        self.detail = detail;
+        if matches!(self.state, HealthState::Running | HealthState::Degraded) {
+            self.state = self.running_state();
+        }
+        true
     }
 
     /// Counts a cycle that took `compute`.
@@ -459,6 +518,7 @@ impl HealthReporter {
             skipped_triggers: self.skipped_triggers,
             duplicate_inputs: self.duplicate_inputs,
             resumed_after_cycle_ns: self.resumed_after_cycle_ns,
+            detail: self.detail,
             ..Default::default()
         };
         // Health is stamped with the process's own uptime: it is about the process, not a

@@ -5,6 +5,7 @@
 pub mod alloc;
 pub mod drive_monitor;
 pub mod euler;
+pub mod fault;
 pub mod flight_log;
 pub mod hardware;
 pub mod inspect;
@@ -16,6 +17,7 @@ pub mod ops;
 pub mod plots;
 pub mod recorder;
 pub mod schedule;
+pub mod scheduled_faults;
 pub mod sim;
 pub mod stack_plan;
 pub mod systemd_units;

@@ -16,7 +16,8 @@
 //!   and recovery;
 //! - [`budget`]: bytes per cycle → the command rate a line allows; the rate achieved;
 //! - [`mailbox`] and [`service`]: the line threads, fed the newest command only;
-//! - [`homing`]: the drives that need homing, kept across restarts, and `--rehome`.
+//! - [`homing`]: the drives that need homing, kept across restarts, and `--rehome`;
+//! - [`stamps`]: read stamps onto the stack clock, fixed once per reading.
 //!
 //! No iceoryx2 here: `main.rs` converts to and from the bus messages.
 
@@ -29,6 +30,7 @@ pub mod mailbox;
 pub mod probe;
 pub mod protocol;
 pub mod service;
+pub mod stamps;
 pub mod transport;
 pub mod values;
 
@@ -41,6 +43,7 @@ pub mod prelude {
     pub use crate::homing::{Homing, HomingState};
     pub use crate::line::Clock;
     pub use crate::service::{CommandRefused, StartError, TiltDriver, TiltSnapshot};
+    pub use crate::stamps::StackStamps;
     pub use crate::transport::{Connector, IoConnector, SerialConnector};
     pub use crate::units::{TiltConversion, TiltLimits, CABLE_TRAVEL_RAD};
 }

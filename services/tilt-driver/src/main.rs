@@ -6,7 +6,7 @@
 //! Each reading's stamp is moved onto the stack clock once, when it is first published, with
 //! the offset between the newest command's header stamp and the wall clock at its arrival, so
 //! that it compares with the stack's other stamps (exactly so in real time; before the first
-//! command they are the process clock) and does not move with later commands.
+//! command they are the process clock) and does not move with later commands (`StackStamps`).
 //!
 //! Homing: see `voliro_tilt_driver::homing`. `--rehome <drive>` after putting the tilt at its
 //! zero by hand; the drives that need homing are kept in `--homing-state`.
@@ -41,11 +41,8 @@ struct Args {
 struct TiltTask {
     driver: TiltDriver,
     state: Publisher<TiltState>,
-    /// Stack clock minus wall clock, from the newest command.
-    offset_ns: i128,
-    /// Per rotor, the newest reading's wall stamp and its stack stamp, fixed when first
-    /// published.
-    stamps: [(u64, u64); ROTOR_COUNT],
+    /// The readings' stamps on the stack clock, each fixed when first published.
+    stamps: StackStamps,
     homing: HomingState,
     /// The drives that need homing as last written to `homing`.
     needs_homing: Vec<String>,
@@ -66,23 +63,6 @@ fn fault(f: TiltFault) -> DriveFault {
 }
 
 impl TiltTask {
-    fn to_stack(&self, wall_ns: u64) -> u64 {
-        if wall_ns == 0 {
-            return 0;
-        }
-        u64::try_from((i128::from(wall_ns) + self.offset_ns).max(0)).unwrap_or(0)
-    }
-
-    /// The stack stamps of the readings: a reading already published keeps its stamp.
-    fn read_stamps(&mut self, wall: [u64; ROTOR_COUNT]) -> [u64; ROTOR_COUNT] {
-        for (i, &w) in wall.iter().enumerate() {
-            if self.stamps[i].0 != w {
-                self.stamps[i] = (w, self.to_stack(w));
-            }
-        }
-        self.stamps.map(|(_, s)| s)
-    }
-
     /// Keeps the file of drives that need homing up to date.
     fn record_homing(&mut self, faults: &[TiltFault; ROTOR_COUNT]) {
         let mut names: Vec<String> = self
@@ -108,14 +88,14 @@ impl TiltTask {
         self.record_homing(&s.fault);
         let message = TiltState {
             tilt_rad: s.tilt_rad,
-            read_stamp_ns: self.read_stamps(s.read_stamp_ns),
+            read_stamp_ns: self.stamps.readings(s.read_stamp_ns),
             fault: s.fault.map(fault),
             budget_command_rate_hz: s.budget_command_rate_hz,
             achieved_command_rate_hz: s.achieved_command_rate_hz,
             refused_commands: s.refused_commands,
             ..Default::default()
         };
-        let now = self.to_stack(monotonic_ns());
+        let now = self.stamps.to_stack(monotonic_ns());
         self.state.publish(message, now, cycle_stamp_ns)?;
         Ok(())
     }
@@ -125,7 +105,8 @@ impl Task for TiltTask {
     type Trigger = ActuatorCommand;
 
     fn on_trigger(&mut self, command: &ActuatorCommand) -> Result<Flow, TaskError> {
-        self.offset_ns = i128::from(command.header.stamp_ns) - i128::from(monotonic_ns());
+        self.stamps
+            .command_arrived(command.header.stamp_ns, monotonic_ns());
         let submitted = self.driver.submit(&command.tilt_rad);
         self.publish(command.header.cycle_stamp_ns)?;
         submitted.map_err(|e| {
@@ -194,8 +175,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut task = TiltTask {
         driver,
         state,
-        offset_ns: 0,
-        stamps: [(0, 0); ROTOR_COUNT],
+        stamps: StackStamps::default(),
         homing: homing_state,
         // Unknown until written: the first publish rewrites the file (a re-homed drive leaves it).
         needs_homing: vec!["?".into()],

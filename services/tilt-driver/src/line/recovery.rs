@@ -146,6 +146,9 @@ impl LineDriver {
         } else {
             let reason = format!("{sign}: a reset, if it shows again");
             self.after_failure(i, TiltFault::Garbage, reason);
+            // Checked again at once, not after a reprobe period: until then the drive is out
+            // either way, and a reset is better named sooner.
+            self.slots[i].next_probe = Instant::now();
         }
     }
 

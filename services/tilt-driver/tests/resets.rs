@@ -1,6 +1,6 @@
 //! The driver against the emulator over real pseudo-terminals, through the two faults of
 //! issue 8: an answer 45 ms late (past `reply_margin_s` and `resync_quiet_s` together) is never
-//! paired with a later request, and a drive that browns out is reported as needing homing and
+//! paired with a later request (on its own port and on a shared line), and a drive that browns out is reported as needing homing and
 //! never commanded again, across a restart of the driver too, until it is re-homed. Waits are
 //! bounded "until" loops; nothing is asserted on how long anything took.
 
@@ -71,6 +71,9 @@ fn brown_out_until_needs_homing(
         "never NeedsHoming: {:?}",
         driver.snapshot().fault
     );
+    // For the record only (`--nocapture`): how long it took on this machine.
+    let taken_ms = (rig.clock_ns(Instant::now()) - off) as f64 * 1e-6;
+    eprintln!("{name}: NeedsHoming {taken_ms:.0} ms after the brown-out began");
     rig.emulator.clear_received(line).unwrap();
 }
 
@@ -91,95 +94,112 @@ fn start(rig: &Rig, homing: &Homing) -> TiltDriver {
 fn a_45_ms_late_answer_is_never_paired_with_a_later_request() {
     for confirm in [true, false] {
         let mut rig = Rig::new(2, BAUD, false);
-        // The vehicle's timing, as in the issue: 45 ms is past both.
-        rig.config.reply_margin_s = 0.02;
-        rig.config.resync_quiet_s = 0.01;
         rig.config.confirm_commands = confirm;
-        let driver = start(&rig, &Homing::default());
-        let at_start = stream_until(&driver, -1.0, |s| {
-            s.fault[..2] == [TiltFault::None; 2] && (s.tilt_rad[1] + 1.0).abs() < 1e-3
-        });
-        assert!(at_start.is_some(), "never at -1 rad");
-        // One command (offered until the drive has it: a busy line drops a stale one), then
-        // none: the line only polls while the shaft crosses 2 rad, so every POS answer has a
-        // value of its own.
-        let guard = Instant::now() + GUARD;
-        while rig.emulator.snapshot("tilt2").unwrap().target_counts != counts(1.0) {
-            assert!(Instant::now() < guard, "the move never started");
-            driver.submit(&[1.0; 6]).unwrap();
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        rig.emulator.clear_received("tilt2").unwrap();
-        let cleared = rig.clock_ns(Instant::now());
-        let delay = Duration::from_millis(45);
-        rig.emulator
-            .inject("tilt2", Fault::LateAnswer { delay })
-            .unwrap();
+        late_answer_case(rig, "tilt2", None, &format!("confirm {confirm}"));
+    }
+}
 
-        let mut seen: Vec<(TiltFault, f64, u64)> = Vec::new();
-        let guard = Instant::now() + GUARD;
-        loop {
-            assert!(
-                Instant::now() < guard,
-                "confirm {confirm}: never recovered: {seen:?}"
-            );
-            let s = driver.snapshot();
-            let now = (s.fault[1], s.tilt_rad[1], s.read_stamp_ns[1]);
-            if seen.last() != Some(&now) {
-                seen.push(now);
-            }
-            let late_written = rig
-                .emulator
-                .answers("tilt2")
-                .unwrap()
-                .into_iter()
-                .find(|a| a.written_at >= a.request_at + delay);
-            if let Some(late) = late_written {
-                if s.fault[1] == TiltFault::None
-                    && s.read_stamp_ns[1] > rig.clock_ns(late.written_at)
-                {
-                    break;
-                }
-            }
-            std::thread::sleep(Duration::from_millis(1));
+#[test]
+fn a_45_ms_late_answer_on_a_shared_line_is_never_paired_with_another_request() {
+    late_answer_case(Rig::new(3, BAUD, true), "bus", Some(2), "shared");
+}
+
+/// Rotor 1 (drive `tilt2`, on `line`, node `node`) answers one request 45 ms late while it
+/// moves: no fault but Timeout, every reading published is a value its own `POS` answered,
+/// stamped no later than that `POS` went out, and the drive is commanded again afterwards.
+fn late_answer_case(mut rig: Rig, line: &str, node: Option<u8>, label: &str) {
+    // The vehicle's timing, as in the issue: 45 ms is past both.
+    rig.config.reply_margin_s = 0.02;
+    rig.config.resync_quiet_s = 0.01;
+    let driver = start(&rig, &Homing::default());
+    let at_start = stream_until(&driver, -1.0, |s| {
+        s.fault[..2] == [TiltFault::None; 2] && (s.tilt_rad[1] + 1.0).abs() < 1e-3
+    });
+    assert!(at_start.is_some(), "{label}: never at -1 rad");
+    // One command (offered until the drive has it: a busy line drops a stale one), then
+    // none: the line only polls while the shaft crosses 2 rad, so every POS answer has a
+    // value of its own.
+    let guard = Instant::now() + GUARD;
+    while rig.emulator.snapshot("tilt2").unwrap().target_counts != counts(1.0) {
+        assert!(Instant::now() < guard, "{label}: the move never started");
+        driver.submit(&[1.0; 6]).unwrap();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    rig.emulator.clear_received(line).unwrap();
+    let cleared = rig.clock_ns(Instant::now());
+    let delay = Duration::from_millis(45);
+    rig.emulator
+        .inject("tilt2", Fault::LateAnswer { delay })
+        .unwrap();
+    let to_victim = |a: &SentAnswer| a.request.as_ref().is_some_and(|f| f.node == node);
+
+    let mut seen: Vec<(TiltFault, f64, u64)> = Vec::new();
+    let guard = Instant::now() + GUARD;
+    loop {
+        assert!(Instant::now() < guard, "{label}: never recovered: {seen:?}");
+        let s = driver.snapshot();
+        let now = (s.fault[1], s.tilt_rad[1], s.read_stamp_ns[1]);
+        if seen.last() != Some(&now) {
+            seen.push(now);
         }
-        let answers = rig.emulator.answers("tilt2").unwrap();
-        for &(fault, tilt, stamp) in &seen {
+        for other in [0, 2] {
             assert!(
-                matches!(fault, TiltFault::None | TiltFault::Timeout),
-                "confirm {confirm}: {fault:?} from a late answer: {seen:?}"
-            );
-            if stamp < cleared {
-                continue;
-            }
-            let value = counts(tilt).to_string();
-            let sources: Vec<&SentAnswer> = answers
-                .iter()
-                .filter(|a| a.request.as_ref().is_some_and(|f| f.command == "POS"))
-                .filter(|a| a.text() == value)
-                .collect();
-            assert!(
-                !sources.is_empty(),
-                "confirm {confirm}: {value} no POS answered"
-            );
-            assert!(
-                sources.iter().any(|a| stamp <= rig.clock_ns(a.request_at)),
-                "confirm {confirm}: reading {value} stamped {stamp} ns, after the POS it answers"
-            );
-            assert!(
-                sources.iter().any(|a| stamp <= rig.clock_ns(a.written_at)),
-                "confirm {confirm}: reading {value} stamped from the future"
+                matches!(
+                    s.fault[other],
+                    TiltFault::None | TiltFault::Timeout | TiltFault::NotReady
+                ),
+                "{label}: rotor {other} {:?} from tilt2's late answer",
+                s.fault[other]
             );
         }
-        let target = counts(-0.7);
-        let reached = stream_until(&driver, -0.7, |_| {
-            rig.emulator.snapshot("tilt2").ok().map(|d| d.target_counts) == Some(target)
-        });
+        let late_written = rig
+            .emulator
+            .answers(line)
+            .unwrap()
+            .into_iter()
+            .filter(|a| to_victim(a))
+            .find(|a| a.written_at >= a.request_at + delay);
+        if let Some(late) = late_written {
+            if s.fault[1] == TiltFault::None && s.read_stamp_ns[1] > rig.clock_ns(late.written_at) {
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    // For the record only (`--nocapture`).
+    let taken_ms = (rig.clock_ns(Instant::now()) - cleared) as f64 * 1e-6;
+    eprintln!("{label}: fault-free with a fresh reading {taken_ms:.0} ms after the late answer was injected: {seen:?}");
+    let answers = rig.emulator.answers(line).unwrap();
+    for &(fault, tilt, stamp) in &seen {
         assert!(
-            reached.is_some(),
-            "confirm {confirm}: commands no longer reach tilt2"
+            matches!(fault, TiltFault::None | TiltFault::Timeout),
+            "{label}: {fault:?} from a late answer: {seen:?}"
+        );
+        if stamp < cleared {
+            continue;
+        }
+        let value = counts(tilt).to_string();
+        let sources: Vec<&SentAnswer> = answers
+            .iter()
+            .filter(|a| to_victim(a))
+            .filter(|a| a.request.as_ref().is_some_and(|f| f.command == "POS"))
+            .filter(|a| a.text() == value)
+            .collect();
+        assert!(!sources.is_empty(), "{label}: {value} no POS answered");
+        assert!(
+            sources.iter().any(|a| stamp <= rig.clock_ns(a.request_at)),
+            "{label}: reading {value} stamped {stamp} ns, after the POS it answers"
+        );
+        assert!(
+            sources.iter().any(|a| stamp <= rig.clock_ns(a.written_at)),
+            "{label}: reading {value} stamped from the future"
         );
     }
+    let target = counts(-0.7);
+    let reached = stream_until(&driver, -0.7, |_| {
+        rig.emulator.snapshot("tilt2").ok().map(|d| d.target_counts) == Some(target)
+    });
+    assert!(reached.is_some(), "{label}: commands no longer reach tilt2");
 }
 
 #[test]

@@ -36,6 +36,8 @@ pub struct EventLog {
     previous: Option<(bool, bool, OutputState)>,
     reported_dropped: u64,
     dropped: Throttle,
+    reported_telemetry_refused: u64,
+    telemetry_refused: Throttle,
 }
 
 impl EventLog {
@@ -91,6 +93,23 @@ impl EventLog {
                     "dropped malformed or foreign MAVLink frames"
                 );
                 self.reported_dropped = dropped;
+            }
+        }
+        let t = counters.telemetry;
+        if t.refused() > self.reported_telemetry_refused {
+            if let Some(held_back) = self.telemetry_refused.allow(now_ns) {
+                tracing::warn!(
+                    new = t.refused() - self.reported_telemetry_refused,
+                    total = t.refused(),
+                    impossible_speed = t.impossible_speed,
+                    not_newer = t.not_newer,
+                    bad_index = t.bad_index,
+                    unanchored = t.unanchored,
+                    accepted = t.batches,
+                    held_back,
+                    "refused ESC_STATUS telemetry; the rotors' previous speeds stay"
+                );
+                self.reported_telemetry_refused = t.refused();
             }
         }
     }

@@ -73,6 +73,19 @@ impl ImuMapper {
         self.reanchors
     }
 
+    /// The FC's `time_usec` (its boot clock, as every stamp the FC sends) on the stack clock,
+    /// through the offset the IMU stream fixed; `None` before the first sample, or for a time
+    /// that would fall before the stack clock's zero. Other messages' stamps (ESC_STATUS) use
+    /// it, so every stamp from the FC is on one clock.
+    pub fn to_stack_ns(&self, time_usec: u64) -> Option<u64> {
+        let (anchor_ns, anchor_usec) = self.anchor?;
+        if time_usec >= anchor_usec {
+            anchor_ns.checked_add((time_usec - anchor_usec).checked_mul(1000)?)
+        } else {
+            anchor_ns.checked_sub((anchor_usec - time_usec).checked_mul(1000)?)
+        }
+    }
+
     /// The sample in `imu`, which arrived at `received_ns` on the stack clock.
     pub fn map(
         &mut self,
@@ -202,6 +215,24 @@ mod tests {
         let after_reboot = m.map(200_000_000, &sample(10_000)).unwrap();
         assert_eq!(after_reboot.sample_stamp_ns, 200_000_000);
         assert_eq!(m.reanchors(), 1);
+    }
+
+    #[test]
+    fn other_fc_stamps_map_through_the_imu_offset() {
+        let mut m = ImuMapper::new(0);
+        assert_eq!(m.to_stack_ns(5), None, "no offset before the first sample");
+        m.map(10_000_000, &sample(2_000)).unwrap();
+        assert_eq!(m.to_stack_ns(2_000), Some(10_000_000));
+        assert_eq!(m.to_stack_ns(2_500), Some(10_500_000));
+        assert_eq!(
+            m.to_stack_ns(1_000),
+            Some(9_000_000),
+            "before the anchor too"
+        );
+        assert_eq!(m.to_stack_ns(0), Some(8_000_000));
+        let mut early = ImuMapper::new(0);
+        early.map(1_000, &sample(2_000)).unwrap();
+        assert_eq!(early.to_stack_ns(0), None, "before the stack clock's zero");
     }
 
     #[test]

@@ -1,19 +1,25 @@
 //! The receive side: bytes from the link → trusted events from the flight controller.
 //!
 //! Only frames from the configured FC system and component id are used; everything else is
-//! counted and dropped. From the FC, HEARTBEAT gives the arming state and HIGHRES_IMU the IMU
-//! stream; other messages are legitimate traffic the bridge has no use for.
+//! counted and dropped. From the FC, HEARTBEAT gives the arming state, HIGHRES_IMU the IMU
+//! stream and ESC_STATUS the measured rotor speeds ([`crate::telemetry`]); other messages are
+//! legitimate traffic the bridge has no use for.
 
 use mavlink::dialects::common::{MavMessage, MavModeFlag};
 
 use crate::frame::{DecodeCounters, Frame, FrameDecoder};
 use crate::imu::{ImuError, ImuMapper, ImuReading};
+use crate::telemetry::{EscTelemetry, RotorSpeeds, TelemetryCounters};
 
 /// What the flight controller said.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Inbound {
-    Heartbeat { armed: bool },
+    Heartbeat {
+        armed: bool,
+    },
     Imu(ImuReading),
+    /// All six rotors' measured speeds, after an ESC_STATUS batch.
+    RotorSpeeds(RotorSpeeds),
 }
 
 /// Everything the receive side counted.
@@ -28,6 +34,8 @@ pub struct ReceiveCounters {
     pub refused_imu: u64,
     pub heartbeats: u64,
     pub imu_samples: u64,
+    /// ESC_STATUS batches, accepted and refused by reason.
+    pub telemetry: TelemetryCounters,
 }
 
 impl ReceiveCounters {
@@ -51,6 +59,7 @@ pub struct ReceiveSide {
     fc_component_id: u8,
     decoder: FrameDecoder,
     imu: ImuMapper,
+    telemetry: Option<EscTelemetry>,
     counters: ReceiveCounters,
 }
 
@@ -61,13 +70,25 @@ impl ReceiveSide {
             fc_component_id,
             decoder: FrameDecoder::new(),
             imu: ImuMapper::new(imu_id),
+            telemetry: None,
             counters: ReceiveCounters::default(),
         }
+    }
+
+    /// Reads ESC_STATUS as the rotors' measured speeds (without it, ESC_STATUS is ignored).
+    pub fn with_esc_telemetry(mut self, telemetry: EscTelemetry) -> Self {
+        self.telemetry = Some(telemetry);
+        self
     }
 
     pub fn counters(&self) -> ReceiveCounters {
         ReceiveCounters {
             decode: self.decoder.counters(),
+            telemetry: self
+                .telemetry
+                .as_ref()
+                .map(EscTelemetry::counters)
+                .unwrap_or_default(),
             ..self.counters
         }
     }
@@ -138,6 +159,20 @@ impl ReceiveSide {
                         tracing::warn!(time_usec = data.time_usec, error = %e, "HIGHRES_IMU refused");
                     }
                 },
+                MavMessage::ESC_STATUS(data) if self.telemetry.is_some() => {
+                    let Some(telemetry) = self.telemetry.as_mut() else {
+                        continue;
+                    };
+                    match telemetry.on_status(data, &self.imu) {
+                        Ok(Some(speeds)) => on_event(Inbound::RotorSpeeds(speeds)),
+                        Ok(None) => {}
+                        Err(e) => {
+                            // Summarised at most once a second by the event log: a broken
+                            // ESC reports at the telemetry rate.
+                            tracing::debug!(index = data.index, time_usec = data.time_usec, rpm = ?data.rpm, error = %e, "ESC_STATUS refused");
+                        }
+                    }
+                }
                 _ => self.counters.ignored_messages += 1,
             }
         }
@@ -185,6 +220,54 @@ mod tests {
         let mut got = Vec::new();
         let outcome = side.on_datagram(1_000, bytes, |e| got.push(e));
         (got, outcome)
+    }
+
+    #[test]
+    fn esc_status_after_the_first_imu_sample_gives_the_rotor_speeds() {
+        use mavlink::dialects::common::ESC_STATUS_DATA;
+        let mut side = ReceiveSide::new(1, 1, 0)
+            .with_esc_telemetry(EscTelemetry::new([0, 1, 2, 3, 4, 5], 1000.0));
+        let esc = |index, rpm| {
+            MavMessage::ESC_STATUS(ESC_STATUS_DATA {
+                time_usec: 2_000,
+                rpm,
+                index,
+                ..ESC_STATUS_DATA::DEFAULT
+            })
+        };
+        // Before any IMU sample the FC's clock is unknown: refused and counted.
+        let (got, _) = events(&mut side, &frame(1, 1, &esc(0, [600; 4])));
+        assert!(got.is_empty());
+        assert_eq!(side.counters().telemetry.unanchored, 1);
+        let imu = MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+            time_usec: 1_000,
+            zacc: -9.5,
+            fields_updated: HighresImuUpdatedFlags::from_bits_retain(0x3F),
+            ..HIGHRES_IMU_DATA::DEFAULT
+        });
+        let mut bytes = frame(1, 1, &imu);
+        bytes.extend(frame(1, 1, &esc(0, [600; 4])));
+        bytes.extend(frame(1, 1, &esc(4, [600, 600, 0, 0])));
+        // A foreign ESC_STATUS is dropped like every foreign frame.
+        bytes.extend(frame(42, 1, &esc(0, [-1; 4])));
+        let (got, _) = events(&mut side, &bytes);
+        let speeds: Vec<_> = got
+            .iter()
+            .filter_map(|e| match e {
+                Inbound::RotorSpeeds(s) => Some(*s),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(speeds.len(), 1, "{got:?}");
+        // 600 rpm is 20π rad/s; the IMU sample arrived at 1000 ns with time_usec 1000 µs.
+        assert!((speeds[0].rotor_speed_rad_s[5] - 20.0 * std::f64::consts::PI).abs() < 1e-12);
+        assert_eq!(speeds[0].stamp_ns, 1_000 + 1_000_000);
+        let c = side.counters();
+        assert_eq!((c.telemetry.batches, c.foreign_frames), (2, 1));
+        // Without telemetry configured, ESC_STATUS is ignored traffic.
+        let mut plain = ReceiveSide::new(1, 1, 0);
+        events(&mut plain, &frame(1, 1, &esc(0, [600; 4])));
+        assert_eq!(plain.counters().ignored_messages, 1);
     }
 
     #[test]

@@ -17,6 +17,8 @@
 //! - **Out, HEARTBEAT** at `heartbeat_rate_hz`, as MAV_TYPE_ONBOARD_CONTROLLER.
 //! - **In, HEARTBEAT**: the link watchdog and the arming state (MAV_MODE_FLAG_SAFETY_ARMED).
 //! - **In, HIGHRES_IMU (105)**: published on the bus as `ImuSample` (see [`imu`]).
+//! - **In, ESC_STATUS (291)**: the ESCs' measured rotor speeds, published in `EscStatus`
+//!   (see [`telemetry`]).
 //!
 //! # Safety rules (see [`output`])
 //! Outputs are exactly zero until the FC reports armed and a fresh command has arrived;
@@ -35,6 +37,7 @@ pub mod link;
 pub mod outbound;
 pub mod output;
 pub mod send;
+pub mod telemetry;
 pub mod transport;
 
 // `esc-bridge.toml` and the throttle curve: shared with the simulator's emulated FC and ESCs.
@@ -46,6 +49,7 @@ pub use inbound::{Inbound, ReceiveCounters, ReceiveSide};
 pub use link::{LinkMonitor, LinkView};
 pub use output::{FailsafeCause, Output, OutputState};
 pub use send::{SendSide, StatusReport, Tick};
+pub use telemetry::{EscTelemetry, RotorSpeeds};
 
 /// Rotor units, in the paper's order.
 pub const ROTOR_COUNT: usize = voliro_vehicle::ROTOR_COUNT_USIZE;

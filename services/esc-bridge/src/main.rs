@@ -1,5 +1,5 @@
 //! The ESC bridge process: a receive thread turns the flight controller's frames into heartbeat
-//! state and `ImuSample`s; the paced send loop turns the newest `ActuatorCommand` into ESC
+//! state, `ImuSample`s and the measured rotor speeds; the paced send loop turns the newest `ActuatorCommand` into ESC
 //! outputs, sends the bridge's heartbeat and publishes `EscStatus`.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -10,7 +10,8 @@ use anyhow::Context;
 use voliro_esc_bridge::events::{EventLog, Throttle};
 use voliro_esc_bridge::transport::{self, Address, Chunk, LinkReader};
 use voliro_esc_bridge::{
-    EscBridgeConfig, Inbound, LinkMonitor, ReceiveCounters, ReceiveSide, SendSide, StatusReport,
+    EscBridgeConfig, EscTelemetry, Inbound, LinkMonitor, ReceiveCounters, ReceiveSide, RotorSpeeds,
+    SendSide, StatusReport,
 };
 use voliro_runtime::convert::array;
 use voliro_runtime::prelude::*;
@@ -31,6 +32,8 @@ struct Args {
 struct Shared {
     link: LinkMonitor,
     counters: ReceiveCounters,
+    /// The newest six measured rotor speeds (ESC telemetry), if any.
+    rotor_speeds: Option<RotorSpeeds>,
     receiver_running: bool,
 }
 
@@ -47,6 +50,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let shared = Arc::new(Mutex::new(Shared {
         link: LinkMonitor::new(config.heartbeat_timeout_s),
         counters: ReceiveCounters::default(),
+        rotor_speeds: None,
         receiver_running: true,
     }));
     let stop = Arc::new(AtomicBool::new(false));
@@ -55,7 +59,11 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         .name("mavlink-rx".into())
         .spawn({
             let (service, shared, stop) = (args.service.clone(), shared.clone(), stop.clone());
-            let side = ReceiveSide::new(config.fc_system_id, config.fc_component_id, config.imu_id);
+            let side = ReceiveSide::new(config.fc_system_id, config.fc_component_id, config.imu_id)
+                .with_esc_telemetry(EscTelemetry::new(
+                    config.output_channel,
+                    vehicle.max_rotor_speed_rad_s(),
+                ));
             move || receive_loop(&service, reader, side, &shared, &stop, started_tx)
         })?;
     started_rx
@@ -69,6 +77,9 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut refusals = Throttle::default();
     let mut send_errors = Throttle::default();
     let period = Duration::from_secs_f64(1.0 / config.output_rate_hz);
+    // New telemetry is published at once (the allocator's rotor-failure check wants it fresh),
+    // the rest at the status rate and on every change.
+    let mut published_speeds_ns = 0u64;
     let result = run_paced(&bus, period, || {
         let now_ns = monotonic_ns();
         if commands.receive()? == ReceiveOutcome::New {
@@ -80,14 +91,18 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 }
             }
         }
-        let (link, counters) = {
+        let (link, counters, rotor_speeds) = {
             let shared = shared
                 .lock()
                 .map_err(|_| TaskError::Fatal("the receive thread panicked".into()))?;
             if !shared.receiver_running {
                 return Err(TaskError::Fatal("the receive thread stopped".into()));
             }
-            (shared.link.view(now_ns), shared.counters)
+            (
+                shared.link.view(now_ns),
+                shared.counters,
+                shared.rotor_speeds,
+            )
         };
         let tick = send.tick(now_ns, link);
         for frame in std::iter::once(&tick.actuator_frame).chain(&tick.heartbeat_frame) {
@@ -98,9 +113,13 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             }
         }
         events.observe(now_ns, &tick, &counters);
-        if tick.status_due {
+        let new_speeds = rotor_speeds.is_some_and(|s| s.stamp_ns != published_speeds_ns);
+        if tick.status_due || new_speeds {
             let report = StatusReport::new(&tick, counters.dropped_frames());
-            status.publish(esc_status(&report), now_ns, 0)?;
+            if let Some(speeds) = rotor_speeds {
+                published_speeds_ns = speeds.stamp_ns;
+            }
+            status.publish(esc_status(&report, rotor_speeds.as_ref()), now_ns, 0)?;
         }
         Ok(Flow::Continue)
     });
@@ -168,8 +187,10 @@ fn receive_loop(
         }
         if let Ok(mut shared) = shared.lock() {
             for event in &inbound {
-                if let Inbound::Heartbeat { armed } = event {
-                    shared.link.on_heartbeat(now_ns, *armed);
+                match event {
+                    Inbound::Heartbeat { armed } => shared.link.on_heartbeat(now_ns, *armed),
+                    Inbound::RotorSpeeds(speeds) => shared.rotor_speeds = Some(*speeds),
+                    Inbound::Imu(_) => {}
                 }
             }
             shared.counters = side.counters();
@@ -198,8 +219,10 @@ fn receive_loop(
     }
 }
 
-fn esc_status(report: &StatusReport) -> EscStatus {
+fn esc_status(report: &StatusReport, speeds: Option<&RotorSpeeds>) -> EscStatus {
     EscStatus {
+        rotor_speed_rad_s: speeds.map_or([0.0; 6], |s| s.rotor_speed_rad_s),
+        rotor_speed_stamp_ns: speeds.map_or(0, |s| s.stamp_ns),
         armed: report.armed.into(),
         link_alive: report.link_alive.into(),
         failsafe: report.failsafe.into(),

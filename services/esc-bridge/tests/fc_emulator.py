@@ -11,6 +11,9 @@ It listens on udpin:127.0.0.1:<free port> and is driven by the Rust integration 
   {"cmd": "garbage", "seed": K, "marker_usec": U}
                                                  send malformed and foreign frames, then one valid
                                                  HIGHRES_IMU, answer how many frames must be dropped
+  {"cmd": "esc_status", "time_usec": U, "rpm": [8 ints]}
+                                                 one ESC_STATUS per four ESCs (index 0 and 4), as
+                                                 PX4's streams/ESC_STATUS.hpp sends them
   {"cmd": "actuators", "since": I}               SET_ACTUATOR_CONTROL_TARGET frames received from
                                                  index I on, and what else the bridge sent
   {"cmd": "quit"}
@@ -31,6 +34,7 @@ os.environ["MAVLINK20"] = "1"
 try:
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import common as mavlink2
+    from pymavlink.generator import mavcrc
 except ImportError as e:  # the Rust test turns this into a failure with the install hint
     print(json.dumps({"event": "error", "error": f"pymavlink is not importable: {e}"}), flush=True)
     sys.exit(3)
@@ -128,6 +132,30 @@ class Fc:
             0.2, 0.0, 0.4, 101325.0, 0.0, 10.0, 21.5, ALL_IMU_FIELDS, id,
         )
 
+    def esc_status_frame(self, index, time_usec, rpm):
+        """ESC_STATUS (291), framed here: pymavlink 2.4.50's common dialect no longer has it.
+        The payload, the CRC_EXTRA and the framing follow the MAVLink definition and mavgen's
+        rules, computed with pymavlink's CRC, independently of the Rust crate."""
+        fields = [("uint64_t", "time_usec", 0), ("int32_t", "rpm", 4), ("float", "voltage", 4),
+                  ("float", "current", 4), ("uint8_t", "index", 0)]  # wire order: by size
+        crc = mavcrc.x25crc("ESC_STATUS ")
+        for kind, name, length in fields:
+            crc.accumulate(kind + " ")
+            crc.accumulate(name + " ")
+            if length:
+                crc.accumulate(bytes([length]))
+        crc_extra = (crc.crc & 0xFF) ^ (crc.crc >> 8)
+        payload = struct.pack("<Q4i4f4fB", time_usec, *rpm, *([24.0] * 4), *([2.5] * 4), index)
+        # MAVLink 2 drops trailing zero bytes of the payload (at least one byte stays).
+        payload = payload.rstrip(b"\0") or b"\0"
+        with self.lock:
+            seq = self.conn.mav.seq
+            self.conn.mav.seq = (seq + 1) % 256
+        header = bytes([STX, len(payload), 0, 0, seq, FC_SYSTEM, FC_COMPONENT]) + (291).to_bytes(3, "little")
+        crc = mavcrc.x25crc(header[1:] + payload)
+        crc.accumulate(bytes([crc_extra]))
+        return header + payload + struct.pack("<H", crc.crc)
+
     def handle(self, request):
         cmd = request["cmd"]
         if cmd == "wait_bridge":
@@ -148,6 +176,11 @@ class Fc:
                 sent.append({"time_usec": time_usec, "acc": acc, "gyro": gyro})
                 time.sleep(request["period_us"] * 1e-6)
             return {"ok": True, "sent": sent}
+        if cmd == "esc_status":
+            rpm = [int(r) for r in request["rpm"]]
+            for index in (0, 4):
+                self.write(self.esc_status_frame(index, request["time_usec"], rpm[index:index + 4]))
+            return {"ok": True}
         if cmd == "garbage":
             return self.garbage(request["seed"], request["marker_usec"])
         if cmd == "actuators":

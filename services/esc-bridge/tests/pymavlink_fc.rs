@@ -336,3 +336,82 @@ fn the_imu_stream_is_published_and_garbage_is_counted_and_dropped() {
     h.wait_status("the link alive at the end", |s| s.link_alive == 1);
     assert_eq!(answer["bad_data"], 0);
 }
+
+#[test]
+fn esc_telemetry_reaches_esc_status_on_the_stack_clock_and_impossible_speeds_are_refused() {
+    let mut h = Harness::new("telemetry");
+    arm_and_command_a(&mut h);
+    let first = h.wait_for("a first status", |h| h.statuses.first().copied());
+    assert_eq!(
+        first.rotor_speed_stamp_ns, 0,
+        "no telemetry yet reads as none"
+    );
+    // The FC's clock reaches the stack through the IMU stream.
+    let start_usec = 5_000_000u64;
+    h.fc.request(json!({
+        "cmd": "imu", "count": 1, "period_us": 2500, "start_usec": start_usec, "seed": 3
+    }));
+    let stamp0 = h
+        .wait_for("the IMU sample", |h| h.imu_samples.first().copied())
+        .sample_stamp_ns;
+
+    // Rotor r is on ESC OUTPUT_CHANNEL[r]; ESC 5 and 7 drive nothing here.
+    let rotor_rpm = [1000, 2000, 3000, 4000, 5000, 6000];
+    let mut rpm = [0i64; 8];
+    for (rotor, &channel) in OUTPUT_CHANNEL.iter().enumerate() {
+        rpm[channel] = rotor_rpm[rotor];
+    }
+    rpm[5] = -77;
+    let measured_usec = start_usec + 12_000;
+    h.fc.request(json!({"cmd": "esc_status", "time_usec": measured_usec, "rpm": rpm}));
+    let status = h.wait_status("the measured speeds", |s| s.rotor_speed_stamp_ns != 0);
+    assert_eq!(
+        status.rotor_speed_stamp_ns - stamp0,
+        12_000_000,
+        "the FC's time_usec on the IMU's clock"
+    );
+    for (n, rpm) in status.rotor_speed_rad_s.iter().zip(rotor_rpm) {
+        let expected = rpm as f64 * std::f64::consts::TAU / 60.0;
+        assert!((n - expected).abs() < 1e-9, "{n} vs {expected}");
+    }
+
+    // A reverse speed on rotor 3's ESC, then a speed no motor of this vehicle reaches: both
+    // batches refused, the previous speeds and stamp stay.
+    let mut reverse = rpm;
+    reverse[OUTPUT_CHANNEL[2]] = -3000;
+    h.fc.request(json!({"cmd": "esc_status", "time_usec": measured_usec + 20_000, "rpm": reverse}));
+    let mut too_fast = rpm;
+    too_fast[OUTPUT_CHANNEL[0]] =
+        (2.0 * h.vehicle.max_rotor_speed_rad_s() * 60.0 / std::f64::consts::TAU) as i64;
+    h.fc.request(
+        json!({"cmd": "esc_status", "time_usec": measured_usec + 40_000, "rpm": too_fast}),
+    );
+    // A later good one shows the refused ones were read (and not merely late).
+    let mut later = rpm;
+    later[OUTPUT_CHANNEL[5]] = 6100;
+    h.fc.request(json!({"cmd": "esc_status", "time_usec": measured_usec + 60_000, "rpm": later}));
+    let status = h.wait_status("the later speeds", |s| {
+        s.rotor_speed_stamp_ns - stamp0 == 72_000_000
+    });
+    assert!((status.rotor_speed_rad_s[5] - 6100.0 * std::f64::consts::TAU / 60.0).abs() < 1e-9);
+    for s in h.statuses.iter().filter(|s| s.rotor_speed_stamp_ns != 0) {
+        assert!(
+            s.rotor_speed_rad_s
+                .iter()
+                .all(|&n| n >= 0.0 && n < 2.0 * h.vehicle.max_rotor_speed_rad_s()),
+            "an impossible speed reached the bus: {s:?}"
+        );
+        let age = s.rotor_speed_stamp_ns - stamp0;
+        assert!(
+            age == 12_000_000 || age == 72_000_000,
+            "a refused batch's stamp: {age}"
+        );
+    }
+    let exit = h.bridge.stop();
+    assert!(exit.success());
+    let log = h.bridge.log();
+    assert!(
+        log.contains("refused ESC_STATUS telemetry") && log.contains("impossible_speed"),
+        "the refusals were not reported: {log}"
+    );
+}

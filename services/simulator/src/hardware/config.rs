@@ -15,6 +15,8 @@ pub struct EmulatedHardwareConfig {
     pub fc_bind_address: String,
     /// Rate of the flight controller's HEARTBEAT, Hz.
     pub fc_heartbeat_rate_hz: f64,
+    /// Rate of the flight controller's ESC_STATUS (the ESCs' measured rotor speeds), Hz.
+    pub fc_esc_status_rate_hz: f64,
     /// Silence of SET_ACTUATOR_CONTROL_TARGET after which the flight controller stops the
     /// motors, s.
     pub offboard_loss_timeout_s: f64,
@@ -65,6 +67,14 @@ impl EmulatedHardwareConfig {
                 "must be within (0, 100] Hz",
             ));
         }
+        let rate = self.fc_esc_status_rate_hz;
+        if !(rate.is_finite() && rate > 0.0 && rate <= 1000.0) {
+            return Err(refuse(
+                "fc_esc_status_rate_hz",
+                rate,
+                "must be within (0, 1000] Hz: at most one batch pair per 1 ms step",
+            ));
+        }
         let timeout = self.offboard_loss_timeout_s;
         if !(timeout.is_finite() && timeout > 0.0 && timeout <= 60.0) {
             return Err(refuse(
@@ -93,6 +103,10 @@ impl EmulatedHardwareConfig {
 
     pub fn heartbeat_period(&self) -> Duration {
         Duration::from_secs_f64(1.0 / self.fc_heartbeat_rate_hz)
+    }
+
+    pub fn esc_status_period(&self) -> Duration {
+        Duration::from_secs_f64(1.0 / self.fc_esc_status_rate_hz)
     }
 
     pub fn offboard_loss_timeout(&self) -> Duration {
@@ -141,6 +155,10 @@ mod tests {
         assert_eq!(
             key(|c| c.fc_heartbeat_rate_hz = 0.0),
             "fc_heartbeat_rate_hz"
+        );
+        assert_eq!(
+            key(|c| c.fc_esc_status_rate_hz = 2000.0),
+            "fc_esc_status_rate_hz"
         );
         assert_eq!(
             key(|c| c.offboard_loss_timeout_s = f64::NAN),

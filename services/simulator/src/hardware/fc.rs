@@ -8,7 +8,13 @@
 //!   other groups, other targets and other messages are counted and ignored.
 //! - Out: HEARTBEAT (armed: the operator has armed the vehicle before the run) at its rate,
 //!   the first one as soon as the bridge is heard; HIGHRES_IMU whenever [`FcEndpoint::send_imu`]
-//!   is called (the simulator calls it at every IMU sample).
+//!   is called (the simulator calls it at every IMU sample); ESC_STATUS whenever
+//!   [`FcEndpoint::send_esc_status`] is called (the simulator calls it at the ESC telemetry
+//!   rate, with the simulated rotors' true speeds), in PX4's batches of four ESCs.
+//! - Faults of the link ([`LinkFault`], the fault desk's `fc-link` target): the FC goes silent
+//!   and/or deaf, or garbage (random bytes before each datagram, frames with a byte changed)
+//!   rides on the link in either direction. Every frame a fault suppressed or spoiled is
+//!   counted ([`FcCounters`]).
 //!
 //! A background thread receives and heartbeats, so the link lives while the simulator waits
 //! for its peers. Frames are decoded with the mavlink crate's own reader, independently of the
@@ -23,9 +29,11 @@ use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{
     HighresImuUpdatedFlags, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
-    HEARTBEAT_DATA, HIGHRES_IMU_DATA,
+    ESC_STATUS_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
 };
 use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 /// Controls in one SET_ACTUATOR_CONTROL_TARGET.
 pub const CONTROLS: usize = 8;
@@ -63,7 +71,98 @@ pub struct FcCounters {
     pub imu_sent: u64,
     /// IMU samples not sent because no peer was known yet.
     pub imu_without_peer: u64,
+    /// ESC_STATUS messages sent (two per call: six ESCs in batches of four).
+    pub esc_status_sent: u64,
     pub send_errors: u64,
+    /// Frames a `fc-link off` fault kept from the bridge.
+    pub suppressed_to_bridge: u64,
+    /// Datagrams from the bridge a `fc-link off` fault kept the FC from hearing.
+    pub unheard_from_bridge: u64,
+    /// Datagrams a `fc-link garbage` fault sent with noise before their frame.
+    pub noisy_to_bridge: u64,
+    /// Frames to the bridge a `fc-link garbage` fault changed a byte of.
+    pub corrupted_to_bridge: u64,
+    /// Datagrams from the bridge a `fc-link garbage` fault spoiled before the FC read them.
+    pub spoiled_from_bridge: u64,
+}
+
+/// A fault of the companion link, applied by the flight controller's endpoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LinkFault {
+    /// The FC sends nothing (`to_bridge`) and/or hears nothing (`to_fc`): a broken wire, an FC
+    /// that hangs. The motors then hold the last outputs up to the offboard-loss timeout.
+    Off { to_bridge: bool, to_fc: bool },
+    /// In each affected direction, every datagram gets `noise_bytes` random bytes before its
+    /// frame, and its frame has one byte changed to another value with `corrupt_probability`:
+    /// line noise, a wrong baud rate, a flaky connector. Seeded on `seed`.
+    Garbage {
+        to_bridge: bool,
+        to_fc: bool,
+        noise_bytes: usize,
+        corrupt_probability: f64,
+        seed: u64,
+    },
+}
+
+impl LinkFault {
+    /// The parameters within their ranges (the catalog checks them too: this guards the API).
+    pub fn validate(&self) -> Result<(), String> {
+        match *self {
+            LinkFault::Off { to_bridge, to_fc }
+            | LinkFault::Garbage {
+                to_bridge, to_fc, ..
+            } if !(to_bridge || to_fc) => {
+                Err("neither direction is affected (to_bridge = to_fc = 0)".into())
+            }
+            LinkFault::Garbage {
+                noise_bytes,
+                corrupt_probability,
+                ..
+            } => {
+                if noise_bytes > MAX_NOISE_BYTES {
+                    Err(format!(
+                        "noise_bytes {noise_bytes} is above {MAX_NOISE_BYTES}"
+                    ))
+                } else if !(0.0..=1.0).contains(&corrupt_probability) {
+                    Err(format!(
+                        "corrupt_probability {corrupt_probability} is outside [0, 1]"
+                    ))
+                } else {
+                    Ok(())
+                }
+            }
+            LinkFault::Off { .. } => Ok(()),
+        }
+    }
+}
+
+/// Noise bytes per datagram at most: a UDP datagram on loopback holds 64 kB, a MAVLink frame
+/// at most 280 bytes; more noise than this is no longer "garbage on a link".
+pub const MAX_NOISE_BYTES: usize = 4096;
+
+/// What the faults in force do to one direction.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Direction {
+    off: bool,
+    noise_bytes: usize,
+    corrupt_probability: f64,
+}
+
+impl Direction {
+    fn garbage(&self) -> bool {
+        self.noise_bytes > 0 || self.corrupt_probability > 0.0
+    }
+}
+
+/// What happened to one send.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sent {
+    /// On the wire (perhaps spoiled by a garbage fault).
+    Sent,
+    /// No peer is known yet.
+    NoPeer,
+    /// A `fc-link off` fault kept it back.
+    Suppressed,
 }
 
 #[derive(Debug, Default)]
@@ -74,6 +173,73 @@ struct State {
     next_heartbeat: Option<Instant>,
     sequence: u8,
     counters: FcCounters,
+    /// The link faults in force, by id, each with its own generator.
+    faults: Vec<(u64, LinkFault, ChaCha8Rng)>,
+}
+
+impl State {
+    /// The faults' combined effect on (to the bridge, to the FC): off wins, the largest noise
+    /// and probability of corruption count.
+    fn directions(&self) -> (Direction, Direction) {
+        let (mut to_bridge, mut to_fc) = (Direction::default(), Direction::default());
+        for (_, fault, _) in &self.faults {
+            let (b, f, d) = match *fault {
+                LinkFault::Off { to_bridge, to_fc } => (
+                    to_bridge,
+                    to_fc,
+                    Direction {
+                        off: true,
+                        ..Default::default()
+                    },
+                ),
+                LinkFault::Garbage {
+                    to_bridge,
+                    to_fc,
+                    noise_bytes,
+                    corrupt_probability,
+                    ..
+                } => (
+                    to_bridge,
+                    to_fc,
+                    Direction {
+                        off: false,
+                        noise_bytes,
+                        corrupt_probability,
+                    },
+                ),
+            };
+            for (affected, dir) in [(b, &mut to_bridge), (f, &mut to_fc)] {
+                if affected {
+                    dir.off |= d.off;
+                    dir.noise_bytes = dir.noise_bytes.max(d.noise_bytes);
+                    dir.corrupt_probability = dir.corrupt_probability.max(d.corrupt_probability);
+                }
+            }
+        }
+        (to_bridge, to_fc)
+    }
+
+    /// `frame` as a garbage fault puts it on the wire: noise before it, perhaps a byte
+    /// changed. Draws from the first garbage fault's generator (each fault has its own seed).
+    fn spoil(&mut self, dir: Direction, frame: &[u8]) -> (Vec<u8>, bool) {
+        let Some((_, _, rng)) = self
+            .faults
+            .iter_mut()
+            .find(|(_, f, _)| matches!(f, LinkFault::Garbage { .. }))
+        else {
+            return (frame.to_vec(), false);
+        };
+        let mut out: Vec<u8> = (0..dir.noise_bytes).map(|_| rng.random::<u8>()).collect();
+        let start = out.len();
+        out.extend_from_slice(frame);
+        let corrupt = !frame.is_empty() && rng.random_bool(dir.corrupt_probability);
+        if corrupt {
+            let at = start + rng.random_range(0..frame.len());
+            // Never the same value: a "changed" byte that did not change is no corruption.
+            out[at] ^= rng.random_range(1..=255u8);
+        }
+        (out, corrupt)
+    }
 }
 
 struct Shared {
@@ -164,13 +330,66 @@ impl FcEndpoint {
             .then(|| controls.map(f64::from))
     }
 
-    /// Sends one HIGHRES_IMU sample (body FRD, specific force). `Ok(false)`: no peer yet.
+    /// Starts link fault `id` (another with the same id is replaced); in effect for the next
+    /// datagram either way.
+    pub fn start_link_fault(&self, id: u64, fault: LinkFault) -> Result<(), String> {
+        fault.validate()?;
+        let seed = match fault {
+            LinkFault::Garbage { seed, .. } => seed,
+            LinkFault::Off { .. } => 0,
+        };
+        let mut state = self.shared.state();
+        state.faults.retain(|(i, _, _)| *i != id);
+        state
+            .faults
+            .push((id, fault, ChaCha8Rng::seed_from_u64(seed)));
+        Ok(())
+    }
+
+    /// Ends link fault `id`; false if it is not in force.
+    pub fn end_link_fault(&self, id: u64) -> bool {
+        let mut state = self.shared.state();
+        let before = state.faults.len();
+        state.faults.retain(|(i, _, _)| *i != id);
+        state.faults.len() != before
+    }
+
+    /// Sends the six ESCs' measured speeds as PX4 does (`streams/ESC_STATUS.hpp`): one
+    /// ESC_STATUS per four ESCs, batch `index` 0 and 4, all stamped `time_usec`. `rpm_by_esc`
+    /// is in ESC (motor output) order; ESCs 6 and 7 do not exist and report 0.
+    pub fn send_esc_status(&self, time_usec: u64, rpm_by_esc: [i32; CONTROLS]) -> io::Result<Sent> {
+        let mut result = Ok(Sent::NoPeer);
+        for index in [0u8, 4] {
+            let first = usize::from(index);
+            let mut rpm = [0i32; 4];
+            rpm.copy_from_slice(&rpm_by_esc[first..first + 4]);
+            let message = MavMessage::ESC_STATUS(ESC_STATUS_DATA {
+                time_usec,
+                rpm,
+                // The emulated ESCs measure no electrics: 0 V, 0 A, as an ESC without those
+                // sensors reports.
+                voltage: [0.0; 4],
+                current: [0.0; 4],
+                index,
+            });
+            result = send(&self.shared, &self.socket, &message);
+            let mut state = self.shared.state();
+            match &result {
+                Ok(Sent::Sent) => state.counters.esc_status_sent += 1,
+                Ok(_) => {}
+                Err(_) => state.counters.send_errors += 1,
+            }
+        }
+        result
+    }
+
+    /// Sends one HIGHRES_IMU sample (body FRD, specific force).
     pub fn send_imu(
         &self,
         time_usec: u64,
         gyro_rad_s: [f32; 3],
         accel_m_s2: [f32; 3],
-    ) -> io::Result<bool> {
+    ) -> io::Result<Sent> {
         let message = MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
             time_usec,
             xacc: accel_m_s2[0],
@@ -188,8 +407,9 @@ impl FcEndpoint {
         let sent = send(&self.shared, &self.socket, &message);
         let mut state = self.shared.state();
         match &sent {
-            Ok(true) => state.counters.imu_sent += 1,
-            Ok(false) => state.counters.imu_without_peer += 1,
+            Ok(Sent::Sent) => state.counters.imu_sent += 1,
+            Ok(Sent::NoPeer) => state.counters.imu_without_peer += 1,
+            Ok(Sent::Suppressed) => {}
             Err(_) => state.counters.send_errors += 1,
         }
         sent
@@ -205,16 +425,22 @@ impl Drop for FcEndpoint {
     }
 }
 
-/// Encodes `message` as this FC and sends it to the peer. `Ok(false)`: no peer yet.
-fn send(shared: &Shared, socket: &UdpSocket, message: &MavMessage) -> io::Result<bool> {
-    let (peer, sequence) = {
+/// Encodes `message` as this FC and sends it to the peer, through the link faults in force.
+fn send(shared: &Shared, socket: &UdpSocket, message: &MavMessage) -> io::Result<Sent> {
+    let (peer, sequence, to_bridge) = {
         let mut state = shared.state();
         let Some(peer) = state.peer else {
-            return Ok(false);
+            return Ok(Sent::NoPeer);
         };
+        let to_bridge = state.directions().0;
+        if to_bridge.off {
+            state.counters.suppressed_to_bridge += 1;
+            return Ok(Sent::Suppressed);
+        }
+        // A silent FC still numbers its frames: the bridge may see the gap.
         let sequence = state.sequence;
         state.sequence = state.sequence.wrapping_add(1);
-        (peer, sequence)
+        (peer, sequence, to_bridge)
     };
     let header = MavHeader {
         system_id: shared.settings.system_id.into(),
@@ -224,7 +450,14 @@ fn send(shared: &Shared, socket: &UdpSocket, message: &MavMessage) -> io::Result
     let mut frame = Vec::with_capacity(64);
     mavlink::write_v2_msg(&mut frame, header, message)
         .map_err(|e| io::Error::other(format!("encoding: {e}")))?;
-    socket.send_to(&frame, peer).map(|_| true)
+    if to_bridge.garbage() {
+        let mut state = shared.state();
+        let (spoiled, corrupted) = state.spoil(to_bridge, &frame);
+        state.counters.noisy_to_bridge += u64::from(to_bridge.noise_bytes > 0);
+        state.counters.corrupted_to_bridge += u64::from(corrupted);
+        frame = spoiled;
+    }
+    socket.send_to(&frame, peer).map(|_| Sent::Sent)
 }
 
 fn heartbeat() -> MavMessage {
@@ -271,8 +504,8 @@ fn receive_loop(shared: &Shared, socket: &UdpSocket) {
             let sent = send(shared, socket, &heartbeat());
             let mut state = shared.state();
             match sent {
-                Ok(true) => state.counters.heartbeats_sent += 1,
-                Ok(false) => {}
+                Ok(Sent::Sent) => state.counters.heartbeats_sent += 1,
+                Ok(_) => {}
                 Err(_) => state.counters.send_errors += 1,
             }
         }
@@ -281,6 +514,23 @@ fn receive_loop(shared: &Shared, socket: &UdpSocket) {
 
 fn on_datagram(shared: &Shared, datagram: &[u8], from: SocketAddr) {
     let settings = &shared.settings;
+    let spoiled;
+    let datagram = {
+        let mut state = shared.state();
+        let to_fc = state.directions().1;
+        if to_fc.off {
+            // Deaf: not even the peer is learned from it.
+            state.counters.unheard_from_bridge += 1;
+            return;
+        }
+        if to_fc.garbage() {
+            spoiled = state.spoil(to_fc, datagram).0;
+            state.counters.spoiled_from_bridge += 1;
+            &spoiled[..]
+        } else {
+            datagram
+        }
+    };
     let mut reader = MavlinkReader::new(datagram);
     let mut valid = 0u64;
     // Every message takes at least 12 bytes: the bound only guards against a reader that

@@ -3,7 +3,8 @@
 //!
 //! - [`fc`]: the flight controller's MAVLink endpoint over UDP. It takes the bridge's
 //!   SET_ACTUATOR_CONTROL_TARGET (the ESC outputs) and streams HEARTBEAT (armed) and the
-//!   simulator's IMU as HIGHRES_IMU.
+//!   simulator's IMU as HIGHRES_IMU and the rotors' true speeds as ESC_STATUS (ESC telemetry);
+//!   the `fc-link` faults (silence, deafness, garbage) act there.
 //! - [`esc`]: the ESCs and motors: normalised throttle → thrust (the thrust curve of
 //!   esc-bridge.toml) → rotor speed.
 //! - [`drives`]: six MCBL 300x drives on pseudo-terminals (the `voliro-mcbl-emulator`), each
@@ -27,5 +28,5 @@ pub use clock::{ClockMatcher, Observation};
 pub use config::{EmulatedHardwareConfig, HardwareConfigError};
 pub use drives::{DriveMap, DriveTarget, DrivesError, EmulatedDrives};
 pub use esc::{EscModel, EscModelError, ThrottleError};
-pub use fc::{FcCounters, FcEndpoint, FcError, FcSettings};
+pub use fc::{FcCounters, FcEndpoint, FcError, FcSettings, LinkFault, Sent};
 pub use rig::{EmulatedHardware, HardwareError, HardwareReport, HardwareSetup};

@@ -14,7 +14,7 @@ use super::clock::{ClockCounters, ClockMatcher, Observation};
 use super::config::{EmulatedHardwareConfig, HardwareConfigError};
 use super::drives::{DrivesError, EmulatedDrives};
 use super::esc::{EscModel, EscModelError};
-use super::fc::{FcCounters, FcEndpoint, FcError, FcSettings};
+use super::fc::{FcCounters, FcEndpoint, FcError, FcSettings, LinkFault, Sent, CONTROLS};
 use crate::{ActuatorInput, ActuatorReading, ImuReading};
 
 /// Everything the emulated devices are configured from.
@@ -54,7 +54,14 @@ pub struct HardwareReport {
     pub fc_heartbeats_sent: u64,
     pub fc_imu_sent: u64,
     pub fc_imu_without_peer: u64,
+    pub fc_esc_status_sent: u64,
     pub fc_send_errors: u64,
+    /// What the `fc-link` faults did (see `FcCounters`).
+    pub fc_suppressed_to_bridge: u64,
+    pub fc_unheard_from_bridge: u64,
+    pub fc_noisy_to_bridge: u64,
+    pub fc_corrupted_to_bridge: u64,
+    pub fc_spoiled_from_bridge: u64,
     /// Output frames with a throttle no ESC takes (the previous speeds stayed).
     pub refused_throttle_frames: u64,
     /// Steps with the motors stopped because no fresh output frame was there.
@@ -81,6 +88,10 @@ pub struct EmulatedHardware {
     clock: ClockMatcher,
     travel_rad: f64,
     speeds_rad_s: [f64; 6],
+    /// ESC index (motor output order) of each rotor: the mixer's channel.
+    esc_of_rotor: [usize; 6],
+    esc_status_period_ns: u64,
+    next_esc_status_ns: u64,
     report: HardwareReport,
 }
 
@@ -115,6 +126,9 @@ impl EmulatedHardware {
             clock: ClockMatcher::new(),
             travel_rad: setup.vehicle.tilt_travel_rad,
             speeds_rad_s: [0.0; 6],
+            esc_of_rotor: setup.bridge.output_channel.map(usize::from),
+            esc_status_period_ns: setup.emulated.esc_status_period().as_nanos() as u64,
+            next_esc_status_ns: 0,
             report: HardwareReport::default(),
         })
     }
@@ -172,8 +186,19 @@ impl EmulatedHardware {
         }
     }
 
+    /// Starts fault `id` of the flight-controller link.
+    pub fn start_link_fault(&self, id: u64, fault: LinkFault) -> Result<(), String> {
+        self.fc.start_link_fault(id, fault)
+    }
+
+    /// Ends fault `id` of the flight-controller link; false if it is not in force.
+    pub fn end_link_fault(&self, id: u64) -> bool {
+        self.fc.end_link_fault(id)
+    }
+
     /// After the step to `sim_ns`: the shafts are where the physics put them, and the IMU
-    /// sample of that instant goes to the flight-controller link.
+    /// sample of that instant goes to the flight-controller link, with the ESC telemetry when
+    /// it is due.
     pub fn after_step(&mut self, sim_ns: u64, actuators: &ActuatorReading, imu: &ImuReading) {
         if let Err(e) = self.drives.set_positions(&actuators.tilt_rad) {
             self.report.drive_errors += 1;
@@ -182,9 +207,18 @@ impl EmulatedHardware {
         let gyro = [imu.gyro_rad_s.x, imu.gyro_rad_s.y, imu.gyro_rad_s.z].map(|v| v as f32);
         let accel = [imu.accel_m_s2.x, imu.accel_m_s2.y, imu.accel_m_s2.z].map(|v| v as f32);
         match self.fc.send_imu(sim_ns / 1000, gyro, accel) {
-            Ok(true) => self.clock.record_sent(sim_ns, gyro, accel),
-            Ok(false) => {}
+            Ok(Sent::Sent) => self.clock.record_sent(sim_ns, gyro, accel),
+            Ok(Sent::NoPeer | Sent::Suppressed) => {}
             Err(e) => tracing::debug!(error = %e, "sending HIGHRES_IMU failed"),
+        }
+        if sim_ns >= self.next_esc_status_ns {
+            self.next_esc_status_ns = sim_ns + self.esc_status_period_ns;
+            let rpm = esc_rpm(&actuators.rotor_speed_rad_s, &self.esc_of_rotor);
+            // Measured at this step, on the FC's clock (simulated time), as PX4 stamps
+            // `esc_status` when its ESC driver publishes it.
+            if let Err(e) = self.fc.send_esc_status(sim_ns / 1000, rpm) {
+                tracing::debug!(error = %e, "sending ESC_STATUS failed");
+            }
         }
     }
 
@@ -242,7 +276,13 @@ impl EmulatedHardware {
             fc_heartbeats_sent: fc.heartbeats_sent,
             fc_imu_sent: fc.imu_sent,
             fc_imu_without_peer: fc.imu_without_peer,
+            fc_esc_status_sent: fc.esc_status_sent,
             fc_send_errors: fc.send_errors,
+            fc_suppressed_to_bridge: fc.suppressed_to_bridge,
+            fc_unheard_from_bridge: fc.unheard_from_bridge,
+            fc_noisy_to_bridge: fc.noisy_to_bridge,
+            fc_corrupted_to_bridge: fc.corrupted_to_bridge,
+            fc_spoiled_from_bridge: fc.spoiled_from_bridge,
             drive_moves: self.drives.moves_received(),
             stack_clock_offset_ns: self.clock.offset_ns(),
             clock_confirmed: clock.confirmed,
@@ -251,5 +291,35 @@ impl EmulatedHardware {
             clock_ambiguous: clock.ambiguous,
             ..self.report
         }
+    }
+}
+
+/// The rotors' true speeds (rad/s, rotor order) as the ESCs report them: mechanical rpm, rounded
+/// to whole rpm as DShot telemetry is, in ESC order. ESCs that drive no rotor report 0.
+pub fn esc_rpm(rotor_speed_rad_s: &[f64; 6], esc_of_rotor: &[usize; 6]) -> [i32; CONTROLS] {
+    let mut rpm = [0i32; CONTROLS];
+    for (&n, &esc) in rotor_speed_rad_s.iter().zip(esc_of_rotor) {
+        // A simulated rotor turns one way, at most at n_max (≈ 10⁴ rpm): the cast cannot
+        // saturate, and a non-finite speed cannot come out of the physics' checked state.
+        rpm[esc % CONTROLS] = (n * 60.0 / std::f64::consts::TAU).round() as i32;
+    }
+    rpm
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rotor_speeds_reach_their_escs_in_whole_rpm() {
+        let tau = std::f64::consts::TAU;
+        let speeds = [100.0 * tau / 60.0, 0.0, 1.4 * tau / 60.0, 3.0, 500.0, 1e3];
+        let rpm = esc_rpm(&speeds, &[6, 4, 2, 0, 1, 3]);
+        assert_eq!(rpm[6], 100);
+        assert_eq!(rpm[4], 0);
+        assert_eq!(rpm[2], 1);
+        assert_eq!(rpm[0], (3.0 * 60.0 / tau).round() as i32);
+        assert_eq!(rpm[5], 0, "ESC 5 drives no rotor here");
+        assert_eq!(rpm[7], 0);
     }
 }

@@ -5,7 +5,7 @@ use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
 use voliro_esc_bridge::outbound::Outbound;
-use voliro_esc_bridge::{EscBridgeConfig, Inbound, ReceiveSide};
+use voliro_esc_bridge::{EscBridgeConfig, EscTelemetry, Inbound, ReceiveSide};
 
 use super::*;
 
@@ -112,7 +112,7 @@ fn the_bridge_hears_an_armed_heartbeat_and_exact_imu_samples() {
     let fc = FcEndpoint::start(settings()).unwrap();
     let bridge = peer();
     // Nobody to send to yet.
-    assert!(!fc.send_imu(1, [0.0; 3], [0.0; 3]).unwrap());
+    assert_eq!(fc.send_imu(1, [0.0; 3], [0.0; 3]).unwrap(), Sent::NoPeer);
     let mut out = Outbound::new(&bridge_config(2));
     bridge
         .send_to(&out.heartbeat_frame(), fc.local_addr())
@@ -125,7 +125,7 @@ fn the_bridge_hears_an_armed_heartbeat_and_exact_imu_samples() {
 
     let gyro = [0.0123f32, -0.5, 3.25];
     let accel = [0.25f32, -0.125, -9.80665];
-    assert!(fc.send_imu(2_000_000, gyro, accel).unwrap());
+    assert_eq!(fc.send_imu(2_000_000, gyro, accel).unwrap(), Sent::Sent);
     let Inbound::Imu(reading) = receive_until(&bridge, &mut side, |e| matches!(e, Inbound::Imu(_)))
     else {
         unreachable!()
@@ -164,4 +164,177 @@ fn garbage_neither_finds_a_peer_nor_moves_a_motor() {
     wait_until("the heartbeat", || fc.counters().other_frames == 1);
     assert_eq!(fc.outputs(Instant::now()), None);
     assert_eq!(fc.counters().actuator_frames, 0);
+}
+
+/// The bridge heard: its heartbeat reached the FC, and the FC's first heartbeat came back.
+fn heard(fc: &FcEndpoint, bridge: &UdpSocket, side: &mut ReceiveSide) {
+    let mut out = Outbound::new(&bridge_config(2));
+    bridge
+        .send_to(&out.heartbeat_frame(), fc.local_addr())
+        .unwrap();
+    receive_until(bridge, side, |e| matches!(e, Inbound::Heartbeat { .. }));
+}
+
+#[test]
+fn esc_status_goes_out_as_px4_batches_and_the_bridge_reads_the_rotor_speeds() {
+    let fc = FcEndpoint::start(settings()).unwrap();
+    let bridge = peer();
+    let n_max = 1200.0;
+    let mut side = ReceiveSide::new(1, 1, 0).with_esc_telemetry(EscTelemetry::new(CHANNELS, n_max));
+    heard(&fc, &bridge, &mut side);
+    // The bridge's clock comes from the IMU stream.
+    fc.send_imu(1_000, [0.0; 3], [0.0, 0.0, -9.8]).unwrap();
+    receive_until(&bridge, &mut side, |e| matches!(e, Inbound::Imu(_)));
+    let speeds = [100.0, 200.0, 300.0, 400.0, 500.0, 600.0];
+    let rpm = crate::hardware::rig::esc_rpm(&speeds, &CHANNELS.map(usize::from));
+    assert_eq!(fc.send_esc_status(3_000, rpm).unwrap(), Sent::Sent);
+    let Inbound::RotorSpeeds(got) =
+        receive_until(&bridge, &mut side, |e| matches!(e, Inbound::RotorSpeeds(_)))
+    else {
+        unreachable!()
+    };
+    for (g, n) in got.rotor_speed_rad_s.iter().zip(speeds) {
+        // Whole rpm: within half an rpm, 0.052 rad/s.
+        assert!(
+            (g - n).abs() <= 0.5 * std::f64::consts::TAU / 60.0,
+            "{g} vs {n}"
+        );
+    }
+    // 2 ms after the IMU sample on the FC's clock; the receive side stamped that sample 0.
+    assert_eq!(got.stamp_ns, 2_000_000);
+    assert_eq!(fc.counters().esc_status_sent, 2, "two batches of four");
+    let t = side.counters().telemetry;
+    assert_eq!((t.batches, t.refused()), (2, 0));
+}
+
+#[test]
+fn a_silent_and_deaf_fc_sends_and_hears_nothing_until_the_fault_ends() {
+    let fc = FcEndpoint::start(settings()).unwrap();
+    let bridge = peer();
+    let mut side = ReceiveSide::new(1, 1, 0);
+    heard(&fc, &bridge, &mut side);
+    let off = LinkFault::Off {
+        to_bridge: true,
+        to_fc: true,
+    };
+    fc.start_link_fault(7, off).unwrap();
+    assert_eq!(
+        fc.send_imu(5, [0.0; 3], [0.0; 3]).unwrap(),
+        Sent::Suppressed
+    );
+    let mut out = Outbound::new(&bridge_config(2));
+    bridge
+        .send_to(&out.actuator_frame(1, &[0.5; 6]), fc.local_addr())
+        .unwrap();
+    wait_until("the unheard frame", || {
+        fc.counters().unheard_from_bridge == 1
+    });
+    assert_eq!(fc.counters().actuator_frames, 0);
+    assert_eq!(fc.outputs(Instant::now()), None);
+    assert!(fc.end_link_fault(7));
+    assert!(!fc.end_link_fault(7), "only once");
+    assert_eq!(fc.send_imu(6, [0.0; 3], [0.0; 3]).unwrap(), Sent::Sent);
+    let Inbound::Imu(r) = receive_until(&bridge, &mut side, |e| matches!(e, Inbound::Imu(_)))
+    else {
+        unreachable!()
+    };
+    assert_eq!(r.fc_time_usec, 6, "the suppressed sample never arrived");
+    assert!(fc.counters().suppressed_to_bridge >= 1);
+    // Neither direction is no fault at all.
+    assert!(fc
+        .start_link_fault(
+            8,
+            LinkFault::Off {
+                to_bridge: false,
+                to_fc: false
+            }
+        )
+        .is_err());
+}
+
+#[test]
+fn garbage_to_the_bridge_is_dropped_and_counted_by_the_bridges_decoder() {
+    let fc = FcEndpoint::start(settings()).unwrap();
+    let bridge = peer();
+    let mut side = ReceiveSide::new(1, 1, 0);
+    heard(&fc, &bridge, &mut side);
+    fc.start_link_fault(
+        3,
+        LinkFault::Garbage {
+            to_bridge: true,
+            to_fc: false,
+            noise_bytes: 32,
+            corrupt_probability: 1.0,
+            seed: 3,
+        },
+    )
+    .unwrap();
+    for k in 0..50 {
+        fc.send_imu(10 + k, [0.0; 3], [0.0, 0.0, -9.8]).unwrap();
+    }
+    // Every frame was spoiled: not one sample may pass; all 50 must be refused by the decoder.
+    let mut buf = [0u8; 2048];
+    let mut datagrams = 0;
+    while datagrams < 50 {
+        let Ok((len, _)) = bridge.recv_from(&mut buf) else {
+            panic!("only {datagrams} of 50 datagrams arrived on loopback");
+        };
+        datagrams += 1;
+        side.on_datagram(0, &buf[..len], |e| {
+            assert!(
+                !matches!(e, Inbound::Imu(_)),
+                "a corrupted sample passed: {e:?}"
+            )
+        });
+    }
+    let c = fc.counters();
+    assert_eq!((c.noisy_to_bridge, c.corrupted_to_bridge), (50, 50));
+    let decode = side.counters().decode;
+    assert!(decode.noise_bytes >= 50 * 32 - 50, "{decode:?}");
+    // A changed byte in the marker makes the frame noise; anywhere else it is a refused
+    // candidate. Either way it is counted, never silently lost.
+    assert!(
+        decode.malformed() + decode.noise_bytes > 50 * 32,
+        "{decode:?}"
+    );
+    assert!(fc.end_link_fault(3));
+    fc.send_imu(100, [0.0; 3], [0.0, 0.0, -9.8]).unwrap();
+    let Inbound::Imu(r) = receive_until(&bridge, &mut side, |e| matches!(e, Inbound::Imu(_)))
+    else {
+        unreachable!()
+    };
+    assert_eq!(r.fc_time_usec, 100);
+}
+
+#[test]
+fn garbage_to_the_fc_keeps_the_last_good_outputs() {
+    let fc = FcEndpoint::start(settings()).unwrap();
+    let bridge = peer();
+    let mut out = Outbound::new(&bridge_config(2));
+    bridge
+        .send_to(&out.actuator_frame(1, &[0.25; 6]), fc.local_addr())
+        .unwrap();
+    wait_until("the good frame", || fc.counters().actuator_frames == 1);
+    fc.start_link_fault(
+        4,
+        LinkFault::Garbage {
+            to_bridge: false,
+            to_fc: true,
+            noise_bytes: 0,
+            corrupt_probability: 1.0,
+            seed: 4,
+        },
+    )
+    .unwrap();
+    for k in 0..20 {
+        bridge
+            .send_to(&out.actuator_frame(2 + k, &[0.75; 6]), fc.local_addr())
+            .unwrap();
+    }
+    wait_until("20 spoiled datagrams", || {
+        fc.counters().spoiled_from_bridge == 20
+    });
+    // Every byte of a frame is its start marker or under its CRC: no spoiled frame may pass.
+    assert_eq!(fc.counters().actuator_frames, 1);
+    assert_eq!(fc.outputs(Instant::now()), Some([f64::from(0.25f32); 6]));
 }

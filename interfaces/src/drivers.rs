@@ -60,9 +60,13 @@ pub struct EscStatus {
     pub header: Header,
     /// 1 once the flight controller reports armed.
     pub armed: u32,
-    /// 1 while heartbeats arrive within the timeout.
+    /// 1 while the flight controller's heartbeats arrive within `heartbeat_timeout_s` and its
+    /// frames within `fc_silence_timeout_s` (esc-bridge.toml).
     pub link_alive: u32,
-    /// 1 while the controller's commands are stale and the output ramps to the failsafe.
+    /// The bridge's failsafe: 0 none (following, or disarmed); 1 the actuator commands are
+    /// stale and the last one is held unchanged; 2 stale beyond the hold, so no setpoints go
+    /// to the flight controller and its own offboard-loss failsafe flies. Never a ramp or a
+    /// cut (ARCHITECTURE.md, "The ESC bridge's failsafe").
     pub failsafe: u32,
     pub reserved: u32,
     /// Normalised ESC outputs last sent, 0..1, rotor order 1..6.

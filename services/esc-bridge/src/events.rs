@@ -65,13 +65,19 @@ impl EventLog {
         }
         if now.2 != was_state {
             match now.2 {
-                OutputState::Failsafe(cause) => tracing::warn!(
-                    ?cause,
+                OutputState::Holding => tracing::warn!(
                     output = ?tick.output.throttle,
-                    "FAILSAFE: ramping the ESC outputs to the failsafe throttle"
+                    "FAILSAFE: the actuator commands are stale; holding the last one unchanged"
                 ),
-                OutputState::Following if matches!(was_state, OutputState::Failsafe(_)) => {
-                    tracing::info!("fresh commands again: failsafe over")
+                OutputState::Released => tracing::error!(
+                    output = ?tick.output.throttle,
+                    "FAILSAFE: no actuator command within the hold; no more setpoints go to \
+                     the flight controller, whose offboard-loss failsafe takes over"
+                ),
+                OutputState::Following
+                    if matches!(was_state, OutputState::Holding | OutputState::Released) =>
+                {
+                    tracing::info!(after = ?was_state, "fresh commands again: failsafe over")
                 }
                 state => tracing::debug!(?state, "output state"),
             }

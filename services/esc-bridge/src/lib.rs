@@ -21,9 +21,11 @@
 //!   (see [`telemetry`]).
 //!
 //! # Safety rules (see [`output`])
-//! Outputs are exactly zero until the FC reports armed and a fresh command has arrived;
-//! stale commands or a lost link ramp them to `failsafe_throttle`; non-finite or out-of-range
-//! rotor speeds are refused before anything is sent ([`curve`]). Only frames of the configured
+//! Outputs are exactly zero until the FC reports armed and a fresh command has arrived; a
+//! stale command is held unchanged for `command_hold_s`, after which the bridge stops sending
+//! setpoints so that the FC's own offboard-loss failsafe flies; nothing here ever ramps or cuts
+//! the thrust of an armed vehicle. Non-finite or out-of-range rotor speeds are refused before
+//! anything is sent ([`curve`]). Only frames of the configured
 //! FC system/component id are trusted; malformed and foreign frames are counted and dropped
 //! ([`frame`], [`inbound`]).
 //!
@@ -47,7 +49,7 @@ pub use config::{EscBridgeConfig, EscConfigError};
 pub use curve::{CurveError, SpeedError, ThrottleCurve};
 pub use inbound::{Inbound, ReceiveCounters, ReceiveSide};
 pub use link::{LinkMonitor, LinkView};
-pub use output::{FailsafeCause, Output, OutputState};
+pub use output::{Output, OutputState};
 pub use send::{SendSide, StatusReport, Tick};
 pub use telemetry::{EscTelemetry, RotorSpeeds};
 

@@ -48,7 +48,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     tracing::info!(address = %config.address, "flight-controller link open");
 
     let shared = Arc::new(Mutex::new(Shared {
-        link: LinkMonitor::new(config.heartbeat_timeout_s),
+        link: LinkMonitor::new(config.heartbeat_timeout_s, config.fc_silence_timeout_s),
         counters: ReceiveCounters::default(),
         rotor_speeds: None,
         receiver_running: true,
@@ -105,7 +105,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             )
         };
         let tick = send.tick(now_ns, link);
-        for frame in std::iter::once(&tick.actuator_frame).chain(&tick.heartbeat_frame) {
+        for frame in tick.actuator_frame.iter().chain(&tick.heartbeat_frame) {
             if let Err(e) = writer.send(frame) {
                 if let Some(held_back) = send_errors.allow(now_ns) {
                     tracing::warn!(error = %e, held_back, "sending to the flight controller failed");
@@ -160,19 +160,15 @@ fn receive_loop(
     while !stop.load(Ordering::Relaxed) {
         let chunk = reader.read(&mut buf);
         let now_ns = monotonic_ns();
-        match chunk {
+        let outcome = match chunk {
             Ok(Chunk::Timeout) => continue,
-            Ok(Chunk::Stream { len }) => {
-                side.on_stream(now_ns, &buf[..len], |e| inbound.push(e));
-            }
+            Ok(Chunk::Stream { len }) => side.on_stream(now_ns, &buf[..len], |e| inbound.push(e)),
             Ok(Chunk::Datagram { len, from }) => {
-                if side
-                    .on_datagram(now_ns, &buf[..len], |e| inbound.push(e))
-                    .fc_frames
-                    > 0
-                {
+                let outcome = side.on_datagram(now_ns, &buf[..len], |e| inbound.push(e));
+                if outcome.fc_frames > 0 {
                     reader.confirm_peer(from);
                 }
+                outcome
             }
             Err(e) => {
                 if let Some(held_back) = read_errors.allow(now_ns) {
@@ -184,8 +180,11 @@ fn receive_loop(
                 }
                 continue;
             }
-        }
+        };
         if let Ok(mut shared) = shared.lock() {
+            if outcome.fc_frames > 0 {
+                shared.link.on_frames(now_ns);
+            }
             for event in &inbound {
                 match event {
                     Inbound::Heartbeat { armed } => shared.link.on_heartbeat(now_ns, *armed),
@@ -225,7 +224,7 @@ fn esc_status(report: &StatusReport, speeds: Option<&RotorSpeeds>) -> EscStatus 
         rotor_speed_stamp_ns: speeds.map_or(0, |s| s.stamp_ns),
         armed: report.armed.into(),
         link_alive: report.link_alive.into(),
-        failsafe: report.failsafe.into(),
+        failsafe: report.failsafe,
         output: report.output,
         dropped_frames: report.dropped_frames,
         heartbeat_age_ms: report.heartbeat_age_ms,

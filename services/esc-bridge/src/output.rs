@@ -1,26 +1,31 @@
-//! What the ESCs are told, tick by tick: the arming gate, the staleness watchdog and the
-//! failsafe ramp.
+//! What the ESCs are told, tick by tick: the arming gate and the command watchdog. There is no
+//! ramp and no cut: no input, fault or missing process makes this bridge command zero thrust
+//! while the flight controller reports armed. Landing and disarming are decisions of the
+//! commander or of the flight controller, never of a timer here. (The table of faults and
+//! reactions is in ARCHITECTURE.md, "The ESC bridge's failsafe".)
 //!
 //! - Disarmed (or never heard from the FC): every output is exactly 0, at once.
 //! - Armed, before the first fresh command since arming: still 0. Arming alone never spins
-//!   a motor.
-//! - Armed with a fresh command (received within `command_timeout_s`): the command's throttles.
-//! - Armed after having followed, with the command stale or the link lost: each output moves
-//!   from where it is towards `failsafe_throttle` at `failsafe_ramp_rate_per_s`. A lost link
-//!   is not a cut: the FC may still hear us, and a cut in flight is a crash. A fresh command
-//!   (on a live link) takes over again.
+//!   a motor (the vehicle is on the ground: nothing has flown it yet).
+//! - Armed, the newest command at most `command_timeout_s` old: **Following** its throttles.
+//! - Older than that: **Holding** the last command, unchanged. A dead allocator is restarted
+//!   in about 50 ms and a hot-swap leaves no gap, so the next command normally ends the hold:
+//!   the vehicle flies its last command open loop for that long, which at hover is harmless.
+//! - Older than `command_hold_s`: **Released**. The stack has not recovered in the time a
+//!   restart takes, and an open-loop command held longer only drifts further. The bridge then
+//!   stops sending SET_ACTUATOR_CONTROL_TARGET (its heartbeat goes on), so that PX4 sees its
+//!   offboard setpoints stop: it keeps the last outputs for COM_OF_LOSS_T and then flies its
+//!   own offboard-loss failsafe (COM_OBL_RC_ACT), the one controller left that closes a loop.
+//!   Sending the held value forever would hide the loss from PX4 and fly open loop until the
+//!   vehicle drifts into something.
+//! - A fresh command, in Holding or Released, is followed again at once.
+//!
+//! The FC's link is watched ([`crate::link`]) and reported, but a lost heartbeat changes no
+//! output: the FC may well still hear the bridge, and the arming state stays the last known.
+//! Frames the FC sends that cannot be trusted are dropped before they reach here.
 
 use crate::link::LinkView;
 use crate::ROTOR_COUNT;
-
-/// Why the outputs are ramping to the failsafe value.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FailsafeCause {
-    /// The newest command is older than the timeout.
-    StaleCommand,
-    /// The flight controller's heartbeat timed out.
-    LinkLost,
-}
 
 /// What the outputs are doing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -29,23 +34,42 @@ pub enum OutputState {
     /// Armed, waiting for the first fresh command.
     AwaitingCommand,
     Following,
-    Failsafe(FailsafeCause),
+    /// The newest command is stale: it is held unchanged.
+    Holding,
+    /// The command has been stale longer than the hold: no actuator setpoints go to the FC.
+    Released,
+}
+
+impl OutputState {
+    /// `EscStatus.failsafe`: 0 none, 1 holding the last command, 2 released to the FC's own
+    /// failsafe.
+    pub fn failsafe_code(self) -> u32 {
+        match self {
+            OutputState::Holding => 1,
+            OutputState::Released => 2,
+            _ => 0,
+        }
+    }
 }
 
 /// The settings of the output stage.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OutputParams {
+    /// Age of the newest command after which it is held rather than followed, s.
     pub command_timeout_s: f64,
-    pub failsafe_throttle: f64,
-    pub failsafe_ramp_rate_per_s: f64,
+    /// Age after which the hold ends and the setpoints stop, s (> `command_timeout_s`).
+    pub command_hold_s: f64,
 }
 
 /// The output of one tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Output {
-    /// Normalised throttle per rotor, 0..1, rotor order 1..6.
+    /// Normalised throttle per rotor, 0..1, rotor order 1..6: what goes on the wire, or, when
+    /// released, what went on the wire last.
     pub throttle: [f64; ROTOR_COUNT],
     pub state: OutputState,
+    /// Whether an actuator frame goes out this tick (not when released).
+    pub send: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -54,27 +78,25 @@ struct Command {
     received_ns: u64,
 }
 
-/// The arming gate, staleness watchdog and failsafe ramp.
+/// The arming gate and the command watchdog.
 #[derive(Debug, Clone)]
 pub struct OutputStage {
-    params: OutputParams,
     timeout_ns: u64,
+    hold_ns: u64,
     command: Option<Command>,
     output: [f64; ROTOR_COUNT],
     state: OutputState,
-    last_update_ns: Option<u64>,
 }
 
 impl OutputStage {
-    /// `params` must come from a validated config (finite, positive, throttle in [0, 1]).
+    /// `params` must come from a validated config (finite, positive, hold > timeout).
     pub fn new(params: OutputParams) -> Self {
         Self {
-            params,
             timeout_ns: (params.command_timeout_s * 1e9) as u64,
+            hold_ns: (params.command_hold_s * 1e9) as u64,
             command: None,
             output: [0.0; ROTOR_COUNT],
             state: OutputState::Disarmed,
-            last_update_ns: None,
         }
     }
 
@@ -92,11 +114,6 @@ impl OutputStage {
 
     /// The outputs at `now_ns`, given what the heartbeat says.
     pub fn update(&mut self, now_ns: u64, link: LinkView) -> Output {
-        let dt_s = self
-            .last_update_ns
-            .map_or(0.0, |t| now_ns.saturating_sub(t) as f64 * 1e-9);
-        self.last_update_ns = Some(now_ns);
-
         if !link.armed {
             // A command from before this disarm must not be followed on the next arm.
             self.command = None;
@@ -107,28 +124,24 @@ impl OutputStage {
         if self.state == OutputState::Disarmed {
             self.state = OutputState::AwaitingCommand;
         }
-        let fresh = self
-            .command
-            .filter(|c| now_ns.saturating_sub(c.received_ns) <= self.timeout_ns);
-        match (link.alive, fresh) {
-            (true, Some(command)) => {
-                self.state = OutputState::Following;
-                self.output = command.throttle;
-            }
-            _ if self.state == OutputState::AwaitingCommand => {}
-            (alive, _) => {
-                let cause = if alive {
-                    FailsafeCause::StaleCommand
-                } else {
-                    FailsafeCause::LinkLost
-                };
-                self.state = OutputState::Failsafe(cause);
-                let step = self.params.failsafe_ramp_rate_per_s * dt_s;
-                for u in &mut self.output {
-                    *u = approach(*u, self.params.failsafe_throttle, step);
-                }
-            }
-        }
+        let Some(command) = self.command else {
+            return self.snapshot();
+        };
+        let age_ns = now_ns.saturating_sub(command.received_ns);
+        self.state = if age_ns <= self.timeout_ns {
+            // A fresh command: followed, from whatever state (a command received while
+            // AwaitingCommand is fresh by construction, since arming cleared the old one).
+            self.output = command.throttle;
+            OutputState::Following
+        } else if self.state == OutputState::AwaitingCommand {
+            // Stale before it was ever followed (it arrived before the arming was known):
+            // nothing has flown yet, so nothing is held.
+            OutputState::AwaitingCommand
+        } else if age_ns <= self.hold_ns {
+            OutputState::Holding
+        } else {
+            OutputState::Released
+        };
         self.snapshot()
     }
 
@@ -136,18 +149,8 @@ impl OutputStage {
         Output {
             throttle: self.output,
             state: self.state,
+            send: self.state != OutputState::Released,
         }
-    }
-}
-
-/// `from` moved towards `to` by at most `step`.
-fn approach(from: f64, to: f64, step: f64) -> f64 {
-    if (to - from).abs() <= step {
-        to
-    } else if to > from {
-        from + step
-    } else {
-        from - step
     }
 }
 
@@ -157,11 +160,10 @@ mod tests {
 
     const MS: u64 = 1_000_000;
 
-    fn stage(failsafe_throttle: f64) -> OutputStage {
+    fn stage() -> OutputStage {
         OutputStage::new(OutputParams {
             command_timeout_s: 0.05,
-            failsafe_throttle,
-            failsafe_ramp_rate_per_s: 0.5,
+            command_hold_s: 0.2,
         })
     }
 
@@ -177,12 +179,13 @@ mod tests {
 
     #[test]
     fn outputs_are_exactly_zero_while_disarmed_whatever_is_commanded() {
-        let mut s = stage(0.2);
+        let mut s = stage();
         for k in 0..100 {
             s.on_command(k * MS, [1.0; 6]);
             let out = s.update(k * MS, link(true, false));
             assert_eq!(out.throttle, [0.0; 6]);
             assert_eq!(out.state, OutputState::Disarmed);
+            assert!(out.send, "a disarmed FC is told zero, not nothing");
         }
         // No heartbeat at all is disarmed too.
         let out = s.update(200 * MS, link(false, false));
@@ -191,7 +194,7 @@ mod tests {
 
     #[test]
     fn armed_outputs_follow_fresh_commands() {
-        let mut s = stage(0.0);
+        let mut s = stage();
         s.on_command(0, CMD);
         let out = s.update(MS, link(true, true));
         assert_eq!(out.state, OutputState::Following);
@@ -205,21 +208,21 @@ mod tests {
 
     #[test]
     fn arming_without_a_fresh_command_keeps_the_motors_stopped() {
-        let mut s = stage(0.3);
+        let mut s = stage();
         s.on_command(0, CMD);
         let out = s.update(100 * MS, link(true, true));
         assert_eq!(out.state, OutputState::AwaitingCommand);
-        assert_eq!(
-            out.throttle, [0.0; 6],
-            "no ramp up to the failsafe from a standstill"
-        );
-        let out = s.update(200 * MS, link(true, true));
         assert_eq!(out.throttle, [0.0; 6]);
+        // However long it waits: nothing is held or released that never flew.
+        let out = s.update(10_000 * MS, link(true, true));
+        assert_eq!(out.state, OutputState::AwaitingCommand);
+        assert_eq!(out.throttle, [0.0; 6]);
+        assert!(out.send);
     }
 
     #[test]
     fn a_disarm_forgets_the_command() {
-        let mut s = stage(0.0);
+        let mut s = stage();
         s.on_command(0, CMD);
         assert_eq!(s.update(MS, link(true, true)).throttle, CMD);
         assert_eq!(s.update(2 * MS, link(true, false)).throttle, [0.0; 6]);
@@ -228,88 +231,112 @@ mod tests {
         assert_eq!(out.throttle, [0.0; 6]);
     }
 
+    /// The whole watchdog, tick by tick at 400 Hz: follow up to the timeout, hold the last
+    /// command unchanged up to the hold, then release; never an output below the command.
     #[test]
-    fn stale_commands_ramp_linearly_to_the_failsafe_throttle() {
-        let failsafe = 0.25;
-        let rate = 0.5;
-        let mut s = stage(failsafe);
+    fn a_stale_command_is_held_unchanged_then_released_never_ramped_or_cut() {
+        let mut s = stage();
+        s.on_command(0, CMD);
+        for k in 0..=400u64 {
+            let t = k * 2_500_000;
+            let out = s.update(t, link(true, true));
+            let expected = if t <= 50 * MS {
+                OutputState::Following
+            } else if t <= 200 * MS {
+                OutputState::Holding
+            } else {
+                OutputState::Released
+            };
+            assert_eq!(out.state, expected, "at {t} ns");
+            assert_eq!(out.throttle, CMD, "the last command, unchanged, at {t} ns");
+            assert_eq!(out.send, expected != OutputState::Released, "at {t} ns");
+        }
+        assert_eq!(OutputState::Holding.failsafe_code(), 1);
+        assert_eq!(OutputState::Released.failsafe_code(), 2);
+        assert_eq!(OutputState::Following.failsafe_code(), 0);
+    }
+
+    #[test]
+    fn a_fresh_command_ends_the_hold_and_the_release() {
+        let mut s = stage();
         s.on_command(0, CMD);
         s.update(0, link(true, true));
-        // The command goes stale after 50 ms; the ramp runs from the last update on, so at
-        // time t (past the timeout) each output is at the independent closed form
-        // clamp(u0 ∓ rate (t − t_stale_update)) towards the failsafe.
-        let mut last_following_ns = 0;
-        for k in 1..=400u64 {
-            let t = k * 5 * MS;
-            let out = s.update(t, link(true, true));
-            if t <= 50 * MS {
-                assert_eq!(out.state, OutputState::Following);
-                last_following_ns = t;
-                continue;
-            }
-            assert_eq!(
-                out.state,
-                OutputState::Failsafe(FailsafeCause::StaleCommand)
-            );
-            let ramp_s = (t - last_following_ns) as f64 * 1e-9;
-            for (i, (&u, &u0)) in out.throttle.iter().zip(&CMD).enumerate() {
-                let expected = if u0 > failsafe {
-                    (u0 - rate * ramp_s).max(failsafe)
-                } else {
-                    (u0 + rate * ramp_s).min(failsafe)
-                };
-                assert!(
-                    (u - expected).abs() < 1e-12,
-                    "rotor {i} at {t} ns: {u} vs {expected}"
-                );
-            }
-        }
         assert_eq!(
-            s.update(3_000 * MS, link(true, true)).throttle,
-            [failsafe; 6]
+            s.update(100 * MS, link(true, true)).state,
+            OutputState::Holding
+        );
+        s.on_command(110 * MS, [0.42; 6]);
+        let out = s.update(110 * MS, link(true, true));
+        assert_eq!(
+            (out.state, out.throttle),
+            (OutputState::Following, [0.42; 6])
+        );
+        assert_eq!(
+            s.update(1_000 * MS, link(true, true)).state,
+            OutputState::Released
+        );
+        s.on_command(1_001 * MS, [0.43; 6]);
+        let out = s.update(1_002 * MS, link(true, true));
+        assert_eq!(
+            (out.state, out.throttle, out.send),
+            (OutputState::Following, [0.43; 6], true)
         );
     }
 
     #[test]
-    fn a_fresh_command_ends_the_failsafe() {
-        let mut s = stage(0.0);
+    fn a_lost_link_while_armed_changes_no_output() {
+        let mut s = stage();
         s.on_command(0, CMD);
         s.update(0, link(true, true));
-        let out = s.update(200 * MS, link(true, true));
-        assert!(matches!(out.state, OutputState::Failsafe(_)));
-        s.on_command(210 * MS, [0.42; 6]);
-        let out = s.update(210 * MS, link(true, true));
-        assert_eq!(out.state, OutputState::Following);
-        assert_eq!(out.throttle, [0.42; 6]);
-    }
-
-    #[test]
-    fn a_lost_link_while_armed_ramps_instead_of_cutting() {
-        let mut s = stage(0.0);
-        s.on_command(0, CMD);
-        s.update(0, link(true, true));
-        s.on_command(10 * MS, CMD);
+        s.on_command(10 * MS, [0.9; 6]);
         let out = s.update(20 * MS, link(false, true));
-        assert_eq!(out.state, OutputState::Failsafe(FailsafeCause::LinkLost));
-        // 20 ms at 0.5 /s is 0.01 down from each command.
-        for (u, u0) in out.throttle.iter().zip(CMD) {
-            assert!((u - (u0 - 0.01)).abs() < 1e-12);
-        }
-        // While the link stays lost even fresh commands are not followed.
-        s.on_command(30 * MS, [0.9; 6]);
-        let out = s.update(30 * MS, link(false, true));
-        assert!(out.throttle.iter().all(|&u| u < 0.6));
-        // The link comes back with a fresh command: followed again.
-        s.on_command(40 * MS, [0.9; 6]);
-        assert_eq!(s.update(40 * MS, link(true, true)).throttle, [0.9; 6]);
+        assert_eq!(
+            (out.state, out.throttle),
+            (OutputState::Following, [0.9; 6])
+        );
+        // Without commands it holds and releases exactly as on a live link.
+        assert_eq!(
+            s.update(100 * MS, link(false, true)).state,
+            OutputState::Holding
+        );
+        assert_eq!(
+            s.update(300 * MS, link(false, true)).state,
+            OutputState::Released
+        );
     }
 
     #[test]
-    fn a_disarm_during_the_ramp_cuts_at_once() {
-        let mut s = stage(0.3);
+    fn a_disarm_while_holding_or_released_stops_at_once() {
+        let mut s = stage();
         s.on_command(0, CMD);
         s.update(0, link(true, true));
-        s.update(300 * MS, link(true, true));
-        assert_eq!(s.update(301 * MS, link(true, false)).throttle, [0.0; 6]);
+        assert_eq!(
+            s.update(100 * MS, link(true, true)).state,
+            OutputState::Holding
+        );
+        let out = s.update(101 * MS, link(true, false));
+        assert_eq!((out.throttle, out.send), ([0.0; 6], true));
+        s.on_command(200 * MS, CMD);
+        s.update(200 * MS, link(true, true));
+        assert_eq!(
+            s.update(900 * MS, link(true, true)).state,
+            OutputState::Released
+        );
+        let out = s.update(901 * MS, link(true, false));
+        assert_eq!(
+            (out.throttle, out.send),
+            ([0.0; 6], true),
+            "the FC is told zero again"
+        );
+    }
+
+    #[test]
+    fn a_clock_that_steps_back_keeps_following() {
+        let mut s = stage();
+        s.on_command(100 * MS, CMD);
+        assert_eq!(
+            s.update(50 * MS, link(true, true)).state,
+            OutputState::Following
+        );
     }
 }

@@ -13,8 +13,9 @@ use crate::ROTOR_COUNT;
 /// What one tick produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tick {
-    /// The SET_ACTUATOR_CONTROL_TARGET frame to send now.
-    pub actuator_frame: Vec<u8>,
+    /// The SET_ACTUATOR_CONTROL_TARGET frame to send now; none once released (see
+    /// [`crate::output`]).
+    pub actuator_frame: Option<Vec<u8>>,
     /// The bridge's HEARTBEAT, when one is due.
     pub heartbeat_frame: Option<Vec<u8>>,
     pub output: Output,
@@ -28,7 +29,8 @@ pub struct Tick {
 pub struct StatusReport {
     pub armed: bool,
     pub link_alive: bool,
-    pub failsafe: bool,
+    /// [`OutputState::failsafe_code`]: 0 none, 1 holding, 2 released.
+    pub failsafe: u32,
     pub output: [f64; ROTOR_COUNT],
     pub dropped_frames: u64,
     /// `u64::MAX` while no heartbeat has ever arrived.
@@ -40,7 +42,7 @@ impl StatusReport {
         Self {
             armed: tick.link.armed,
             link_alive: tick.link.alive,
-            failsafe: matches!(tick.output.state, OutputState::Failsafe(_)),
+            failsafe: tick.output.state.failsafe_code(),
             output: tick.output.throttle,
             dropped_frames,
             heartbeat_age_ms: tick
@@ -97,8 +99,7 @@ impl SendSide {
             curve: ThrottleCurve::new(vehicle, &config.curve_thrust_n, &config.curve_throttle)?,
             stage: OutputStage::new(OutputParams {
                 command_timeout_s: config.command_timeout_s,
-                failsafe_throttle: config.failsafe_throttle,
-                failsafe_ramp_rate_per_s: config.failsafe_ramp_rate_per_s,
+                command_hold_s: config.command_hold_s,
             }),
             outbound: Outbound::new(config),
             heartbeat: Every::new(config.heartbeat_rate_hz),
@@ -114,7 +115,7 @@ impl SendSide {
     }
 
     /// A new ActuatorCommand's rotor speeds arrived at `now_ns`. A refused command leaves
-    /// the previous one in force, and so ageing towards the failsafe.
+    /// the previous one in force, and so ageing towards the hold and the release.
     pub fn on_command(
         &mut self,
         now_ns: u64,
@@ -135,9 +136,10 @@ impl SendSide {
     /// One output period at `now_ns` with the link as `link`.
     pub fn tick(&mut self, now_ns: u64, link: LinkView) -> Tick {
         let output = self.stage.update(now_ns, link);
-        let actuator_frame = self
-            .outbound
-            .actuator_frame(now_ns / 1000, &output.throttle);
+        let actuator_frame = output.send.then(|| {
+            self.outbound
+                .actuator_frame(now_ns / 1000, &output.throttle)
+        });
         let heartbeat_frame = self
             .heartbeat
             .due(now_ns)
@@ -169,7 +171,8 @@ mod tests {
         SendSide::new(&VehicleParams::voliro_2018(), &crate::config::test_config()).unwrap()
     }
 
-    fn controls(frame: &[u8]) -> [f32; 8] {
+    fn controls(frame: &Option<Vec<u8>>) -> [f32; 8] {
+        let frame = frame.as_deref().expect("an actuator frame this tick");
         let mut got = None;
         FrameDecoder::new().push_datagram(frame, |f| {
             if let MavMessage::SET_ACTUATOR_CONTROL_TARGET(m) = f.message {
@@ -180,11 +183,7 @@ mod tests {
     }
 
     fn link(armed: bool) -> LinkView {
-        LinkView {
-            alive: true,
-            armed,
-            heartbeat_age_ns: Some(0),
-        }
+        LinkView::live(armed)
     }
 
     #[test]
@@ -211,7 +210,31 @@ mod tests {
         assert_eq!(s.refused_commands(), 1);
         assert_eq!(s.tick(3 * MS, link(true)).output, before);
         let late = s.tick(100 * MS, link(true));
-        assert!(matches!(late.output.state, OutputState::Failsafe(_)));
+        assert_eq!(late.output.state, OutputState::Holding);
+        assert_eq!(late.output.throttle, before.throttle, "held, not ramped");
+        assert!(late.actuator_frame.is_some());
+    }
+
+    #[test]
+    fn once_released_no_actuator_frame_goes_out_and_the_heartbeat_does() {
+        let mut s = side();
+        s.on_command(0, &[500.0; 6]).unwrap();
+        s.tick(MS, link(true));
+        let hold_ns = (crate::config::test_config().command_hold_s * 1e9) as u64;
+        let mut heartbeats = 0;
+        for k in 1..=1000u64 {
+            let tick = s.tick(hold_ns + k * 2_500_000, link(true));
+            assert_eq!(tick.output.state, OutputState::Released);
+            assert!(tick.actuator_frame.is_none());
+            heartbeats += usize::from(tick.heartbeat_frame.is_some());
+            let report = StatusReport::new(&tick, 0);
+            assert_eq!(report.failsafe, 2);
+        }
+        assert!(heartbeats >= 2, "the bridge stays on the link");
+        s.on_command(hold_ns + 3_000 * MS, &[500.0; 6]).unwrap();
+        let back = s.tick(hold_ns + 3_000 * MS, link(true));
+        assert!(back.actuator_frame.is_some());
+        assert_eq!(back.output.state, OutputState::Following);
     }
 
     #[test]
@@ -242,7 +265,7 @@ mod tests {
         );
         let report = StatusReport::new(&tick, 3);
         assert_eq!(report.heartbeat_age_ms, u64::MAX);
-        assert!(!report.link_alive && !report.failsafe);
+        assert!(!report.link_alive && report.failsafe == 0);
         assert_eq!(report.dropped_frames, 3);
     }
 }

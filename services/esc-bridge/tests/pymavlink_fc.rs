@@ -129,7 +129,7 @@ fn outputs_are_zero_while_disarmed_and_follow_the_commanded_speeds_once_armed() 
 }
 
 #[test]
-fn stale_and_refused_commands_ramp_the_outputs_to_the_failsafe_throttle() {
+fn stale_and_refused_commands_are_held_unchanged_then_released_to_the_fc_never_ramped() {
     let mut h = Harness::new("failsafe");
     let (a, expected_a) = arm_and_command_a(&mut h);
     h.wait_frame("the outputs of command A", 0, |f| {
@@ -139,53 +139,59 @@ fn stale_and_refused_commands_ramp_the_outputs_to_the_failsafe_throttle() {
 
     // Commands above n_max keep arriving, but are refused: they do not keep the watchdog
     // quiet, and none of them reaches the wire.
-    let ramp_from = h.actuator_count();
+    let hold_from = h.actuator_count();
     let mut too_fast = a;
     too_fast[2] = h.vehicle.max_rotor_speed_rad_s() * 1.01;
     h.set_command(Some(too_fast));
-    h.wait_status("failsafe while refused commands arrive", |s| {
-        s.failsafe == 1
-    });
-    // Then silence: the ramp goes on to the end.
+    let holding = h.wait_status("holding while refused commands arrive", |s| s.failsafe == 1);
+    assert_eq!(holding.armed, 1);
+    // Then silence: the hold ends in the release, where no actuator frame goes out.
     h.set_command(None);
-    let target = [FAILSAFE_THROTTLE; 6];
-    let frames = h.wait_frame("the failsafe throttle", ramp_from, |f| {
-        rotor_throttles(f)
-            .iter()
-            .all(|u| (u - FAILSAFE_THROTTLE).abs() < 1e-6)
-    });
-
-    // The ramp law, checked on the bridge's own frame stamps: each output moves towards the
-    // failsafe throttle, never faster than the configured rate, never past it.
-    for pair in frames.windows(2) {
-        let dt_s = (pair[1].time_usec - pair[0].time_usec) as f64 * 1e-6;
-        let (u0, u1) = (rotor_throttles(&pair[0]), rotor_throttles(&pair[1]));
-        for rotor in 0..6 {
-            let step = u1[rotor] - u0[rotor];
-            let allowed = FAILSAFE_RAMP_RATE_PER_S * (dt_s + 2e-6) + 1e-6;
-            assert!(
-                step.abs() <= allowed,
-                "rotor {rotor}: {u0:?} -> {u1:?} in {dt_s} s"
-            );
-            let towards = (target[rotor] - u0[rotor]).signum();
-            assert!(
-                step * towards >= -1e-6,
-                "rotor {rotor} moved away from the failsafe"
-            );
-        }
-        for c in [5, 7] {
-            assert_eq!(pair[1].controls[c], 0.0, "an unused control moved");
-        }
+    h.wait_status("released", |s| s.failsafe == 2);
+    let released_at = h.actuator_count();
+    let (frames, _) = h.actuators(hold_from);
+    assert!(!frames.is_empty(), "the hold sent frames");
+    // Every frame from the refusal to the release carries command A's outputs, unchanged:
+    // no ramp, no cut, no refused value.
+    for f in &frames {
+        assert!(
+            close(&f.controls, &expected_a),
+            "a held frame that is not the last command: {f:?}"
+        );
     }
-    let first = rotor_throttles(&frames[0]);
-    let expected_first = OUTPUT_CHANNEL.map(|c| expected_a[c]);
+    // Released: the bridge sends no more actuator frames, its heartbeat goes on.
+    let heartbeats_before = h.actuators(usize::MAX).1["bridge_heartbeats"]
+        .as_array()
+        .expect("heartbeats")
+        .len();
+    h.wait_for("two more bridge heartbeats while released", |h| {
+        let (_, answer) = h.actuators(usize::MAX);
+        (answer["bridge_heartbeats"]
+            .as_array()
+            .expect("heartbeats")
+            .len()
+            >= heartbeats_before + 2)
+            .then_some(())
+    });
+    let (after, _) = h.actuators(released_at);
+    // A frame sent just before the release may arrive after the status that reported it.
     assert!(
-        first
-            .iter()
-            .zip(expected_first)
-            .all(|(u, e)| (u - e).abs() < 1e-6),
-        "the ramp starts from the last output: {first:?} vs {expected_first:?}"
+        after.len() <= 1,
+        "frames after the release: {}",
+        after.len()
     );
+    let status = h.wait_status("still released", |_| true);
+    assert_eq!(status.failsafe, 2);
+    for (u, e) in status
+        .output
+        .iter()
+        .zip(OUTPUT_CHANNEL.map(|c| expected_a[c]))
+    {
+        assert!(
+            (u - e).abs() < 1e-6,
+            "the report shows the last outputs sent"
+        );
+    }
 
     // Fresh valid commands end the failsafe.
     let from = h.actuator_count();
@@ -212,12 +218,16 @@ fn a_lost_heartbeat_is_reported_and_the_link_recovers() {
     });
 
     h.fc.heartbeat(true, 0.0);
+    let lost_from = h.actuator_count();
     let lost = h.wait_status("link lost", |s| s.link_alive == 0);
     assert!(lost.heartbeat_age_ms >= HEARTBEAT_TIMEOUT_MS, "{lost:?}");
     assert_eq!(lost.armed, 1, "the last known arming state is kept");
-    h.wait_status("failsafe on the lost link", |s| {
-        s.link_alive == 0 && s.failsafe == 1
-    });
+    // A lost link changes no output: the FC may still hear us, and the commands are fresh.
+    assert_eq!(lost.failsafe, 0, "{lost:?}");
+    let frames = h.wait_frame("frames while the link is lost", lost_from, |_| true);
+    for f in &frames {
+        assert!(close(&f.controls, &expected_a), "{f:?}");
+    }
 
     let from = h.actuator_count();
     h.fc.heartbeat(true, 20.0);
@@ -324,7 +334,7 @@ fn the_imu_stream_is_published_and_garbage_is_counted_and_dropped() {
     assert_eq!(status.dropped_frames, expected_dropped, "{status:?}");
 
     // The foreign disarms were not obeyed: the FC is reported armed throughout, and no output
-    // was cut (a failsafe could only ramp them towards 0.1, never to 0).
+    // was cut (no failsafe of the bridge ever sends 0 to an armed FC).
     for s in &h.statuses[statuses_from..] {
         assert_eq!(s.armed, 1, "{s:?}");
     }

@@ -28,12 +28,14 @@ pub struct EscBridgeConfig {
     pub status_rate_hz: f64,
     /// Silence of the flight controller's HEARTBEAT after which the link counts as lost, s.
     pub heartbeat_timeout_s: f64,
-    /// Age of the newest ActuatorCommand after which it counts as stale, s.
+    /// Silence of every valid frame of the flight controller after which the link counts as
+    /// lost, s.
+    pub fc_silence_timeout_s: f64,
+    /// Age of the newest ActuatorCommand after which it is held rather than followed, s.
     pub command_timeout_s: f64,
-    /// Normalised throttle the outputs ramp to when the commands are stale or the link is lost.
-    pub failsafe_throttle: f64,
-    /// Rate of that ramp, throttle units per second.
-    pub failsafe_ramp_rate_per_s: f64,
+    /// Age after which the hold ends: no more actuator setpoints go to the flight controller,
+    /// whose own offboard-loss failsafe then flies, s.
+    pub command_hold_s: f64,
     /// The PX4 actuator control group the outputs are sent in.
     pub control_group: u8,
     /// Index in the group's eight controls of each rotor, in the paper's rotor order 1..6.
@@ -86,8 +88,9 @@ impl EscBridgeConfig {
         positive("heartbeat_rate_hz", self.heartbeat_rate_hz)?;
         positive("status_rate_hz", self.status_rate_hz)?;
         positive("heartbeat_timeout_s", self.heartbeat_timeout_s)?;
+        positive("fc_silence_timeout_s", self.fc_silence_timeout_s)?;
         positive("command_timeout_s", self.command_timeout_s)?;
-        positive("failsafe_ramp_rate_per_s", self.failsafe_ramp_rate_per_s)?;
+        positive("command_hold_s", self.command_hold_s)?;
         if self.output_rate_hz > 1000.0 {
             return Err(invalid(
                 "output_rate_hz",
@@ -102,11 +105,18 @@ impl EscBridgeConfig {
                 "shorter than one output period: every command would be stale",
             ));
         }
-        if !(0.0..=1.0).contains(&self.failsafe_throttle) {
+        if self.command_hold_s <= self.command_timeout_s {
             return Err(invalid(
-                "failsafe_throttle",
-                self.failsafe_throttle,
-                "must be within [0, 1]",
+                "command_hold_s",
+                self.command_hold_s,
+                "must be longer than command_timeout_s: the hold follows the timeout",
+            ));
+        }
+        if self.fc_silence_timeout_s > self.heartbeat_timeout_s {
+            return Err(invalid(
+                "fc_silence_timeout_s",
+                self.fc_silence_timeout_s,
+                "must not exceed heartbeat_timeout_s: every heartbeat is a frame too",
             ));
         }
         if self.control_group > MAX_CONTROL_GROUP {
@@ -231,9 +241,9 @@ pub fn test_config() -> EscBridgeConfig {
         heartbeat_rate_hz: 1.0,
         status_rate_hz: 20.0,
         heartbeat_timeout_s: 2.5,
+        fc_silence_timeout_s: 0.02,
         command_timeout_s: 0.05,
-        failsafe_throttle: 0.0,
-        failsafe_ramp_rate_per_s: 0.25,
+        command_hold_s: 0.25,
         control_group: 0,
         output_channel: [0, 1, 2, 3, 4, 5],
         curve_thrust_n: vec![0.0, 5.0, 13.7],
@@ -273,8 +283,12 @@ mod tests {
         assert_eq!(key_of(&c), "command_timeout_s");
 
         let mut c = test_config();
-        c.failsafe_throttle = 1.5;
-        assert_eq!(key_of(&c), "failsafe_throttle");
+        c.command_hold_s = c.command_timeout_s;
+        assert_eq!(key_of(&c), "command_hold_s");
+
+        let mut c = test_config();
+        c.fc_silence_timeout_s = 3.0;
+        assert_eq!(key_of(&c), "fc_silence_timeout_s");
 
         let mut c = test_config();
         c.control_group = 4;

@@ -29,9 +29,10 @@ fn workspace_config() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
 }
 
-/// Values the test config sets, for the tests' own independent computations.
-pub const FAILSAFE_THROTTLE: f64 = 0.1;
-pub const FAILSAFE_RAMP_RATE_PER_S: f64 = 0.5;
+/// Values the test config sets, for the tests' own independent computations: a command older
+/// than the timeout is held, older than the hold it is released (no frames go out).
+pub const COMMAND_TIMEOUT_MS: u64 = 500;
+pub const COMMAND_HOLD_MS: u64 = 1500;
 /// Both timeouts are far above the FC's 50 ms heartbeat and the allocator's 5 ms command
 /// period, so that a loaded CI machine does not trip them by accident.
 pub const HEARTBEAT_TIMEOUT_MS: u64 = 1000;
@@ -55,15 +56,17 @@ output_rate_hz = 400.0
 heartbeat_rate_hz = 1.0
 status_rate_hz = 50.0
 heartbeat_timeout_s = {timeout_s}
-command_timeout_s = 0.5
-failsafe_throttle = {FAILSAFE_THROTTLE}
-failsafe_ramp_rate_per_s = {FAILSAFE_RAMP_RATE_PER_S}
+fc_silence_timeout_s = {timeout_s}
+command_timeout_s = {command_timeout_s}
+command_hold_s = {command_hold_s}
 control_group = {CONTROL_GROUP}
 output_channel = {OUTPUT_CHANNEL:?}
 curve_thrust_n = {CURVE_THRUST_N:?}
 curve_throttle = {CURVE_THROTTLE:?}
 "#,
         timeout_s = HEARTBEAT_TIMEOUT_MS as f64 / 1000.0,
+        command_timeout_s = COMMAND_TIMEOUT_MS as f64 / 1000.0,
+        command_hold_s = COMMAND_HOLD_MS as f64 / 1000.0,
     )
 }
 

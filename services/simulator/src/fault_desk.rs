@@ -2,6 +2,10 @@
 //! `[[fault]]`, given as `--vehicle-fault`, started and ended at exact simulated instants) or
 //! requested live (`voliro fault rotor-3 off`, started at the next step). It answers on
 //! `system/fault/status` when each fault takes effect and when it ends, as every applier does.
+//!
+//! The faults of the emulated flight controller's link (`fc-link off|garbage`) go to the
+//! emulated hardware ([`FaultTarget`] of the emulated-hardware loop); a simulator without it
+//! refuses them, with the reason, on the status topic.
 
 use voliro_runtime::faults::catalog;
 use voliro_runtime::faults::spec::{check_params, parse_parts};
@@ -12,7 +16,39 @@ use voliro_runtime::prelude::*;
 use voliro_runtime::text::{fixed, text};
 
 use crate::faults::VehicleFault;
+use crate::hardware::LinkFault;
 use crate::Simulator;
+
+/// One fault the desk applies: to the simulated vehicle, or to the emulated FC's link.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DeskFault {
+    Vehicle(VehicleFault),
+    Link(LinkFault),
+}
+
+/// What the desk applies faults to: the simulator, or the simulator behind emulated hardware.
+pub trait FaultTarget {
+    /// Puts fault `id` in effect now, or says why not (nothing changed then).
+    fn apply_fault(&mut self, id: u64, fault: &DeskFault) -> Result<(), String>;
+    /// Ends fault `id`; false if it was not in effect.
+    fn lift_fault(&mut self, id: u64) -> bool;
+}
+
+impl FaultTarget for Simulator {
+    fn apply_fault(&mut self, id: u64, fault: &DeskFault) -> Result<(), String> {
+        match fault {
+            DeskFault::Vehicle(v) => self.start_fault(id, v.clone()).map_err(|e| e.to_string()),
+            DeskFault::Link(_) => Err(
+                "fc-link faults act on the emulated flight controller: run with --hardware emulated"
+                    .into(),
+            ),
+        }
+    }
+
+    fn lift_fault(&mut self, id: u64) -> bool {
+        self.end_fault(id)
+    }
+}
 
 /// One fault of the vehicle, with its window in simulated time.
 #[derive(Debug, Clone, PartialEq)]
@@ -20,19 +56,19 @@ pub struct ScheduledFault {
     pub id: u64,
     pub target: String,
     pub kind: String,
-    pub fault: VehicleFault,
+    pub fault: DeskFault,
     pub from_ns: u64,
     pub until_ns: u64,
     started: bool,
     ended: bool,
 }
 
-/// The vehicle fault of `target` and `kind` with `params` (checked against the catalog).
+/// The fault of vehicle target `target` and `kind` with `params` (checked against the catalog).
 pub fn vehicle_fault(
     target: &str,
     kind: &str,
     given: &[(String, f64)],
-) -> Result<VehicleFault, String> {
+) -> Result<DeskFault, String> {
     let (spec, number) = catalog::vehicle_kind(target, kind).ok_or_else(|| {
         format!("nothing implements `{kind}` of `{target}` (see `voliro fault --list`)")
     })?;
@@ -43,9 +79,41 @@ pub fn vehicle_fault(
             .find(|(k, _)| *k == key)
             .map_or(0.0, |(_, v)| *v)
     };
+    // A direction is on or off: 0.5 is not a direction, and is refused rather than rounded.
+    let flag = |key: &str| match p(key) {
+        v if v == 0.0 => Ok(false),
+        v if v == 1.0 => Ok(true),
+        v => Err(format!("`{key}` = {v}: must be 0 or 1")),
+    };
+    if target == "fc-link" {
+        let (to_bridge, to_fc) = (flag("to_bridge")?, flag("to_fc")?);
+        if !(to_bridge || to_fc) {
+            return Err("`to_bridge` and `to_fc` are both 0: the fault would do nothing".into());
+        }
+        return match kind {
+            "off" => Ok(DeskFault::Link(LinkFault::Off { to_bridge, to_fc })),
+            "garbage" => {
+                let noise = p("noise_bytes");
+                if noise.fract() != 0.0 {
+                    return Err(format!("`noise_bytes` = {noise}: must be a whole number"));
+                }
+                Ok(DeskFault::Link(LinkFault::Garbage {
+                    to_bridge,
+                    to_fc,
+                    noise_bytes: noise as usize,
+                    corrupt_probability: p("corrupt_probability"),
+                    // Set to the fault's id when it is applied.
+                    seed: 0,
+                }))
+            }
+            _ => Err(format!(
+                "the catalog lists `{kind}` of `{target}`, the simulator has no model of it"
+            )),
+        };
+    }
     let rotor = number.unwrap_or(0);
     let name = target.rsplit_once('-').map_or(target, |(name, _)| name);
-    Ok(match (name, kind) {
+    Ok(DeskFault::Vehicle(match (name, kind) {
         ("rotor", "off") => VehicleFault::RotorOff { rotor },
         ("rotor", "weak") => VehicleFault::RotorWeak {
             rotor,
@@ -99,7 +167,7 @@ pub fn vehicle_fault(
                 "the catalog lists `{kind}` of `{target}`, the simulator has no model of it"
             ))
         }
-    })
+    }))
 }
 
 impl std::str::FromStr for ScheduledFault {
@@ -140,7 +208,7 @@ impl VehicleFaultDesk {
     }
 
     /// Before the step from `now_ns`: new requests (from now on), then starts and ends due.
-    pub fn tick(&mut self, sim: &mut Simulator, now_ns: u64) {
+    pub fn tick(&mut self, sim: &mut dyn FaultTarget, now_ns: u64) {
         let mut requests = Vec::new();
         if let Err(e) = self.requests.receive_each(|r| requests.push(*r)) {
             tracing::warn!(error = %e, "cannot read fault requests");
@@ -153,7 +221,7 @@ impl VehicleFaultDesk {
             if !f.started && now_ns >= f.from_ns && now_ns < f.until_ns {
                 let f = &mut self.faults[i];
                 f.started = true;
-                match sim.start_fault(f.id, f.fault.clone()) {
+                match sim.apply_fault(f.id, &f.fault) {
                     Ok(()) => {
                         let f = self.faults[i].clone();
                         tracing::warn!(fault = f.id, target = %f.target, kind = %f.kind, t_s = now_ns as f64 * 1e-9, "vehicle fault starts");
@@ -162,13 +230,14 @@ impl VehicleFaultDesk {
                     Err(e) => {
                         let f = self.faults[i].clone();
                         self.faults[i].ended = true;
-                        self.report(&f, FaultState::Refused, now_ns, &e.to_string());
+                        tracing::warn!(fault = f.id, target = %f.target, kind = %f.kind, reason = %e, "vehicle fault refused");
+                        self.report(&f, FaultState::Refused, now_ns, &e);
                     }
                 }
             } else if f.started && !f.ended && now_ns >= f.until_ns {
                 self.faults[i].ended = true;
                 let f = self.faults[i].clone();
-                sim.end_fault(f.id);
+                sim.lift_fault(f.id);
                 tracing::warn!(fault = f.id, target = %f.target, kind = %f.kind, t_s = now_ns as f64 * 1e-9, "vehicle fault ends");
                 self.report(&f, FaultState::Ended, now_ns, "");
             }
@@ -269,10 +338,10 @@ mod tests {
         let f: ScheduledFault = "weak:rotor-2@10..12,thrust_scale=0.6,id=4".parse().unwrap();
         assert_eq!(
             f.fault,
-            VehicleFault::RotorWeak {
+            DeskFault::Vehicle(VehicleFault::RotorWeak {
                 rotor: 2,
                 thrust_scale: 0.6
-            }
+            })
         );
         assert_eq!(
             (f.id, f.from_ns, f.until_ns),
@@ -283,22 +352,68 @@ mod tests {
             .unwrap();
         assert_eq!(
             f.fault,
-            VehicleFault::Wind {
+            DeskFault::Vehicle(VehicleFault::Wind {
                 mean_m_s: [3.0, 0.0, 0.0],
                 turbulence_std_m_s: 1.0
-            }
+            })
         );
         let f: ScheduledFault = "off:mocap@5..7".parse().unwrap();
-        assert_eq!(f.fault, VehicleFault::MocapDropout);
+        assert_eq!(f.fault, DeskFault::Vehicle(VehicleFault::MocapDropout));
+        let f: ScheduledFault = "garbage:fc-link@5..5.5,noise_bytes=64,to_fc=0"
+            .parse()
+            .unwrap();
+        assert_eq!(
+            f.fault,
+            DeskFault::Link(LinkFault::Garbage {
+                to_bridge: true,
+                to_fc: false,
+                noise_bytes: 64,
+                corrupt_probability: 0.5,
+                seed: 0
+            })
+        );
+        let f: ScheduledFault = "off:fc-link@5..6".parse().unwrap();
+        assert_eq!(
+            f.fault,
+            DeskFault::Link(LinkFault::Off {
+                to_bridge: true,
+                to_fc: true
+            })
+        );
         for (bad, named) in [
             ("off:rotor-7@1..2", "rotor-7"),
             ("melt:rotor-1@1..2", "melt"),
             ("weak:rotor-1@1..2", "needs `thrust_scale`"),
             ("weak:rotor-1@1..2,thrust_scale=2", "within"),
             ("off:engine@1..2", "engine"),
+            ("off:fc-link@1..2,to_fc=0.5", "0 or 1"),
+            ("off:fc-link@1..2,to_fc=0,to_bridge=0", "do nothing"),
+            ("garbage:fc-link@1..2,noise_bytes=1.5", "whole number"),
+            ("garbage:fc-link@1..2,corrupt_probability=2", "within"),
+            ("stuck:fc-link@1..2", "stuck"),
         ] {
             let e = bad.parse::<ScheduledFault>().unwrap_err();
             assert!(e.contains(named), "{bad}: {e}");
         }
+    }
+
+    #[test]
+    fn a_simulator_without_emulated_hardware_refuses_link_faults_and_applies_the_rest() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config/simulator.toml"
+        ))
+        .unwrap();
+        let config: crate::SimConfig = toml::from_str(&text).unwrap();
+        let mut sim =
+            Simulator::new(&voliro_vehicle::VehicleParams::voliro_2018(), &config, 1).unwrap();
+        let target: &mut dyn FaultTarget = &mut sim;
+        let link: ScheduledFault = "off:fc-link@0..1".parse().unwrap();
+        let e = target.apply_fault(1, &link.fault).unwrap_err();
+        assert!(e.contains("--hardware emulated"), "{e}");
+        assert!(!target.lift_fault(1), "nothing was applied");
+        let rotor: ScheduledFault = "off:rotor-1@0..1".parse().unwrap();
+        target.apply_fault(2, &rotor.fault).unwrap();
+        assert!(target.lift_fault(2));
     }
 }

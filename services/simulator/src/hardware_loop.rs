@@ -6,7 +6,8 @@
 //! advances 1 ms; the drives' shafts are set and HIGHRES_IMU goes to the bridge; ground truth
 //! (for scoring) and mocap (a separate system on the vehicle too) are published on the bus,
 //! stamped on the stack clock learned from the bridge's IMU. The simulator publishes neither
-//! IMU nor actuator state: the esc-bridge and the tilt-driver do.
+//! IMU nor actuator state: the esc-bridge and the tilt-driver do. The fault desk runs before
+//! each step, as in the other modes, with the emulated hardware's own faults (`fc-link`).
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -17,8 +18,9 @@ use voliro_hardware_config::esc_bridge::EscBridgeConfig;
 use voliro_hardware_config::tilt_driver::TiltDriverConfig;
 use voliro_runtime::convert::{array, wxyz};
 use voliro_runtime::prelude::*;
+use voliro_simulator::fault_desk::VehicleFaultDesk;
 use voliro_simulator::hardware::{
-    EmulatedHardware, EmulatedHardwareConfig, HardwareReport, HardwareSetup,
+    EmulatedHardware, EmulatedHardwareConfig, EmulatedVehicle, HardwareReport, HardwareSetup,
 };
 use voliro_simulator::{SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
@@ -155,6 +157,7 @@ pub fn run(
         imu: bus.subscriber(interfaces::IMU, 64)?,
         commands: bus.subscriber(interfaces::ACTUATOR_COMMAND, 64)?,
     };
+    let mut faults = VehicleFaultDesk::new(&bus, args.vehicle_faults.clone())?;
     wait_until_running(&bus, &args.wait_for, Duration::from_secs(30))?;
     if !hw.wait_for_bridge(BRIDGE_TIMEOUT) {
         bail!("the esc-bridge reports Running but sent nothing to the flight controller within {BRIDGE_TIMEOUT:?}");
@@ -197,6 +200,14 @@ pub fn run(
         if end_ns.is_some_and(|end| sim.time_ns() >= end) {
             return Ok(Flow::Finish);
         }
+        let now_ns = sim.time_ns();
+        faults.tick(
+            &mut EmulatedVehicle {
+                sim: &mut sim,
+                hardware: &hw,
+            },
+            now_ns,
+        );
         sim.step();
         hw.after_step(sim.time_ns(), &sim.actuators(), &sim.imu());
         sent.push_back((sim.time_ns(), Instant::now()));

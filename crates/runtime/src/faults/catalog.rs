@@ -354,6 +354,35 @@ const PAYLOAD_KINDS: &[Kind] = &[kind(
     ],
 )];
 
+const FC_LINK_KINDS: &[Kind] = &[
+    kind(
+        "off",
+        Some("OFF"),
+        "the flight controller goes silent (sends nothing) and/or deaf (hears nothing): a broken wire, a hung FC",
+        &[
+            param("to_bridge", "1: nothing reaches the bridge; 0: the FC still sends", 0.0, 1.0, Some(1.0)),
+            param("to_fc", "1: nothing reaches the FC; 0: it still hears the bridge", 0.0, 1.0, Some(1.0)),
+        ],
+    ),
+    kind(
+        "garbage",
+        Some("GARBAGE"),
+        "line noise: random bytes before every datagram and frames with one byte changed (seeded on the fault id)",
+        &[
+            param("noise_bytes", "random bytes before each datagram", 0.0, 4096.0, Some(16.0)),
+            param(
+                "corrupt_probability",
+                "chance that a frame has one byte changed, 0..1",
+                0.0,
+                1.0,
+                Some(0.5),
+            ),
+            param("to_bridge", "1: on what the FC sends; 0: not", 0.0, 1.0, Some(1.0)),
+            param("to_fc", "1: on what the FC receives; 0: not", 0.0, 1.0, Some(1.0)),
+        ],
+    ),
+];
+
 /// Everything that can be broken.
 pub const CATALOG: &[TargetClass] = &[
     TargetClass {
@@ -409,6 +438,12 @@ pub const CATALOG: &[TargetClass] = &[
         doc: "a load on the simulated vehicle",
         applier: Applier::Simulator,
         kinds: PAYLOAD_KINDS,
+    },
+    TargetClass {
+        pattern: "fc-link",
+        doc: "the MAVLink link of the emulated flight controller (`--hardware emulated` only; refused otherwise)",
+        applier: Applier::Simulator,
+        kinds: FC_LINK_KINDS,
     },
 ];
 

@@ -29,4 +29,4 @@ pub use config::{EmulatedHardwareConfig, HardwareConfigError};
 pub use drives::{DriveMap, DriveTarget, DrivesError, EmulatedDrives};
 pub use esc::{EscModel, EscModelError, ThrottleError};
 pub use fc::{FcCounters, FcEndpoint, FcError, FcSettings, LinkFault, Sent};
-pub use rig::{EmulatedHardware, HardwareError, HardwareReport, HardwareSetup};
+pub use rig::{EmulatedHardware, EmulatedVehicle, HardwareError, HardwareReport, HardwareSetup};

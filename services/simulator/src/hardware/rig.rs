@@ -15,7 +15,8 @@ use super::config::{EmulatedHardwareConfig, HardwareConfigError};
 use super::drives::{DrivesError, EmulatedDrives};
 use super::esc::{EscModel, EscModelError};
 use super::fc::{FcCounters, FcEndpoint, FcError, FcSettings, LinkFault, Sent, CONTROLS};
-use crate::{ActuatorInput, ActuatorReading, ImuReading};
+use crate::fault_desk::{DeskFault, FaultTarget};
+use crate::{ActuatorInput, ActuatorReading, ImuReading, Simulator};
 
 /// Everything the emulated devices are configured from.
 pub struct HardwareSetup<'a> {
@@ -291,6 +292,46 @@ impl EmulatedHardware {
             clock_ambiguous: clock.ambiguous,
             ..self.report
         }
+    }
+}
+
+/// The simulated vehicle behind its emulated hardware, as the fault desk sees it: vehicle
+/// faults go to the physics, `fc-link` faults to the flight controller's endpoint.
+pub struct EmulatedVehicle<'a> {
+    pub sim: &'a mut Simulator,
+    pub hardware: &'a EmulatedHardware,
+}
+
+impl FaultTarget for EmulatedVehicle<'_> {
+    fn apply_fault(&mut self, id: u64, fault: &DeskFault) -> Result<(), String> {
+        match fault {
+            DeskFault::Link(link) => {
+                // Each garbage fault draws its bytes from a generator seeded on its id: the
+                // same scenario spoils the same bytes (when they go out depends on real time).
+                let link = match *link {
+                    LinkFault::Garbage {
+                        to_bridge,
+                        to_fc,
+                        noise_bytes,
+                        corrupt_probability,
+                        ..
+                    } => LinkFault::Garbage {
+                        to_bridge,
+                        to_fc,
+                        noise_bytes,
+                        corrupt_probability,
+                        seed: id,
+                    },
+                    off => off,
+                };
+                self.hardware.start_link_fault(id, link)
+            }
+            vehicle => self.sim.apply_fault(id, vehicle),
+        }
+    }
+
+    fn lift_fault(&mut self, id: u64) -> bool {
+        self.hardware.end_link_fault(id) || self.sim.lift_fault(id)
     }
 }
 

@@ -9,7 +9,9 @@
 
 use std::sync::Mutex;
 
-use voliro_system_tests::{config_dir, json_of, number, scratch_dir, toml_in, voliro};
+use voliro_system_tests::{
+    config_copy, config_dir, json_of, number, scratch_dir, toml_in, voliro_with_config,
+};
 
 /// Real-time flights share the machine's two cores: one at a time.
 static ONE_FLIGHT_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -19,28 +21,47 @@ fn toml_of(file: &str) -> toml::Table {
 }
 
 fn fly_emulated(scenario: &str) -> (serde_json::Value, std::path::PathBuf) {
+    fly_emulated_in(&config_dir(), scenario)
+}
+
+fn fly_emulated_in(
+    config: &std::path::Path,
+    scenario: &str,
+) -> (serde_json::Value, std::path::PathBuf) {
     let _one = ONE_FLIGHT_AT_A_TIME
         .lock()
         .unwrap_or_else(|e| e.into_inner());
     let dir = scratch_dir(&format!("{scenario}-emulated"));
     let log = dir.to_str().expect("utf-8 path");
-    let output = voliro(&[
-        "sim",
-        scenario,
-        "--hardware",
-        "emulated",
-        "--seed",
-        "2018",
-        "--log",
-        log,
-        "--json",
-    ]);
+    let output = voliro_with_config(
+        config,
+        &[
+            "sim",
+            scenario,
+            "--hardware",
+            "emulated",
+            "--seed",
+            "2018",
+            "--log",
+            log,
+            "--json",
+        ],
+    );
     (json_of(&output), dir)
 }
 
 /// The drivers ran, in the loop, and the simulator published no IMU of its own: facts that no
 /// load on the machine changes.
 fn check_hardware_in_the_loop(json: &serde_json::Value, dir: &std::path::Path) {
+    check_hardware_in_the_loop_of(json, dir, &config_dir());
+}
+
+/// As [`check_hardware_in_the_loop`], for a run with the config in `config`.
+fn check_hardware_in_the_loop_of(
+    json: &serde_json::Value,
+    dir: &std::path::Path,
+    config: &std::path::Path,
+) {
     assert_eq!(json["mode"], "realtime", "{json}");
     assert_eq!(json["hardware"], "emulated", "{json}");
     let names: Vec<&str> = json["processes"]
@@ -75,10 +96,10 @@ fn check_hardware_in_the_loop(json: &serde_json::Value, dir: &std::path::Path) {
     assert!(counters["stack_clock_offset_ns"].is_i64(), "{counters}");
     // The log is on simulated time again: the scored window starts where the scenario says.
     let start = number(json, "scored_start_s");
-    let scenario = toml_of(&format!(
-        "scenarios/{}.toml",
-        json["scenario"].as_str().unwrap()
-    ));
+    let scenario = toml_in(
+        config,
+        &format!("scenarios/{}.toml", json["scenario"].as_str().unwrap()),
+    );
     let from = scenario["scored_from_s"].as_float().expect("scored_from_s");
     assert!(
         (from..from + 0.1).contains(&start),
@@ -116,6 +137,24 @@ fn check_hardware_in_the_loop(json: &serde_json::Value, dir: &std::path::Path) {
         "{drives}"
     );
     assert_eq!(number(drives, "refused_commands"), 0.0, "{drives}");
+}
+
+/// The largest `total=` the esc-bridge logged for its dropped frames (its log is what the bridge
+/// counted; the run's JSON has the flight controller's side).
+fn bridge_dropped_frames(dir: &std::path::Path) -> u64 {
+    let log = std::fs::read_to_string(dir.join("esc-bridge.log")).expect("esc-bridge log");
+    log.lines()
+        .filter(|l| l.contains("dropped malformed or foreign MAVLink frames"))
+        .filter_map(|l| {
+            let at = l.find(" total=")? + " total=".len();
+            l[at..]
+                .split(|c: char| !c.is_ascii_digit())
+                .next()?
+                .parse()
+                .ok()
+        })
+        .max()
+        .unwrap_or(0)
 }
 
 /// How well an emulated flight went: for the opt-in tests, on a quiet machine.
@@ -221,5 +260,82 @@ fn flip_on_emulated_hardware_goes_upside_down_and_back() {
     assert!(
         number(&json, "final_pitch_deg").abs() <= 1.0,
         "it did not come back: {json}"
+    );
+}
+
+/// Garbage on the MAVLink link for half a second in hover, both directions (`fc-link garbage`
+/// from a scenario's `[[fault]]`): the emulated FC acknowledges it once in effect, spoils
+/// frames both ways, the bridge counts what it drops, and the vehicle flies on. What load
+/// cannot change is asserted: the counts are of frames the fault spoiled, not of timing.
+/// `crashed` is asserted too: the burst spoils at most half the frames, and the stack must
+/// survive that on any machine the hover itself flies on.
+#[test]
+fn a_garbage_burst_on_the_fc_link_is_counted_dropped_and_survived() {
+    let config = config_copy("fc-garbage");
+    let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).expect("hover");
+    std::fs::write(
+        config.join("scenarios/hover-fc-garbage.toml"),
+        format!(
+            "{hover}\n[[fault]]\nat_s = 10.0\nfor_s = 0.5\ntarget = \"fc-link\"\nkind = \"garbage\"\n\
+             params = {{ noise_bytes = 32.0, corrupt_probability = 0.5 }}\n"
+        ),
+    )
+    .expect("writing the scenario");
+    let (json, dir) = fly_emulated_in(&config, "hover-fc-garbage");
+    check_hardware_in_the_loop_of(&json, &dir, &config);
+    let faults = json["faults"].as_array().expect("faults");
+    assert_eq!(faults.len(), 1, "{json}");
+    let fault = &faults[0];
+    assert_eq!(fault["target"], "fc-link", "{fault}");
+    assert_eq!(
+        fault["acknowledged"], true,
+        "the emulated FC did not acknowledge: {fault}"
+    );
+    let start = number(fault, "start_s");
+    assert!((10.0..10.01).contains(&start), "{fault}");
+    assert!((number(fault, "end_s") - 10.5).abs() < 0.01, "{fault}");
+    let counters = &json["hardware_counters"];
+    // Both directions were spoiled while it lasted: 0.5 s of 1 kHz IMU frames, 400 Hz
+    // outputs; a frame is changed with probability 0.5.
+    assert!(
+        number(counters, "fc_noisy_to_bridge") >= 100.0,
+        "{counters}"
+    );
+    assert!(
+        number(counters, "fc_corrupted_to_bridge") >= 50.0,
+        "{counters}"
+    );
+    assert!(
+        number(counters, "fc_spoiled_from_bridge") >= 50.0,
+        "{counters}"
+    );
+    // About half the spoiled datagrams lost their frame (the rest only carried noise).
+    assert!(
+        number(counters, "fc_undecodable_datagrams") >= 25.0,
+        "{counters}"
+    );
+    assert!(number(counters, "fc_esc_status_sent") > 0.0, "{counters}");
+    // Every spoiled frame the bridge received is a dropped frame or noise it counted.
+    let dropped = bridge_dropped_frames(&dir);
+    assert!(
+        dropped >= 50,
+        "the bridge counted {dropped} dropped frames for {} spoiled ones",
+        number(counters, "fc_corrupted_to_bridge")
+    );
+    assert_eq!(json["crashed"], false, "{json}");
+    let bridge_log = std::fs::read_to_string(dir.join("esc-bridge.log")).expect("bridge log");
+    assert!(!bridge_log.contains("panicked"), "{bridge_log}");
+    eprintln!("faults: {}", json["faults"]);
+    eprintln!(
+        "fc-link garbage: bridge dropped {dropped} frames; FC: {} noisy, {} corrupted to the bridge, {} spoiled from it, {} of them lost; IMU sent {}, matched on the bus {}; max position error {} m, attitude {} deg; rmse {} m",
+        number(counters, "fc_noisy_to_bridge"),
+        number(counters, "fc_corrupted_to_bridge"),
+        number(counters, "fc_spoiled_from_bridge"),
+        number(counters, "fc_undecodable_datagrams"),
+        number(counters, "fc_imu_sent"),
+        number(counters, "clock_confirmed"),
+        number(&json, "position_max_error_m"),
+        number(&json, "attitude_max_error_deg"),
+        number(&json, "position_rmse_m"),
     );
 }

@@ -48,11 +48,13 @@ impl EventLog {
             before.unwrap_or((false, false, OutputState::Disarmed));
         if now.0 != was_alive {
             if now.0 {
-                tracing::info!("flight-controller link up: heartbeats arriving");
+                tracing::info!("flight-controller link up: heartbeats and frames arriving");
             } else if before.is_some() {
                 tracing::warn!(
                     heartbeat_age_ms = tick.link.heartbeat_age_ns.map(|a| a / 1_000_000),
-                    "flight-controller link LOST: no heartbeat within the timeout"
+                    frame_age_ms = tick.link.frame_age_ns.map(|a| a / 1_000_000),
+                    "flight-controller link LOST: no heartbeat within its timeout, or no frame \
+                     within the silence timeout (the outputs do not change)"
                 );
             }
         }

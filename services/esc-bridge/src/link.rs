@@ -16,6 +16,8 @@ pub struct LinkView {
     pub armed: bool,
     /// Time since the newest heartbeat, or `None` if none has arrived yet.
     pub heartbeat_age_ns: Option<u64>,
+    /// Time since the newest valid FC frame of any message, or `None` if none has arrived.
+    pub frame_age_ns: Option<u64>,
 }
 
 impl LinkView {
@@ -25,6 +27,7 @@ impl LinkView {
             alive: true,
             armed,
             heartbeat_age_ns: Some(0),
+            frame_age_ns: Some(0),
         }
     }
 }
@@ -83,6 +86,7 @@ impl LinkMonitor {
                 && frames.is_some_and(|a| a <= self.silence_ns),
             armed: self.armed,
             heartbeat_age_ns: age,
+            frame_age_ns: frames,
         }
     }
 }
@@ -102,7 +106,8 @@ mod tests {
             LinkView {
                 alive: false,
                 armed: false,
-                heartbeat_age_ns: None
+                heartbeat_age_ns: None,
+                frame_age_ns: None
             }
         );
     }

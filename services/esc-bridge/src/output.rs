@@ -172,6 +172,7 @@ mod tests {
             alive,
             armed,
             heartbeat_age_ns: Some(0),
+            frame_age_ns: Some(0),
         }
     }
 

@@ -261,6 +261,7 @@ mod tests {
                 alive: false,
                 armed: false,
                 heartbeat_age_ns: None,
+                frame_age_ns: None,
             },
         );
         let report = StatusReport::new(&tick, 3);

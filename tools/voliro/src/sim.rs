@@ -130,8 +130,16 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         .collect();
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
     let fault_plan = scheduled_faults::plan(&scenario, &stack, &names)?;
-    if emulated && !fault_plan.faults.is_empty() {
-        bail!("the scenario's faults act at simulated instants: emulated hardware runs on the bridge's clock (use `voliro fault` on it)");
+    // The simulator applies the faults of the vehicle (and of its emulated hardware) at its own
+    // simulated instants in every mode; a process's faults are keyed on cycle stamps, which
+    // emulated hardware puts on the bridge's clock.
+    if emulated
+        && fault_plan
+            .faults
+            .iter()
+            .any(|f| voliro_runtime::faults::catalog::vehicle_target(&f.target).is_none())
+    {
+        bail!("the scenario's process faults act at simulated instants: emulated hardware runs on the bridge's clock (use `voliro fault` on it); the simulator's own faults (rotor, tilt, mocap, imu, wind, payload, fc-link) are scheduled in every mode");
     }
     let mut actions = options.schedule.clone();
     actions.extend(fault_plan.actions.iter().cloned());

@@ -67,6 +67,10 @@ pub struct FcCounters {
     pub other_frames: u64,
     /// Datagrams or frames the mavlink reader refused.
     pub refused_frames: u64,
+    /// Datagrams in which the mavlink reader found no valid frame. The bridge sends one frame
+    /// per datagram, so each is a frame the FC lost; the reader itself skips a bad checksum
+    /// without a word, so `refused_frames` does not see them.
+    pub undecodable_datagrams: u64,
     pub heartbeats_sent: u64,
     pub imu_sent: u64,
     /// IMU samples not sent because no peer was known yet.
@@ -561,6 +565,9 @@ fn on_datagram(shared: &Shared, datagram: &[u8], from: SocketAddr) {
             Err(mavlink::error::MessageReadError::Io(_)) => break,
             Err(_) => shared.state().counters.refused_frames += 1,
         }
+    }
+    if valid == 0 {
+        shared.state().counters.undecodable_datagrams += 1;
     }
     if valid > 0 {
         let mut state = shared.state();

@@ -336,5 +336,10 @@ fn garbage_to_the_fc_keeps_the_last_good_outputs() {
     });
     // Every byte of a frame is its start marker or under its CRC: no spoiled frame may pass.
     assert_eq!(fc.counters().actuator_frames, 1);
+    assert_eq!(
+        fc.counters().undecodable_datagrams,
+        20,
+        "each spoiled frame is counted lost"
+    );
     assert_eq!(fc.outputs(Instant::now()), Some([f64::from(0.25f32); 6]));
 }

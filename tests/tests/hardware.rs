@@ -339,3 +339,76 @@ fn a_garbage_burst_on_the_fc_link_is_counted_dropped_and_survived() {
         number(&json, "position_rmse_m"),
     );
 }
+
+/// The wall-clock second of the day at which the first line of `log` containing `what` was
+/// written (tracing's RFC 3339 prefix), for reporting detection times; never asserted.
+fn logged_at_s(log: &str, what: &str) -> Option<f64> {
+    let line = log.lines().find(|l| l.contains(what))?;
+    let time = line.get(11..26)?;
+    let mut parts = time.split(':');
+    let h: f64 = parts.next()?.parse().ok()?;
+    let m: f64 = parts.next()?.parse().ok()?;
+    let s: f64 = parts.next()?.trim_end_matches('Z').parse().ok()?;
+    Some(h * 3600.0 + m * 60.0 + s)
+}
+
+/// Opt-in (real time): the FC silent and deaf for 0.5 s in hover. The bridge finds the silent
+/// link, holds the last command, releases it (no setpoints) once the hold is over, and follows
+/// again when the link and with it the IMU come back; the FC holds its last outputs meanwhile
+/// (its offboard-loss timeout, 1 s, is longer than the fault). Nothing may cut the thrust. How
+/// far the vehicle drifts in 0.5 s of open loop depends on the machine, so this is opt-in.
+#[test]
+#[ignore = "real time: run it on a quiet machine"]
+fn fc_link_off_for_half_a_second_is_held_released_and_survived() {
+    let config = config_copy("fc-off");
+    let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).expect("hover");
+    std::fs::write(
+        config.join("scenarios/hover-fc-off.toml"),
+        format!(
+            "{hover}\n[[fault]]\nat_s = 10.0\nfor_s = 0.5\ntarget = \"fc-link\"\nkind = \"off\"\n"
+        ),
+    )
+    .expect("writing the scenario");
+    let (json, dir) = fly_emulated_in(&config, "hover-fc-off");
+    check_hardware_in_the_loop_of(&json, &dir, &config);
+    let fault = &json["faults"][0];
+    assert_eq!(fault["acknowledged"], true, "{fault}");
+    let counters = &json["hardware_counters"];
+    // 0.5 s of 1 kHz IMU frames kept back, and the bridge's 400 Hz frames unheard until the
+    // bridge released (0.25 s after the last command).
+    assert!(
+        number(counters, "fc_suppressed_to_bridge") >= 400.0,
+        "{counters}"
+    );
+    assert!(
+        number(counters, "fc_unheard_from_bridge") >= 50.0,
+        "{counters}"
+    );
+    assert_eq!(
+        number(counters, "steps_without_outputs"),
+        0.0,
+        "the motors stopped: {counters}"
+    );
+    let bridge = std::fs::read_to_string(dir.join("esc-bridge.log")).expect("bridge log");
+    let sim = std::fs::read_to_string(dir.join("simulator.log")).expect("simulator log");
+    let start = logged_at_s(&sim, "vehicle fault starts").expect("the fault started");
+    let after = |what: &str| {
+        bridge
+            .lines()
+            .filter(|l| l.contains(what))
+            .filter_map(|l| logged_at_s(l, what))
+            .find(|&t| t >= start)
+            .map(|t| t - start)
+    };
+    let lost = after("link LOST").expect("the bridge found the lost link");
+    let holding = after("holding the last one unchanged").expect("the bridge held");
+    let released = after("no more setpoints go").expect("the bridge released");
+    let back = after("fresh commands again").expect("the bridge followed again");
+    assert!(lost <= holding && holding <= released && released <= back);
+    assert_eq!(json["crashed"], false, "{json}");
+    eprintln!(
+        "fc-link off 0.5 s: link lost after {lost:.3} s, holding after {holding:.3} s, released after {released:.3} s, following again after {back:.3} s; max position error {} m, attitude {} deg; counters {counters}",
+        number(&json, "position_max_error_m"),
+        number(&json, "attitude_max_error_deg"),
+    );
+}

@@ -61,7 +61,7 @@ pub fn resolve(stack: &StackConfig, target: &str, kind: &str) -> anyhow::Result<
     };
     let Some(config) = stack.process(process) else {
         bail!(
-            "no target {target:?}: the targets are <process>, <process>:<topic>, rotor-<1..6>, tilt-<1..6>, mocap, imu, wind and payload; the processes {} (see `voliro fault --list`)",
+            "no target {target:?}: the targets are <process>, <process>:<topic>, rotor-<1..6>, tilt-<1..6>, mocap, imu, wind, payload and fc-link (emulated hardware); the processes {} (see `voliro fault --list`)",
             processes.join(", ")
         );
     };

@@ -28,6 +28,9 @@
 //!   reordered message) and not a reboot (a step back of more than a second);
 //! - no IMU sample has fixed the FC clock's offset yet, so it has no stack-clock stamp.
 //!
+//! Voltage and current are not used, so a NaN in them refuses nothing: a broken current
+//! sensor must not blind the rotor-speed check.
+//!
 //! The six speeds are published once every rotor has a value; their stamp is the oldest of the
 //! six rotors' measurements, so it never claims a speed is newer than it is.
 
@@ -364,5 +367,45 @@ mod tests {
             .unwrap()
             .unwrap();
         assert_eq!(s.stamp_ns, 1);
+    }
+
+    /// Seeded random batches, valid and not, against the rules: nothing panics, every batch is
+    /// accepted or counted refused, and nothing impossible or unstamped ever comes out.
+    #[test]
+    fn random_batches_are_accepted_or_counted_and_never_give_an_impossible_speed() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(291);
+        let clock = anchored(1_000_000, 1_000);
+        let mut t = EscTelemetry::new([6, 4, 2, 0, 1, 3], N_MAX);
+        let limit_rad_s = IMPOSSIBLE_SPEED_FACTOR * N_MAX;
+        let inputs = 200_000u64;
+        for _ in 0..inputs {
+            let index = if rng.random_bool(0.9) {
+                [0u8, 4][rng.random_range(0..2)]
+            } else {
+                rng.random()
+            };
+            let rpm = std::array::from_fn(|_| {
+                if rng.random_bool(0.95) {
+                    rng.random_range(0..15_000)
+                } else {
+                    rng.random()
+                }
+            });
+            let time_usec = if rng.random_bool(0.9) {
+                rng.random_range(0..10_000_000)
+            } else {
+                rng.random()
+            };
+            if let Ok(Some(s)) = t.on_status(&batch(index, time_usec, rpm), &clock) {
+                assert!(s.stamp_ns != 0);
+                for n in s.rotor_speed_rad_s {
+                    assert!(n.is_finite() && (0.0..=limit_rad_s).contains(&n), "{n}");
+                }
+            }
+        }
+        let c = t.counters();
+        assert_eq!(c.batches + c.refused(), inputs, "{c:?}");
+        assert!(c.batches > 0 && c.impossible_speed > 0 && c.not_newer > 0 && c.bad_index > 0);
     }
 }

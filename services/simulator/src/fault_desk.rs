@@ -80,10 +80,13 @@ pub fn vehicle_fault(
             .map_or(0.0, |(_, v)| *v)
     };
     // A direction is on or off: 0.5 is not a direction, and is refused rather than rounded.
-    let flag = |key: &str| match p(key) {
-        v if v == 0.0 => Ok(false),
-        v if v == 1.0 => Ok(true),
-        v => Err(format!("`{key}` = {v}: must be 0 or 1")),
+    let flag = |key: &str| {
+        let v = p(key);
+        if v == 0.0 || v == 1.0 {
+            Ok(v == 1.0)
+        } else {
+            Err(format!("`{key}` = {v}: must be 0 or 1"))
+        }
     };
     if target == "fc-link" {
         let (to_bridge, to_fc) = (flag("to_bridge")?, flag("to_fc")?);

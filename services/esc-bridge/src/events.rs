@@ -36,6 +36,8 @@ pub struct EventLog {
     previous: Option<(bool, bool, OutputState)>,
     reported_dropped: u64,
     dropped: Throttle,
+    reported_telemetry_refused: u64,
+    telemetry_refused: Throttle,
 }
 
 impl EventLog {
@@ -46,11 +48,13 @@ impl EventLog {
             before.unwrap_or((false, false, OutputState::Disarmed));
         if now.0 != was_alive {
             if now.0 {
-                tracing::info!("flight-controller link up: heartbeats arriving");
+                tracing::info!("flight-controller link up: heartbeats and frames arriving");
             } else if before.is_some() {
                 tracing::warn!(
                     heartbeat_age_ms = tick.link.heartbeat_age_ns.map(|a| a / 1_000_000),
-                    "flight-controller link LOST: no heartbeat within the timeout"
+                    frame_age_ms = tick.link.frame_age_ns.map(|a| a / 1_000_000),
+                    "flight-controller link LOST: no heartbeat within its timeout, or no frame \
+                     within the silence timeout (the outputs do not change)"
                 );
             }
         }
@@ -63,13 +67,19 @@ impl EventLog {
         }
         if now.2 != was_state {
             match now.2 {
-                OutputState::Failsafe(cause) => tracing::warn!(
-                    ?cause,
+                OutputState::Holding => tracing::warn!(
                     output = ?tick.output.throttle,
-                    "FAILSAFE: ramping the ESC outputs to the failsafe throttle"
+                    "FAILSAFE: the actuator commands are stale; holding the last one unchanged"
                 ),
-                OutputState::Following if matches!(was_state, OutputState::Failsafe(_)) => {
-                    tracing::info!("fresh commands again: failsafe over")
+                OutputState::Released => tracing::error!(
+                    output = ?tick.output.throttle,
+                    "FAILSAFE: no actuator command within the hold; no more setpoints go to \
+                     the flight controller, whose offboard-loss failsafe takes over"
+                ),
+                OutputState::Following
+                    if matches!(was_state, OutputState::Holding | OutputState::Released) =>
+                {
+                    tracing::info!(after = ?was_state, "fresh commands again: failsafe over")
                 }
                 state => tracing::debug!(?state, "output state"),
             }
@@ -91,6 +101,23 @@ impl EventLog {
                     "dropped malformed or foreign MAVLink frames"
                 );
                 self.reported_dropped = dropped;
+            }
+        }
+        let t = counters.telemetry;
+        if t.refused() > self.reported_telemetry_refused {
+            if let Some(held_back) = self.telemetry_refused.allow(now_ns) {
+                tracing::warn!(
+                    new = t.refused() - self.reported_telemetry_refused,
+                    total = t.refused(),
+                    impossible_speed = t.impossible_speed,
+                    not_newer = t.not_newer,
+                    bad_index = t.bad_index,
+                    unanchored = t.unanchored,
+                    accepted = t.batches,
+                    held_back,
+                    "refused ESC_STATUS telemetry; the rotors' previous speeds stay"
+                );
+                self.reported_telemetry_refused = t.refused();
             }
         }
     }

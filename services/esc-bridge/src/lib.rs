@@ -17,11 +17,15 @@
 //! - **Out, HEARTBEAT** at `heartbeat_rate_hz`, as MAV_TYPE_ONBOARD_CONTROLLER.
 //! - **In, HEARTBEAT**: the link watchdog and the arming state (MAV_MODE_FLAG_SAFETY_ARMED).
 //! - **In, HIGHRES_IMU (105)**: published on the bus as `ImuSample` (see [`imu`]).
+//! - **In, ESC_STATUS (291)**: the ESCs' measured rotor speeds, published in `EscStatus`
+//!   (see [`telemetry`]).
 //!
 //! # Safety rules (see [`output`])
-//! Outputs are exactly zero until the FC reports armed and a fresh command has arrived;
-//! stale commands or a lost link ramp them to `failsafe_throttle`; non-finite or out-of-range
-//! rotor speeds are refused before anything is sent ([`curve`]). Only frames of the configured
+//! Outputs are exactly zero until the FC reports armed and a fresh command has arrived; a
+//! stale command is held unchanged for `command_hold_s`, after which the bridge stops sending
+//! setpoints so that the FC's own offboard-loss failsafe flies; nothing here ever ramps or cuts
+//! the thrust of an armed vehicle. Non-finite or out-of-range rotor speeds are refused before
+//! anything is sent ([`curve`]). Only frames of the configured
 //! FC system/component id are trusted; malformed and foreign frames are counted and dropped
 //! ([`frame`], [`inbound`]).
 //!
@@ -35,6 +39,7 @@ pub mod link;
 pub mod outbound;
 pub mod output;
 pub mod send;
+pub mod telemetry;
 pub mod transport;
 
 // `esc-bridge.toml` and the throttle curve: shared with the simulator's emulated FC and ESCs.
@@ -44,8 +49,9 @@ pub use config::{EscBridgeConfig, EscConfigError};
 pub use curve::{CurveError, SpeedError, ThrottleCurve};
 pub use inbound::{Inbound, ReceiveCounters, ReceiveSide};
 pub use link::{LinkMonitor, LinkView};
-pub use output::{FailsafeCause, Output, OutputState};
+pub use output::{Output, OutputState};
 pub use send::{SendSide, StatusReport, Tick};
+pub use telemetry::{EscTelemetry, RotorSpeeds};
 
 /// Rotor units, in the paper's order.
 pub const ROTOR_COUNT: usize = voliro_vehicle::ROTOR_COUNT_USIZE;

@@ -159,7 +159,8 @@ pub struct ImuReadingState {
 #[type_name("voliro::EstimatorState::v3")]
 pub struct EstimatorState {
     pub header: Header,
-    /// 0 initializing, 1 running, 2 fault.
+    /// 0 initializing, 1 running, 2 fault, 3 acquiring (a candidate filter, gated
+    /// re-initialisation), 4 IMU lost.
     pub mode: u32,
     pub consecutive_rejections: u32,
     /// Stamp of the filter state, ns.
@@ -183,6 +184,34 @@ pub struct EstimatorState {
     pub timeout_reference_ns: u64,
     pub fused_count: u64,
     pub rejected_count: u64,
+    /// IMU samples refused so far.
+    pub refused_imu_count: u64,
+    /// Poses in a row the candidate filter has taken (mode 3).
+    pub acquired_poses: u32,
+    /// Bit 0: an IMU outage is going on (`imu_outage_since_ns` valid); bit 1: an outage was
+    /// bridged and no pose captured after it (`uncorrected_since_ns`) is fused yet.
+    pub imu_outage_flags: u32,
+    /// The last good IMU sample's stamp before the outage, ns.
+    pub imu_outage_since_ns: u64,
+    /// The end of the bridged outage, ns.
+    pub uncorrected_since_ns: u64,
+    /// The mocap noise measurement's windows, oldest first: per pose the mean squared
+    /// innovation per axis and the part the state covariance predicted, 2 values a pose, for
+    /// up to 32 poses; position (m²), then attitude (rad²).
+    pub mocap_position_innovations: [f64; 64],
+    pub mocap_attitude_innovations: [f64; 64],
+    /// Poses in those windows.
+    pub mocap_position_innovation_count: u32,
+    pub mocap_attitude_innovation_count: u32,
+    /// The biases of the last state that was tracking before a fault or an IMU loss, and
+    /// their 6×6 covariance (row-major, gyro then accelerometer): the prior of every
+    /// candidate filter until tracking again; valid if `has_bias_prior`.
+    pub bias_prior: [f64; 6],
+    pub bias_prior_covariance: [f64; 36],
+    pub has_bias_prior: u32,
+    pub reserved2: u32,
+    /// The offset of the published estimate still being slid in: position (m), velocity (m/s).
+    pub slide_offset: [f64; 6],
 }
 
 impl Default for EstimatorState {
@@ -206,6 +235,20 @@ impl Default for EstimatorState {
             timeout_reference_ns: 0,
             fused_count: 0,
             rejected_count: 0,
+            refused_imu_count: 0,
+            acquired_poses: 0,
+            imu_outage_flags: 0,
+            imu_outage_since_ns: 0,
+            uncorrected_since_ns: 0,
+            mocap_position_innovations: [0.0; 64],
+            mocap_attitude_innovations: [0.0; 64],
+            mocap_position_innovation_count: 0,
+            mocap_attitude_innovation_count: 0,
+            bias_prior: [0.0; 6],
+            bias_prior_covariance: [0.0; 36],
+            has_bias_prior: 0,
+            reserved2: 0,
+            slide_offset: [0.0; 6],
         }
     }
 }

@@ -100,6 +100,18 @@ pub struct StateEstimate {
     pub mocap_fused_count: u64,
     /// Number of mocap poses rejected (non-finite, out of buffer, or failing the gate).
     pub mocap_rejected_count: u64,
+    /// Number of IMU samples the estimator refused (non-finite, beyond full scale).
+    pub imu_refused_count: u64,
+    /// The mocap measurement noise the filter uses, 1σ per axis: the configured values or,
+    /// where larger, the ones measured from the innovations. Position m, attitude rad.
+    pub mocap_position_std_m: f64,
+    pub mocap_attitude_std_rad: f64,
+    /// Capture stamp of the last pose fused, ns (0: none yet).
+    pub last_fused_capture_ns: u64,
+    /// The instant the state is propagated to (the newest IMU sample it integrated, or a
+    /// refused one it was carried to on a stand-in), ns. Behind the cycle when not propagated
+    /// (ImuLost, Fault).
+    pub propagated_stamp_ns: u64,
 }
 
 /// The pose the commander wants, with its derivatives as feed-forward.

@@ -99,7 +99,12 @@ fn every_payload() -> Vec<(String, String)> {
             accel_bias_m_s2,
             covariance_diagonal,
             mocap_fused_count,
-            mocap_rejected_count
+            mocap_rejected_count,
+            imu_refused_count,
+            mocap_position_std_m,
+            mocap_attitude_std_rad,
+            last_fused_capture_ns,
+            propagated_stamp_ns
         }),
         layout!(PoseSetpoint {
             header,
@@ -243,7 +248,21 @@ fn every_payload() -> Vec<(String, String)> {
             reserved,
             timeout_reference_ns,
             fused_count,
-            rejected_count
+            rejected_count,
+            refused_imu_count,
+            acquired_poses,
+            imu_outage_flags,
+            imu_outage_since_ns,
+            uncorrected_since_ns,
+            mocap_position_innovations,
+            mocap_attitude_innovations,
+            mocap_position_innovation_count,
+            mocap_attitude_innovation_count,
+            bias_prior,
+            bias_prior_covariance,
+            has_bias_prior,
+            reserved2,
+            slide_offset
         }),
         layout!(SupervisorRequestKind),
         layout!(SupervisorRequest {

@@ -3,7 +3,7 @@
 
 use std::collections::VecDeque;
 
-use crate::propagation::{propagate, ProcessNoise};
+use crate::propagation::{propagate_with, ProcessNoise};
 use crate::state::FilterState;
 
 /// States in stamp order; the newest is the current filter state.
@@ -90,7 +90,7 @@ impl StateBuffer {
         for entry in self.states.iter_mut().skip(index + 1) {
             // Every state after the first was made by a propagation, so it carries its sample.
             if let Some(reading) = entry.last_imu {
-                state = propagate(&state, &reading, noise);
+                state = propagate_with(&state, &reading, noise, entry.stand_in_var);
                 *entry = state.clone();
                 replayed += 1;
             }
@@ -110,6 +110,7 @@ mod tests {
             nominal: NominalState::identity(),
             covariance: Covariance::identity(),
             last_imu: None,
+            stand_in_var: [0.0; 3],
         }
     }
 

@@ -40,6 +40,12 @@ pub struct ImuNoiseConfig {
     pub adaptive_noise: bool,
     /// Averaging window of that measurement, s.
     pub adaptive_noise_window_s: f64,
+    /// 1σ of the angular acceleration that a held stand-in reading misses, rad/s²: while
+    /// samples are refused or missing, the attitude error of the stand-in grows as σ τ²/2.
+    pub stand_in_angular_acceleration_rad_s2: f64,
+    /// 1σ of the rate of change of the specific force that a held stand-in reading misses,
+    /// m/s³: the velocity error grows as σ τ²/2 and the position error as σ τ³/6.
+    pub stand_in_jerk_m_s3: f64,
 }
 
 /// Mocap measurement noise (1σ, isotropic).
@@ -50,6 +56,13 @@ pub struct MocapNoiseConfig {
     pub position_std_m: f64,
     /// Attitude noise per axis of the marker-frame rotation vector, rad.
     pub attitude_std_rad: f64,
+    /// Measure the noise from the innovations in flight and use it where it exceeds the two
+    /// values above (which then act as the floor).
+    pub adaptive_noise: bool,
+    /// Window of that measurement, in poses (2..=32).
+    pub adaptive_noise_poses: u32,
+    /// A measured 1σ this many times the configured one is reported as degraded health.
+    pub degraded_noise_ratio: f64,
 }
 
 /// Pose of the mocap marker frame M in the body frame B.
@@ -129,6 +142,20 @@ pub struct EstimatorConfig {
     pub mocap_gate_chi2: f64,
     /// This many gate rejections in a row mean the filter has diverged: status Fault.
     pub max_consecutive_rejections: u32,
+    /// From this many gate rejections in a row on (the pose being one of them), a pose beyond
+    /// the gate is fused down-weighted onto the gate instead of refused (0: never).
+    pub robust_after_rejections: u32,
+    /// IMU samples refused or missing for up to this long, s: the state is carried over on
+    /// the last good sample (status ImuDegraded); longer: not propagated (ImuLost).
+    pub imu_timeout_s: f64,
+    /// (Re-)initialisation: this many poses in a row must pass the gate of the candidate
+    /// filter started from the first of them before the estimate is called Tracking.
+    pub init_consistent_poses: u32,
+    /// A correction that moves the current position by more than this, m, is slid in
+    /// (the published estimate follows it with `correction_slide_time_constant_s`).
+    pub correction_step_limit_m: f64,
+    /// Time constant of that slide, s.
+    pub correction_slide_time_constant_s: f64,
     /// IMU noise model.
     pub imu: ImuNoiseConfig,
     /// Mocap noise model.
@@ -150,6 +177,11 @@ impl Default for EstimatorConfig {
             max_imu_gap_s: 0.05,
             mocap_gate_chi2: 22.46,
             max_consecutive_rejections: 20,
+            robust_after_rejections: 2,
+            imu_timeout_s: 0.5,
+            init_consistent_poses: 3,
+            correction_step_limit_m: 0.01,
+            correction_slide_time_constant_s: 0.5,
             imu: ImuNoiseConfig {
                 gyroscope_noise_density: 1.7e-4,
                 gyroscope_random_walk: 2.0e-5,
@@ -159,10 +191,15 @@ impl Default for EstimatorConfig {
                 accel_range_m_s2: 156.9,
                 adaptive_noise: true,
                 adaptive_noise_window_s: 1.0,
+                stand_in_angular_acceleration_rad_s2: 20.0,
+                stand_in_jerk_m_s3: 30.0,
             },
             mocap: MocapNoiseConfig {
                 position_std_m: 0.001,
                 attitude_std_rad: 0.002,
+                adaptive_noise: true,
+                adaptive_noise_poses: 20,
+                degraded_noise_ratio: 2.0,
             },
             marker: MarkerConfig {
                 rotation_wxyz: [1.0, 0.0, 0.0, 0.0],
@@ -204,6 +241,38 @@ impl EstimatorConfig {
         positive("mocap_timeout_s", self.mocap_timeout_s)?;
         positive("max_imu_gap_s", self.max_imu_gap_s)?;
         positive("mocap_gate_chi2", self.mocap_gate_chi2)?;
+        positive("imu_timeout_s", self.imu_timeout_s)?;
+        positive("correction_step_limit_m", self.correction_step_limit_m)?;
+        positive(
+            "correction_slide_time_constant_s",
+            self.correction_slide_time_constant_s,
+        )?;
+        if self.init_consistent_poses == 0 {
+            return Err(ConfigError::Invalid {
+                key: "init_consistent_poses",
+                reason: "must be >= 1".into(),
+            });
+        }
+        let max_poses = crate::mocap_noise::MAX_WINDOW_POSES as u32;
+        if !(2..=max_poses).contains(&self.mocap.adaptive_noise_poses) {
+            return Err(ConfigError::Invalid {
+                key: "mocap.adaptive_noise_poses",
+                reason: format!(
+                    "must be in 2..={max_poses} (the handover state holds that many), got {}",
+                    self.mocap.adaptive_noise_poses
+                ),
+            });
+        }
+        if !(self.mocap.degraded_noise_ratio.is_finite() && self.mocap.degraded_noise_ratio >= 1.0)
+        {
+            return Err(ConfigError::Invalid {
+                key: "mocap.degraded_noise_ratio",
+                reason: format!(
+                    "must be finite and >= 1, got {}",
+                    self.mocap.degraded_noise_ratio
+                ),
+            });
+        }
         if self.max_buffer_samples < 2 {
             return Err(ConfigError::Invalid {
                 key: "max_buffer_samples",
@@ -230,6 +299,11 @@ impl EstimatorConfig {
         positive("imu.gyro_range_rad_s", imu.gyro_range_rad_s)?;
         positive("imu.accel_range_m_s2", imu.accel_range_m_s2)?;
         positive("imu.adaptive_noise_window_s", imu.adaptive_noise_window_s)?;
+        positive(
+            "imu.stand_in_angular_acceleration_rad_s2",
+            imu.stand_in_angular_acceleration_rad_s2,
+        )?;
+        positive("imu.stand_in_jerk_m_s3", imu.stand_in_jerk_m_s3)?;
         positive("mocap.position_std_m", self.mocap.position_std_m)?;
         positive("mocap.attitude_std_rad", self.mocap.attitude_std_rad)?;
         let q = self.marker.rotation_wxyz;

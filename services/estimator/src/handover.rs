@@ -7,6 +7,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use voliro_interfaces::{EstimatorState, ImuReadingState};
 
 use crate::estimator::{Estimator, Mode};
+use crate::mocap_noise::MAX_WINDOW_POSES;
 use crate::state::{FilterState, ImuReading, NominalState};
 
 fn reading_out(reading: Option<ImuReading>) -> ImuReadingState {
@@ -49,6 +50,8 @@ impl Estimator {
                 Mode::Initializing => 0,
                 Mode::Running => 1,
                 Mode::Fault => 2,
+                Mode::Acquiring => 3,
+                Mode::ImuLost => 4,
             },
             consecutive_rejections: self.consecutive_rejections,
             latest_imu: reading_out(self.latest_imu),
@@ -57,8 +60,36 @@ impl Estimator {
             timeout_reference_ns: self.timeout_reference_ns,
             fused_count: self.fused_count,
             rejected_count: self.rejected_count,
+            refused_imu_count: self.refused_imu_count,
+            acquired_poses: self.acquired_poses,
+            imu_outage_flags: u32::from(self.imu_outage_since_ns.is_some())
+                | (u32::from(self.uncorrected_since_ns.is_some()) << 1),
+            imu_outage_since_ns: self.imu_outage_since_ns.unwrap_or(0),
+            uncorrected_since_ns: self.uncorrected_since_ns.unwrap_or(0),
             ..Default::default()
         };
+        let [p, v] = self.slide_offset;
+        out.slide_offset = [p.x, p.y, p.z, v.x, v.y, v.z];
+        if let Some(m) = &self.mocap_noise {
+            let blocks = [
+                &mut out.mocap_position_innovations,
+                &mut out.mocap_attitude_innovations,
+            ];
+            for (slots, recent) in blocks.into_iter().zip(&m.recent) {
+                for (slot, (s, h)) in slots.chunks_exact_mut(2).zip(recent) {
+                    slot.copy_from_slice(&[*s, *h]);
+                }
+            }
+            out.mocap_position_innovation_count = m.recent[0].len() as u32;
+            out.mocap_attitude_innovation_count = m.recent[1].len() as u32;
+        }
+        if let Some((biases, covariance)) = &self.bias_prior {
+            out.bias_prior.copy_from_slice(biases.as_slice());
+            for (i, slot) in out.bias_prior_covariance.iter_mut().enumerate() {
+                *slot = covariance[(i / 6, i % 6)];
+            }
+            out.has_bias_prior = 1;
+        }
         if let Some(current) = self.buffer.newest() {
             let n = &current.nominal;
             out.stamp_ns = current.stamp_ns;
@@ -95,6 +126,8 @@ impl Estimator {
             0 => Mode::Initializing,
             1 => Mode::Running,
             2 => Mode::Fault,
+            3 => Mode::Acquiring,
+            4 => Mode::ImuLost,
             other => return Err(format!("unknown filter mode {other}")),
         };
         let finite = state
@@ -103,6 +136,9 @@ impl Estimator {
             .chain(&state.covariance)
             .chain(&state.noise_gyro_psd)
             .chain(&state.noise_accel_psd)
+            .chain(&state.slide_offset)
+            .chain(&state.bias_prior)
+            .chain(&state.bias_prior_covariance)
             .all(|v| v.is_finite())
             && state.noise_weight.is_finite();
         if !finite {
@@ -127,6 +163,9 @@ impl Estimator {
             nominal,
             covariance,
             last_imu: reading_in(&state.state_last_imu)?,
+            // The newest state's own stand-in share matters only for re-propagating it,
+            // which never happens to the newest state.
+            stand_in_var: [0.0; 3],
         };
         if mode != Mode::Initializing && !filter.is_healthy() {
             return Err("the filter state is not healthy".into());
@@ -136,6 +175,27 @@ impl Estimator {
             reading_in(&state.noise_previous[0])?,
             reading_in(&state.noise_previous[1])?,
         ];
+        if let Some(monitor) = &mut self.mocap_noise {
+            // Checked before anything changes (an empty window: the configured values).
+            let window = |values: &[f64; 64], count: u32| -> Vec<(f64, f64)> {
+                values
+                    .chunks_exact(2)
+                    .take((count as usize).min(MAX_WINDOW_POSES))
+                    .map(|c| (c[0], c[1]))
+                    .collect()
+            };
+            let position = window(
+                &state.mocap_position_innovations,
+                state.mocap_position_innovation_count,
+            );
+            let attitude = window(
+                &state.mocap_attitude_innovations,
+                state.mocap_attitude_innovation_count,
+            );
+            let mut probe = monitor.clone();
+            probe.set_recent([&position, &attitude])?;
+            *monitor = probe;
+        }
         if let Some(monitor) = &mut self.noise_monitor {
             monitor.set_parts(
                 previous,
@@ -160,6 +220,23 @@ impl Estimator {
         self.consecutive_rejections = state.consecutive_rejections;
         self.fused_count = state.fused_count;
         self.rejected_count = state.rejected_count;
+        self.refused_imu_count = state.refused_imu_count;
+        self.acquired_poses = state.acquired_poses;
+        self.imu_outage_since_ns =
+            (state.imu_outage_flags & 1 != 0).then_some(state.imu_outage_since_ns);
+        self.uncorrected_since_ns =
+            (state.imu_outage_flags & 2 != 0).then_some(state.uncorrected_since_ns);
+        self.bias_prior = (state.has_bias_prior != 0).then(|| {
+            (
+                nalgebra::Vector6::from_column_slice(&state.bias_prior),
+                nalgebra::Matrix6::from_fn(|r, c| state.bias_prior_covariance[r * 6 + c]),
+            )
+        });
+        let o = state.slide_offset;
+        self.slide_offset = [
+            Vector3::new(o[0], o[1], o[2]),
+            Vector3::new(o[3], o[4], o[5]),
+        ];
         Ok(())
     }
 }

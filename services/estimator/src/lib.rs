@@ -21,6 +21,16 @@
 //! update every later buffered sample is re-propagated up to the newest. Poses must come in
 //! capture order; a reordered one is rejected.
 //!
+//! # Faults
+//! A refused IMU sample (non-finite, beyond full scale) is replaced by a stand-in, the last
+//! good sample, and the state is carried over with the process noise inflated by what a held
+//! reading misses (`[imu] stand_in_*`): ImuDegraded. A gap between good samples is bridged the
+//! same way. Beyond `imu_timeout_s` the state is not propagated: ImuLost. The mocap noise is
+//! measured from the innovations (`mocap_noise`). (Re-)initialisation runs a candidate filter
+//! from a pose at its capture instant and calls it Tracking only after
+//! `init_consistent_poses` poses in a row passed its gate; the biases are kept across a fault.
+//! A correction larger than `correction_step_limit_m` is slid into the published estimate.
+//!
 //! # Time
 //! All time comes from sample stamps (u64 ns), so the same code runs live and on recorded
 //! data. The mocap timeout is measured on the IMU stamps.
@@ -29,6 +39,7 @@ mod buffer;
 pub mod config;
 mod estimator;
 mod handover;
+mod mocap_noise;
 mod noise;
 mod propagation;
 pub mod state;

@@ -3,7 +3,7 @@
 
 use anyhow::Context;
 use voliro_estimator::{
-    Estimator, EstimatorConfig, EstimatorStatus, ImuInput, MocapInput, MocapOutcome,
+    Estimator, EstimatorConfig, EstimatorStatus, ImuError, ImuInput, MocapInput, MocapOutcome,
 };
 use voliro_runtime::convert::{array, quaternion, vector, wxyz};
 use voliro_runtime::prelude::*;
@@ -30,6 +30,8 @@ fn status(status: EstimatorStatus) -> interfaces::EstimatorStatus {
         EstimatorStatus::Tracking => interfaces::EstimatorStatus::Tracking,
         EstimatorStatus::MocapTimeout => interfaces::EstimatorStatus::MocapTimeout,
         EstimatorStatus::Fault => interfaces::EstimatorStatus::Fault,
+        EstimatorStatus::ImuDegraded => interfaces::EstimatorStatus::ImuDegraded,
+        EstimatorStatus::ImuLost => interfaces::EstimatorStatus::ImuLost,
     }
 }
 
@@ -42,9 +44,21 @@ impl Task for EstimatorTask {
             gyro_rad_s: vector(&imu.gyro_rad_s),
             accel_m_s2: vector(&imu.accel_m_s2),
         };
-        if let Err(e) = self.estimator.on_imu(input) {
-            self.refused_imu += 1;
-            tracing::warn!(stamp_ns = imu.sample_stamp_ns, error = %e, "IMU sample");
+        match self.estimator.on_imu(input) {
+            Ok(()) => {}
+            // Bridged (the sample was used): a report, not a refusal.
+            Err(e @ ImuError::Gap { .. }) => {
+                tracing::warn!(stamp_ns = imu.sample_stamp_ns, error = %e, "IMU gap bridged")
+            }
+            Err(e) => {
+                self.refused_imu += 1;
+                tracing::warn!(
+                    stamp_ns = imu.sample_stamp_ns,
+                    status = ?self.estimator.status(),
+                    error = %e,
+                    "IMU sample refused"
+                );
+            }
         }
         // Poses are fused after the IMU sample of the same cycle, so the state buffer already
         // reaches their capture time's neighbours on both sides.
@@ -80,6 +94,11 @@ impl Task for EstimatorTask {
                 covariance_diagonal: e.covariance_diagonal,
                 mocap_fused_count: e.mocap_fused_count,
                 mocap_rejected_count: e.mocap_rejected_count,
+                imu_refused_count: e.imu_refused_count,
+                mocap_position_std_m: e.mocap_position_std_m,
+                mocap_attitude_std_rad: e.mocap_attitude_std_rad,
+                last_fused_capture_ns: e.last_fused_capture_ns.unwrap_or(0),
+                propagated_stamp_ns: e.stamp_ns,
                 ..Default::default()
             },
             imu.header.stamp_ns,
@@ -94,6 +113,10 @@ impl Task for EstimatorTask {
 
     fn lost_messages(&self) -> u64 {
         self.mocap.lost()
+    }
+
+    fn degraded(&self) -> Option<String> {
+        self.estimator.degraded_reason()
     }
 }
 

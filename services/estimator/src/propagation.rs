@@ -160,7 +160,28 @@ pub(crate) fn propagate(
         nominal,
         covariance,
         last_imu: Some(*next),
+        stand_in_var: [0.0; 3],
     }
+}
+
+/// [`propagate`], then `stand_in_var` (δp, δv, δθ variances per axis) added to the result:
+/// the error of a stand-in reading (see `Estimator::stand_in_variance`).
+pub(crate) fn propagate_with(
+    state: &FilterState,
+    next: &ImuReading,
+    noise: &ProcessNoise,
+    stand_in_var: [f64; 3],
+) -> FilterState {
+    let mut out = propagate(state, next, noise);
+    if stand_in_var != [0.0; 3] {
+        for i in 0..3 {
+            out.covariance[(IDX_POSITION + i, IDX_POSITION + i)] += stand_in_var[0];
+            out.covariance[(IDX_VELOCITY + i, IDX_VELOCITY + i)] += stand_in_var[1];
+            out.covariance[(IDX_ATTITUDE + i, IDX_ATTITUDE + i)] += stand_in_var[2];
+        }
+        out.stand_in_var = stand_in_var;
+    }
+    out
 }
 
 #[cfg(test)]
@@ -188,6 +209,7 @@ mod tests {
             },
             covariance: Covariance::identity() * 1e-4,
             last_imu: Some(reading(1_000_000, [0.8, -1.1, 0.5], [1.0, 2.0, -9.0])),
+            stand_in_var: [0.0; 3],
         }
     }
 
@@ -235,6 +257,7 @@ mod tests {
             nominal: NominalState::identity(),
             covariance: Covariance::zeros(),
             last_imu: None,
+            stand_in_var: [0.0; 3],
         };
         let noise = ProcessNoise::from_config(&crate::EstimatorConfig::default().imu);
         for k in 1..=1000u64 {
@@ -267,6 +290,7 @@ mod tests {
             },
             covariance: Covariance::zeros(),
             last_imu: None,
+            stand_in_var: [0.0; 3],
         };
         let next = propagate(
             &state,

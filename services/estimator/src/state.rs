@@ -121,6 +121,10 @@ pub(crate) struct FilterState {
     /// The IMU reading at `stamp_ns` (the start point of the next trapezoidal step). None right
     /// after a reset, when the next step holds its own reading constant instead.
     pub last_imu: Option<ImuReading>,
+    /// Variances added at the end of the step that made this state, on top of the process
+    /// noise, because its reading was a stand-in (δp m², δv m²/s², δθ rad², per axis). Kept so
+    /// that a re-propagation after a pose adds them again.
+    pub stand_in_var: [f64; 3],
 }
 
 impl FilterState {

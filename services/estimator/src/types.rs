@@ -34,8 +34,16 @@ pub enum EstimatorStatus {
     /// No pose fused for `mocap_timeout_s`: the estimate is IMU dead reckoning.
     MocapTimeout,
     /// The filter diverged (`max_consecutive_rejections` gate rejections in a row) or became
-    /// numerically unusable. The estimate is frozen; the next valid pose re-initialises.
+    /// numerically unusable. The estimate is frozen; the next valid pose starts the gated
+    /// re-initialisation.
     Fault,
+    /// IMU samples refused or missing for less than `imu_timeout_s`, or the state carried over
+    /// such an outage and not yet corrected by a pose captured after it: propagated on a
+    /// stand-in (the last good sample) with inflated process noise. Usable, not Tracking.
+    ImuDegraded,
+    /// IMU samples refused or missing for longer than `imu_timeout_s`: the state is not
+    /// propagated. Not usable; once samples are back, the next pose re-initialises (gated).
+    ImuLost,
 }
 
 /// The estimator's output.
@@ -63,6 +71,17 @@ pub struct Estimate {
     pub mocap_fused_count: u64,
     /// Poses answered with `MocapOutcome::Rejected`.
     pub mocap_rejected_count: u64,
+    /// IMU samples refused (non-finite, beyond full scale).
+    pub imu_refused_count: u64,
+    /// The mocap measurement noise in use, 1σ per axis: the configured values, or the measured
+    /// ones where larger. Position m, attitude rad.
+    pub mocap_position_std_m: f64,
+    pub mocap_attitude_std_rad: f64,
+    /// Capture stamp of the last pose fused (initialisations included), ns.
+    pub last_fused_capture_ns: Option<u64>,
+    /// The part of the last large correction the published position has not yet taken (see
+    /// `correction_step_limit_m`), m; included in the position variances.
+    pub slide_offset_m: Vector3<f64>,
 }
 
 /// Why `Estimator::on_imu` refused or flagged a sample.
@@ -174,6 +193,11 @@ pub struct FusedPose {
     pub attitude_residual_rad: Vector3<f64>,
     /// IMU samples re-propagated after the capture stamp.
     pub replayed_samples: usize,
+    /// 1 for a pose inside the gate; λ > 1 for one beyond it that was fused down-weighted
+    /// (its innovation covariance scaled by λ, see `robust_after_rejections`). A
+    /// down-weighted pose counts as a rejection for the run that means a Fault and does not
+    /// end a mocap timeout.
+    pub noise_scale: f64,
 }
 
 /// What `Estimator::on_mocap` did with a valid pose.

@@ -4,6 +4,7 @@
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
 
 use crate::config::EstimatorConfig;
+use crate::mocap_noise::InnovationStats;
 use crate::state::{
     skew, Covariance, FilterState, NominalState, ERROR_STATE_DIM, IDX_ATTITUDE, IDX_POSITION,
 };
@@ -19,13 +20,12 @@ pub(crate) struct MarkerPose {
     pub attitude: UnitQuaternion<f64>,
 }
 
-/// p_meas = p + R(q_wb) p_bm, q_meas = q_wb ⊗ q_bm, with white noise on both.
+/// p_meas = p + R(q_wb) p_bm, q_meas = q_wb ⊗ q_bm, with white noise on both (its
+/// variances are given to each update: the configured or the measured ones).
 #[derive(Debug, Clone)]
 pub(crate) struct MocapModel {
     q_bm: UnitQuaternion<f64>,
     p_bm_m: Vector3<f64>,
-    position_var_m2: f64,
-    attitude_var_rad2: f64,
     gate_chi2: f64,
 }
 
@@ -36,9 +36,15 @@ pub(crate) enum UpdateResult {
     Accepted {
         mahalanobis_sq: f64,
         residual: PoseResidual,
+        stats: InnovationStats,
+        /// λ ≥ 1: 1 for a pose inside the gate, else the down-weighting's scale.
+        noise_scale: f64,
     },
     /// The innovation failed the gate; the state is unchanged.
-    Gated { mahalanobis_sq: f64 },
+    Gated {
+        mahalanobis_sq: f64,
+        stats: InnovationStats,
+    },
     /// The innovation covariance is not positive definite (a broken covariance).
     Singular,
 }
@@ -48,8 +54,6 @@ impl MocapModel {
         Self {
             q_bm: config.marker.rotation(),
             p_bm_m: config.marker.lever_arm(),
-            position_var_m2: config.mocap.position_std_m.powi(2),
-            attitude_var_rad2: config.mocap.attitude_std_rad.powi(2),
             gate_chi2: config.mocap_gate_chi2,
         }
     }
@@ -95,24 +99,48 @@ impl MocapModel {
         h
     }
 
-    fn noise(&self) -> SMatrix<f64, 6, 6> {
+    /// Gates one pose measured at `state.stamp_ns` with the measurement `variances`
+    /// (position m², attitude rad², per axis) and, if it passes, corrects `state`. With
+    /// `down_weight`, a pose beyond the gate is not refused but fused with its innovation
+    /// covariance scaled by λ = d²/gate, which puts it on the gate: R' = λ R + (λ − 1) H P Hᵀ,
+    /// so S' = λ S and the gain is K/λ (a Huber-type down-weighting; the covariance update
+    /// uses R', so it claims no more than such a measurement gives).
+    ///
+    /// `variances`: position (m²) and attitude (rad²) per axis.
+    fn noise(variances: [f64; 2]) -> SMatrix<f64, 6, 6> {
         let mut r = SMatrix::<f64, 6, 6>::zeros();
         for i in 0..3 {
-            r[(i, i)] = self.position_var_m2;
-            r[(i + 3, i + 3)] = self.attitude_var_rad2;
+            r[(i, i)] = variances[0];
+            r[(i + 3, i + 3)] = variances[1];
         }
         r
     }
 
-    /// Gates one pose measured at `state.stamp_ns` and, if it passes, corrects `state`.
-    pub fn update(&self, state: &mut FilterState, measured: &MarkerPose) -> UpdateResult {
+    pub fn update(
+        &self,
+        state: &mut FilterState,
+        measured: &MarkerPose,
+        variances: [f64; 2],
+        down_weight: bool,
+    ) -> UpdateResult {
         let x = state.nominal;
         let residual = self.residual(&x, measured);
         let h = self.jacobian(&x);
         let p = &state.covariance;
-        let noise = self.noise();
+        let noise = Self::noise(variances);
         let pht = p * h.transpose();
-        let s = h * pht + noise;
+        let hpht = h * pht;
+        let stats = InnovationStats {
+            squared: [
+                residual.fixed_rows::<3>(0).norm_squared() / 3.0,
+                residual.fixed_rows::<3>(3).norm_squared() / 3.0,
+            ],
+            predicted: [
+                hpht.fixed_view::<3, 3>(0, 0).trace() / 3.0,
+                hpht.fixed_view::<3, 3>(3, 3).trace() / 3.0,
+            ],
+        };
+        let s = hpht + noise;
         let Some(chol) = s.cholesky() else {
             return UpdateResult::Singular;
         };
@@ -120,9 +148,22 @@ impl MocapModel {
         if !mahalanobis_sq.is_finite() {
             return UpdateResult::Singular;
         }
-        if mahalanobis_sq > self.gate_chi2 {
-            return UpdateResult::Gated { mahalanobis_sq };
-        }
+        let mut noise_scale = 1.0;
+        let (noise, chol) = if mahalanobis_sq <= self.gate_chi2 {
+            (noise, chol)
+        } else if down_weight {
+            noise_scale = mahalanobis_sq / self.gate_chi2;
+            let scaled = noise * noise_scale + hpht * (noise_scale - 1.0);
+            let Some(chol) = (hpht + scaled).cholesky() else {
+                return UpdateResult::Singular;
+            };
+            (scaled, chol)
+        } else {
+            return UpdateResult::Gated {
+                mahalanobis_sq,
+                stats,
+            };
+        };
         // K = P H^T S^-1, via S K^T = H P.
         let gain = chol.solve(&pht.transpose()).transpose();
         let dx = gain * residual;
@@ -140,6 +181,8 @@ impl MocapModel {
         UpdateResult::Accepted {
             mahalanobis_sq,
             residual,
+            stats,
+            noise_scale,
         }
     }
 }

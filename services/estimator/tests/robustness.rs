@@ -22,16 +22,24 @@ fn pose(capture_stamp_ns: u64, position_m: Vector3<f64>) -> MocapInput {
     }
 }
 
-/// A filter at rest at the origin, initialised from a pose at t = 100 ms, IMU up to `until_ms`.
+/// A filter at rest at the origin, initialised from poses at t = 40, 70, 100 ms (the
+/// configured three consistent ones), IMU up to `until_ms`.
 fn resting_filter(until_ms: u64) -> Estimator {
     let mut e = Estimator::new(&EstimatorConfig::default()).expect("valid");
     for t in 1..=100 {
         e.on_imu(level_imu(t * MS)).expect("ok");
     }
     assert_eq!(
-        e.on_mocap(pose(100 * MS, Vector3::zeros())),
+        e.on_mocap(pose(40 * MS, Vector3::zeros())),
         Ok(MocapOutcome::Initialized)
     );
+    for capture_ms in [70, 100] {
+        assert!(matches!(
+            e.on_mocap(pose(capture_ms * MS, Vector3::zeros())),
+            Ok(MocapOutcome::Fused(_))
+        ));
+    }
+    assert_eq!(e.estimate().status, EstimatorStatus::Tracking);
     for t in 101..=until_ms {
         e.on_imu(level_imu(t * MS)).expect("ok");
     }
@@ -53,32 +61,143 @@ fn initializing_until_the_first_pose_and_awaiting_imu_before_any_sample() {
         e.on_mocap(pose(MS, Vector3::new(1.0, 2.0, 3.0))),
         Ok(MocapOutcome::Initialized)
     );
+    // One pose is a candidate, not yet an estimate to fly on.
     let est = e.estimate();
-    assert_eq!(est.status, EstimatorStatus::Tracking);
+    assert_eq!(est.status, EstimatorStatus::Initializing);
     assert_eq!(est.position_m, Vector3::new(1.0, 2.0, 3.0));
     assert_eq!(est.mocap_fused_count, 1);
+    for k in 2..=3u64 {
+        for t in 1..=100u64 {
+            e.on_imu(level_imu(((k - 2) * 100 + t + 1) * MS))
+                .expect("ok");
+        }
+        assert!(matches!(
+            e.on_mocap(pose((k - 1) * 100 * MS + MS, Vector3::new(1.0, 2.0, 3.0))),
+            Ok(MocapOutcome::Fused(_))
+        ));
+    }
+    let est = e.estimate();
+    assert_eq!(est.status, EstimatorStatus::Tracking);
+    assert!((est.position_m - Vector3::new(1.0, 2.0, 3.0)).norm() < 1e-3);
+    assert_eq!(est.mocap_fused_count, 3);
 }
 
+/// A refused sample (non-finite, beyond full scale) is answered with its error and counted;
+/// the state is carried to its stamp on the stand-in (at rest here, so it stays put) and the
+/// status is ImuDegraded until a pose captured after the outage is fused.
 #[test]
-fn nan_imu_is_refused_and_the_state_is_unchanged() {
+fn a_refused_imu_sample_is_carried_over_and_degrades_the_status() {
     let mut e = resting_filter(200);
     let before = e.estimate();
+    // The same filter fed good samples: the difference is the stand-in's share.
+    let mut twin = e.clone();
+    for t in 201..=203 {
+        twin.on_imu(level_imu(t * MS)).expect("ok");
+    }
     let mut bad = level_imu(201 * MS);
     bad.gyro_rad_s.y = f64::NAN;
     assert_eq!(
         e.on_imu(bad),
         Err(ImuError::NonFinite { stamp_ns: 201 * MS })
     );
-    bad = level_imu(201 * MS);
+    bad = level_imu(202 * MS);
     bad.accel_m_s2.x = f64::INFINITY;
     assert!(matches!(e.on_imu(bad), Err(ImuError::NonFinite { .. })));
-    bad = level_imu(201 * MS);
-    bad.accel_m_s2.x = 1e6;
+    bad = level_imu(203 * MS);
+    bad.gyro_rad_s.x = 40.0;
     assert!(matches!(e.on_imu(bad), Err(ImuError::OutOfRange { .. })));
-    assert_eq!(e.estimate(), before);
-    // The refused stamp is still free: the next good sample with it is taken.
-    assert_eq!(e.on_imu(level_imu(201 * MS)), Ok(()));
-    assert_eq!(e.estimate().stamp_ns, 201 * MS);
+    let carried = e.estimate();
+    assert_eq!(carried.status, EstimatorStatus::ImuDegraded);
+    assert_eq!(carried.stamp_ns, 203 * MS);
+    assert_eq!(carried.imu_refused_count, 3);
+    assert!((carried.position_m - before.position_m).norm() < 1e-12);
+    // The stand-in's error is in the covariance: σ_α τ²/2 on the attitude after 3 ms.
+    let alpha = EstimatorConfig::default()
+        .imu
+        .stand_in_angular_acceleration_rad_s2;
+    let added = carried.covariance_diagonal[6] - twin.estimate().covariance_diagonal[6];
+    let expected = (alpha * 0.003f64.powi(2) / 2.0).powi(2);
+    assert!(
+        (added - expected).abs() < 0.01 * expected,
+        "{added} vs {expected}"
+    );
+    // A good sample ends the outage, but the carried state is not yet corrected.
+    assert_eq!(e.on_imu(level_imu(204 * MS)), Ok(()));
+    assert_eq!(e.estimate().status, EstimatorStatus::ImuDegraded);
+    // A pose captured before the outage's end does not clear it; one after does.
+    assert!(matches!(
+        e.on_mocap(pose(150 * MS, Vector3::zeros())),
+        Ok(MocapOutcome::Fused(_))
+    ));
+    assert_eq!(e.estimate().status, EstimatorStatus::ImuDegraded);
+    assert!(matches!(
+        e.on_mocap(pose(204 * MS, Vector3::zeros())),
+        Ok(MocapOutcome::Fused(_))
+    ));
+    assert_eq!(e.estimate().status, EstimatorStatus::Tracking);
+    // A duplicate stamp is refused without carrying anything.
+    assert!(matches!(
+        e.on_imu(level_imu(204 * MS)),
+        Err(ImuError::NonMonotonicStamp { .. })
+    ));
+    assert_eq!(e.estimate().imu_refused_count, 3);
+}
+
+/// Refused beyond `imu_timeout_s`: ImuLost, no longer propagated; when samples are back, the
+/// next poses re-initialise (gated) and the biases are kept.
+#[test]
+fn imu_refused_beyond_the_timeout_is_lost_then_reinitialised() {
+    let config = EstimatorConfig::default();
+    let timeout_ms = (config.imu_timeout_s * 1e3) as u64;
+    let mut e = resting_filter(200);
+    let mut last_propagated = 0;
+    for t in 201..=(201 + timeout_ms + 100) {
+        let mut bad = level_imu(t * MS);
+        bad.gyro_rad_s.z = 50.0;
+        assert!(e.on_imu(bad).is_err());
+        let est = e.estimate();
+        if t - 200 <= timeout_ms {
+            assert_eq!(est.status, EstimatorStatus::ImuDegraded, "at {t} ms");
+            last_propagated = est.stamp_ns;
+        } else {
+            assert_eq!(est.status, EstimatorStatus::ImuLost, "at {t} ms");
+            // Not propagated: the state keeps its stamp.
+            assert_eq!(est.stamp_ns, last_propagated);
+        }
+    }
+    // Poses while no good sample has come: not used.
+    let t0 = 201 + timeout_ms + 100;
+    assert!(matches!(
+        e.on_mocap(pose(t0 * MS, Vector3::zeros())),
+        Ok(MocapOutcome::Rejected(MocapRejection::AwaitingImu))
+    ));
+    let bias_before = e.estimate().gyro_bias_rad_s;
+    let mut t = t0;
+    for k in 0..3 {
+        for i in 0..100 {
+            t += 1;
+            match e.on_imu(level_imu(t * MS)) {
+                Ok(()) => {}
+                // The first good sample reports the gap since the last good one.
+                Err(ImuError::Gap { gap_s, .. }) if k == 0 && i == 0 => {
+                    assert!(gap_s > config.imu_timeout_s)
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+        assert_eq!(
+            e.estimate().status,
+            if k == 0 {
+                EstimatorStatus::ImuLost
+            } else {
+                EstimatorStatus::Initializing
+            }
+        );
+        e.on_mocap(pose(t * MS, Vector3::zeros())).expect("valid");
+    }
+    let est = e.estimate();
+    assert_eq!(est.status, EstimatorStatus::Tracking);
+    assert_eq!(est.gyro_bias_rad_s, bias_before);
 }
 
 #[test]
@@ -198,12 +317,16 @@ fn mocap_timeout_after_silence_and_back_to_tracking() {
     assert_eq!(e.estimate().status, EstimatorStatus::Tracking);
 }
 
+/// Sparse outliers (every fourth pose 5 cm off, from 2 s) are gated and counted, and barely
+/// move the measured mocap noise; a persistent jump far beyond what the noise measurement
+/// can absorb in `max_consecutive_rejections` poses is a Fault, and the filter then
+/// re-initialises on the new poses only once they agree with each other.
 #[test]
 fn the_gate_rejects_outliers_and_persistent_rejection_is_a_fault() {
     let config = EstimatorConfig::default();
     let data: SyntheticData = generate(
         &Trajectory::lively(),
-        &SyntheticConfig::matching(&config, 4, 6.0),
+        &SyntheticConfig::matching(&config, 4, 8.0),
     )
     .expect("valid");
     let mut e = Estimator::new(&config).expect("valid");
@@ -213,10 +336,9 @@ fn the_gate_rejects_outliers_and_persistent_rejection_is_a_fault() {
         let _ = e.on_imu(record.input);
         while let Some(m) = poses.next_if(|m| m.arrival_stamp_ns <= record.input.stamp_ns) {
             let mut input = m.input;
-            // After 3 s, every other pose jumps by 5 cm; after 5 s, all do.
             let t_s = (m.input.capture_stamp_ns - data.imu[0].input.stamp_ns) as f64 * 1e-9;
-            let index = (t_s * 10.0) as u64;
-            if (t_s > 3.0 && index.is_multiple_of(2)) || t_s > 5.0 {
+            let index = (t_s * 10.0).round() as u64;
+            if t_s > 2.0 && index.is_multiple_of(4) {
                 input.position_m.x += 0.05;
                 outliers += 1;
                 let outcome = e.on_mocap(input).expect("valid input");
@@ -230,36 +352,73 @@ fn the_gate_rejects_outliers_and_persistent_rejection_is_a_fault() {
         }
     }
     let est = e.estimate();
+    assert!(outliers >= 14, "{outliers}");
     assert_eq!(est.mocap_rejected_count, outliers);
-    // 10 alternate outliers, then 10 in a row: fewer than the 20 consecutive that mean Fault.
-    assert_eq!(est.status, EstimatorStatus::MocapTimeout);
+    assert_eq!(est.status, EstimatorStatus::Tracking);
+    let ratio = est.mocap_position_std_m / config.mocap.position_std_m;
+    println!("after {outliers} outliers the measured position noise is {ratio:.2}x config");
+    assert!(ratio < 2.0, "{ratio}");
 
     let mut strict = config.clone();
     strict.max_consecutive_rejections = 5;
     let mut e = Estimator::new(&strict).expect("valid");
-    for t in 1..=100 {
-        e.on_imu(level_imu(t * MS)).expect("ok");
-    }
-    e.on_mocap(pose(100 * MS, Vector3::zeros())).expect("ok");
-    for k in 1..=5u64 {
-        for t in 1..=100 {
-            e.on_imu(level_imu((100 * k + t) * MS)).expect("ok");
+    let mut t = 0;
+    let feed = |e: &mut Estimator, ms: u64, t: &mut u64| {
+        for _ in 0..ms {
+            *t += 1;
+            e.on_imu(level_imu(*t * MS)).expect("ok");
         }
-        let outcome = e.on_mocap(pose(100 * (k + 1) * MS, Vector3::new(10.0, 0.0, 0.0)));
-        assert!(matches!(
-            outcome,
-            Ok(MocapOutcome::Rejected(MocapRejection::Gate { .. }))
-        ));
+    };
+    // 3 s of poses: the noise measurement's window (20) is full of clean ones, as in flight.
+    for _ in 0..30 {
+        feed(&mut e, 100, &mut t);
+        e.on_mocap(pose(t * MS, Vector3::zeros())).expect("ok");
+    }
+    assert_eq!(e.estimate().status, EstimatorStatus::Tracking);
+    for k in 0..5 {
+        feed(&mut e, 100, &mut t);
+        let outcome = e.on_mocap(pose(t * MS, Vector3::new(10.0, 0.0, 0.0)));
+        // The first is refused; from the second in a row they are fused down-weighted onto
+        // the gate, which for a 10 m jump is next to nothing.
+        match outcome {
+            Ok(MocapOutcome::Rejected(MocapRejection::Gate { .. })) if k == 0 => {}
+            Ok(MocapOutcome::Fused(f)) if k > 0 => assert!(f.noise_scale > 1e4, "{f:?}"),
+            other => panic!("pose {k}: {other:?}"),
+        }
+        assert!(e.estimate().position_m.norm() < 1e-3);
     }
     assert_eq!(e.estimate().status, EstimatorStatus::Fault);
-    // In Fault the next pose re-initialises, gate skipped.
+    // In Fault a pose starts a candidate; a pose that disagrees with it restarts it; only
+    // three in a row that agree make it Tracking.
+    feed(&mut e, 100, &mut t);
     assert_eq!(
-        e.on_mocap(pose(600 * MS, Vector3::new(3.0, 0.0, 0.0))),
+        e.on_mocap(pose(t * MS, Vector3::new(3.0, 0.0, 0.0))),
         Ok(MocapOutcome::Initialized)
     );
+    assert_eq!(e.estimate().status, EstimatorStatus::Initializing);
+    feed(&mut e, 100, &mut t);
+    e.on_mocap(pose(t * MS, Vector3::new(3.0, 0.0, 0.0)))
+        .expect("ok");
+    feed(&mut e, 100, &mut t);
+    // 20 cm off the candidate's prediction after it has a velocity: a new candidate.
+    assert_eq!(
+        e.on_mocap(pose(t * MS, Vector3::new(3.2, 0.0, 0.0))),
+        Ok(MocapOutcome::Initialized)
+    );
+    for _ in 0..2 {
+        assert_eq!(e.estimate().status, EstimatorStatus::Initializing);
+        feed(&mut e, 100, &mut t);
+        e.on_mocap(pose(t * MS, Vector3::new(3.2, 0.0, 0.0)))
+            .expect("ok");
+    }
     let est = e.estimate();
     assert_eq!(est.status, EstimatorStatus::Tracking);
-    assert_eq!(est.position_m.x, 3.0);
+    assert!(
+        (est.position_m.x - 3.2).abs() < 0.01,
+        "{}",
+        est.position_m.x
+    );
+    assert!(est.velocity_m_s.norm() < 0.1, "{}", est.velocity_m_s);
 }
 
 #[test]

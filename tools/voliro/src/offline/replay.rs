@@ -177,6 +177,13 @@ pub struct ReplaySummary {
     pub rows_mocap_timeout: u64,
     /// Output rows in fault.
     pub rows_fault: u64,
+    /// Output rows carried on a stand-in IMU sample.
+    pub rows_imu_degraded: u64,
+    /// Output rows with the IMU lost.
+    pub rows_imu_lost: u64,
+    /// The mocap noise the filter ended with, 1σ: position m, attitude rad.
+    pub final_mocap_position_std_m: f64,
+    pub final_mocap_attitude_std_rad: f64,
     /// Whether the latency compensation was on.
     pub latency_compensation: bool,
 }
@@ -188,6 +195,8 @@ pub fn status_name(status: EstimatorStatus) -> &'static str {
         EstimatorStatus::Tracking => "tracking",
         EstimatorStatus::MocapTimeout => "mocap_timeout",
         EstimatorStatus::Fault => "fault",
+        EstimatorStatus::ImuDegraded => "imu_degraded",
+        EstimatorStatus::ImuLost => "imu_lost",
     }
 }
 
@@ -262,7 +271,11 @@ impl Run<'_> {
             EstimatorStatus::Tracking => self.summary.rows_tracking += 1,
             EstimatorStatus::MocapTimeout => self.summary.rows_mocap_timeout += 1,
             EstimatorStatus::Fault => self.summary.rows_fault += 1,
+            EstimatorStatus::ImuDegraded => self.summary.rows_imu_degraded += 1,
+            EstimatorStatus::ImuLost => self.summary.rows_imu_lost += 1,
         }
+        self.summary.final_mocap_position_std_m = e.mocap_position_std_m;
+        self.summary.final_mocap_attitude_std_rad = e.mocap_attitude_std_rad;
         let row = StateRow {
             stamp_ns,
             position_m: e.position_m,

@@ -431,3 +431,114 @@ fn reset_to_refuses_a_non_finite_state() {
     assert!(e.reset_to(0, &NominalState::identity()).is_ok());
     assert_eq!(e.estimate().status, EstimatorStatus::Tracking);
 }
+
+/// Issue 8's case: IMU samples refused (gyro beyond full scale) mid-flight for 0.3 s and for
+/// 1.0 s, on the lively trajectory (up to ~2 rad/s), with 10 Hz mocap 30 ms late. Returns the
+/// statuses seen during the outage, after it, and the largest position error from 1 s after
+/// the outage's end on.
+fn refused_imu_run(outage_s: f64) -> (Vec<EstimatorStatus>, Vec<EstimatorStatus>, f64) {
+    let config = EstimatorConfig::default();
+    let data = generate(
+        &Trajectory::lively(),
+        &SyntheticConfig::matching(&config, 7, 14.0),
+    )
+    .expect("valid");
+    let start_ns = data.imu[0].input.stamp_ns;
+    let (from_ns, until_ns) = (
+        start_ns + 8_000_000_000,
+        start_ns + 8_000_000_000 + (outage_s * 1e9) as u64,
+    );
+    let mut e = Estimator::new(&config).expect("valid");
+    let mut poses = data.mocap.iter().peekable();
+    let (mut during, mut after, mut worst_m) = (Vec::new(), Vec::new(), 0.0f64);
+    for record in &data.imu {
+        let mut input = record.input;
+        let t = input.stamp_ns;
+        let refused = (from_ns..until_ns).contains(&t);
+        if refused {
+            input.gyro_rad_s.x = 2.0 * config.imu.gyro_range_rad_s;
+            assert!(matches!(e.on_imu(input), Err(ImuError::OutOfRange { .. })));
+        } else {
+            let _ = e.on_imu(input);
+        }
+        while let Some(m) = poses.next_if(|m| m.arrival_stamp_ns <= t) {
+            e.on_mocap(m.input).expect("valid pose");
+        }
+        let est = e.estimate();
+        if refused {
+            during.push(est.status);
+            // Never called Tracking on a state carried by a stand-in, let alone a frozen one.
+            assert_ne!(
+                est.status,
+                EstimatorStatus::Tracking,
+                "at {} ns",
+                t - start_ns
+            );
+            if est.status == EstimatorStatus::ImuLost {
+                assert!(est.stamp_ns < t, "ImuLost but propagated to {t}");
+            }
+        } else if t >= until_ns {
+            after.push(est.status);
+            if t >= until_ns + 1_000_000_000 {
+                worst_m = worst_m.max((est.position_m - record.truth.position_m).norm());
+            }
+        }
+    }
+    (during, after, worst_m)
+}
+
+#[test]
+fn imu_refused_for_0_3_s_is_carried_over_then_tracked() {
+    let (during, after, worst_m) = refused_imu_run(0.3);
+    println!(
+        "0.3 s refused: worst position error from 1 s after: {:.2} mm",
+        worst_m * 1e3
+    );
+    assert!(during.iter().all(|s| *s == EstimatorStatus::ImuDegraded));
+    // Tracking again once a pose captured after the outage is fused (10 Hz, 30 ms late).
+    let back = after
+        .iter()
+        .position(|s| *s == EstimatorStatus::Tracking)
+        .expect("tracking again");
+    // The first pose captured after the outage arrives within 0.1 s + 30 ms (1 kHz IMU).
+    assert!(back <= 150, "tracking again after {back} samples");
+    assert!(after[back..]
+        .iter()
+        .all(|s| *s == EstimatorStatus::Tracking));
+    assert!(worst_m < 0.01, "{worst_m} m");
+}
+
+#[test]
+fn imu_refused_for_1_s_is_lost_then_reinitialised() {
+    let config = EstimatorConfig::default();
+    let (during, after, worst_m) = refused_imu_run(1.0);
+    println!(
+        "1.0 s refused: worst position error from 1 s after: {:.2} mm",
+        worst_m * 1e3
+    );
+    let degraded = during
+        .iter()
+        .take_while(|s| **s == EstimatorStatus::ImuDegraded)
+        .count();
+    // ImuDegraded for imu_timeout_s of the 1 s, then ImuLost to the end of the outage.
+    let rate_hz = during.len() as f64;
+    let expected = (config.imu_timeout_s * rate_hz).round() as usize;
+    assert!(degraded.abs_diff(expected) <= 1, "{degraded} vs {expected}");
+    assert!(during[degraded..]
+        .iter()
+        .all(|s| *s == EstimatorStatus::ImuLost));
+    // Not usable until three consistent poses re-initialised it, then tracking.
+    let back = after
+        .iter()
+        .position(|s| *s == EstimatorStatus::Tracking)
+        .expect("tracking again");
+    assert!(after[..back]
+        .iter()
+        .all(|s| matches!(s, EstimatorStatus::ImuLost | EstimatorStatus::Initializing)));
+    // Three poses at 10 Hz after the first one captured after the outage: under 0.4 s.
+    assert!(
+        (back as f64) < 0.4 * rate_hz,
+        "tracking again after {back} samples"
+    );
+    assert!(worst_m < 0.01, "{worst_m} m");
+}

@@ -82,6 +82,17 @@ impl Recorder {
                 gyro_bias_rad_s: m.gyro_bias_rad_s,
                 accel_bias_m_s2: m.accel_bias_m_s2,
                 tracking: m.status == ifc::EstimatorStatus::Tracking,
+                status: m.status as u32,
+                position_var_m2: [
+                    m.covariance_diagonal[0],
+                    m.covariance_diagonal[1],
+                    m.covariance_diagonal[2],
+                ],
+                attitude_var_rad2: [
+                    m.covariance_diagonal[6],
+                    m.covariance_diagonal[7],
+                    m.covariance_diagonal[8],
+                ],
             })
         })?;
         let drives = &mut self.drives;

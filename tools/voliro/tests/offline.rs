@@ -37,7 +37,8 @@ fn generated_files_estimate_accurately_and_biases_converge() {
 
 /// With 30 ms latency, the compensated error is far below the uncompensated one. The gate is
 /// opened in both runs (`--gate-chi2 1e12`) so that the comparison is of the estimates, not of
-/// the gate; with the shipped gate the uncompensated filter rejects most poses.
+/// the gate; with the shipped gate the uncompensated filter measures a mocap noise far above
+/// the data's.
 #[test]
 fn latency_compensation_makes_the_error_far_smaller() {
     let d = dir("latency");
@@ -52,9 +53,17 @@ fn latency_compensation_makes_the_error_far_smaller() {
     println!("compensated {with}\nuncompensated {without}");
     assert!(f(&without, "position_rmse_m") > 10.0 * f(&with, "position_rmse_m"));
     assert!(f(&without, "attitude_rmse_deg") > 5.0 * f(&with, "attitude_rmse_deg"));
+    // With the shipped gate, the uncompensated filter's poses are 30 ms stale: its innovations
+    // are far larger than the configured 1 mm noise. The measured mocap noise absorbs that
+    // (instead of the gate rejecting most poses, as before it was measured), and says so.
     let gated = estimate(&d, &["--no-latency-compensation"]);
-    let rejected = gated["mocap_rejected"]["gate"].as_u64().unwrap_or(0);
-    assert!(rejected > 100, "uncompensated, shipped gate: {gated}");
+    let measured = f(&gated, "final_mocap_position_std_m");
+    assert!(measured > 0.005, "uncompensated, shipped gate: {gated}");
+    let compensated = estimate(&d, &[]);
+    assert!(
+        f(&compensated, "final_mocap_position_std_m") < 0.0015,
+        "compensated: {compensated}"
+    );
     // Without latency in the data the uncompensated filter still fuses each pose up to one
     // IMU period (5 ms) late, as the capture falls between samples; the gain at 30 ms must be
     // far beyond that, i.e. it is the latency's.

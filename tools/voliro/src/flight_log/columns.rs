@@ -34,7 +34,7 @@ pub const SETPOINT_HEADER: [&str; 9] =
     ["t_s", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz", "scored"];
 
 /// Columns of `estimate.csv`; `tracking` is 0/1.
-pub const ESTIMATE_HEADER: [&str; 18] = [
+pub const ESTIMATE_HEADER: [&str; 25] = [
     "t_s",
     "x_m",
     "y_m",
@@ -53,6 +53,13 @@ pub const ESTIMATE_HEADER: [&str; 18] = [
     "accel_bias_y_m_s2",
     "accel_bias_z_m_s2",
     "tracking",
+    "status",
+    "var_x_m2",
+    "var_y_m2",
+    "var_z_m2",
+    "var_att_x_rad2",
+    "var_att_y_rad2",
+    "var_att_z_rad2",
 ];
 
 /// Columns of `actuators.csv`; `saturated_mask` is the decimal bit mask.

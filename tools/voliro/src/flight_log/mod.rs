@@ -72,6 +72,13 @@ pub struct EstimateRow {
     pub accel_bias_m_s2: [f64; 3],
     /// The estimator has a valid external (mocap) fix.
     pub tracking: bool,
+    /// The estimator's status, as `voliro_interfaces::EstimatorStatus`'s discriminant
+    /// (0 initializing, 1 tracking, 2 mocap timeout, 3 fault, 4 IMU degraded, 5 IMU lost).
+    pub status: u32,
+    /// The reported variances of the position error in W, m², per axis.
+    pub position_var_m2: [f64; 3],
+    /// The reported variances of the attitude error (body-frame rotation vector), rad².
+    pub attitude_var_rad2: [f64; 3],
 }
 
 /// Commanded and measured actuator states at one cycle, rotors in the paper's order 1..6.

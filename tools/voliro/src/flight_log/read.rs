@@ -102,6 +102,9 @@ pub fn read_csv_dir(dir: &Path) -> Result<FlightLog, ReadError> {
                 gyro_bias_rad_s: c.f64s()?,
                 accel_bias_m_s2: c.f64s()?,
                 tracking: c.flag()?,
+                status: c.u32()?,
+                position_var_m2: c.f64s()?,
+                attitude_var_rad2: c.f64s()?,
             })
         })?,
         actuators: read_file(dir, ACTUATORS_FILE, &ACTUATORS_HEADER, |c| {

@@ -68,6 +68,9 @@ pub fn noisy_flip_log(cycles: usize, seed: u64) -> FlightLog {
             gyro_bias_rad_s: noise3(),
             accel_bias_m_s2: noise3(),
             tracking: k % 7 != 0,
+            status: (k % 6) as u32,
+            position_var_m2: noise3().map(f64::abs),
+            attitude_var_rad2: noise3().map(f64::abs),
         });
         let n_meas: [f64; 6] = std::array::from_fn(|_| rng.random_range(300.0..1200.0));
         let tilt_cmd: [f64; 6] =

@@ -33,7 +33,7 @@ fn headers_are_the_documented_ones() {
     let expect = [
         (GROUND_TRUTH_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_m_s,vy_m_s,vz_m_s,p_rad_s,q_rad_s,r_rad_s,on_ground,crashed"),
         (SETPOINT_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,scored"),
-        (ESTIMATE_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_m_s,vy_m_s,vz_m_s,gyro_bias_x_rad_s,gyro_bias_y_rad_s,gyro_bias_z_rad_s,accel_bias_x_m_s2,accel_bias_y_m_s2,accel_bias_z_m_s2,tracking"),
+        (ESTIMATE_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_m_s,vy_m_s,vz_m_s,gyro_bias_x_rad_s,gyro_bias_y_rad_s,gyro_bias_z_rad_s,accel_bias_x_m_s2,accel_bias_y_m_s2,accel_bias_z_m_s2,tracking,status,var_x_m2,var_y_m2,var_z_m2,var_att_x_rad2,var_att_y_rad2,var_att_z_rad2"),
         (ACTUATORS_FILE, "t_s,n_cmd_1_rad_s,n_cmd_2_rad_s,n_cmd_3_rad_s,n_cmd_4_rad_s,n_cmd_5_rad_s,n_cmd_6_rad_s,n_meas_1_rad_s,n_meas_2_rad_s,n_meas_3_rad_s,n_meas_4_rad_s,n_meas_5_rad_s,n_meas_6_rad_s,tilt_cmd_1_rad,tilt_cmd_2_rad,tilt_cmd_3_rad,tilt_cmd_4_rad,tilt_cmd_5_rad,tilt_cmd_6_rad,tilt_meas_1_rad,tilt_meas_2_rad,tilt_meas_3_rad,tilt_meas_4_rad,tilt_meas_5_rad,tilt_meas_6_rad,saturated_mask"),
     ];
     for (file, header) in expect {
@@ -131,7 +131,7 @@ fn wrong_field_count_and_header_are_reported() {
             ReadError::FieldCount {
                 file: ESTIMATE_FILE,
                 line: 2,
-                expected: 18,
+                expected: 25,
                 found: 3
             }
         ),

@@ -140,6 +140,9 @@ fn estimate_fields(r: &EstimateRow, out: &mut Fields) {
     out.f64s(&r.gyro_bias_rad_s);
     out.f64s(&r.accel_bias_m_s2);
     out.flag(r.tracking);
+    out.u32(r.status);
+    out.f64s(&r.position_var_m2);
+    out.f64s(&r.attitude_var_rad2);
 }
 
 fn actuator_fields(r: &ActuatorRow, out: &mut Fields) {

@@ -36,6 +36,9 @@ fn push_cycle(
         gyro_bias_rad_s: [0.0; 3],
         accel_bias_m_s2: [0.0; 3],
         tracking: true,
+        status: 1,
+        position_var_m2: [1e-6; 3],
+        attitude_var_rad2: [1e-6; 3],
     });
     log.actuators.push(ActuatorRow {
         t_s,

@@ -115,6 +115,15 @@ pub struct FlightMetrics {
     pub estimate_position_rmse_m: f64,
     /// Root mean square of the angle of q_gt⁻¹ ⊗ q_est.
     pub estimate_attitude_rmse_deg: f64,
+    /// Mean normalised estimation error squared of the position, (p_est − p_gt)ᵀ P⁻¹ (…) with
+    /// the estimate's reported variances (diagonal), over the scored cycles: 3 when the
+    /// reported covariance matches the true error, above when it claims too much.
+    pub estimate_position_nees: f64,
+    /// The same for the attitude error Log(q_est⁻¹ ⊗ q_gt) (body frame, as the filter's δθ).
+    pub estimate_attitude_nees: f64,
+    /// Largest change of the estimated position from one cycle to the next, over the scored
+    /// cycles (a correction the controllers would see as a step).
+    pub estimate_position_max_step_m: f64,
     /// Lowest altitude −z of the truth.
     pub min_altitude_m: f64,
     /// Whether any truth row of the whole flight is marked crashed.
@@ -189,6 +198,9 @@ pub fn compute(log: &FlightLog) -> Result<FlightMetrics, MetricsError> {
     let mut n = 0;
     let (mut pos_sq, mut pos_max, mut att_sq, mut att_max) = (0.0, 0.0_f64, 0.0, 0.0_f64);
     let (mut est_pos_sq, mut est_att_sq) = (0.0, 0.0);
+    let (mut nees_pos, mut nees_att, mut n_nees) = (0.0, 0.0, 0_usize);
+    let mut max_step_m = 0.0_f64;
+    let mut previous_est: Option<usize> = None;
     let mut min_altitude_m = f64::INFINITY;
     let (mut saturated, mut max_pitch_deg, mut final_pitch_deg) = (0_usize, 0.0_f64, 0.0);
     let (mut start_s, mut end_s) = (f64::NAN, f64::NAN);
@@ -214,6 +226,29 @@ pub fn compute(log: &FlightLog) -> Result<FlightMetrics, MetricsError> {
         att_max = att_max.max(att_err);
         est_pos_sq += (p_est - p_gt).norm_squared();
         est_att_sq += angle_between_deg(&q_gt, &q_est).powi(2);
+        // Only where the estimator reported a usable covariance (an older log has none).
+        let variances_ok = est
+            .position_var_m2
+            .iter()
+            .chain(&est.attitude_var_rad2)
+            .all(|v| v.is_finite() && *v > 0.0);
+        if variances_ok {
+            let dp = p_est - p_gt;
+            let dtheta = (q_est.inverse() * q_gt).scaled_axis();
+            nees_pos += (0..3)
+                .map(|i| dp[i] * dp[i] / est.position_var_m2[i])
+                .sum::<f64>();
+            nees_att += (0..3)
+                .map(|i| dtheta[i] * dtheta[i] / est.attitude_var_rad2[i])
+                .sum::<f64>();
+            n_nees += 1;
+        }
+        let ei = est_index.row(t_s)?;
+        if let Some(prev) = previous_est.filter(|p| *p + 1 == ei) {
+            let step = (p_est - nalgebra::Vector3::from(log.estimate[prev].position_m)).norm();
+            max_step_m = max_step_m.max(step);
+        }
+        previous_est = Some(ei);
         min_altitude_m = min_altitude_m.min(-p_gt.z);
         saturated += usize::from(act.saturated_rotor_mask != 0);
         let pitch_deg = pitch_rad[ti].to_degrees();
@@ -238,6 +273,17 @@ pub fn compute(log: &FlightLog) -> Result<FlightMetrics, MetricsError> {
         attitude_max_error_deg: att_max,
         estimate_position_rmse_m: rms(est_pos_sq, n),
         estimate_attitude_rmse_deg: rms(est_att_sq, n),
+        estimate_position_nees: if n_nees > 0 {
+            nees_pos / n_nees as f64
+        } else {
+            f64::NAN
+        },
+        estimate_attitude_nees: if n_nees > 0 {
+            nees_att / n_nees as f64
+        } else {
+            f64::NAN
+        },
+        estimate_position_max_step_m: max_step_m,
         min_altitude_m,
         crashed: log.ground_truth.iter().any(|r| r.crashed),
         rotor_saturation_fraction: saturated as f64 / n as f64,

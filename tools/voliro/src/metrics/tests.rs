@@ -132,6 +132,9 @@ fn estimate_saturation_and_crash_are_counted() {
         let q_gt = unit_quaternion_wxyz(log.ground_truth[i].attitude_q_wxyz).expect("unit");
         est.attitude_q_wxyz =
             wxyz(&(q_gt * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1f64.to_radians())));
+        // Each error exactly 1σ on its own axis, far beyond it on none: NEES 1 (per axis used).
+        est.position_var_m2 = [1e-6, 1e-6, 1e-4];
+        est.attitude_var_rad2 = [1e-6, 1e-6, 1f64.to_radians().powi(2)];
     }
     // Saturation on 5 of the 20 scored cycles, plus on unscored ones that must not count.
     for (i, act) in log.actuators.iter_mut().enumerate() {
@@ -143,6 +146,8 @@ fn estimate_saturation_and_crash_are_counted() {
     let m = compute(&log).expect("metrics");
     assert!(close(m.estimate_position_rmse_m, 0.01, 1e-12), "{m:?}");
     assert!(close(m.estimate_attitude_rmse_deg, 1.0, 1e-9), "{m:?}");
+    assert!(close(m.estimate_position_nees, 1.0, 1e-9), "{m:?}");
+    assert!(close(m.estimate_attitude_nees, 1.0, 1e-9), "{m:?}");
     assert!(
         close(m.rotor_saturation_fraction, 5.0 / 20.0, 1e-15),
         "{m:?}"

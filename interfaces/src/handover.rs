@@ -123,10 +123,16 @@ pub struct CycleOnlyState {
     pub header: Header,
 }
 
+/// Cycles of the rotor-speed floor the allocator keeps, so that a speed measured up to this
+/// many cycles ago (ESC telemetry is late) is judged against the floor of its own instant.
+pub const ALLOCATOR_FLOOR_HISTORY: usize = 64;
+
 /// The allocator's state: the command it sent last, which it holds for a cycle whose wrench it
-/// must refuse.
+/// must refuse, and its actuator-fault detection (what it has found failed, and the bounds and
+/// timers it judges the measurements with), so that a successor judges exactly as it would
+/// have. Stamps are on the stack clock, ns; `u64::MAX` means "none".
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("voliro::AllocatorState::v3")]
 pub struct AllocatorState {
     pub header: Header,
@@ -135,6 +141,68 @@ pub struct AllocatorState {
     pub reserved: u32,
     pub rotor_speed_rad_s: [f64; ROTOR_COUNT],
     pub tilt_rad: [f64; ROTOR_COUNT],
+    /// The cycle the detection last ran for; `u64::MAX`: not yet.
+    pub monitor_cycle_ns: u64,
+    /// The tilt command of the cycle before the last, rad (the last is `tilt_rad`).
+    pub previous_tilt_rad: [f64; ROTOR_COUNT],
+    /// 1 once `previous_tilt_rad` holds a command.
+    pub has_previous_tilt: u32,
+    /// Bit i: rotor i+1 found failed (latched).
+    pub failed_rotor_mask: u32,
+    /// Bit i: tilt i+1 found stuck (latched).
+    pub stuck_tilt_mask: u32,
+    /// Bit i: tilt i+1 held at its reading for a fault flag or a stale reading.
+    pub held_tilt_mask: u32,
+    /// Bit i: tilt i+1's angle unknown (non-finite, beyond the travel, needs homing).
+    pub lost_tilt_mask: u32,
+    pub reserved2: u32,
+    /// The slowest speed a healthy rotor could have now, rad/s.
+    pub speed_floor_rad_s: [f64; ROTOR_COUNT],
+    /// Since when each rotor's measured speed has been below its floor, ns.
+    pub speed_deficit_since_ns: [u64; ROTOR_COUNT],
+    /// The newest rotor-speed measurement judged, ns.
+    pub speed_judged_stamp_ns: u64,
+    /// Ring of the floor at the last cycles, and their stamps; `floor_head` is the next slot.
+    pub floor_history_rad_s: [[f64; ROTOR_COUNT]; ALLOCATOR_FLOOR_HISTORY],
+    pub floor_history_stamp_ns: [u64; ALLOCATOR_FLOOR_HISTORY],
+    pub floor_head: u32,
+    pub reserved3: u32,
+    /// How far a healthy tilt may be from its command now, rad.
+    pub tilt_lag_bound_rad: [f64; ROTOR_COUNT],
+    /// Since when each tilt has been farther from its command than the bound, ns.
+    pub tilt_off_since_ns: [u64; ROTOR_COUNT],
+    /// Since when each held or lost tilt has been healthy again, ns.
+    pub tilt_clear_since_ns: [u64; ROTOR_COUNT],
+}
+
+impl Default for AllocatorState {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            has_command: 0,
+            reserved: 0,
+            rotor_speed_rad_s: [0.0; ROTOR_COUNT],
+            tilt_rad: [0.0; ROTOR_COUNT],
+            monitor_cycle_ns: u64::MAX,
+            previous_tilt_rad: [0.0; ROTOR_COUNT],
+            has_previous_tilt: 0,
+            failed_rotor_mask: 0,
+            stuck_tilt_mask: 0,
+            held_tilt_mask: 0,
+            lost_tilt_mask: 0,
+            reserved2: 0,
+            speed_floor_rad_s: [0.0; ROTOR_COUNT],
+            speed_deficit_since_ns: [u64::MAX; ROTOR_COUNT],
+            speed_judged_stamp_ns: u64::MAX,
+            floor_history_rad_s: [[0.0; ROTOR_COUNT]; ALLOCATOR_FLOOR_HISTORY],
+            floor_history_stamp_ns: [u64::MAX; ALLOCATOR_FLOOR_HISTORY],
+            floor_head: 0,
+            reserved3: 0,
+            tilt_lag_bound_rad: [0.0; ROTOR_COUNT],
+            tilt_off_since_ns: [u64::MAX; ROTOR_COUNT],
+            tilt_clear_since_ns: [u64::MAX; ROTOR_COUNT],
+        }
+    }
 }
 
 /// One IMU reading inside the estimator's state.

@@ -212,6 +212,13 @@ pub struct ActuatorCommand {
     pub saturated_rotor_mask: u32,
     /// 1 if the requested wrench could not be produced exactly.
     pub wrench_saturated: u32,
+    /// Bit i set: the allocator has found rotor i+1 failed (its measured speed fell below
+    /// what a healthy motor can do) or its tilt's angle unknown, and allocates without it; its
+    /// speed is commanded 0.
+    pub failed_rotor_mask: u32,
+    /// Bit i set: tilt i+1 is stuck, faulted or its reading stale, and the allocation treats
+    /// it as fixed at its measured angle (the rotor's speed is still used).
+    pub fixed_tilt_mask: u32,
 }
 
 /// The actuators' measured state (from the simulator or the drivers).

@@ -41,7 +41,25 @@ fn every_payload() -> Vec<(String, String)> {
             has_command,
             reserved,
             rotor_speed_rad_s,
-            tilt_rad
+            tilt_rad,
+            monitor_cycle_ns,
+            previous_tilt_rad,
+            has_previous_tilt,
+            failed_rotor_mask,
+            stuck_tilt_mask,
+            held_tilt_mask,
+            lost_tilt_mask,
+            reserved2,
+            speed_floor_rad_s,
+            speed_deficit_since_ns,
+            speed_judged_stamp_ns,
+            floor_history_rad_s,
+            floor_history_stamp_ns,
+            floor_head,
+            reserved3,
+            tilt_lag_bound_rad,
+            tilt_off_since_ns,
+            tilt_clear_since_ns
         }),
         layout!(FaultParam { key, value }),
         layout!(FaultAction),
@@ -133,7 +151,9 @@ fn every_payload() -> Vec<(String, String)> {
             achieved_force_body_n,
             achieved_moment_body_n_m,
             saturated_rotor_mask,
-            wrench_saturated
+            wrench_saturated,
+            failed_rotor_mask,
+            fixed_tilt_mask
         }),
         layout!(ActuatorState {
             header,

@@ -15,6 +15,19 @@ use voliro_interfaces::{
 use voliro_runtime::prelude::*;
 use voliro_runtime::text::{fixed, text};
 
+/// Whether an instance that reports this state runs its cycles: `Running`, or `Degraded`
+/// (running while it works around a fault it found: an allocator flying without a failed
+/// rotor is up, may be swapped, and a restart of it has come up).
+pub(crate) trait Runs {
+    fn runs(&self) -> bool;
+}
+
+impl Runs for HealthState {
+    fn runs(&self) -> bool {
+        matches!(self, HealthState::Running | HealthState::Degraded)
+    }
+}
+
 use crate::child::{signal, Ending, ProcessSpec, Start};
 use crate::config::{ProcessConfig, RestartPolicy};
 use crate::keeper::StateKeeper;
@@ -269,7 +282,7 @@ impl Supervisor {
                 && m.active
                     .as_ref()
                     .and_then(Instance::health)
-                    .is_some_and(|h| h.state == HealthState::Running)
+                    .is_some_and(|h| h.state.runs())
         })
     }
 
@@ -279,8 +292,7 @@ impl Supervisor {
     pub fn is_up(&self, name: &str, not_pid: Option<u32>) -> bool {
         self.member_index(name).is_some_and(|i| {
             self.members[i].active.as_ref().is_some_and(|a| {
-                Some(a.pid) != not_pid
-                    && a.health().is_some_and(|h| h.state == HealthState::Running)
+                Some(a.pid) != not_pid && a.health().is_some_and(|h| h.state.runs())
             })
         })
     }
@@ -394,7 +406,7 @@ impl Supervisor {
                 .active
                 .as_ref()
                 .and_then(Instance::health)
-                .is_some_and(|h| h.state == HealthState::Running);
+                .is_some_and(|h| h.state.runs());
             if running && m.run_state == ProcessRunState::Starting {
                 m.run_state = ProcessRunState::Running;
                 changed = true;

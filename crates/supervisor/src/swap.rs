@@ -7,12 +7,13 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use voliro_interfaces::{
-    HandoverKind, HealthState, InstanceRole, ProcessRunState, SupervisorEvent, SupervisorEventKind,
+    HandoverKind, InstanceRole, ProcessRunState, SupervisorEvent, SupervisorEventKind,
     SupervisorRequestKind,
 };
 use voliro_runtime::text::text;
 
 use crate::child::{check_binary, signal, Start};
+use crate::supervisor::Runs;
 use crate::supervisor::{last_error_line, ActionRecord, Instance, Supervisor};
 
 /// Longest a swap may take from the request to the takeover, wall clock.
@@ -72,7 +73,7 @@ impl Supervisor {
         };
         let running = active
             .health()
-            .is_some_and(|h| h.state == HealthState::Running && h.role == InstanceRole::Active);
+            .is_some_and(|h| h.state.runs() && h.role == InstanceRole::Active);
         if !running || member.run_state != ProcessRunState::Running {
             return Err(format!(
                 "{name} is not running steadily (it is {:?})",

@@ -5,7 +5,7 @@ use nalgebra::{SVector, Vector2, Vector3};
 use voliro_vehicle::{ParamError, VehicleParams, ROTOR_COUNT_USIZE as N};
 
 use crate::config::{AllocatorConfig, ConfigError};
-use crate::effectiveness::{Effectiveness, Wrench};
+use crate::effectiveness::{Effectiveness, StaticMatrix, Wrench};
 use crate::solver::{SolveOutcome, Solver, SolverBuildError};
 use crate::{tilt, tilt_aware};
 
@@ -29,6 +29,11 @@ pub struct Allocation {
     pub saturated_rotor_mask: u32,
     /// Bit i set: rotor i's thrust was below min_thrust_for_tilt_n and it kept its measured tilt.
     pub tilt_held_mask: u32,
+    /// Bit i set: rotor i was allocated without (failed, or its tilt's angle unknown) and is
+    /// commanded 0; also a fixed rotor that would have had to pull, for this cycle.
+    pub excluded_rotor_mask: u32,
+    /// Bit i set: rotor i's tilt was treated as fixed at its measured angle.
+    pub fixed_tilt_mask: u32,
     /// The allocated wrench is less than the requested one (see `outcome`).
     pub wrench_saturated: bool,
     /// How the solver met the limits.
@@ -82,6 +87,46 @@ pub enum AllocationError {
     ImplausibleMoment { norm_n_m: f64, limit_n_m: f64 },
 }
 
+/// Which rotors the allocation may use, and how (the detection's verdict, `monitor`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Availability {
+    /// Bit i set: rotor i is not used: it is commanded 0 and its tilt held.
+    pub excluded_mask: u32,
+    /// Bit i set: rotor i's tilt is fixed at `fixed_tilt_rad[i]`; only its thrust is free.
+    pub fixed_mask: u32,
+    /// The fixed tilts, rad (read only where `fixed_mask` is set).
+    pub fixed_tilt_rad: [f64; N],
+}
+
+impl Availability {
+    /// Every rotor and every tilt.
+    pub const ALL: Self = Self {
+        excluded_mask: 0,
+        fixed_mask: 0,
+        fixed_tilt_rad: [0.0; N],
+    };
+
+    fn is_all(&self) -> bool {
+        self.excluded_mask == 0 && self.fixed_mask == 0
+    }
+}
+
+/// The solver for an allocation without some rotors or tilts. In A_static a rotor's two
+/// columns are the wrench of one newton of F_v and of F_l. Without the rotor both are zero, so
+/// its two forces do nothing and the solver leaves them at zero (the minimum norm), and the
+/// other five rotors' ten inputs still give rank 6. With its tilt fixed at alpha, the rotor
+/// pushes along one direction only: its F_v column becomes the wrench of one newton along that
+/// direction (cos alpha · col_v + sin alpha · col_l, column i of A(alpha)/mu) and its F_l column
+/// zero; its F_v is then its thrust, which must not be negative: a rotor cannot pull, so a
+/// solution that would need it to is solved again without that rotor (`without_fixed`).
+#[derive(Debug, Clone)]
+struct Reduced {
+    availability: Availability,
+    solver: Solver,
+    /// The fixed rotors excluded as well; None if that leaves rank below 6.
+    without_fixed: Option<Solver>,
+}
+
 /// Static effectiveness, its solver and the limits; `allocate` is allocation-free.
 #[derive(Debug, Clone)]
 pub struct Allocator {
@@ -93,6 +138,8 @@ pub struct Allocator {
     tilt_travel_rad: f64,
     /// Commanded tilts stay within ±this (≤ the travel).
     command_travel_rad: f64,
+    /// The solver without failed rotors or with fixed tilts, while there are any.
+    reduced: Option<Reduced>,
 }
 
 impl Allocator {
@@ -123,7 +170,86 @@ impl Allocator {
             max_rotor_speed_rad_s: params.max_rotor_speed_rad_s(),
             tilt_travel_rad: params.tilt_travel_rad,
             command_travel_rad: config.command_travel_limit_rad,
+            reduced: None,
         })
+    }
+
+    /// A_static without the excluded rotors and with the fixed tilts (see [`Reduced`]).
+    fn reduced_matrix(
+        &self,
+        excluded_mask: u32,
+        fixed_mask: u32,
+        fixed_tilt_rad: &[f64; N],
+    ) -> StaticMatrix {
+        let mut matrix = *self.effectiveness.matrix();
+        let along = self.effectiveness.tilted(fixed_tilt_rad);
+        for i in 0..N {
+            if excluded_mask & (1 << i) != 0 {
+                matrix.column_mut(2 * i).fill(0.0);
+                matrix.column_mut(2 * i + 1).fill(0.0);
+            } else if fixed_mask & (1 << i) != 0 {
+                matrix.set_column(2 * i, &along.column(i));
+                matrix.column_mut(2 * i + 1).fill(0.0);
+            }
+        }
+        matrix
+    }
+
+    /// Tells the allocator which rotors and tilts it may use. A change builds the solver for
+    /// them (an SVD: tens of µs, and only when the set or a fixed angle changes). If that set
+    /// leaves fewer than six independent wrench directions, it is refused with the reason and
+    /// the allocator keeps the set it had.
+    pub fn set_availability(
+        &mut self,
+        availability: &Availability,
+    ) -> Result<(), SolverBuildError> {
+        let mut wanted = *availability;
+        wanted.fixed_mask &= !wanted.excluded_mask;
+        for i in 0..N {
+            if wanted.fixed_mask & (1 << i) == 0 {
+                wanted.fixed_tilt_rad[i] = 0.0;
+            }
+        }
+        let current = self
+            .reduced
+            .as_ref()
+            .map_or(Availability::ALL, |r| r.availability);
+        if wanted == current {
+            return Ok(());
+        }
+        if wanted.is_all() {
+            self.reduced = None;
+            return Ok(());
+        }
+        let matrix = self.reduced_matrix(
+            wanted.excluded_mask,
+            wanted.fixed_mask,
+            &wanted.fixed_tilt_rad,
+        );
+        let solver = Solver::new(&matrix, self.max_thrust_n)?;
+        let without_fixed = (wanted.fixed_mask != 0)
+            .then(|| {
+                let m = self.reduced_matrix(
+                    wanted.excluded_mask | wanted.fixed_mask,
+                    0,
+                    &wanted.fixed_tilt_rad,
+                );
+                Solver::new(&m, self.max_thrust_n).ok()
+            })
+            .flatten();
+        self.reduced = Some(Reduced {
+            availability: wanted,
+            solver,
+            without_fixed,
+        });
+        Ok(())
+    }
+
+    /// The rotors and tilts the allocation uses now.
+    pub fn availability(&self) -> Availability {
+        self.reduced
+            .as_ref()
+            .map_or(Availability::ALL, |r| r.availability)
     }
 
     /// Allocates the body wrench (in B, the moment about the rotor-plane centre), given the tilts the rotors have now.
@@ -137,15 +263,52 @@ impl Allocator {
         let mut wrench = Wrench::zeros();
         wrench.fixed_rows_mut::<3>(0).copy_from(&force_body_n);
         wrench.fixed_rows_mut::<3>(3).copy_from(&moment_body_n_m);
-        let solution = self.solver.solve(&wrench);
+        let (solver, available) = match &self.reduced {
+            Some(r) => (&r.solver, r.availability),
+            None => (&self.solver, Availability::ALL),
+        };
+        let mut excluded_mask = available.excluded_mask;
+        let mut fixed_mask = available.fixed_mask;
+        let mut solution = solver.solve(&wrench);
+        let pulls = (0..N).any(|i| fixed_mask & (1 << i) != 0 && solution.forces[2 * i] < 0.0);
+        if let (true, Some(without)) = (
+            pulls,
+            self.reduced.as_ref().and_then(|r| r.without_fixed.as_ref()),
+        ) {
+            // A fixed rotor would have to pull: this cycle goes without the fixed rotors.
+            solution = without.solve(&wrench);
+            excluded_mask |= fixed_mask;
+            fixed_mask = 0;
+        }
         if solution.forces.iter().any(|f| !f.is_finite()) {
             return Err(AllocationError::NonFiniteResult);
         }
 
         let mut thrust_n = [0.0; N];
         let mut tilt_rad = [0.0; N];
+        // Where each rotor's thrust points: its commanded tilt, except for a fixed tilt, which
+        // points where it is stuck even if the command it is sent differs (see below).
+        let mut direction_rad = [0.0; N];
         let mut tilt_held_mask = 0;
         for i in 0..N {
+            let bit = 1 << i;
+            if excluded_mask & bit != 0 || fixed_mask & bit != 0 {
+                // A tilt that is not ours to choose is sent its own reading: a drive that
+                // comes back does not jump. The drives accept only ±command_travel, so a
+                // reading in the 0.1 rad beyond it is sent that edge.
+                tilt_rad[i] =
+                    measured_tilt_rad[i].clamp(-self.command_travel_rad, self.command_travel_rad);
+                if excluded_mask & bit != 0 {
+                    // Its forces in the solution are the solver's zero (rounding aside).
+                    thrust_n[i] = 0.0;
+                    direction_rad[i] = tilt_rad[i];
+                } else {
+                    // Negative only by rounding here (a real pull was solved without it).
+                    thrust_n[i] = solution.forces[2 * i].clamp(0.0, self.max_thrust_n);
+                    direction_rad[i] = available.fixed_tilt_rad[i];
+                }
+                continue;
+            }
             let pair = Vector2::new(solution.forces[2 * i], solution.forces[2 * i + 1]);
             // The solver keeps every rotor inside the limit; the min only absorbs rounding.
             thrust_n[i] = pair.norm().min(self.max_thrust_n);
@@ -161,10 +324,18 @@ impl Allocator {
                     self.command_travel_rad,
                 )
             };
+            direction_rad[i] = tilt_rad[i];
         }
-        let at_measured = self.effectiveness.tilted(measured_tilt_rad);
+        let at_measured_rad: [f64; N] = std::array::from_fn(|i| {
+            if fixed_mask & (1 << i) != 0 {
+                available.fixed_tilt_rad[i]
+            } else {
+                measured_tilt_rad[i]
+            }
+        });
+        let at_measured = self.effectiveness.tilted(&at_measured_rad);
         if self.config.tilt_aware_speeds {
-            let allocated = self.effectiveness.tilted(&tilt_rad) * SVector::from(thrust_n);
+            let allocated = self.effectiveness.tilted(&direction_rad) * SVector::from(thrust_n);
             let gain = self.config.tilt_aware_max_thrust_gain;
             let upper = thrust_n.map(|f| (gain * f).min(self.max_thrust_n));
             thrust_n = tilt_aware::thrusts(
@@ -188,7 +359,7 @@ impl Allocator {
                 saturated_rotor_mask |= 1 << i;
             }
         }
-        let achieved = self.effectiveness.tilted(&tilt_rad) * produced;
+        let achieved = self.effectiveness.tilted(&direction_rad) * produced;
         let now = at_measured * produced;
         if achieved.iter().chain(now.iter()).any(|v| !v.is_finite()) {
             return Err(AllocationError::NonFiniteResult);
@@ -202,6 +373,8 @@ impl Allocator {
             moment_at_measured_tilt_body_n_m: now.fixed_rows::<3>(3).into_owned(),
             saturated_rotor_mask,
             tilt_held_mask,
+            excluded_rotor_mask: excluded_mask,
+            fixed_tilt_mask: fixed_mask,
             wrench_saturated: solution.outcome.is_reduced(),
             outcome: solution.outcome,
         })

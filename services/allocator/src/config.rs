@@ -28,6 +28,22 @@ pub struct AllocatorConfig {
     /// that every thrust direction has an equivalent), and no wider than the range every tilt
     /// drive accepts (tilt-driver.toml `min_rad`/`max_rad`), or the driver refuses the command.
     pub command_travel_limit_rad: f64,
+    /// Fault detection (see `monitor`): a healthy actuator's time constants may be off by up
+    /// to this factor (≥ 1) from vehicle.toml's. The rotors' speed floor rises with K tau_up
+    /// and falls with tau_down / K; a tilt's distance to its command closes at 1/K of the
+    /// drive's nominal rate.
+    pub actuator_lag_tolerance_factor: f64,
+    /// A rotor's measured speed may lie this fraction below its floor before it counts as
+    /// missing: the measurement's own error (telemetry resolution, the ESC's steady-state
+    /// error), in (0, 1).
+    pub rotor_speed_tolerance_fraction: f64,
+    /// A tilt may be this far from where a healthy drive would be (encoder resolution,
+    /// backlash, the drive's steady-state error) before it counts as not following, rad.
+    pub tilt_tracking_tolerance_rad: f64,
+    /// A tilt reading older than this is stale: the drive is treated as fixed at it, s.
+    pub max_tilt_reading_age_s: f64,
+    /// A drive that was faulted or stale must be healthy this long before it is used again, s.
+    pub tilt_readmit_s: f64,
 }
 
 /// A configuration value the allocator cannot work with.
@@ -100,6 +116,34 @@ impl AllocatorConfig {
                 "must be finite and >= pi, so that every thrust direction can be commanded",
             ));
         }
+        let k = self.actuator_lag_tolerance_factor;
+        if !(k.is_finite() && k >= 1.0) {
+            return Err(refuse(
+                "actuator_lag_tolerance_factor",
+                k,
+                "must be finite and >= 1",
+            ));
+        }
+        let r = self.rotor_speed_tolerance_fraction;
+        if !(r > 0.0 && r < 1.0) {
+            return Err(refuse(
+                "rotor_speed_tolerance_fraction",
+                r,
+                "must be in (0, 1)",
+            ));
+        }
+        for (key, v) in [
+            (
+                "tilt_tracking_tolerance_rad",
+                self.tilt_tracking_tolerance_rad,
+            ),
+            ("max_tilt_reading_age_s", self.max_tilt_reading_age_s),
+            ("tilt_readmit_s", self.tilt_readmit_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(refuse(key, v, "must be finite and > 0"));
+            }
+        }
         Ok(())
     }
 }
@@ -145,8 +189,23 @@ mod tests {
         let mut c = good.clone();
         c.saturation_flag_fraction = 1.5;
         assert_eq!(c.validate().unwrap_err().key, "saturation_flag_fraction");
-        let mut c = good;
+        let mut c = good.clone();
         c.command_travel_limit_rad = 3.0;
         assert_eq!(c.validate().unwrap_err().key, "command_travel_limit_rad");
+        let mut c = good.clone();
+        c.actuator_lag_tolerance_factor = 0.9;
+        assert_eq!(
+            c.validate().unwrap_err().key,
+            "actuator_lag_tolerance_factor"
+        );
+        let mut c = good.clone();
+        c.rotor_speed_tolerance_fraction = 1.0;
+        assert_eq!(
+            c.validate().unwrap_err().key,
+            "rotor_speed_tolerance_fraction"
+        );
+        let mut c = good;
+        c.max_tilt_reading_age_s = f64::NAN;
+        assert_eq!(c.validate().unwrap_err().key, "max_tilt_reading_age_s");
     }
 }

@@ -8,19 +8,21 @@
 pub mod allocator;
 pub mod config;
 pub mod effectiveness;
+pub mod monitor;
 pub mod solver;
 pub mod tilt;
 pub mod tilt_aware;
 
-pub use allocator::{Allocation, AllocationError, Allocator, AllocatorBuildError};
+pub use allocator::{Allocation, AllocationError, Allocator, AllocatorBuildError, Availability};
 pub use config::{AllocatorConfig, ConfigError, ConfigLoadError};
 pub use effectiveness::{DecomposedForces, Effectiveness, Wrench};
+pub use monitor::{DriveReport, Monitor, MonitorState, RotorSpeeds, TiltReadings};
 pub use solver::{Solution, SolveOutcome, Solver, SolverBuildError};
 
 /// The types a service needs.
 pub mod prelude {
     pub use crate::{
-        Allocation, AllocationError, Allocator, AllocatorBuildError, AllocatorConfig,
+        Allocation, AllocationError, Allocator, AllocatorBuildError, AllocatorConfig, Availability,
         ConfigLoadError, SolveOutcome,
     };
 }

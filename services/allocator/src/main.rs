@@ -1,17 +1,25 @@
 //! The allocator process: on each wrench setpoint, the twelve actuator commands, given the
 //! tilts the drives report now: the tilt-driver's `TiltState` once it publishes (hardware,
-//! emulated or real), else the simulator's `ActuatorState` (simulation).
+//! emulated or real), else the simulator's `ActuatorState` (simulation). Before allocating it
+//! judges the actuators (`monitor`): the rotor speeds the ESCs measure (`EscStatus`, once its
+//! telemetry stamp is set; else the simulator's `ActuatorState`) against the commands, and each
+//! tilt's fault flag, reading age and angle against its command; the allocation then goes
+//! without a failed rotor, and treats a stuck or faulted tilt as fixed.
 
 use std::time::Duration;
 
 use anyhow::Context;
-use voliro_allocator::{Allocator, AllocatorConfig};
+use voliro_allocator::{
+    Allocator, AllocatorConfig, Availability, DriveReport, Monitor, MonitorState, RotorSpeeds,
+    TiltReadings,
+};
 use voliro_runtime::convert::{array, vector};
 use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
 use interfaces::{
-    ActuatorCommand, ActuatorState, AllocatorState, TiltState, Topic, WrenchSetpoint,
+    ActuatorCommand, ActuatorState, AllocatorState, DriveFault, EscStatus, TiltState, Topic,
+    WrenchSetpoint, ALLOCATOR_FLOOR_HISTORY,
 };
 
 #[derive(clap::Parser)]
@@ -26,7 +34,13 @@ struct AllocatorTask {
     /// The tilt-driver's readings. Nobody publishes them in simulation, and then the
     /// simulator's actuator state is used exactly as before.
     tilt_state: Subscriber<TiltState>,
+    /// The ESC bridge's status, with the ESCs' measured rotor speeds on hardware.
+    esc_status: Subscriber<EscStatus>,
     command: Publisher<ActuatorCommand>,
+    /// The actuator-fault detection and what it has found.
+    monitor: Monitor,
+    /// The availability the allocator refused last (rank below 6), so it is reported once.
+    refused_availability: Option<Availability>,
     /// The newest command computed (rotor speeds, tilts): held for a cycle whose wrench is
     /// refused, and checked in shadow.
     last_command: Option<([f64; 6], [f64; 6])>,
@@ -41,21 +55,77 @@ impl Task for AllocatorTask {
     fn on_trigger(&mut self, wrench: &WrenchSetpoint) -> Result<Flow, TaskError> {
         let cycle = wrench.header.cycle_stamp_ns;
         self.tilt_state.receive()?;
-        let tilt = if let Some(drives) = self.tilt_state.latest() {
-            // The drives' newest readings (a faulted drive's is its last good one).
-            drives.tilt_rad
+        self.esc_status.receive()?;
+        let drives = self.tilt_state.latest().copied();
+        let measured = if drives.is_some() {
+            // On hardware nobody publishes it; in a simulation with drivers it has the rotors.
+            self.measured.receive()?;
+            self.measured.latest().copied()
         } else {
-            let measured = match self.lockstep_timeout {
+            match self.lockstep_timeout {
                 Some(timeout) => self.measured.wait_for_cycle(cycle, timeout)?,
                 None => {
                     self.measured.receive()?;
                     self.measured.latest().copied()
                 }
-            };
+            }
+        };
+        let tilts = match (&drives, &measured) {
+            // The drives' newest readings (a faulted drive's is its last good one).
+            (Some(d), _) => TiltReadings {
+                tilt_rad: d.tilt_rad,
+                read_stamp_ns: d.read_stamp_ns,
+                report: d.fault.map(drive_report),
+            },
+            (None, Some(m)) => TiltReadings {
+                tilt_rad: m.tilt_rad,
+                read_stamp_ns: [m.measured_stamp_ns; 6],
+                report: [DriveReport::Ok; 6],
+            },
             // Until the drives have reported, assume they sit at the cable-neutral position
             // where they were homed.
-            measured.map_or([0.0; 6], |m| m.tilt_rad)
+            (None, None) => TiltReadings {
+                tilt_rad: [0.0; 6],
+                read_stamp_ns: [cycle; 6],
+                report: [DriveReport::Ok; 6],
+            },
         };
+        let speeds = match (self.esc_status.latest(), &measured) {
+            (Some(esc), _) if esc.rotor_speed_stamp_ns != 0 => Some(RotorSpeeds {
+                speed_rad_s: esc.rotor_speed_rad_s,
+                stamp_ns: esc.rotor_speed_stamp_ns,
+            }),
+            (_, Some(m)) => Some(RotorSpeeds {
+                speed_rad_s: m.rotor_speed_rad_s,
+                stamp_ns: m.measured_stamp_ns,
+            }),
+            _ => None,
+        };
+        let availability =
+            self.monitor
+                .observe(cycle, speeds.as_ref(), &tilts, self.last_command.as_ref());
+        if let Err(e) = self.allocator.set_availability(&availability) {
+            if self.refused_availability != Some(availability) {
+                tracing::error!(
+                    cycle_ns = cycle,
+                    excluded_mask = availability.excluded_mask,
+                    fixed_mask = availability.fixed_mask,
+                    reason = %e,
+                    "cannot allocate without these actuators: keeping the previous set"
+                );
+                self.refused_availability = Some(availability);
+            }
+        }
+        // A rotor allocated without may have a reading that is no angle at all (that is why
+        // it is without): the allocation gets the tilt it was last sent instead, which is
+        // within the travel. Every other reading is checked by `allocate` as before.
+        let in_use = self.allocator.availability();
+        let mut tilt = tilts.tilt_rad;
+        for (i, t) in tilt.iter_mut().enumerate() {
+            if in_use.excluded_mask & (1 << i) != 0 {
+                *t = self.last_command.map_or(0.0, |(_, tilts)| tilts[i]);
+            }
+        }
         let allocation = match self.allocator.allocate(
             vector(&wrench.force_body_n),
             vector(&wrench.moment_body_n_m),
@@ -80,6 +150,8 @@ impl Task for AllocatorTask {
                 achieved_moment_body_n_m: array(&allocation.achieved_moment_body_n_m),
                 saturated_rotor_mask: allocation.saturated_rotor_mask,
                 wrench_saturated: allocation.wrench_saturated as u32,
+                failed_rotor_mask: allocation.excluded_rotor_mask,
+                fixed_tilt_mask: allocation.fixed_tilt_mask,
                 ..Default::default()
             },
             wrench.header.stamp_ns,
@@ -89,7 +161,14 @@ impl Task for AllocatorTask {
     }
 
     fn rejected_inputs(&self) -> u64 {
-        self.measured.rejected() + self.tilt_state.rejected() + self.refused_wrenches
+        self.measured.rejected()
+            + self.tilt_state.rejected()
+            + self.esc_status.rejected()
+            + self.refused_wrenches
+    }
+
+    fn degraded(&self) -> Option<String> {
+        self.monitor.degraded_reason()
     }
 }
 
@@ -126,6 +205,8 @@ impl AllocatorTask {
                 tilt_rad,
                 // Not what the wrench asked: what the held command makes is not recomputed.
                 wrench_saturated: 1,
+                failed_rotor_mask: self.monitor.excluded_mask(),
+                fixed_tilt_mask: self.monitor.fixed_mask(),
                 ..Default::default()
             },
             wrench.header.stamp_ns,
@@ -135,7 +216,33 @@ impl AllocatorTask {
     }
 }
 
-/// The last command carries over (it is what a refused wrench holds).
+/// The driver's fault flag, as the detection reads it: whether the shaft is still where it was
+/// last read.
+fn drive_report(fault: DriveFault) -> DriveReport {
+    match fault {
+        DriveFault::None => DriveReport::Ok,
+        // The drive holds its last target with its own loop (not answering), or is disabled
+        // and held by its gear: the shaft is where it was read last, or moving to the last
+        // target it was sent.
+        DriveFault::NotReady => DriveReport::Faulted("not ready"),
+        DriveFault::Timeout => DriveReport::Faulted("timeout"),
+        DriveFault::Garbage => DriveReport::Faulted("garbage"),
+        DriveFault::Overtemperature => DriveReport::Faulted("overtemperature"),
+        DriveFault::DeviationError => DriveReport::Faulted("deviation error"),
+        DriveFault::PortLost => DriveReport::Faulted("port lost"),
+        DriveFault::CommandRejected => DriveReport::Faulted("command rejected"),
+        // Its counts restarted wherever the shaft stood: the reading says nothing.
+        DriveFault::NeedsHoming => DriveReport::PositionUnknown("needs homing"),
+    }
+}
+
+fn floor_head(state: &AllocatorState) -> usize {
+    state.floor_head as usize % ALLOCATOR_FLOOR_HISTORY
+}
+
+/// The last command carries over (it is what a refused wrench holds), and so does everything
+/// the detection has found and the bounds and timers it judges with: a successor judges each
+/// cycle exactly as the instance it replaces would have.
 impl Swappable for AllocatorTask {
     type State = AllocatorState;
 
@@ -145,17 +252,63 @@ impl Swappable for AllocatorTask {
 
     fn snapshot(&self) -> AllocatorState {
         let (rotor_speed_rad_s, tilt_rad) = self.last_command.unwrap_or_default();
+        let m = self.monitor.state();
         AllocatorState {
             has_command: self.last_command.is_some() as u32,
             rotor_speed_rad_s,
             tilt_rad,
+            monitor_cycle_ns: m.cycle_ns,
+            previous_tilt_rad: m.previous_tilt_rad,
+            has_previous_tilt: m.has_previous_tilt as u32,
+            failed_rotor_mask: m.failed_rotor_mask,
+            stuck_tilt_mask: m.stuck_tilt_mask,
+            held_tilt_mask: m.held_tilt_mask,
+            lost_tilt_mask: m.lost_tilt_mask,
+            speed_floor_rad_s: m.speed_floor_rad_s,
+            speed_deficit_since_ns: m.speed_deficit_since_ns,
+            speed_judged_stamp_ns: m.speed_judged_stamp_ns,
+            floor_history_rad_s: m.floor_history_rad_s,
+            floor_history_stamp_ns: m.floor_history_stamp_ns,
+            floor_head: m.floor_head as u32,
+            tilt_lag_bound_rad: m.tilt_lag_bound_rad,
+            tilt_off_since_ns: m.tilt_off_since_ns,
+            tilt_clear_since_ns: m.tilt_clear_since_ns,
             ..Default::default()
         }
     }
 
     fn restore(&mut self, state: &AllocatorState) -> Result<(), String> {
+        if state
+            .floor_history_rad_s
+            .iter()
+            .flatten()
+            .any(|v| !v.is_finite())
+            || state.speed_floor_rad_s.iter().any(|v| !v.is_finite())
+            || state.tilt_lag_bound_rad.iter().any(|v| !v.is_finite())
+            || state.previous_tilt_rad.iter().any(|v| !v.is_finite())
+        {
+            return Err("allocator state has a non-finite detection bound".into());
+        }
         self.last_command =
             (state.has_command != 0).then_some((state.rotor_speed_rad_s, state.tilt_rad));
+        self.monitor.restore(&MonitorState {
+            cycle_ns: state.monitor_cycle_ns,
+            previous_tilt_rad: state.previous_tilt_rad,
+            has_previous_tilt: state.has_previous_tilt != 0,
+            failed_rotor_mask: state.failed_rotor_mask,
+            stuck_tilt_mask: state.stuck_tilt_mask,
+            held_tilt_mask: state.held_tilt_mask,
+            lost_tilt_mask: state.lost_tilt_mask,
+            speed_floor_rad_s: state.speed_floor_rad_s,
+            speed_deficit_since_ns: state.speed_deficit_since_ns,
+            speed_judged_stamp_ns: state.speed_judged_stamp_ns,
+            floor_history_rad_s: state.floor_history_rad_s,
+            floor_history_stamp_ns: state.floor_history_stamp_ns,
+            floor_head: floor_head(state),
+            tilt_lag_bound_rad: state.tilt_lag_bound_rad,
+            tilt_off_since_ns: state.tilt_off_since_ns,
+            tilt_clear_since_ns: state.tilt_clear_since_ns,
+        });
         Ok(())
     }
 
@@ -172,13 +325,17 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let vehicle: VehicleParams = load_config(dir, "vehicle.toml", VehicleParams::validate)?;
     let config: AllocatorConfig = load_config(dir, "allocator.toml", AllocatorConfig::validate)?;
     let allocator = Allocator::new(&vehicle, &config).context("building the allocation")?;
+    let monitor = Monitor::new(&vehicle, &config);
     let bus = Bus::open("allocator", &args.service)?;
     let mut wrenches = bus.waking_subscriber(interfaces::WRENCH_SETPOINT, 4)?;
     let mut task = AllocatorTask {
         allocator,
         measured: bus.waking_subscriber(interfaces::ACTUATOR_STATE, 4)?,
         tilt_state: bus.subscriber(interfaces::TILT_STATE, 4)?,
+        esc_status: bus.subscriber(interfaces::ESC_STATUS, 4)?,
         command: bus.publisher(interfaces::ACTUATOR_COMMAND)?,
+        monitor,
+        refused_availability: None,
         last_command: None,
         refused_wrenches: 0,
         lockstep_timeout: args.service.lockstep_wait(),

@@ -110,6 +110,8 @@ impl Recorder {
                 measured_rotor_speed_rad_s: measured_speed,
                 measured_tilt_rad: measured_tilt,
                 saturated_rotor_mask: command.saturated_rotor_mask,
+                failed_rotor_mask: command.failed_rotor_mask,
+                fixed_tilt_mask: command.fixed_tilt_mask,
             });
             self.last_command_cycle_ns = Some(cycle);
         }

@@ -290,9 +290,51 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     })
 }
 
-/// The first sign in the flight that the stack noticed something after `from_s`: the estimator
-/// leaving Tracking. (The failsafe reactions the fault issue asks for will add their own.)
+/// The first sign in the flight that the stack noticed something after `from_s`: the allocator
+/// giving up a rotor or fixing a tilt, or the estimator leaving Tracking, whichever came first.
+/// (The failsafe reactions the fault issue asks for will add their own.)
 fn first_sign(log: &FlightLog, from_s: f64) -> Option<(f64, String)> {
+    let masks_before = log
+        .actuators
+        .iter()
+        .rev()
+        .find(|r| r.t_s < from_s)
+        .map_or((0, 0), |r| (r.failed_rotor_mask, r.fixed_tilt_mask));
+    let allocator = log
+        .actuators
+        .iter()
+        .find(|r| r.t_s >= from_s && (r.failed_rotor_mask, r.fixed_tilt_mask) != masks_before)
+        .map(|r| {
+            let list = |mask: u32| {
+                (0..6)
+                    .filter(|i| mask & (1 << i) != 0)
+                    .map(|i| (i + 1).to_string())
+                    .collect::<Vec<_>>()
+                    .join(",")
+            };
+            let mut what = Vec::new();
+            if r.failed_rotor_mask != 0 {
+                what.push(format!(
+                    "allocates without rotor {}",
+                    list(r.failed_rotor_mask)
+                ));
+            }
+            if r.fixed_tilt_mask != 0 {
+                what.push(format!("treats tilt {} as fixed", list(r.fixed_tilt_mask)));
+            }
+            if what.is_empty() {
+                what.push("uses every actuator again".into());
+            }
+            (r.t_s, format!("the allocator {}", what.join(" and ")))
+        });
+    let estimator = estimator_sign(log, from_s);
+    match (allocator, estimator) {
+        (Some(a), Some(e)) => Some(if e.0 < a.0 { e } else { a }),
+        (a, e) => a.or(e),
+    }
+}
+
+fn estimator_sign(log: &FlightLog, from_s: f64) -> Option<(f64, String)> {
     let was_tracking = log
         .estimate
         .iter()

@@ -55,8 +55,9 @@ pub const ESTIMATE_HEADER: [&str; 18] = [
     "tracking",
 ];
 
-/// Columns of `actuators.csv`; `saturated_mask` is the decimal bit mask.
-pub const ACTUATORS_HEADER: [&str; 26] = [
+/// Columns of `actuators.csv`; `saturated_mask`, `failed_rotor_mask` and `fixed_tilt_mask`
+/// are decimal bit masks (bit i: rotor i+1).
+pub const ACTUATORS_HEADER: [&str; 28] = [
     "t_s",
     "n_cmd_1_rad_s",
     "n_cmd_2_rad_s",
@@ -83,4 +84,6 @@ pub const ACTUATORS_HEADER: [&str; 26] = [
     "tilt_meas_5_rad",
     "tilt_meas_6_rad",
     "saturated_mask",
+    "failed_rotor_mask",
+    "fixed_tilt_mask",
 ];

@@ -89,6 +89,10 @@ pub struct ActuatorRow {
     pub measured_tilt_rad: [f64; ROTOR_COUNT_USIZE],
     /// Bit i set: rotor i+1's command hit a limit in the allocator.
     pub saturated_rotor_mask: u32,
+    /// Bit i set: the allocator allocated without rotor i+1 (found failed).
+    pub failed_rotor_mask: u32,
+    /// Bit i set: the allocator treated tilt i+1 as fixed (stuck or faulted).
+    pub fixed_tilt_mask: u32,
 }
 
 /// Every recorded row of one flight, each stream in time order.

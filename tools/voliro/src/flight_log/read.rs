@@ -112,6 +112,8 @@ pub fn read_csv_dir(dir: &Path) -> Result<FlightLog, ReadError> {
                 commanded_tilt_rad: c.f64s()?,
                 measured_tilt_rad: c.f64s()?,
                 saturated_rotor_mask: c.u32()?,
+                failed_rotor_mask: c.u32()?,
+                fixed_tilt_mask: c.u32()?,
             })
         })?,
     })

@@ -79,6 +79,8 @@ pub fn noisy_flip_log(cycles: usize, seed: u64) -> FlightLog {
             measured_rotor_speed_rad_s: n_meas,
             measured_tilt_rad: tilt_cmd.map(|v| 0.9 * v),
             saturated_rotor_mask: if k % 5 == 0 { 0b100001 } else { 0 },
+            failed_rotor_mask: if k > 40 { 0b1 } else { 0 },
+            fixed_tilt_mask: if k % 3 == 0 { 0b100 } else { 0 },
         });
     }
     log

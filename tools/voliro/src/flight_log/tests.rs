@@ -34,7 +34,7 @@ fn headers_are_the_documented_ones() {
         (GROUND_TRUTH_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_m_s,vy_m_s,vz_m_s,p_rad_s,q_rad_s,r_rad_s,on_ground,crashed"),
         (SETPOINT_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,scored"),
         (ESTIMATE_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_m_s,vy_m_s,vz_m_s,gyro_bias_x_rad_s,gyro_bias_y_rad_s,gyro_bias_z_rad_s,accel_bias_x_m_s2,accel_bias_y_m_s2,accel_bias_z_m_s2,tracking"),
-        (ACTUATORS_FILE, "t_s,n_cmd_1_rad_s,n_cmd_2_rad_s,n_cmd_3_rad_s,n_cmd_4_rad_s,n_cmd_5_rad_s,n_cmd_6_rad_s,n_meas_1_rad_s,n_meas_2_rad_s,n_meas_3_rad_s,n_meas_4_rad_s,n_meas_5_rad_s,n_meas_6_rad_s,tilt_cmd_1_rad,tilt_cmd_2_rad,tilt_cmd_3_rad,tilt_cmd_4_rad,tilt_cmd_5_rad,tilt_cmd_6_rad,tilt_meas_1_rad,tilt_meas_2_rad,tilt_meas_3_rad,tilt_meas_4_rad,tilt_meas_5_rad,tilt_meas_6_rad,saturated_mask"),
+        (ACTUATORS_FILE, "t_s,n_cmd_1_rad_s,n_cmd_2_rad_s,n_cmd_3_rad_s,n_cmd_4_rad_s,n_cmd_5_rad_s,n_cmd_6_rad_s,n_meas_1_rad_s,n_meas_2_rad_s,n_meas_3_rad_s,n_meas_4_rad_s,n_meas_5_rad_s,n_meas_6_rad_s,tilt_cmd_1_rad,tilt_cmd_2_rad,tilt_cmd_3_rad,tilt_cmd_4_rad,tilt_cmd_5_rad,tilt_cmd_6_rad,tilt_meas_1_rad,tilt_meas_2_rad,tilt_meas_3_rad,tilt_meas_4_rad,tilt_meas_5_rad,tilt_meas_6_rad,saturated_mask,failed_rotor_mask,fixed_tilt_mask"),
     ];
     for (file, header) in expect {
         let lines = read_lines(&dir, file);

@@ -149,4 +149,6 @@ fn actuator_fields(r: &ActuatorRow, out: &mut Fields) {
     out.f64s(&r.commanded_tilt_rad);
     out.f64s(&r.measured_tilt_rad);
     out.u32(r.saturated_rotor_mask);
+    out.u32(r.failed_rotor_mask);
+    out.u32(r.fixed_tilt_mask);
 }

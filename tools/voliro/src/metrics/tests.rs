@@ -44,6 +44,8 @@ fn push_cycle(
         measured_rotor_speed_rad_s: [500.0; 6],
         measured_tilt_rad: [0.0; 6],
         saturated_rotor_mask: 0,
+        failed_rotor_mask: 0,
+        fixed_tilt_mask: 0,
     });
 }
 

@@ -190,7 +190,7 @@ impl AllocatorTask {
             reason,
             "wrench refused: holding the last command"
         );
-        let (rotor_speed_rad_s, tilt_rad) = self.last_command.unwrap_or((
+        let (mut rotor_speed_rad_s, tilt_rad) = self.last_command.unwrap_or((
             [0.0; 6],
             measured_tilt_rad.map(|t| {
                 t.clamp(
@@ -199,14 +199,21 @@ impl AllocatorTask {
                 )
             }),
         ));
+        // A rotor found failed since that command was computed is not spun up by holding it.
+        let excluded = self.allocator.availability().excluded_mask;
+        for (i, speed) in rotor_speed_rad_s.iter_mut().enumerate() {
+            if excluded & (1 << i) != 0 {
+                *speed = 0.0;
+            }
+        }
         self.command.publish(
             ActuatorCommand {
                 rotor_speed_rad_s,
                 tilt_rad,
                 // Not what the wrench asked: what the held command makes is not recomputed.
                 wrench_saturated: 1,
-                failed_rotor_mask: self.monitor.excluded_mask(),
-                fixed_tilt_mask: self.monitor.fixed_mask(),
+                failed_rotor_mask: excluded,
+                fixed_tilt_mask: self.allocator.availability().fixed_mask,
                 ..Default::default()
             },
             wrench.header.stamp_ns,

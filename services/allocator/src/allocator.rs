@@ -127,6 +127,15 @@ struct Reduced {
     without_fixed: Option<Solver>,
 }
 
+/// A reduced set of actuators is flown only if its weakest wrench direction (the smallest
+/// singular value of its A_static, wrench per newton of rotor force) is at least this fraction
+/// of the full vehicle's: at most four times the rotor force for the same wrench. Rank alone is
+/// not enough: four tilts fixed near 0 leave rank 6 at a fraction 0.07 (six at 0.001), and the
+/// solver would then ask absurd forces of the free rotors. For the reference vehicle any one
+/// rotor out leaves 0.77, any two out at least 0.49, one or two tilts fixed at 0 at least 0.77,
+/// those of rotors 1–3 fixed at 0 0.76 (`tests/actuator_faults.rs` checks the cases).
+pub const MIN_SINGULAR_VALUE_FRACTION: f64 = 0.25;
+
 /// Static effectiveness, its solver and the limits; `allocate` is allocation-free.
 #[derive(Debug, Clone)]
 pub struct Allocator {
@@ -226,7 +235,7 @@ impl Allocator {
             wanted.fixed_mask,
             &wanted.fixed_tilt_rad,
         );
-        let solver = Solver::new(&matrix, self.max_thrust_n)?;
+        let solver = self.conditioned(&matrix)?;
         let without_fixed = (wanted.fixed_mask != 0)
             .then(|| {
                 let m = self.reduced_matrix(
@@ -234,7 +243,7 @@ impl Allocator {
                     0,
                     &wanted.fixed_tilt_rad,
                 );
-                Solver::new(&m, self.max_thrust_n).ok()
+                self.conditioned(&m).ok()
             })
             .flatten();
         self.reduced = Some(Reduced {
@@ -243,6 +252,18 @@ impl Allocator {
             without_fixed,
         });
         Ok(())
+    }
+
+    /// The solver of a reduced matrix, if it is well enough conditioned to fly
+    /// ([`MIN_SINGULAR_VALUE_FRACTION`]).
+    fn conditioned(&self, matrix: &StaticMatrix) -> Result<Solver, SolverBuildError> {
+        let solver = Solver::new(matrix, self.max_thrust_n)?;
+        let smallest = solver.singular_values().min();
+        let required = MIN_SINGULAR_VALUE_FRACTION * self.solver.singular_values().min();
+        if smallest < required {
+            return Err(SolverBuildError::IllConditioned { smallest, required });
+        }
+        Ok(solver)
     }
 
     /// The rotors and tilts the allocation uses now.

@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use voliro_allocator::prelude::*;
-use voliro_allocator::{DriveReport, Monitor, RotorSpeeds, TiltReadings};
+use voliro_allocator::{DriveReport, Monitor, RotorSpeeds, SolverBuildError, TiltReadings};
 use voliro_vehicle::RotorGeometry;
 
 fn without(rotor: usize) -> Availability {
@@ -168,6 +168,35 @@ fn a_fixed_tilt_that_would_have_to_pull_is_left_out_and_the_others_make_the_wren
     assert_eq!(out.excluded_rotor_mask, 1 << 2);
     let w = RotorGeometry::new(&params()).total_wrench(&out.rotor_speed_rad_s, &measured);
     assert!(wrench_error(&w, &force, &Vector3::zeros()) < 1e-6 * weight_n());
+}
+
+#[test]
+fn a_set_too_weak_to_fly_is_refused_and_the_previous_one_kept() {
+    let mut a = allocator(&shipped_config());
+    // Any two rotors out, or up to three tilts fixed at 0: still flown.
+    for i in 0..N {
+        for j in (i + 1)..N {
+            let two_out = Availability {
+                excluded_mask: (1 << i) | (1 << j),
+                ..Availability::ALL
+            };
+            a.set_availability(&two_out).expect("two rotors out");
+        }
+    }
+    let mut three = Availability::ALL;
+    three.fixed_mask = 0b000111;
+    a.set_availability(&three).expect("three tilts fixed");
+    // Four or six tilts fixed near 0 (drives not ready at start-up, readings stale): rank 6
+    // but the free rotors would have to make the lateral force alone. Refused, and the
+    // allocator keeps the set it had.
+    for mask in [0b001111, 0b111111] {
+        let mut many = Availability::ALL;
+        many.fixed_mask = mask;
+        many.fixed_tilt_rad = [0.01, -0.01, 0.01, 0.02, -0.01, 0.0];
+        let e = a.set_availability(&many).unwrap_err();
+        assert!(matches!(e, SolverBuildError::IllConditioned { .. }), "{e}");
+        assert_eq!(a.availability(), three);
+    }
 }
 
 #[test]

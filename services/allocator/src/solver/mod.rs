@@ -58,6 +58,10 @@ pub enum SolverBuildError {
     /// A_static does not have rank 6: some wrench directions cannot be made at all.
     #[error("A_static is rank deficient: singular values {singular_values:?}")]
     RankDeficient { singular_values: [f64; 6] },
+    /// The matrix has rank 6, but its weakest wrench direction needs far more rotor force than
+    /// the full vehicle's (a set of actuators left after faults, e.g. four tilts fixed near 0).
+    #[error("smallest singular value {smallest} is below {required}: the actuators left cannot make every wrench direction with a sensible force")]
+    IllConditioned { smallest: f64, required: f64 },
     /// The maximum thrust is not a finite positive number.
     #[error("maximum thrust per rotor {0} N must be finite and > 0")]
     InvalidMaxThrust(f64),

@@ -94,7 +94,9 @@ fn check_hardware_in_the_loop_of(
     assert!(number(counters, "clock_confirmed") > 0.0, "{counters}");
     assert_eq!(number(counters, "clock_contradicted"), 0.0, "{counters}");
     assert!(counters["stack_clock_offset_ns"].is_i64(), "{counters}");
-    // The log is on simulated time again: the scored window starts where the scenario says.
+    // The log is on simulated time again: the scored window starts where the scenario says, on
+    // the mission clock, which starts at arming (once the estimate can be flown on: a few
+    // hundred ms into the run on emulated hardware).
     let start = number(json, "scored_start_s");
     let scenario = toml_in(
         config,
@@ -102,7 +104,7 @@ fn check_hardware_in_the_loop_of(
     );
     let from = scenario["scored_from_s"].as_float().expect("scored_from_s");
     assert!(
-        (from..from + 0.1).contains(&start),
+        (from..from + 1.0).contains(&start),
         "scored from {start} s, not {from} s"
     );
     // The run's config differs from the vehicle's in the ports only.

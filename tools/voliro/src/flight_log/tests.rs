@@ -86,7 +86,7 @@ fn corrupted(file: &str, line: usize, text: &str) -> ReadError {
 
 #[test]
 fn bad_field_names_file_line_and_column() {
-    let err = corrupted(SETPOINT_FILE, 3, "0.001,0,0,-1,1,0,0,0,yes");
+    let err = corrupted(SETPOINT_FILE, 3, "0.001,0,0,-1,1,0,0,0,yes,1,0");
     let msg = err.to_string();
     assert!(
         matches!(

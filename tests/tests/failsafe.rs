@@ -209,3 +209,32 @@ fn garbage_and_nan_on_every_control_topic_never_reach_the_actuators() {
         assert!(log.contains("refused"), "{process}: no refusal in its log");
     }
 }
+
+/// Issue 8's first row: the closed loop with a motion capture noisier than the estimator's
+/// config says (2 mm / 0.5° instead of 1 mm / 0.115°). It crashed (5.4 m error) before the
+/// estimator measured the noise itself.
+#[test]
+fn a_mocap_noisier_than_the_config_says_is_still_flown_on() {
+    let config = config_copy("noisy-mocap");
+    let path = config.join("simulator.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let text = text
+        .replace(
+            "mocap_position_noise_std_m = 0.001",
+            "mocap_position_noise_std_m = 0.002",
+        )
+        .replace(
+            "mocap_attitude_noise_std_rad = 0.002",
+            "mocap_attitude_noise_std_rad = 0.00873",
+        );
+    assert!(
+        text.contains("0.00873"),
+        "simulator.toml's mocap keys changed"
+    );
+    std::fs::write(&path, text).unwrap();
+    let dir = scratch_dir("noisy-mocap-log");
+    let json = fly_with(&config, "hover", 2018, &dir);
+    check_safe("hover with noisy mocap", &json);
+    assert_eq!(json["ended_on_ground"], true, "{json}");
+    assert!(number(&json, "position_rmse_m") < 0.02, "{json}");
+}

@@ -411,10 +411,22 @@ fn esc_telemetry_reaches_esc_status_on_the_stack_clock_and_impossible_speeds_are
                 .all(|&n| n >= 0.0 && n < 2.0 * h.vehicle.max_rotor_speed_rad_s()),
             "an impossible speed reached the bus: {s:?}"
         );
+        // The refused rotors kept their speeds (3000 and 1000 rpm were all ESCs 2 and 0 ever
+        // sent that was possible); the stamp is the oldest rotor's, so it may be that of a half
+        // of a batch whose other half was refused, never a time no message was accepted at.
+        let rpm_of = |n: f64| n * 60.0 / std::f64::consts::TAU;
+        assert!(
+            (rpm_of(s.rotor_speed_rad_s[2]) - 3000.0).abs() < 1e-6,
+            "{s:?}"
+        );
+        assert!(
+            (rpm_of(s.rotor_speed_rad_s[0]) - 1000.0).abs() < 1e-6,
+            "{s:?}"
+        );
         let age = s.rotor_speed_stamp_ns - stamp0;
         assert!(
-            age == 12_000_000 || age == 72_000_000,
-            "a refused batch's stamp: {age}"
+            [12_000_000, 32_000_000, 52_000_000, 72_000_000].contains(&age),
+            "a stamp no batch had: {age}"
         );
     }
     let exit = h.bridge.stop();

@@ -4,7 +4,7 @@
 //! test checks what happened, never how fast.
 
 use std::process::{Command, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use voliro_system_tests::*;
 
@@ -46,8 +46,28 @@ fn the_fault_tool_refuses_what_nothing_implements_and_its_faults_show_in_the_log
     }
 
     // In the air (the climb ends at 5 s of mission): mocap off for 1.5 s, within the
-    // commander's hold, so the mission resumes.
-    std::thread::sleep(Duration::from_secs(7));
+    // commander's hold, so the mission resumes. The stack may be slow to come up on a loaded
+    // machine, so the test waits for the mission clock itself (the scored window, from 7 s),
+    // not for the wall clock.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let seen = voliro(&[
+            "listener",
+            "control/pose_setpoint",
+            "--namespace",
+            &namespace,
+            "-n",
+            "1",
+        ]);
+        if String::from_utf8_lossy(&seen.stdout).contains("scored: 1") {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the stack never reached its scored window"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
     let out = voliro(&[
         "fault",
         "mocap",

@@ -294,6 +294,19 @@ impl Estimator {
         self.step(&stand_in, Some(good.stamp_ns))
     }
 
+    /// Too many gate rejections in a row mean the filter has diverged: Fault, and a
+    /// re-initialisation from the poses with the biases kept.
+    fn fault_if_rejected_too_often(&mut self) {
+        if self.consecutive_rejections >= self.config.max_consecutive_rejections {
+            tracing::warn!(
+                rejections = self.consecutive_rejections,
+                "gate rejections in a row: filter in Fault, re-initialising from the poses"
+            );
+            self.keep_bias_prior();
+            self.mode = Mode::Fault;
+        }
+    }
+
     /// Remembers the biases of a tracking state that is about to be given up.
     fn keep_bias_prior(&mut self) {
         if self.mode != Mode::Running {
@@ -617,14 +630,7 @@ impl Estimator {
                         in_a_row = self.consecutive_rejections,
                         "pose beyond the gate fused down-weighted"
                     );
-                    if self.consecutive_rejections >= self.config.max_consecutive_rejections {
-                        tracing::warn!(
-                            rejections = self.consecutive_rejections,
-                            "gate rejections in a row: filter in Fault, re-initialising from the poses"
-                        );
-                        self.keep_bias_prior();
-                        self.mode = Mode::Fault;
-                    }
+                    self.fault_if_rejected_too_often();
                 } else {
                     self.timeout_reference_ns = capture_ns;
                     self.consecutive_rejections = 0;
@@ -698,14 +704,7 @@ impl Estimator {
                     attitude_predicted_rad = stats.predicted[1].sqrt(),
                     "pose gated"
                 );
-                if self.consecutive_rejections >= self.config.max_consecutive_rejections {
-                    tracing::warn!(
-                        rejections = self.consecutive_rejections,
-                        "gate rejections in a row: filter in Fault, re-initialising from the poses"
-                    );
-                    self.keep_bias_prior();
-                    self.mode = Mode::Fault;
-                }
+                self.fault_if_rejected_too_often();
                 Ok(MocapOutcome::Rejected(MocapRejection::Gate {
                     mahalanobis_sq,
                     threshold: self.config.mocap_gate_chi2,

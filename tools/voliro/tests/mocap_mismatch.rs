@@ -13,7 +13,7 @@ mod common;
 
 use std::path::PathBuf;
 
-use common::{dir, estimate, f, generate, json, s, score, voliro};
+use common::{dir, estimate, estimate_files, f, generate, json, s, score, voliro};
 
 /// Generated flight (the lively trajectory, 200 Hz IMU), mocap at 5 Hz, 100 ms late, with
 /// 5 mm / 1° noise against the configured 1 mm / 0.115°: tracked, no fault, no
@@ -96,20 +96,8 @@ fn euroc(rate_hz: &str, latency_s: &str, noise_m: &str, noise_rad: &str) -> (f64
         "1",
     ]));
     let (imu, yaml) = (data.join("imu0/data.csv"), data.join("imu0/sensor.yaml"));
-    let config = common::config_file();
-    let summary = json(&voliro(&[
-        "estimate",
-        "--imu",
-        s(&imu),
-        "--mocap",
-        s(&mocap),
-        "--imu-yaml",
-        s(&yaml),
-        "--out",
-        s(&est),
-        "--config",
-        s(&config),
-    ]));
+    // The IMU files are EuRoC's (absolute paths), the mocap and the output the run's.
+    let summary = json(&estimate_files(&d, s(&imu), "mocap.csv", s(&yaml), &[]));
     let sc = json(&voliro(&[
         "estimate-score",
         "--est",

@@ -99,6 +99,12 @@ fn flip_goes_upside_down_and_back_holding_position() {
     let (json, dir) = fly("flip", 2018, "flight");
     check_common(&json, &dir);
     assert!(number(&json, "position_max_error_m") <= 0.10, "{json}");
+    // Take-off included: 19.4 mm measured since the first keyframes rest on the gear; 49 mm
+    // when they were 5 cm below it and the integrator wound up pushing into the ground.
+    assert!(
+        number(&json, "in_air_max_position_error_m") <= 0.03,
+        "{json}"
+    );
     // From the truth log: the body rotated about y to upside down and came back.
     let truth = Table::read(&dir.join("ground_truth.csv"));
     let qw = truth.column("qw");
@@ -124,6 +130,11 @@ fn plus_translates_at_fifty_degrees_roll() {
     let (json, dir) = fly("plus", 2018, "flight");
     check_common(&json, &dir);
     assert!(number(&json, "position_rmse_m") <= 0.05, "{json}");
+    // Take-off included: 16 mm measured; 49 mm with the first keyframes below the ground.
+    assert!(
+        number(&json, "in_air_max_position_error_m") <= 0.03,
+        "{json}"
+    );
     assert!(number(&json, "attitude_rmse_deg") <= 2.0, "{json}");
     // The scored window really is at 50° roll and really covers the plus.
     let setpoint = Table::read(&dir.join("setpoint.csv"));

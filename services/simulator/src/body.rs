@@ -200,8 +200,26 @@ pub fn rk4_step_with(
     mass: &MassProperties,
     stage_wrench: impl Fn(&RigidBodyState, &BodyWrench) -> BodyWrench,
 ) -> RigidBodyState {
+    rk4_step_over(
+        state,
+        &[wrench.start, wrench.mid, wrench.end],
+        dt_s,
+        mass,
+        stage_wrench,
+    )
+}
+
+/// [`rk4_step_with`] for any input given at the step's start, middle and end (`inputs`): each
+/// stage's wrench is `stage_wrench(stage state, input at the stage's time)`.
+pub fn rk4_step_over<T>(
+    state: &RigidBodyState,
+    inputs: &[T; 3],
+    dt_s: f64,
+    mass: &MassProperties,
+    stage_wrench: impl Fn(&RigidBodyState, &T) -> BodyWrench,
+) -> RigidBodyState {
     let q0 = state.attitude;
-    let f = |y: &Chart, w: &BodyWrench| -> Chart {
+    let f = |y: &Chart, w: &T| -> Chart {
         let stage = RigidBodyState {
             position_m: y.p,
             velocity_m_s: y.v,
@@ -223,10 +241,11 @@ pub fn rk4_step_with(
         w: state.body_rate_rad_s,
     };
     let h = dt_s;
-    let k1 = f(&y0, &wrench.start);
-    let k2 = f(&y0.offset(&k1, 0.5 * h), &wrench.mid);
-    let k3 = f(&y0.offset(&k2, 0.5 * h), &wrench.mid);
-    let k4 = f(&y0.offset(&k3, h), &wrench.end);
+    let [start, mid, end] = inputs;
+    let k1 = f(&y0, start);
+    let k2 = f(&y0.offset(&k1, 0.5 * h), mid);
+    let k3 = f(&y0.offset(&k2, 0.5 * h), mid);
+    let k4 = f(&y0.offset(&k3, h), end);
     let sum = Chart {
         p: k1.p + 2.0 * k2.p + 2.0 * k3.p + k4.p,
         v: k1.v + 2.0 * k2.v + 2.0 * k3.v + k4.v,

@@ -6,6 +6,8 @@ use serde::Deserialize;
 use voliro_vehicle::VehicleParams;
 
 use crate::aero::AeroConfig;
+use crate::rotor_aero::RotorAeroConfig;
+use crate::sensor_errors::SensorErrorConfig;
 
 /// Nanoseconds per second, for turning rates and durations into integer stamps.
 const NS_PER_S: f64 = 1e9;
@@ -63,6 +65,59 @@ pub struct SimConfig {
     /// The body's drag and the air (`[aero]`).
     #[serde(default)]
     pub aero: AeroConfig,
+    /// A wind that blows for the whole run (`[wind]`); none by default.
+    #[serde(default)]
+    pub wind: WindConfig,
+    /// The rotors' own aerodynamics and inertia (`[rotor_aero]`); all off by default.
+    #[serde(default)]
+    pub rotor_aero: RotorAeroConfig,
+    /// Sensor errors the estimator does not assume (`[sensor_errors]`); none by default.
+    #[serde(default)]
+    pub sensor_errors: SensorErrorConfig,
+}
+
+/// `[wind]`: a wind for the whole run, the very model of the `wind` vehicle fault (a mean plus
+/// Dryden turbulence, [`crate::faults::DrydenTurbulence`]); its turbulence draws from a
+/// generator stream of its own. All zero (the default): still air, and the physics is bit for
+/// bit that of a run without the section.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindConfig {
+    /// Mean wind in W (NED: the velocity the air moves with), m/s.
+    pub mean_m_s: [f64; 3],
+    /// Horizontal turbulence intensity σ_u, m/s (0: a steady wind).
+    pub turbulence_std_m_s: f64,
+}
+
+impl WindConfig {
+    /// Whether any wind blows.
+    pub fn blows(&self) -> bool {
+        self.mean_m_s != [0.0; 3] || self.turbulence_std_m_s != 0.0
+    }
+
+    pub fn validate(&self) -> Result<(), SimConfigError> {
+        let max = crate::faults::MAX_WIND_M_S;
+        if !self
+            .mean_m_s
+            .iter()
+            .all(|v| v.is_finite() && v.abs() <= max)
+        {
+            return Err(refuse(
+                "wind.mean_m_s",
+                self.mean_m_s,
+                "every component must be finite and within ±100 m/s",
+            ));
+        }
+        let sigma = self.turbulence_std_m_s;
+        if !(sigma.is_finite() && (0.0..=crate::faults::MAX_TURBULENCE_STD_M_S).contains(&sigma)) {
+            return Err(refuse(
+                "wind.turbulence_std_m_s",
+                sigma,
+                "must be finite and within 0..=20 m/s",
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// The simulated vehicle against the one the controllers are tuned for (`[plant]`): each factor
@@ -79,6 +134,21 @@ pub struct PlantMismatch {
     pub thrust_coefficient_scale: f64,
     /// κ/μ, the rotor drag torque per thrust.
     pub drag_to_thrust_scale: f64,
+    /// The rotors' time constants τ_up and τ_down (an ESC and motor slower or faster than
+    /// vehicle.toml says).
+    pub rotor_time_constant_scale: f64,
+    /// The tilt drives' velocity-loop time constant.
+    pub tilt_time_constant_scale: f64,
+    /// Where the true centre of gravity is, from where vehicle.toml puts it, in B, m (each
+    /// component within ±0.1 m). The body frame (where the IMU sits, what the mocap tracks, the
+    /// point the controllers fly) stays where vehicle.toml puts the CoG; the physics runs about
+    /// the true one, so the rotors' moments about it are not those the allocation assumes.
+    /// The inertia (vehicle.toml's, scaled) is taken about the true CoG.
+    pub cog_offset_m: [f64; 3],
+    /// Each tilt drive's zero error: the true tilt minus the drive's reading, rad (each within
+    /// ±0.2 rad), per rotor 1..=6. The reading does not show it (the `tilt_offset` fault is the
+    /// same error, started in flight).
+    pub tilt_zero_offset_rad: [f64; 6],
 }
 
 impl Default for PlantMismatch {
@@ -88,9 +158,18 @@ impl Default for PlantMismatch {
             inertia_scale: [1.0; 3],
             thrust_coefficient_scale: 1.0,
             drag_to_thrust_scale: 1.0,
+            rotor_time_constant_scale: 1.0,
+            tilt_time_constant_scale: 1.0,
+            cog_offset_m: [0.0; 3],
+            tilt_zero_offset_rad: [0.0; 6],
         }
     }
 }
+
+/// The largest CoG error `[plant]` accepts per component, m: beyond it the vehicle is another.
+pub const MAX_PLANT_COG_OFFSET_M: f64 = 0.1;
+/// The largest tilt zero error `[plant]` accepts, rad (11°).
+pub const MAX_PLANT_TILT_ZERO_OFFSET_RAD: f64 = 0.2;
 
 /// Factors outside this range describe another vehicle, not a miscalibrated one.
 const PLANT_SCALE_RANGE: std::ops::RangeInclusive<f64> = 0.5..=2.0;
@@ -107,13 +186,53 @@ impl PlantMismatch {
                 self.thrust_coefficient_scale,
             ),
             ("plant.drag_to_thrust_scale", self.drag_to_thrust_scale),
+            (
+                "plant.rotor_time_constant_scale",
+                self.rotor_time_constant_scale,
+            ),
+            (
+                "plant.tilt_time_constant_scale",
+                self.tilt_time_constant_scale,
+            ),
         ];
         for (key, value) in factors {
             if !PLANT_SCALE_RANGE.contains(&value) {
                 return Err(refuse(key, value, "must be within 0.5..=2.0"));
             }
         }
+        if !self
+            .cog_offset_m
+            .iter()
+            .all(|c| c.is_finite() && c.abs() <= MAX_PLANT_COG_OFFSET_M)
+        {
+            return Err(refuse(
+                "plant.cog_offset_m",
+                self.cog_offset_m,
+                "every component must be finite and within ±0.1 m",
+            ));
+        }
+        if !self
+            .tilt_zero_offset_rad
+            .iter()
+            .all(|a| a.is_finite() && a.abs() <= MAX_PLANT_TILT_ZERO_OFFSET_RAD)
+        {
+            return Err(refuse(
+                "plant.tilt_zero_offset_rad",
+                self.tilt_zero_offset_rad,
+                "every rotor's must be finite and within ±0.2 rad",
+            ));
+        }
         Ok(())
+    }
+
+    /// The CoG error, if there is one.
+    pub fn cog_offset(&self) -> Option<nalgebra::Vector3<f64>> {
+        (self.cog_offset_m != [0.0; 3]).then(|| nalgebra::Vector3::from(self.cog_offset_m))
+    }
+
+    /// The tilt zero errors, if there are any.
+    pub fn tilt_zero_offsets(&self) -> Option<[f64; 6]> {
+        (self.tilt_zero_offset_rad != [0.0; 6]).then_some(self.tilt_zero_offset_rad)
     }
 
     /// The simulated vehicle: `vehicle` with these factors applied.
@@ -126,6 +245,9 @@ impl PlantMismatch {
         plant.thrust_coefficient_n_s2_per_rad2 *= self.thrust_coefficient_scale;
         plant.max_thrust_per_rotor_n *= self.thrust_coefficient_scale;
         plant.drag_to_thrust_ratio_m *= self.drag_to_thrust_scale;
+        plant.rotor_time_constant_up_s *= self.rotor_time_constant_scale;
+        plant.rotor_time_constant_down_s *= self.rotor_time_constant_scale;
+        plant.tilt_time_constant_s *= self.tilt_time_constant_scale;
         plant
     }
 }
@@ -142,7 +264,11 @@ pub struct SimConfigError {
     pub reason: &'static str,
 }
 
-fn refuse(key: &'static str, value: impl std::fmt::Debug, reason: &'static str) -> SimConfigError {
+pub(crate) fn refuse(
+    key: &'static str,
+    value: impl std::fmt::Debug,
+    reason: &'static str,
+) -> SimConfigError {
     SimConfigError {
         key,
         value: format!("{value:?}"),
@@ -280,7 +406,10 @@ impl SimConfig {
             self.ground_friction_time_constant_s,
         )?;
         self.plant.validate()?;
-        self.aero.validate()
+        self.aero.validate()?;
+        self.wind.validate()?;
+        self.rotor_aero.validate()?;
+        self.sensor_errors.validate()
     }
 
     /// One IMU period, ns. Meaningful once [`Self::validate`] has passed.
@@ -391,8 +520,19 @@ mod tests {
             inertia_scale: [1.2, 0.9, 1.0],
             thrust_coefficient_scale: 0.95,
             drag_to_thrust_scale: 1.3,
+            rotor_time_constant_scale: 1.4,
+            tilt_time_constant_scale: 0.8,
+            ..PlantMismatch::default()
         };
         let plant = mismatch.apply(&vehicle);
+        assert!(
+            (plant.rotor_time_constant_up_s - 1.4 * vehicle.rotor_time_constant_up_s).abs() < 1e-15
+        );
+        assert!(
+            (plant.rotor_time_constant_down_s - 1.4 * vehicle.rotor_time_constant_down_s).abs()
+                < 1e-15
+        );
+        assert!((plant.tilt_time_constant_s - 0.8 * vehicle.tilt_time_constant_s).abs() < 1e-15);
         assert!((plant.mass_kg - 1.1 * vehicle.mass_kg).abs() < 1e-12);
         assert!((plant.inertia_diag_kg_m2[0] - 1.2 * vehicle.inertia_diag_kg_m2[0]).abs() < 1e-15);
         assert!((plant.inertia_diag_kg_m2[1] - 0.9 * vehicle.inertia_diag_kg_m2[1]).abs() < 1e-15);
@@ -415,6 +555,30 @@ mod tests {
             ..PlantMismatch::default()
         };
         assert_eq!(config.validate().unwrap_err().key, "plant.mass_scale");
+        config.plant = PlantMismatch {
+            cog_offset_m: [0.0, 0.2, 0.0],
+            ..PlantMismatch::default()
+        };
+        assert_eq!(config.validate().unwrap_err().key, "plant.cog_offset_m");
+        config.plant = PlantMismatch {
+            tilt_zero_offset_rad: [0.0, 0.0, f64::NAN, 0.0, 0.0, 0.0],
+            ..PlantMismatch::default()
+        };
+        assert_eq!(
+            config.validate().unwrap_err().key,
+            "plant.tilt_zero_offset_rad"
+        );
+        config.plant = PlantMismatch::default();
+        config.wind.turbulence_std_m_s = -1.0;
+        assert_eq!(
+            config.validate().unwrap_err().key,
+            "wind.turbulence_std_m_s"
+        );
+        config.wind = WindConfig {
+            mean_m_s: [150.0, 0.0, 0.0],
+            turbulence_std_m_s: 0.0,
+        };
+        assert_eq!(config.validate().unwrap_err().key, "wind.mean_m_s");
         let text = std::fs::read_to_string(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../../config/simulator.toml"

@@ -7,8 +7,10 @@
 //! one substep is a pure function ([`model::substep`]), so every piece of physics is testable on
 //! its own. Frames: W is NED, B is FRD, `q_wb` maps B into W. Times are integer nanoseconds.
 //! Everything random comes from `ChaCha8Rng` streams of the seed the caller gives: the sensors'
-//! from stream 0, the faults' from streams of their own ([`faults`]), so that a run without
-//! faults is the same with or without the fault code, and any run repeats bit for bit.
+//! from stream 0, the faults' from streams of their own ([`faults`]), the run's wind and the
+//! sensor errors from theirs, so that a run without them is the same with or without their
+//! code, and any run repeats bit for bit. The harder world (`[wind]`, `[rotor_aero]`,
+//! `[sensor_errors]`, the CoG and tilt errors of `[plant]`) is off by default.
 
 pub mod actuators;
 pub mod aero;
@@ -19,13 +21,16 @@ pub mod faults;
 pub mod ground;
 pub mod hardware;
 pub mod model;
+pub mod rotor_aero;
+pub mod sensor_errors;
 pub mod sensors;
 pub mod simulator;
+pub mod wind;
 
 pub use actuators::{ActuatorInput, ActuatorReading, CommandError};
 pub use aero::AeroConfig;
 pub use body::{derivatives, rk4_step, BodyWrench, RigidBodyDerivative, RigidBodyState};
-pub use config::{SimConfig, SimConfigError};
+pub use config::{PlantMismatch, SimConfig, SimConfigError, WindConfig};
 pub use faults::{FaultError, VehicleFault};
 pub use ground::Touchdown;
 pub use model::{Disturbance, Model, VehicleState};

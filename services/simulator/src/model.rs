@@ -2,16 +2,17 @@
 //! ([`substep`]): actuators, rotor wrench and drag, rigid body and ground, in that causal order.
 
 use nalgebra::{Matrix3, Vector3};
-use voliro_vehicle::{RotorGeometry, VehicleParams};
+use voliro_vehicle::{RotorGeometry, VehicleParams, ROTOR_COUNT_USIZE as N};
 
 use crate::actuators::{advance_actuators, ActuatorInput, ActuatorModel, ActuatorReading};
 use crate::aero::AeroConfig;
 use crate::body::{
-    derivatives, rk4_step, rk4_step_with, BodyWrench, MassProperties, RigidBodyState,
-    WrenchOverStep,
+    derivatives, rk4_step, rk4_step_over, rk4_step_with, BodyWrench, MassProperties,
+    RigidBodyState, WrenchOverStep,
 };
 use crate::faults::ActuatorFaults;
 use crate::ground::{GroundModel, Touchdown};
+use crate::rotor_aero::RotorAero;
 use crate::SimConfig;
 
 /// What acts on the physics from outside the healthy vehicle during a step: actuator faults
@@ -46,11 +47,34 @@ pub struct Model {
     pub actuators: ActuatorModel,
     pub ground: GroundModel,
     pub aero: AeroConfig,
+    /// The tilt drives' zero errors (`[plant] tilt_zero_offset_rad`): true tilt minus reading,
+    /// rad; `None` when all are zero (the healthy code path).
+    pub tilt_zero_offset_rad: Option<[f64; N]>,
+    /// The rotors' inflow, wake and gyroscopic effects (`[rotor_aero]`), if any acts.
+    pub rotor_aero: Option<RotorAero>,
 }
 
 impl Model {
-    /// `params` and `config` must have passed their `validate()`.
+    /// `params` (the plant's: `config.plant` applied) and `config` must have passed their
+    /// `validate()`, and `[rotor_aero]` its [`RotorAero::new`] for these `params`. A CoG error
+    /// (`[plant] cog_offset_m`, c) moves the physics' centre: the rotor plane is c closer and
+    /// the gear c_z shorter, as for a payload.
     pub fn new(params: &VehicleParams, config: &SimConfig) -> Self {
+        let mut model = Self::without_plant_offsets(params, config);
+        if let Some(c) = config.plant.cog_offset() {
+            model.com_offset_m -= c;
+            model.ground.landing_gear_height_m -= c.z;
+        }
+        model.tilt_zero_offset_rad = config.plant.tilt_zero_offsets();
+        model.rotor_aero = config
+            .rotor_aero
+            .active()
+            .then(|| RotorAero::new(params, &config.rotor_aero, config.aero.air_density_kg_m3).ok())
+            .flatten();
+        model
+    }
+
+    fn without_plant_offsets(params: &VehicleParams, config: &SimConfig) -> Self {
         let [jx, jy, jz] = params.inertia_diag_kg_m2;
         Self {
             geometry: RotorGeometry::new(params),
@@ -72,15 +96,29 @@ impl Model {
                 friction_time_constant_s: config.ground_friction_time_constant_s,
             },
             aero: config.aero,
+            tilt_zero_offset_rad: None,
+            rotor_aero: None,
         }
+    }
+
+    /// The true tilts: the readings plus the zero errors (and `fault_offset_rad`).
+    pub fn true_tilts(&self, reading_rad: &[f64; N], fault_offset_rad: &[f64; N]) -> [f64; N] {
+        let zero = self.tilt_zero_offset_rad.unwrap_or([0.0; N]);
+        std::array::from_fn(|i| reading_rad[i] + zero[i] + fault_offset_rad[i])
     }
 
     /// The rotors' wrench in B, the moment taken about the centre of gravity: the geometry
     /// gives it about the rotor-plane centre, which sits `com_offset_m` from the CoG.
     pub fn rotor_wrench(&self, actuators: &ActuatorReading) -> BodyWrench {
-        let w = self
-            .geometry
-            .total_wrench(&actuators.rotor_speed_rad_s, &actuators.tilt_rad);
+        let w = match &self.tilt_zero_offset_rad {
+            None => self
+                .geometry
+                .total_wrench(&actuators.rotor_speed_rad_s, &actuators.tilt_rad),
+            Some(_) => self.geometry.total_wrench(
+                &actuators.rotor_speed_rad_s,
+                &self.true_tilts(&actuators.tilt_rad, &[0.0; N]),
+            ),
+        };
         BodyWrench {
             force_n: w.force_n,
             moment_n_m: w.moment_n_m + self.com_offset_m.cross(&w.force_n),
@@ -114,9 +152,40 @@ impl Model {
     /// Every force and moment on the body but gravity and the ground, in B, about the centre
     /// of gravity: the rotors (under `d`'s faults) and the drag.
     pub fn applied_wrench(&self, state: &VehicleState, d: &Disturbance) -> BodyWrench {
-        let rotors = self.rotor_wrench_in(&state.actuators, d);
         let air = self.aero.air_velocity_w(d.wind_w_m_s);
+        if let Some(rotor_aero) = &self.rotor_aero {
+            return self.aero_stage_wrench(rotor_aero, &state.body, &state.actuators, d, air);
+        }
+        let rotors = self.rotor_wrench_in(&state.actuators, d);
         self.with_drag(&state.body, &rotors, air.as_ref())
+    }
+
+    /// With `[rotor_aero]`: the rotors' wrench depends on the body's motion through the air,
+    /// so it is evaluated at every RK4 stage, with the actuators of that stage's time.
+    fn aero_stage_wrench(
+        &self,
+        rotor_aero: &RotorAero,
+        body: &RigidBodyState,
+        actuators: &ActuatorReading,
+        d: &Disturbance,
+        air_w: Option<Vector3<f64>>,
+    ) -> BodyWrench {
+        let (fault_offset, scale) = match &d.actuators {
+            None => ([0.0; N], [1.0; N]),
+            Some(f) => (f.tilt_offset_rad, f.thrust_scale),
+        };
+        let tilts = self.true_tilts(&actuators.tilt_rad, &fault_offset);
+        let still = Vector3::zeros();
+        let rotors = rotor_aero.rotor_wrench(
+            &self.geometry,
+            &self.com_offset_m,
+            body,
+            air_w.as_ref().unwrap_or(&still),
+            actuators,
+            &tilts,
+            &scale,
+        );
+        self.with_drag(body, &rotors, air_w.as_ref())
     }
 
     /// Whether a vehicle in `state` is held by the ground right now.
@@ -187,6 +256,17 @@ pub fn substep_in(
         next.body.body_rate_rad_s = Vector3::zeros();
         return (next, None);
     }
+    if let Some(rotor_aero) = &model.rotor_aero {
+        return substep_with_rotor_aero(
+            state,
+            next,
+            [act_mid, act_end],
+            model,
+            rotor_aero,
+            d,
+            dt_s,
+        );
+    }
     let start = model.rotor_wrench_in(&state.actuators, d);
     let air = model.aero.air_velocity_w(d.wind_w_m_s);
     if model.is_resting(state, &model.with_drag(&state.body, &start, air.as_ref())) {
@@ -205,6 +285,11 @@ pub fn substep_in(
             model.with_drag(stage, w, Some(&air))
         }),
     };
+    land_if_in_contact(next, model)
+}
+
+/// After an airborne step: the gear's touchdown, if it reached the ground.
+fn land_if_in_contact(mut next: VehicleState, model: &Model) -> (VehicleState, Option<Touchdown>) {
     next.on_ground = false;
     if !model.ground.in_contact(&next.body) {
         return (next, None);
@@ -214,6 +299,30 @@ pub fn substep_in(
     next.crashed = touchdown.crashed;
     next.on_ground = true;
     (next, Some(touchdown))
+}
+
+/// [`substep_in`] with `[rotor_aero]`: the rotors' wrench, which depends on the body's motion,
+/// is evaluated at each RK4 stage with the actuators of the stage's time.
+fn substep_with_rotor_aero(
+    state: &VehicleState,
+    mut next: VehicleState,
+    [act_mid, act_end]: [ActuatorReading; 2],
+    model: &Model,
+    rotor_aero: &RotorAero,
+    d: &Disturbance,
+    dt_s: f64,
+) -> (VehicleState, Option<Touchdown>) {
+    let air = model.aero.air_velocity_w(d.wind_w_m_s);
+    let start = model.aero_stage_wrench(rotor_aero, &state.body, &state.actuators, d, air);
+    if model.is_resting(state, &start) {
+        next.body = model.ground.rest(&state.body, dt_s);
+        return (next, None);
+    }
+    let stages = [state.actuators, act_mid, act_end];
+    next.body = rk4_step_over(&state.body, &stages, dt_s, &model.mass, |stage, act| {
+        model.aero_stage_wrench(rotor_aero, stage, act, d, air)
+    });
+    land_if_in_contact(next, model)
 }
 
 #[cfg(test)]

@@ -199,6 +199,11 @@ impl MocapModel {
         });
     }
 
+    /// Whether a capture is due at `now_ns` (the next [`Self::capture_if_due_with`] makes one).
+    pub fn capture_due(&self, now_ns: u64) -> bool {
+        now_ns >= self.next_capture_ns
+    }
+
     /// The oldest pose that has arrived by `now_ns`, if any.
     pub fn take(&mut self, now_ns: u64) -> Option<MocapReading> {
         match self.in_flight.front() {

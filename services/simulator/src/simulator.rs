@@ -11,7 +11,10 @@ use crate::body::RigidBodyState;
 use crate::faults::FaultSet;
 use crate::ground::Touchdown;
 use crate::model::{substep_in, Disturbance, Model, VehicleState};
+use crate::rotor_aero::RotorAero;
+use crate::sensor_errors::SensorErrors;
 use crate::sensors::{ImuBias, ImuModel, ImuReading, MocapModel, MocapReading};
+use crate::wind::RunWind;
 use crate::{SimConfig, SimConfigError};
 
 /// Why a simulator could not be built.
@@ -63,9 +66,16 @@ pub struct Simulator {
     impact_accel_w_m_s2: Vector3<f64>,
     rng: ChaCha8Rng,
     faults: FaultSet,
-    /// What the faults do to the physics over the present step (recomputed at each step's
-    /// start and whenever a fault starts or ends).
+    /// What the faults and the run's wind do to the physics over the present step
+    /// (recomputed at each step's start and whenever a fault starts or ends).
     disturbance: Disturbance,
+    /// `[wind]`: the wind of the whole run, if one blows.
+    run_wind: Option<RunWind>,
+    /// `[sensor_errors]`, if any.
+    sensor_errors: Option<SensorErrors>,
+    /// `[plant] cog_offset_m`: from the body frame's origin (where vehicle.toml puts the CoG)
+    /// to the true CoG, in B, if it is not zero.
+    plant_cog_shift_b: Option<Vector3<f64>>,
 }
 
 impl Simulator {
@@ -78,13 +88,21 @@ impl Simulator {
         // The physics is the plant's; vehicle.toml is what the controllers believe.
         let plant = config.plant.apply(vehicle);
         plant.validate()?;
+        if config.rotor_aero.active() {
+            RotorAero::new(&plant, &config.rotor_aero, config.aero.air_density_kg_m3)?;
+        }
         let model = Model::new(&plant, config);
+        let plant_cog_shift_b = config.plant.cog_offset();
+        let attitude = UnitQuaternion::from_euler_angles(0.0, 0.0, config.initial_yaw_rad);
+        // The configured position is the body frame's; the physics' state is the true CoG's.
         let mut position_m = Vector3::from(config.initial_position_m);
+        if let Some(c) = plant_cog_shift_b {
+            position_m += attitude * c;
+        }
         let on_ground = config.starts_on_ground();
         if on_ground {
             position_m.z = model.ground.rest_height_z_m();
         }
-        let attitude = UnitQuaternion::from_euler_angles(0.0, 0.0, config.initial_yaw_rad);
         let state = VehicleState {
             body: RigidBodyState::at_rest(position_m, attitude),
             actuators: ActuatorReading::idle(),
@@ -113,7 +131,11 @@ impl Simulator {
             rng: ChaCha8Rng::seed_from_u64(seed),
             faults: FaultSet::new(seed),
             disturbance: Disturbance::default(),
+            run_wind: RunWind::new(&config.wind, seed),
+            sensor_errors: SensorErrors::new(&config.sensor_errors, config.imu_rate_hz, seed),
+            plant_cog_shift_b,
         };
+        sim.disturbance = sim.current_disturbance();
         sim.sample_sensors();
         Ok(sim)
     }
@@ -149,10 +171,15 @@ impl Simulator {
     /// period of bias random walk) and, at capture instants, the mocap. With faults in force,
     /// their turbulence first moves on one period, and it and the faults hold over the period.
     pub fn step(&mut self) {
-        if !self.faults.is_empty() {
+        if !self.faults.is_empty() || self.run_wind.is_some() {
             let period_s = self.imu_period_ns as f64 * 1e-9;
-            self.faults.advance_wind(&self.state.body, period_s);
-            self.disturbance = self.faults.disturbance(&self.state.body);
+            if !self.faults.is_empty() {
+                self.faults.advance_wind(&self.state.body, period_s);
+            }
+            if let Some(wind) = &mut self.run_wind {
+                wind.advance(&self.state.body, period_s);
+            }
+            self.disturbance = self.current_disturbance();
         }
         let model = self.faults.payload().map_or(&self.model, |p| &p.model);
         let mut impact_dv_w = Vector3::zeros();
@@ -177,11 +204,54 @@ impl Simulator {
         self.impact_accel_w_m_s2 = impact_dv_w / (self.imu_period_ns as f64 * 1e-9);
         self.time_ns = self.time_ns.saturating_add(self.imu_period_ns);
         self.imu_model.walk_bias(&mut self.rng);
+        if let Some(errors) = &mut self.sensor_errors {
+            errors.walk_bias();
+        }
         self.sample_sensors();
     }
 
+    /// What the faults and the run's wind do to the physics now.
+    fn current_disturbance(&self) -> Disturbance {
+        let mut d = if self.faults.is_empty() {
+            Disturbance::default()
+        } else {
+            self.faults.disturbance(&self.state.body)
+        };
+        if let Some(wind) = &self.run_wind {
+            let run = wind.velocity_w(&self.state.body);
+            d.wind_w_m_s = Some(d.wind_w_m_s.map_or(run, |faults| faults + run));
+        }
+        d
+    }
+
+    /// Whether the sensors need the general path (the faults', which also handles a CoG away
+    /// from the body frame, a disturbance and the sensor errors) rather than the plain one.
+    fn sensors_need_general_path(&self) -> bool {
+        !self.faults.is_empty()
+            || self.run_wind.is_some()
+            || self.sensor_errors.is_some()
+            || self.plant_cog_shift_b.is_some()
+    }
+
+    /// From the body frame's origin to the physics' CoG, in B: the plant's CoG error plus the
+    /// payloads' shift, if either.
+    pub(crate) fn cog_shift_b(&self) -> Option<Vector3<f64>> {
+        match (self.plant_cog_shift_b, self.faults.cog_shift_b()) {
+            (None, payload) => payload,
+            (plant, None) => plant,
+            (Some(plant), Some(payload)) => Some(plant + payload),
+        }
+    }
+
+    /// IMU samples and mocap captures made outliers by `[sensor_errors]` so far.
+    pub fn sensor_outlier_counts(&self) -> (u64, u64) {
+        self.sensor_errors
+            .as_ref()
+            .map_or((0, 0), |e| (e.imu_outliers, e.mocap_outliers))
+    }
+
     fn sample_sensors(&mut self) {
-        if !self.faults.is_empty() {
+        if self.sensors_need_general_path() {
             return self.sample_faulty_sensors();
         }
         let accel_w = self.model.acceleration_w(&self.state) + self.impact_accel_w_m_s2;
@@ -242,7 +312,11 @@ impl Simulator {
     /// The IMU's true biases now: the configured ones after their random walk, plus the
     /// bias steps of [`crate::VehicleFault::ImuBias`] faults.
     pub fn imu_bias(&self) -> ImuBias {
-        let walking = self.imu_model.bias();
+        let mut walking = self.imu_model.bias();
+        if let Some((gyro, accel)) = self.sensor_errors.as_ref().map(SensorErrors::bias) {
+            walking.gyro_rad_s += gyro;
+            walking.accel_m_s2 += accel;
+        }
         match self.faults.bias_step() {
             None => walking,
             Some((gyro, accel)) => ImuBias {

@@ -12,6 +12,7 @@ pub mod inspect;
 pub mod keeper;
 pub mod launch;
 pub mod metrics;
+pub mod montecarlo;
 pub mod offline;
 pub mod ops;
 pub mod plots;

@@ -19,6 +19,8 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once per process: the size of the largest variant does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// Start the simulator and every service as separate processes, fly a scenario in
@@ -26,7 +28,8 @@ enum Command {
     /// metrics.
     Sim {
         /// Scenario name: config/scenarios/<name>.toml (hover, flip, plus, ...).
-        scenario: String,
+        #[arg(required_unless_present = "merge")]
+        scenario: Option<String>,
         /// Seed of the simulator's sensor noise (default: simulator.toml's).
         #[arg(long)]
         seed: Option<u64>,
@@ -74,6 +77,12 @@ enum Command {
         /// simulator names after the lockstep timeout. Repeatable.
         #[arg(long, value_name = "PROCESS@T_S")]
         hang: Vec<String>,
+        /// One Monte-Carlo run: fly the plant errors this file's distributions draw with
+        /// `--seed` (config/montecarlo.toml); the JSON gains `montecarlo_draw`.
+        #[arg(long, value_name = "FILE")]
+        montecarlo: Option<PathBuf>,
+        #[command(flatten)]
+        run_set: RunSetArgs,
     },
     /// Run the stack in real time until SIGINT or SIGTERM, supervised: a process that dies or
     /// hangs is restarted with its state; `voliro swap` replaces one in flight.
@@ -253,6 +262,31 @@ enum Command {
     },
 }
 
+/// `voliro sim --runs`: a Monte-Carlo run set, and `--merge` of per-run records.
+#[derive(clap::Args)]
+struct RunSetArgs {
+    /// Fly N Monte-Carlo runs, seeds first_seed.. of `--montecarlo` (default:
+    /// <config>/montecarlo.toml), each an independent stack; print the table.
+    #[arg(long)]
+    runs: Option<usize>,
+    /// How many runs fly at once.
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
+    /// The first run's seed (default: montecarlo.toml's `first_seed`).
+    #[arg(long)]
+    first_seed: Option<u64>,
+    /// Where the run set's records and summary go (default: runs/montecarlo-<scenario>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Fly the same runs (same seeds, same draws) with this config directory too, and print
+    /// both tables (e.g. two controllers).
+    #[arg(long)]
+    versus_config_dir: Option<PathBuf>,
+    /// Summarise these per-run JSON files (`voliro sim ... --json` lines) into the table.
+    #[arg(long, num_args = 1.., value_name = "FILES")]
+    merge: Vec<PathBuf>,
+}
+
 /// `--hardware`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum HardwareArg {
@@ -293,6 +327,66 @@ fn inspector_bus(config_dir: Option<&std::path::Path>, namespace: &str) -> anyho
     )?)
 }
 
+/// `voliro sim <scenario> --runs N`: the run set, and with `--versus-config-dir` the same set
+/// with another config; prints each table (and the summaries as JSON with `--json`).
+fn run_monte_carlo(
+    scenario: &str,
+    runs: usize,
+    args: &RunSetArgs,
+    montecarlo: Option<PathBuf>,
+    config_dir: PathBuf,
+    lockstep_timeout_s: f64,
+    json: bool,
+) -> anyhow::Result<()> {
+    use voliro_cli::montecarlo::{self, draw::MonteCarloConfig, RunSet};
+    let file = montecarlo.unwrap_or_else(|| config_dir.join("montecarlo.toml"));
+    let file = file
+        .canonicalize()
+        .with_context(|| format!("{}: not found", file.display()))?;
+    let mc = MonteCarloConfig::load(&file)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/montecarlo-{scenario}")));
+    let mut sets = vec![("A", config_dir)];
+    if let Some(b) = &args.versus_config_dir {
+        sets.push((
+            "B",
+            b.canonicalize()
+                .with_context(|| format!("{}: not found", b.display()))?,
+        ));
+    }
+    let mut summaries = Vec::new();
+    for (tag, dir) in &sets {
+        let out_dir = if sets.len() > 1 {
+            out.join(tag)
+        } else {
+            out.clone()
+        };
+        std::fs::create_dir_all(&out_dir)
+            .with_context(|| format!("cannot create {}", out_dir.display()))?;
+        let set = RunSet {
+            scenario: scenario.to_string(),
+            runs,
+            jobs: args.jobs,
+            first_seed: args.first_seed.unwrap_or(mc.first_seed),
+            montecarlo_file: file.clone(),
+            config_dir: dir.clone(),
+            voliro: std::env::current_exe()?,
+            out_dir: out_dir.clone(),
+            lockstep_timeout_s,
+        };
+        let records = montecarlo::fly(&set, tag)?;
+        let title = format!("{tag} ({})", dir.display());
+        println!("{}", montecarlo::write_summary(&out_dir, &title, &records)?);
+        summaries.push(montecarlo::aggregate::summarize(&records));
+    }
+    if json {
+        println!("{}", serde_json::to_string(&summaries)?);
+    }
+    Ok(())
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Sim {
@@ -310,8 +404,35 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             swap_config_dir,
             kill,
             hang,
+            montecarlo,
+            run_set,
         } => {
             let bin_dir = bin_dir()?;
+            if !run_set.merge.is_empty() {
+                let records = voliro_cli::montecarlo::read_records(&run_set.merge)?;
+                let summary = voliro_cli::montecarlo::aggregate::summarize(&records);
+                print!(
+                    "{}",
+                    voliro_cli::montecarlo::aggregate::table("merged", &summary)
+                );
+                if json {
+                    println!("{}", serde_json::to_string(&summary)?);
+                }
+                return Ok(());
+            }
+            let scenario = scenario.context("a scenario is needed")?;
+            if let Some(runs) = run_set.runs {
+                let config_dir = sim::find_config_dir(config_dir.as_deref(), &bin_dir)?;
+                return run_monte_carlo(
+                    &scenario,
+                    runs,
+                    &run_set,
+                    montecarlo,
+                    config_dir,
+                    lockstep_timeout_s,
+                    json,
+                );
+            }
             let mut schedule = Vec::new();
             for text in &swap {
                 schedule.push(schedule::parse(ActionKind::Swap, text)?);
@@ -326,7 +447,27 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 p.canonicalize()
                     .with_context(|| format!("{}: not found", p.display()))
             };
-            let config_dir = sim::find_config_dir(config_dir.as_deref(), &bin_dir)?;
+            let mut config_dir = sim::find_config_dir(config_dir.as_deref(), &bin_dir)?;
+            let namespace = namespace.unwrap_or_else(|| format!("sim{}", std::process::id()));
+            let draw = match &montecarlo {
+                None => None,
+                Some(file) => {
+                    let mc = voliro_cli::montecarlo::draw::MonteCarloConfig::load(file)?;
+                    let draw =
+                        voliro_cli::montecarlo::draw::draw(&mc, seed.unwrap_or(mc.first_seed));
+                    let work = match &log {
+                        Some(dir) => dir.clone(),
+                        None => std::env::temp_dir().join(format!("voliro-{namespace}")),
+                    };
+                    config_dir = voliro_cli::montecarlo::draw::prepare_config_dir(
+                        &config_dir,
+                        &work,
+                        &mc,
+                        &draw,
+                    )?;
+                    Some(draw)
+                }
+            };
             let log_dir = match log {
                 Some(dir) => {
                     std::fs::create_dir_all(&dir)
@@ -341,7 +482,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 log_dir,
                 config_dir,
                 bin_dir,
-                namespace: namespace.unwrap_or_else(|| format!("sim{}", std::process::id())),
+                namespace,
                 lockstep_timeout_s,
                 realtime,
                 hardware: match hardware {
@@ -355,6 +496,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 },
             };
             let result = sim::run(&options)?;
+            if let Some(draw) = draw {
+                let mut value = serde_json::to_value(&result)?;
+                value["montecarlo_draw"] = serde_json::to_value(draw)?;
+                println!("{}", serde_json::to_string(&value)?);
+                return Ok(());
+            }
             if json {
                 println!("{}", serde_json::to_string(&result)?);
             } else {

@@ -77,11 +77,13 @@ impl ActuatorFaults {
     pub fn rotor_wrench(&self, model: &Model, actuators: &ActuatorReading) -> BodyWrench {
         let mut wrench = BodyWrench::zero();
         for i in 0..N {
-            let w = model.geometry.wrench(
-                i,
-                actuators.rotor_speed_rad_s[i],
-                actuators.tilt_rad[i] + self.tilt_offset_rad[i],
-            );
+            let tilt = match &model.tilt_zero_offset_rad {
+                None => actuators.tilt_rad[i] + self.tilt_offset_rad[i],
+                Some(zero) => actuators.tilt_rad[i] + zero[i] + self.tilt_offset_rad[i],
+            };
+            let w = model
+                .geometry
+                .wrench(i, actuators.rotor_speed_rad_s[i], tilt);
             wrench.force_n += self.thrust_scale[i] * w.force_n;
             wrench.moment_n_m += self.thrust_scale[i] * w.moment_n_m;
         }

@@ -5,7 +5,7 @@ use nalgebra::Vector3;
 
 use super::Simulator;
 use crate::body::{BodyWrench, RigidBodyState};
-use crate::faults::{FaultError, VehicleFault};
+use crate::faults::{FaultError, MocapFaults, VehicleFault};
 
 impl Simulator {
     /// Starts fault `id` now (at the present simulated time); a second fault with the same id
@@ -15,7 +15,7 @@ impl Simulator {
     /// force then stay as they were.
     pub fn start_fault(&mut self, id: u64, fault: VehicleFault) -> Result<(), FaultError> {
         fault.validate()?;
-        let before = self.faults.cog_shift_b();
+        let before = self.cog_shift_b();
         self.faults
             .start(id, fault, self.time_ns, &self.imu, &self.model)?;
         self.after_fault_change(before);
@@ -26,7 +26,7 @@ impl Simulator {
     /// where it stands, the mocap comes back with the next capture, a payload is dropped).
     /// False if no fault `id` is in force.
     pub fn end_fault(&mut self, id: u64) -> bool {
-        let before = self.faults.cog_shift_b();
+        let before = self.cog_shift_b();
         if !self.faults.end(id, &self.model) {
             return false;
         }
@@ -49,25 +49,21 @@ impl Simulator {
     /// A payload came or went: the composite CoG moved by the change of `cog_shift_b` in the
     /// body, which itself does not move. Then the physics of the next step is recomputed.
     fn after_fault_change(&mut self, before: Option<Vector3<f64>>) {
-        let after = self.faults.cog_shift_b();
+        let after = self.cog_shift_b();
         if before != after {
             let d = after.unwrap_or_else(Vector3::zeros) - before.unwrap_or_else(Vector3::zeros);
             let b = &mut self.state.body;
             b.position_m += b.attitude * d;
             b.velocity_m_s += b.attitude * b.body_rate_rad_s.cross(&d);
         }
-        self.disturbance = if self.faults.is_empty() {
-            Default::default()
-        } else {
-            self.faults.disturbance(&self.state.body)
-        };
+        self.disturbance = self.current_disturbance();
     }
 
     /// The body frame's motion: the physics' state itself, or, with a payload, that of the
     /// vehicle's own CoG, `cog_shift_b` from the composite one.
     pub(super) fn body_frame(&self) -> RigidBodyState {
         let b = self.state.body;
-        match self.faults.cog_shift_b() {
+        match self.cog_shift_b() {
             None => b,
             Some(c) => RigidBodyState {
                 position_m: b.position_m - b.attitude * c,
@@ -83,19 +79,35 @@ impl Simulator {
         let model = self.faults.payload().map_or(&self.model, |p| &p.model);
         let (mut accel_w, angular_accel_b) = model.motion(&self.state, &self.disturbance);
         accel_w += self.impact_accel_w_m_s2;
-        if let Some(c) = self.faults.cog_shift_b() {
+        if let Some(c) = self.cog_shift_b() {
             // The IMU sits at the vehicle's CoG, −c from the composite one:
             // a_O = a_C + ω̇ × (−c) + ω × (ω × (−c)).
             let w = self.state.body.body_rate_rad_s;
             let lever_b = -(angular_accel_b.cross(&c) + w.cross(&w.cross(&c)));
             accel_w += self.state.body.attitude * lever_b;
         }
-        let healthy =
+        let mut healthy =
             self.imu_model
                 .sample(self.time_ns, &self.state.body, &accel_w, &mut self.rng);
+        if let Some(errors) = &mut self.sensor_errors {
+            healthy = errors.corrupt_imu(healthy, self.time_ns);
+        }
         self.imu = self.faults.corrupt_imu(healthy, self.time_ns);
         let seen = self.body_frame();
-        let mocap_faults = self.faults.mocap();
+        let mut mocap_faults = self.faults.mocap();
+        if let Some(errors) = &mut self.sensor_errors {
+            if self.mocap.capture_due(self.time_ns) {
+                let outlier = errors.mocap_capture_error();
+                if outlier != Vector3::zeros() {
+                    let f = mocap_faults.get_or_insert(MocapFaults {
+                        dropout: false,
+                        offset_w_m: Vector3::zeros(),
+                        extra_latency_ns: 0,
+                    });
+                    f.offset_w_m += outlier;
+                }
+            }
+        }
         self.mocap
             .capture_if_due_with(self.time_ns, &seen, &mut self.rng, mocap_faults.as_ref());
     }

@@ -355,3 +355,5 @@ mod tests_faults_sensors;
 mod tests_flight;
 #[cfg(test)]
 mod tests_sensors;
+#[cfg(test)]
+mod tests_world;

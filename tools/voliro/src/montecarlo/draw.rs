@@ -267,3 +267,100 @@ pub fn prepare_config_dir(
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(dir)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped() -> MonteCarloConfig {
+        MonteCarloConfig::load(Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config/montecarlo.toml"
+        )))
+        .unwrap()
+    }
+
+    #[test]
+    fn a_seed_draws_one_plant_and_another_seed_another() {
+        let c = shipped();
+        assert_eq!(draw(&c, 5), draw(&c, 5));
+        assert_ne!(draw(&c, 5), draw(&c, 6));
+    }
+
+    #[test]
+    fn the_draws_have_the_configured_spread_and_stay_within_three_sigma() {
+        let c = shipped();
+        let draws: Vec<PlantDraw> = (0..4000).map(|s| draw(&c, s)).collect();
+        let stats = |f: &dyn Fn(&PlantDraw) -> f64| {
+            let v: Vec<f64> = draws.iter().map(f).collect();
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64;
+            let max_dev = v.iter().map(|x| (x - mean).abs()).fold(0.0, f64::max);
+            (mean, var.sqrt(), max_dev)
+        };
+        // A normal truncated at 3σ keeps 98.7 % of its variance: σ_t = 0.9866 σ.
+        let truncated = 0.9866;
+        let (mean, std, max_dev) = stats(&|d| d.mass_scale);
+        let s = c.plant.mass_scale_std;
+        assert!((mean - 1.0).abs() < 4.0 * s / 4000f64.sqrt(), "{mean}");
+        assert!((std - truncated * s).abs() < 0.05 * s, "{std}");
+        assert!(max_dev <= 3.0 * s + 1e-3 * s, "{max_dev}");
+        let (mean, std, _) = stats(&|d| d.cog_offset_m[2]);
+        let s = c.plant.cog_offset_std_m[2];
+        assert!(mean.abs() < 4.0 * s / 4000f64.sqrt() && (std - truncated * s).abs() < 0.05 * s);
+        // Wind: speed uniform on 0..max (mean max/2), horizontal.
+        let (mean, _, _) = stats(&|d| d.wind_mean_m_s[0].hypot(d.wind_mean_m_s[1]));
+        assert!(
+            (mean - 0.5 * c.wind.mean_speed_max_m_s).abs() < 0.05,
+            "{mean}"
+        );
+        assert!(draws.iter().all(|d| d.wind_mean_m_s[2] == 0.0));
+        assert!(draws
+            .iter()
+            .all(|d| (0.0..=c.wind.turbulence_std_max_m_s).contains(&d.wind_turbulence_std_m_s)));
+    }
+
+    #[test]
+    fn the_run_s_simulator_toml_holds_the_draw_and_the_fixed_settings() {
+        let c = shipped();
+        let d = draw(&c, 11);
+        let base = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config/simulator.toml"
+        ))
+        .unwrap();
+        let text = simulator_toml(&base, &c, &d).unwrap();
+        let table: toml::Table = toml::from_str(&text).unwrap();
+        assert_eq!(table["plant"]["mass_scale"].as_float(), Some(d.mass_scale));
+        assert_eq!(
+            table["plant"]["tilt_zero_offset_rad"][5].as_float(),
+            Some(d.tilt_zero_offset_rad[5])
+        );
+        assert_eq!(
+            table["wind"]["mean_m_s"][1].as_float(),
+            Some(d.wind_mean_m_s[1])
+        );
+        assert_eq!(table["rotor_aero"]["inflow"].as_bool(), Some(true));
+        // Untouched keys stay: the IMU rate, and the rotor's radius next to the switched-on inflow.
+        assert_eq!(table["imu_rate_hz"].as_float(), Some(1000.0));
+        assert_eq!(
+            table["rotor_aero"]["rotor_radius_m"].as_float(),
+            Some(0.1143)
+        );
+    }
+
+    #[test]
+    fn a_distribution_that_reaches_outside_the_plant_s_range_is_refused() {
+        let mut c = shipped();
+        c.plant.mass_scale_std = 0.2;
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("plant.mass_scale_std"));
+        let mut c = shipped();
+        c.simulator
+            .insert("plant".into(), toml::Value::Table(toml::Table::new()));
+        assert!(c.validate().is_err());
+    }
+}

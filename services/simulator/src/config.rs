@@ -461,6 +461,14 @@ mod tests {
         // the figures from before drag existed are reproduced.
         assert_eq!(c.aero, crate::AeroConfig::default());
         assert!(!c.aero.still_air_drag);
+        // The harder world is off as shipped: every earlier figure is reproduced bit for bit.
+        assert_eq!(c.plant, PlantMismatch::default());
+        assert!(c.plant.cog_offset().is_none() && c.plant.tilt_zero_offsets().is_none());
+        assert!(!c.wind.blows());
+        assert!(!c.rotor_aero.active());
+        assert!(!c.sensor_errors.any());
+        // Each section as written equals the code's default, so a config without it is the same.
+        assert_eq!(c.rotor_aero, crate::rotor_aero::RotorAeroConfig::default());
         // The estimator must have something to estimate.
         assert!(c.initial_gyro_bias_rad_s.iter().all(|&b| b != 0.0));
         assert!(c.initial_accel_bias_m_s2.iter().all(|&b| b != 0.0));

@@ -212,6 +212,13 @@ enum Command {
         #[arg(long)]
         config_dir: Option<PathBuf>,
     },
+    /// Record bus topics of a running stack into an MCAP file, until SIGINT or SIGTERM.
+    Record(voliro_cli::recording_cli::RecordArgs),
+    /// Play a recording onto the bus, paced by its stamps; or re-run a process on its recorded
+    /// inputs in lockstep and compare (`--through estimator`).
+    Replay(voliro_cli::recording_cli::ReplayArgs),
+    /// Draw the PNGs `voliro sim --log` draws, from a recording.
+    Plot(voliro_cli::recording_cli::PlotArgs),
     /// Run the estimator offline on EuRoC-format IMU and mocap files (one row per IMU sample).
     Estimate(voliro_cli::offline::cli::EstimateArgs),
     /// Write synthetic IMU, mocap and truth CSVs and a sensor.yaml with known noise and latency.
@@ -358,9 +365,25 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if json {
                 println!("{}", serde_json::to_string(&result)?);
             } else {
-                println!("{}", serde_json::to_string_pretty(&result)?);
+                print!(
+                    "{}",
+                    voliro_cli::summary::human(&serde_json::to_value(&result)?)
+                );
             }
             Ok(())
+        }
+        Command::Record(args) => {
+            let dir = sim::find_config_dir(args.config_dir.as_deref(), &bin_dir()?)?;
+            voliro_cli::recording_cli::run_record(args, dir)
+        }
+        Command::Replay(args) => {
+            let bin_dir = bin_dir()?;
+            let dir = sim::find_config_dir(args.config_dir.as_deref(), &bin_dir)?;
+            voliro_cli::recording_cli::run_replay(args, dir, &bin_dir)
+        }
+        Command::Plot(args) => {
+            let dir = sim::find_config_dir(args.config_dir.as_deref(), &bin_dir()?)?;
+            voliro_cli::recording_cli::run_plot(args, dir)
         }
         Command::Launch {
             scenario,

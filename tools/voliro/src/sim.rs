@@ -202,6 +202,10 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     let bus = Bus::open("voliro", &service_args)?;
     // Subscribe before anything publishes, so that the log starts at the first cycle.
     let mut recorder = Recorder::new(&bus)?;
+    // `--log`: the bus topics also go live into DIR/flight.mcap, from queues of their own.
+    let mut mcap = crate::mcap_log::live::for_sim(&bus, options, &plan.config_dir)?;
+    let progress =
+        crate::summary::Progress::new(&options.scenario, scenario.flight_end_s(), !emulated);
     let mut health = HealthReporter::new(&bus)?;
     let mut scheduler = Scheduler::new(&bus, actions, options.swap_to.clone())?;
     let mut fault_status = bus.subscriber(voliro_interfaces::FAULT_STATUS, 256)?;
@@ -216,6 +220,12 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             break Err(anyhow::anyhow!("interrupted"));
         }
         recorder.drain()?;
+        if let Some(mcap) = &mut mcap {
+            mcap.drain()?;
+        }
+        if let Some(cycle_ns) = recorder.last_command_cycle_ns() {
+            progress.update(cycle_ns as f64 * 1e-9);
+        }
         fault_status.receive_each(|s| statuses.push(*s))?;
         if last_health.elapsed() >= Duration::from_millis(100) {
             health.publish()?;
@@ -240,6 +250,10 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         std::thread::sleep(Duration::from_millis(2));
     };
     recorder.drain()?;
+    progress.finish();
+    if let Some(mcap) = mcap {
+        crate::mcap_log::live::finish_for_sim(mcap)?;
+    }
     fault_status.receive_each(|s| statuses.push(*s))?;
     let processes = supervisor.processes();
     let records = supervisor.records().to_vec();

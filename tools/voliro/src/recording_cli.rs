@@ -45,8 +45,9 @@ pub fn run_record(args: RecordArgs, config_dir: PathBuf) -> anyhow::Result<()> {
     let started = Instant::now();
     let limit = args.duration_s.map(|s| Duration::from_secs_f64(s.max(0.0)));
     while !shutdown_requested() && limit.is_none_or(|l| started.elapsed() < l) {
-        recorder.drain()?;
-        std::thread::sleep(Duration::from_millis(5));
+        if recorder.step()? == 0 {
+            std::thread::sleep(Duration::from_millis(2));
+        }
     }
     let summary = recorder.finish()?;
     if args.json {

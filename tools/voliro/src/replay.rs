@@ -499,3 +499,45 @@ pub fn estimator_on_bus(
     }
     result
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn estimate(k: u64) -> ifc::StateEstimate {
+        ifc::StateEstimate {
+            header: ifc::Header {
+                cycle_stamp_ns: k,
+                ..Default::default()
+            },
+            position_m: [k as f64, 0.5, -1.0],
+            attitude_q_wxyz: [1.0, 0.0, 0.0, 0.0],
+            covariance_diagonal: [1e-6; 15],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn equal_estimates_compare_as_zero_and_a_change_is_named() {
+        let recorded: Vec<_> = (0..10).map(estimate).collect();
+        let same = compare_estimates("t", &recorded, &recorded);
+        assert_eq!((same.compared, same.identical), (10, 10));
+        assert_eq!(same.max_abs_difference, 0.0);
+        assert_eq!(same.max_attitude_difference_rad, 0.0);
+        let mut replayed = recorded.clone();
+        replayed[4].covariance_diagonal[7] += 0.25;
+        let angle = 0.3f64;
+        replayed[6].attitude_q_wxyz = [(angle / 2.0).cos(), 0.0, (angle / 2.0).sin(), 0.0];
+        replayed.pop();
+        let c = compare_estimates("t", &recorded, &replayed);
+        assert_eq!((c.compared, c.identical), (9, 7));
+        assert_eq!(
+            c.max_difference_field.as_deref(),
+            Some("covariance_diagonal[7]")
+        );
+        assert_eq!(c.max_difference_cycle_stamp_ns, Some(4));
+        assert!((c.max_abs_difference - 0.25).abs() < 1e-15);
+        // The angle from the vector part against the rotation it was made of.
+        assert!((c.max_attitude_difference_rad - angle).abs() < 1e-12);
+    }
+}

@@ -203,7 +203,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     // Subscribe before anything publishes, so that the log starts at the first cycle.
     let mut recorder = Recorder::new(&bus)?;
     // `--log`: the bus topics also go live into DIR/flight.mcap, from queues of their own.
-    let mut mcap = crate::mcap_log::live::for_sim(&bus, options, &plan.config_dir)?;
+    let mcap = crate::mcap_log::live::for_sim(&service_args, options, &plan.config_dir)?;
     let progress =
         crate::summary::Progress::new(&options.scenario, scenario.flight_end_s(), !emulated);
     let mut health = HealthReporter::new(&bus)?;
@@ -220,9 +220,6 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             break Err(anyhow::anyhow!("interrupted"));
         }
         recorder.drain()?;
-        if let Some(mcap) = &mut mcap {
-            mcap.drain()?;
-        }
         if let Some(cycle_ns) = recorder.last_command_cycle_ns() {
             progress.update(cycle_ns as f64 * 1e-9);
         }
@@ -252,7 +249,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     recorder.drain()?;
     progress.finish();
     if let Some(mcap) = mcap {
-        crate::mcap_log::live::finish_for_sim(mcap)?;
+        mcap.finish()?;
     }
     fault_status.receive_each(|s| statuses.push(*s))?;
     let processes = supervisor.processes();

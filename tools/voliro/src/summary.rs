@@ -250,3 +250,31 @@ impl Progress {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn the_summary_shows_mm_and_degrees_against_the_scenarios_bars() {
+        let json = json!({
+            "scenario": "hover", "seed": 2018, "mode": "lockstep", "hardware": "simulated",
+            "sim_time_s": 28.2, "wall_time_s": 5.4, "real_time_factor": 5.2,
+            "position_rmse_m": 0.0029, "position_max_error_m": 0.0054,
+            "attitude_rmse_deg": 1.5, "estimate_position_rmse_m": 0.0013,
+            "crashed": false, "processes": [{"name": "estimator", "pid": 7}],
+            "log_dir": "/tmp/x"
+        });
+        let text = human(&json);
+        assert!(text.contains("RMSE 2.9 mm (bar 20.0 mm: ok)"), "{text}");
+        assert!(text.contains("RMSE 1.50° (bar 1.00°: OVER)"), "{text}");
+        assert!(text.contains("crashed: no"), "{text}");
+        assert!(text.contains("estimator 7"), "{text}");
+        assert!(text.contains("/tmp/x"), "{text}");
+        assert!(
+            text.contains("OVER THE TESTS' BARS: attitude_rmse_deg"),
+            "{text}"
+        );
+    }
+}

@@ -27,19 +27,6 @@ pub const Q_WORLD_NED_XYZW: [f64; 4] = [
 /// How often the static transform is repeated, so a reader that seeks finds one, ns.
 const STATIC_TRANSFORM_PERIOD_NS: u64 = 1_000_000_000;
 
-fn timestamp(ns: u64) -> Value {
-    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
-}
-
-fn xyz(v: &[f64; 3]) -> Value {
-    json!({"x": v[0], "y": v[1], "z": v[2]})
-}
-
-/// A (w, x, y, z) quaternion in Foxglove's (x, y, z, w) fields.
-fn orientation(q_wxyz: &[f64; 4]) -> Value {
-    json!({"x": q_wxyz[1], "y": q_wxyz[2], "z": q_wxyz[3], "w": q_wxyz[0]})
-}
-
 fn vector3_schema() -> Value {
     json!({"type": "object", "properties": {
         "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}})
@@ -87,31 +74,58 @@ pub fn pose_in_frame_schema() -> Value {
     })
 }
 
+/// Writes `{"x":..,"y":..,"z":..}` (and `"w"`): Rust prints an f64 in its shortest
+/// round-trip form, as serde_json does.
+fn write_xyz(out: &mut Vec<u8>, v: &[f64; 3]) {
+    use std::io::Write;
+    let _ = write!(out, "{{\"x\":{},\"y\":{},\"z\":{}}}", v[0], v[1], v[2]);
+}
+
+/// A (w, x, y, z) quaternion in Foxglove's (x, y, z, w) fields.
+fn write_orientation(out: &mut Vec<u8>, q: &[f64; 4]) {
+    use std::io::Write;
+    let _ = write!(
+        out,
+        "{{\"x\":{},\"y\":{},\"z\":{},\"w\":{}}}",
+        q[1], q[2], q[3], q[0]
+    );
+}
+
+fn write_timestamp(out: &mut Vec<u8>, ns: u64) {
+    use std::io::Write;
+    let _ = write!(
+        out,
+        "{{\"sec\":{},\"nsec\":{}}}",
+        ns / 1_000_000_000,
+        ns % 1_000_000_000
+    );
+}
+
 /// The transform `parent` → `child` at `stamp_ns`: the child's origin at `position` and its
 /// attitude `q_wxyz` in the parent.
-fn frame_transform(
+fn write_transform(
+    file: &mut McapFile,
     stamp_ns: u64,
     parent: &str,
     child: &str,
     position: &[f64; 3],
     q_wxyz: &[f64; 4],
-) -> Value {
-    json!({
-        "timestamp": timestamp(stamp_ns),
-        "parent_frame_id": parent,
-        "child_frame_id": child,
-        "translation": xyz(position),
-        "rotation": orientation(q_wxyz),
-    })
-}
-
-fn write_transform(
-    file: &mut McapFile,
-    stamp_ns: u64,
-    transform: &Value,
 ) -> Result<(), WriteError> {
     let id = file.channel(TF_TOPIC, "foxglove.FrameTransform", frame_transform_schema)?;
-    file.write_json(id, stamp_ns, stamp_ns, transform)
+    let mut out = Vec::with_capacity(256);
+    out.extend_from_slice(b"{\"timestamp\":");
+    write_timestamp(&mut out, stamp_ns);
+    out.extend_from_slice(
+        format!(
+            ",\"parent_frame_id\":\"{parent}\",\"child_frame_id\":\"{child}\",\"translation\":"
+        )
+        .as_bytes(),
+    );
+    write_xyz(&mut out, position);
+    out.extend_from_slice(b",\"rotation\":");
+    write_orientation(&mut out, q_wxyz);
+    out.push(b'}');
+    file.write_bytes(id, stamp_ns, stamp_ns, &out)
 }
 
 fn write_pose(
@@ -122,12 +136,17 @@ fn write_pose(
     q_wxyz: &[f64; 4],
 ) -> Result<(), WriteError> {
     let id = file.channel(topic, "foxglove.PoseInFrame", pose_in_frame_schema)?;
-    let pose = json!({
-        "timestamp": timestamp(stamp_ns),
-        "frame_id": NED_FRAME,
-        "pose": {"position": xyz(position), "orientation": orientation(q_wxyz)},
-    });
-    file.write_json(id, stamp_ns, stamp_ns, &pose)
+    let mut out = Vec::with_capacity(256);
+    out.extend_from_slice(b"{\"timestamp\":");
+    write_timestamp(&mut out, stamp_ns);
+    out.extend_from_slice(
+        format!(",\"frame_id\":\"{NED_FRAME}\",\"pose\":{{\"position\":").as_bytes(),
+    );
+    write_xyz(&mut out, position);
+    out.extend_from_slice(b",\"orientation\":");
+    write_orientation(&mut out, q_wxyz);
+    out.extend_from_slice(b"}}");
+    file.write_bytes(id, stamp_ns, stamp_ns, &out)
 }
 
 fn write_static_transform(file: &mut McapFile, stamp_ns: u64) -> Result<(), WriteError> {
@@ -139,8 +158,14 @@ fn write_static_transform(file: &mut McapFile, stamp_ns: u64) -> Result<(), Writ
     }
     file.last_static_transform_ns = Some(stamp_ns);
     let [x, y, z, w] = Q_WORLD_NED_XYZW;
-    let transform = frame_transform(stamp_ns, WORLD_FRAME, NED_FRAME, &[0.0; 3], &[w, x, y, z]);
-    write_transform(file, stamp_ns, &transform)
+    write_transform(
+        file,
+        stamp_ns,
+        WORLD_FRAME,
+        NED_FRAME,
+        &[0.0; 3],
+        &[w, x, y, z],
+    )
 }
 
 /// A message that carries a pose of the vehicle.
@@ -184,11 +209,7 @@ pub fn write_derived<T: HasPose + voliro_runtime::prelude::Message>(
     write_static_transform(file, stamp_ns)?;
     write_pose(file, pose_topic, stamp_ns, &position, &q)?;
     if let Some(child) = frame {
-        write_transform(
-            file,
-            stamp_ns,
-            &frame_transform(stamp_ns, NED_FRAME, child, &position, &q),
-        )?;
+        write_transform(file, stamp_ns, NED_FRAME, child, &position, &q)?;
     }
     Ok(())
 }

@@ -10,13 +10,25 @@ use voliro_interfaces as ifc;
 /// A value that has a JSON form and a JSON Schema.
 pub trait JsonField: Sized {
     fn to_json(&self) -> Value;
+    /// The same JSON as [`Self::to_json`], written straight into `out` (no allocation per
+    /// field: the recorder's hot path).
+    fn write_json(&self, out: &mut Vec<u8>);
     fn from_json(value: &Value) -> Result<Self, String>;
     fn schema() -> Value;
+}
+
+/// Writes a serializable scalar as serde_json does.
+fn write_scalar<T: serde::Serialize>(value: &T, out: &mut Vec<u8>) {
+    // Writing into a Vec cannot fail for numbers and strings.
+    let _ = serde_json::to_writer(out, value);
 }
 
 impl JsonField for u64 {
     fn to_json(&self) -> Value {
         json!(self)
+    }
+    fn write_json(&self, out: &mut Vec<u8>) {
+        write_scalar(self, out)
     }
     fn from_json(value: &Value) -> Result<Self, String> {
         value
@@ -31,6 +43,9 @@ impl JsonField for u64 {
 impl JsonField for u32 {
     fn to_json(&self) -> Value {
         json!(self)
+    }
+    fn write_json(&self, out: &mut Vec<u8>) {
+        write_scalar(self, out)
     }
     fn from_json(value: &Value) -> Result<Self, String> {
         value
@@ -49,6 +64,13 @@ impl JsonField for f64 {
         // non-finite one would become null and fail to read back, loudly.
         json!(self)
     }
+    fn write_json(&self, out: &mut Vec<u8>) {
+        if self.is_finite() {
+            write_scalar(self, out)
+        } else {
+            out.extend_from_slice(b"null")
+        }
+    }
     fn from_json(value: &Value) -> Result<Self, String> {
         value
             .as_f64()
@@ -62,6 +84,16 @@ impl JsonField for f64 {
 impl<T: JsonField, const N: usize> JsonField for [T; N] {
     fn to_json(&self) -> Value {
         Value::Array(self.iter().map(JsonField::to_json).collect())
+    }
+    fn write_json(&self, out: &mut Vec<u8>) {
+        out.push(b'[');
+        for (i, item) in self.iter().enumerate() {
+            if i > 0 {
+                out.push(b',');
+            }
+            item.write_json(out);
+        }
+        out.push(b']');
     }
     fn from_json(value: &Value) -> Result<Self, String> {
         let items = value
@@ -82,6 +114,9 @@ impl<T: JsonField, const N: usize> JsonField for [T; N] {
 impl JsonField for [u8; 32] {
     fn to_json(&self) -> Value {
         json!(voliro_runtime::text::text(self))
+    }
+    fn write_json(&self, out: &mut Vec<u8>) {
+        write_scalar(&voliro_runtime::text::text(self), out)
     }
     fn from_json(value: &Value) -> Result<Self, String> {
         let text = value
@@ -108,6 +143,9 @@ macro_rules! json_enum {
             fn to_json(&self) -> Value {
                 json!(*self as u32)
             }
+            fn write_json(&self, out: &mut Vec<u8>) {
+                write_scalar(&(*self as u32), out)
+            }
             fn from_json(value: &Value) -> Result<Self, String> {
                 match value.as_u64() {
                     $(Some($n) => Ok(<$ty>::$variant),)*
@@ -133,6 +171,16 @@ macro_rules! json_struct {
                 let mut object = Map::new();
                 $(object.insert(stringify!($field).into(), self.$field.to_json());)*
                 Value::Object(object)
+            }
+            fn write_json(&self, out: &mut Vec<u8>) {
+                // Each field as `,"name":value`; the first comma then becomes the brace.
+                let start = out.len();
+                $(
+                    out.extend_from_slice(concat!(",\"", stringify!($field), "\":").as_bytes());
+                    self.$field.write_json(out);
+                )*
+                out[start] = b'{';
+                out.push(b'}');
             }
             // `reserved` fields are left out of the JSON and come back as their default.
             #[allow(clippy::needless_update)]

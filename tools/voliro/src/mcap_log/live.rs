@@ -1,6 +1,9 @@
-//! Recording from the bus as it flies. The recorder reads its own subscriber queues (deep ones,
-//! iceoryx2's safe overflow): a publisher never waits for it, and when it falls behind the
-//! oldest samples are overwritten, which its subscribers count from the sequence gaps.
+//! Recording from the bus as it flies. The recorder reads its own subscriber queues (iceoryx2's
+//! safe overflow: a publisher never waits for a subscriber). It empties them often into a
+//! backlog in memory (a copy of each sample: cheap), and encodes from the backlog in between
+//! (JSON and zstd: the expensive part). A backlog past [`BACKLOG_LIMIT`] drops its oldest
+//! samples, counted, as does a queue that overflowed before it was emptied (a sequence gap): a
+//! recorder that falls behind loses samples, never the stack's time.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -38,42 +41,73 @@ impl RecordingSummary {
     }
 }
 
+/// Samples of one topic waiting to be encoded, at most, for `voliro record`: 10 s at 1 kHz.
+pub const BACKLOG_LIMIT: usize = 10_000;
+/// The same for `voliro sim --log`: a lockstep flight runs several times faster than real
+/// time, faster than the encoder on a loaded machine, and its recording must be whole; the
+/// backlog is written out after the flight. 10 minutes at 1 kHz (about 2.5 kB a cycle).
+pub const SIM_BACKLOG_LIMIT: usize = 600_000;
+
+/// Messages encoded from one topic's backlog before the queues are emptied again.
+const ENCODE_BATCH: usize = 64;
+
 trait Tap {
-    fn drain(&mut self, file: &mut McapFile) -> Result<(), anyhow::Error>;
+    /// Empties the subscriber queue into the backlog.
+    fn take(&mut self) -> Result<(), BusError>;
+    /// Encodes up to `max` messages of the backlog; returns how many.
+    fn encode(&mut self, file: &mut McapFile, max: usize) -> Result<usize, WriteError>;
+    fn backlog(&self) -> usize;
+    fn set_backlog_limit(&mut self, limit: usize);
     fn count(&self) -> TopicCount;
 }
 
 struct TypedTap<T: Recordable> {
     topic: &'static str,
     subscriber: Subscriber<T>,
+    backlog: std::collections::VecDeque<T>,
     messages: u64,
+    /// Samples dropped from a full backlog.
+    backlog_dropped: u64,
+    backlog_limit: usize,
 }
 
 impl<T: Recordable> Tap for TypedTap<T> {
-    fn drain(&mut self, file: &mut McapFile) -> Result<(), anyhow::Error> {
-        let mut failed: Option<WriteError> = None;
-        let mut written = 0;
-        let topic = self.topic;
+    fn take(&mut self) -> Result<(), BusError> {
+        let backlog = &mut self.backlog;
+        let dropped = &mut self.backlog_dropped;
+        let limit = self.backlog_limit;
         self.subscriber.receive_each(|m| {
-            if failed.is_none() {
-                match file.write_bus(topic, m) {
-                    Ok(()) => written += 1,
-                    Err(e) => failed = Some(e),
-                }
+            if backlog.len() >= limit {
+                backlog.pop_front();
+                *dropped += 1;
             }
+            backlog.push_back(*m);
         })?;
-        self.messages += written;
-        match failed {
-            Some(e) => Err(e.into()),
-            None => Ok(()),
+        Ok(())
+    }
+
+    fn encode(&mut self, file: &mut McapFile, max: usize) -> Result<usize, WriteError> {
+        let n = self.backlog.len().min(max);
+        for m in self.backlog.drain(..n) {
+            file.write_bus(self.topic, &m)?;
         }
+        self.messages += n as u64;
+        Ok(n)
+    }
+
+    fn backlog(&self) -> usize {
+        self.backlog.len()
+    }
+
+    fn set_backlog_limit(&mut self, limit: usize) {
+        self.backlog_limit = limit.max(1);
     }
 
     fn count(&self) -> TopicCount {
         TopicCount {
             topic: self.topic.to_string(),
             messages: self.messages,
-            dropped: self.subscriber.lost() + self.subscriber.rejected(),
+            dropped: self.subscriber.lost() + self.subscriber.rejected() + self.backlog_dropped,
         }
     }
 }
@@ -82,7 +116,10 @@ fn tap<T: Recordable + 'static>(topic: Topic<T>, bus: &Bus) -> Result<Box<dyn Ta
     Ok(Box::new(TypedTap {
         topic: topic.name,
         subscriber: bus.subscriber(topic, QUEUE_DEPTH.min(topic.qos.subscriber_max_buffer_size))?,
+        backlog: Default::default(),
         messages: 0,
+        backlog_dropped: 0,
+        backlog_limit: BACKLOG_LIMIT,
     }))
 }
 
@@ -130,13 +167,31 @@ impl LiveRecorder {
         })
     }
 
-    /// Writes everything the queues hold; hands the open chunk to the OS when it is due.
-    pub fn drain(&mut self) -> anyhow::Result<()> {
+    /// Empties the queues into the backlog, then encodes a batch of each topic's backlog; hands
+    /// the open chunk to the OS when it is due. Returns the backlog left. Call it often: every
+    /// few ms.
+    pub fn step(&mut self) -> anyhow::Result<usize> {
         for tap in &mut self.taps {
-            tap.drain(&mut self.file)?;
+            tap.take()?;
+        }
+        for tap in &mut self.taps {
+            tap.encode(&mut self.file, ENCODE_BATCH)?;
         }
         self.file.flush_if_due()?;
+        Ok(self.taps.iter().map(|t| t.backlog()).sum())
+    }
+
+    /// Steps until the queues and the backlog are empty.
+    pub fn drain(&mut self) -> anyhow::Result<()> {
+        while self.step()? > 0 {}
         Ok(())
+    }
+
+    /// Each topic's backlog limit (default [`BACKLOG_LIMIT`]).
+    pub fn set_backlog_limit(&mut self, limit: usize) {
+        self.taps
+            .iter_mut()
+            .for_each(|t| t.set_backlog_limit(limit));
     }
 
     /// What each topic holds and dropped so far.
@@ -184,13 +239,24 @@ fn config_attachments(dir: &Path) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
     Ok(out)
 }
 
-/// `voliro sim --log DIR`: a recorder of every recordable topic into `DIR/flight.mcap`, with
-/// the config the flight runs with attached; none without `--log`.
+/// The file `voliro sim --log` records into.
+pub const FLIGHT_MCAP: &str = "flight.mcap";
+
+/// `voliro sim --log DIR`'s recording into `DIR/flight.mcap`: a recorder on a thread and a
+/// node of its own, so that encoding never delays the flight's own recorder (the CSVs).
+pub struct SimRecording {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<anyhow::Result<RecordingSummary>>,
+}
+
+/// Starts the recording of every recordable topic, with the config the flight runs with
+/// attached, once its subscribers exist; none without `--log`.
 pub fn for_sim(
-    bus: &Bus,
+    args: &ServiceArgs,
     options: &crate::sim::SimOptions,
     config_dir: &Path,
-) -> anyhow::Result<Option<LiveRecorder>> {
+) -> anyhow::Result<Option<SimRecording>> {
+    use std::sync::atomic::{AtomicBool, Ordering};
     let Some(dir) = &options.log_dir else {
         return Ok(None);
     };
@@ -200,25 +266,60 @@ pub fn for_sim(
         metadata.insert("seed".into(), seed.to_string());
     }
     let path = dir.join(FLIGHT_MCAP);
-    LiveRecorder::open(
-        bus,
-        &super::RECORDABLE_TOPICS,
-        &path,
-        Some(config_dir),
-        metadata,
-    )
-    .map(Some)
+    let (args, config_dir) = (args.clone(), config_dir.to_path_buf());
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let stopping = stop.clone();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), String>>();
+    let thread = std::thread::Builder::new()
+        .name("mcap-recorder".into())
+        .spawn(move || {
+            let opened = Bus::open("voliro-mcap", &args).map_err(anyhow::Error::from).and_then(
+                |bus| {
+                    let recorder = LiveRecorder::open(
+                        &bus,
+                        &super::RECORDABLE_TOPICS,
+                        &path,
+                        Some(&config_dir),
+                        metadata,
+                    )?;
+                    Ok((bus, recorder))
+                },
+            );
+            let (_bus, mut recorder) = match opened {
+                Ok(mut opened) => {
+                    opened.1.set_backlog_limit(SIM_BACKLOG_LIMIT);
+                    let _ = ready_tx.send(Ok(()));
+                    opened
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(format!("{e:#}")));
+                    return Err(e);
+                }
+            };
+            while !stopping.load(Ordering::Relaxed) {
+                if recorder.step()? == 0 {
+                    std::thread::sleep(std::time::Duration::from_millis(2));
+                }
+            }
+            let summary = recorder.finish()?;
+            for t in summary.topics.iter().filter(|t| t.dropped > 0) {
+                tracing::warn!(topic = %t.topic, dropped = t.dropped, recorded = t.messages, file = %summary.path, "the MCAP recorder fell behind and dropped samples");
+            }
+            Ok(summary)
+        })?;
+    match ready_rx.recv() {
+        Ok(Ok(())) => Ok(Some(SimRecording { stop, thread })),
+        Ok(Err(e)) => anyhow::bail!("cannot record flight.mcap: {e}"),
+        Err(_) => anyhow::bail!("the MCAP recorder's thread ended at start"),
+    }
 }
 
-/// The file `voliro sim --log` records into.
-pub const FLIGHT_MCAP: &str = "flight.mcap";
-
-/// Closes a `voliro sim` recording; samples it dropped are reported (the CSVs come from the
-/// flight's own recorder, which has its own checks).
-pub fn finish_for_sim(recorder: LiveRecorder) -> anyhow::Result<RecordingSummary> {
-    let summary = recorder.finish()?;
-    for t in summary.topics.iter().filter(|t| t.dropped > 0) {
-        tracing::warn!(topic = %t.topic, dropped = t.dropped, recorded = t.messages, file = %summary.path, "the MCAP recorder fell behind and dropped samples");
+impl SimRecording {
+    /// Records what the queues still hold (call after the flight), closes the file.
+    pub fn finish(self) -> anyhow::Result<RecordingSummary> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("the MCAP recorder's thread panicked"))?
     }
-    Ok(summary)
 }

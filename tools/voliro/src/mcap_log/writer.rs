@@ -38,6 +38,8 @@ pub struct McapFile {
     channels: HashMap<String, u16>,
     sequences: HashMap<u16, u32>,
     last_flush: Instant,
+    /// The encoding buffer, reused.
+    buffer: Vec<u8>,
     /// The stamp of the last static world → NED transform written.
     pub(super) last_static_transform_ns: Option<u64>,
 }
@@ -56,6 +58,10 @@ impl McapFile {
         })?;
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            // The fastest level, on the recorder's own thread: a recorder takes as little CPU
+            // from the stack as it can (JSON still shrinks ~3×).
+            .compression_level(1)
+            .compression_threads(0)
             .chunk_size(Some(CHUNK_SIZE_BYTES))
             .profile("")
             .library(format!("voliro {}", env!("CARGO_PKG_VERSION")))
@@ -78,6 +84,7 @@ impl McapFile {
             channels: HashMap::new(),
             sequences: HashMap::new(),
             last_flush: Instant::now(),
+            buffer: Vec::with_capacity(4096),
             last_static_transform_ns: None,
         };
         file.flush()?;
@@ -114,6 +121,22 @@ impl McapFile {
         publish_time_ns: u64,
         message: &Value,
     ) -> Result<(), WriteError> {
+        self.write_bytes(
+            id,
+            log_time_ns,
+            publish_time_ns,
+            &serde_json::to_vec(message)?,
+        )
+    }
+
+    /// Writes one message's bytes on channel `id`.
+    pub fn write_bytes(
+        &mut self,
+        id: u16,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), WriteError> {
         let sequence = self.sequences.entry(id).or_insert(0);
         let header = mcap::records::MessageHeader {
             channel_id: id,
@@ -122,8 +145,7 @@ impl McapFile {
             publish_time: publish_time_ns,
         };
         *sequence = sequence.wrapping_add(1);
-        self.writer
-            .write_to_known_channel(&header, &serde_json::to_vec(message)?)?;
+        self.writer.write_to_known_channel(&header, data)?;
         Ok(())
     }
 
@@ -138,7 +160,12 @@ impl McapFile {
             schema_document::<T>(T::SCHEMA_NAME, T::DESCRIPTION)
         })?;
         let stamp_ns = message.header().stamp_ns;
-        self.write_json(id, stamp_ns, stamp_ns, &message.to_json())?;
+        let mut bytes = std::mem::take(&mut self.buffer);
+        bytes.clear();
+        message.write_json(&mut bytes);
+        let written = self.write_bytes(id, stamp_ns, stamp_ns, &bytes);
+        self.buffer = bytes;
+        written?;
         message.write_derived(self)
     }
 

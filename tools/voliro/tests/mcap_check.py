@@ -1,0 +1,55 @@
+#!/usr/bin/env python3
+"""Reads an MCAP file with the Python `mcap` reader (not voliro's): decodes every message of
+every channel as JSON, checks it has every field its channel's JSON Schema requires (and the
+well-known Foxglove ones theirs), and prints one JSON line: the message count per topic, the
+schema names, and whether the file was cut.
+
+A cut file (a recorder killed before it closed it) is read with the streaming reader up to the
+last whole record: `--allow-cut` accepts that, otherwise a cut is an error.
+"""
+import json
+import sys
+
+from mcap.reader import make_reader, NonSeekingReader
+from mcap.exceptions import McapError
+
+FOXGLOVE_FIELDS = {
+    "foxglove.FrameTransform": ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"],
+    "foxglove.PoseInFrame": ["timestamp", "frame_id", "pose"],
+}
+
+
+def main():
+    path = sys.argv[1]
+    allow_cut = "--allow-cut" in sys.argv[2:]
+    counts = {}
+    schemas = {}
+    required = {}
+    cut = None
+    with open(path, "rb") as f:
+        reader = NonSeekingReader(f, validate_crcs=True) if allow_cut else make_reader(f)
+        try:
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                if channel.topic not in required:
+                    if schema is None or schema.encoding != "jsonschema" or channel.message_encoding != "json":
+                        raise SystemExit(f"{channel.topic}: not a JSON channel with a JSON Schema")
+                    document = json.loads(schema.data)
+                    fields = document.get("required") or FOXGLOVE_FIELDS.get(schema.name)
+                    if not fields:
+                        raise SystemExit(f"{channel.topic}: schema {schema.name} names no fields")
+                    required[channel.topic] = fields
+                    schemas[channel.topic] = schema.name
+                decoded = json.loads(message.data)
+                missing = [k for k in required[channel.topic] if k not in decoded]
+                if missing:
+                    raise SystemExit(f"{channel.topic}: a message without {missing}")
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        except (McapError, EOFError, ValueError) as e:
+            if not allow_cut:
+                raise
+            cut = f"{type(e).__name__}: {e}"
+    print(json.dumps({"counts": counts, "schemas": schemas, "cut": cut}))
+
+
+if __name__ == "__main__":
+    main()

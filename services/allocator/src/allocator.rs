@@ -4,7 +4,8 @@
 use nalgebra::{SVector, Vector2, Vector3};
 use voliro_vehicle::{ParamError, VehicleParams, ROTOR_COUNT_USIZE as N};
 
-use crate::config::{AllocatorConfig, ConfigError};
+use crate::config::{AllocationMethod, AllocatorConfig, ConfigError};
+use crate::differential::{self, ActuatorPoint, DifferentialSettings, Freedom};
 use crate::effectiveness::{Effectiveness, StaticMatrix, Wrench};
 use crate::solver::{SolveOutcome, Solver, SolverBuildError};
 use crate::{tilt, tilt_aware};
@@ -136,6 +137,12 @@ struct Reduced {
 /// those of rotors 1–3 fixed at 0 0.76 (`tests/actuator_faults.rs` checks the cases).
 pub const MIN_SINGULAR_VALUE_FRACTION: f64 = 0.25;
 
+/// A rotor is turned round (`differential::reorientation`) only for a direction that matters:
+/// its minimum-norm force is at least this, N (a fifth of the hover thrust per rotor, 5.2 N).
+/// Below it the direction is ill-defined (at 90° roll the force of rotors 1 and 2 passes
+/// through zero).
+pub const REORIENT_MIN_FORCE_N: f64 = 1.0;
+
 /// Static effectiveness, its solver and the limits; `allocate` is allocation-free.
 #[derive(Debug, Clone)]
 pub struct Allocator {
@@ -149,7 +156,13 @@ pub struct Allocator {
     command_travel_rad: f64,
     /// The solver without failed rotors or with fixed tilts, while there are any.
     reduced: Option<Reduced>,
+    /// The differential allocation's settings, with the vehicle's limits.
+    differential: DifferentialSettings,
 }
+
+/// The last command, the differential allocation's linearisation point: rotor speeds, rad/s,
+/// and tilts, rad (what `ActuatorCommand` carried, and the hot-swap state hands over).
+pub type PreviousCommand = ([f64; N], [f64; N]);
 
 impl Allocator {
     pub fn new(
@@ -171,7 +184,28 @@ impl Allocator {
         }
         let effectiveness = Effectiveness::from_params(params);
         let solver = Solver::new(effectiveness.matrix(), params.max_thrust_per_rotor_n)?;
+        let d = &config.differential;
+        if d.min_thrust_n >= 0.1 * params.max_thrust_per_rotor_n {
+            return Err(AllocatorBuildError::Config(ConfigError {
+                key: "differential.min_thrust_n",
+                value: d.min_thrust_n.to_string(),
+                reason: "must be below a tenth of the maximum thrust per rotor",
+            }));
+        }
+        let differential = DifferentialSettings {
+            moment_weight: d.moment_priority,
+            force_weight: 1.0,
+            efficiency_weight: d.efficiency_weight,
+            efficiency_exponent: d.efficiency_exponent,
+            tilt_damping_weight: d.tilt_damping_weight,
+            min_thrust_n: d.min_thrust_n,
+            max_tilt_step_rad: params.max_tilt_rate_rad_s * d.cycle_period_s,
+            travel_rad: config.command_travel_limit_rad,
+            max_thrust_n: params.max_thrust_per_rotor_n,
+            arm_length_m: params.arm_length_m,
+        };
         Ok(Self {
+            differential,
             config: config.clone(),
             effectiveness,
             solver,
@@ -273,7 +307,154 @@ impl Allocator {
             .map_or(Availability::ALL, |r| r.availability)
     }
 
-    /// Allocates the body wrench (in B, the moment about the rotor-plane centre), given the tilts the rotors have now.
+    /// Allocates with the configured method (`method` in allocator.toml): the flying
+    /// allocator's call. `previous` is the last command sent (None before the first): the
+    /// differential allocation starts from it; the pseudo-inverse ignores it.
+    pub fn allocate_next(
+        &self,
+        force_body_n: Vector3<f64>,
+        moment_body_n_m: Vector3<f64>,
+        measured_tilt_rad: &[f64; N],
+        previous: Option<&PreviousCommand>,
+    ) -> Result<Allocation, AllocationError> {
+        match self.config.method {
+            AllocationMethod::PseudoInverse => {
+                self.allocate(force_body_n, moment_body_n_m, measured_tilt_rad)
+            }
+            AllocationMethod::Differential => self.allocate_differential(
+                force_body_n,
+                moment_body_n_m,
+                measured_tilt_rad,
+                previous,
+            ),
+        }
+    }
+
+    /// One cycle of the differential allocation (`differential`): from the last command (or,
+    /// before the first, from the measured tilts at zero thrust) the increment that makes the
+    /// wrench best, the moment first, within the rotor limits, one rate-limited tilt step and
+    /// the travel. A failed rotor is held at zero thrust, a fixed tilt at its angle (only its
+    /// thrust free), as `set_availability` said; the conditioning check of a reduced set is
+    /// the same as for the pseudo-inverse.
+    pub fn allocate_differential(
+        &self,
+        force_body_n: Vector3<f64>,
+        moment_body_n_m: Vector3<f64>,
+        measured_tilt_rad: &[f64; N],
+        previous: Option<&PreviousCommand>,
+    ) -> Result<Allocation, AllocationError> {
+        self.check_inputs(&force_body_n, &moment_body_n_m, measured_tilt_rad)?;
+        let mut wrench = Wrench::zeros();
+        wrench.fixed_rows_mut::<3>(0).copy_from(&force_body_n);
+        wrench.fixed_rows_mut::<3>(3).copy_from(&moment_body_n_m);
+        let available = self.availability();
+        let travel = self.command_travel_rad;
+        let mu = self.effectiveness.thrust_coefficient_n_s2_per_rad2();
+        let mut from = match previous {
+            Some((speed, tilt)) => ActuatorPoint {
+                thrust_n: speed.map(|n| {
+                    let f = mu * n * n;
+                    if f.is_finite() {
+                        f.clamp(0.0, self.max_thrust_n)
+                    } else {
+                        0.0
+                    }
+                }),
+                tilt_rad: tilt.map(|t| if t.is_finite() { t } else { 0.0 }),
+            },
+            None => ActuatorPoint {
+                thrust_n: [0.0; N],
+                tilt_rad: measured_tilt_rad.map(|t| t.clamp(-travel, travel)),
+            },
+        };
+        for i in 0..N {
+            if available.fixed_mask & (1 << i) != 0 {
+                // It points where it is stuck, whatever it was sent.
+                from.tilt_rad[i] = available.fixed_tilt_rad[i];
+            }
+        }
+        // The minimum-norm direction of each rotor, for the cable-travel decision only.
+        let solver = self.reduced.as_ref().map_or(&self.solver, |r| &r.solver);
+        let minimum_norm = solver.pseudo_inverse() * wrench;
+        let direction_rad: [f64; N] =
+            std::array::from_fn(|i| minimum_norm[2 * i + 1].atan2(minimum_norm[2 * i]));
+        let force_n: [f64; N] =
+            std::array::from_fn(|i| minimum_norm[2 * i].hypot(minimum_norm[2 * i + 1]));
+        let free_mask = !(available.excluded_mask | available.fixed_mask) & ((1 << N) - 1);
+        let freedom = Freedom {
+            excluded_mask: available.excluded_mask,
+            fixed_mask: available.fixed_mask,
+            reorienting: differential::reorientation(
+                &from.tilt_rad,
+                &direction_rad,
+                &force_n,
+                free_mask,
+                travel,
+                REORIENT_MIN_FORCE_N,
+            ),
+        };
+        let step = differential::step(
+            &self.effectiveness,
+            &self.differential,
+            &from,
+            freedom,
+            &wrench,
+        );
+        let mut tilt_rad = step.point.tilt_rad;
+        let direction_rad = step.point.tilt_rad;
+        let mut rotor_speed_rad_s = [0.0; N];
+        let mut produced = SVector::<f64, N>::zeros();
+        let mut saturated_rotor_mask = 0;
+        for i in 0..N {
+            let bit = 1 << i;
+            if available.excluded_mask & bit != 0 || available.fixed_mask & bit != 0 {
+                // Not ours to choose: sent its own reading, as the pseudo-inverse does.
+                tilt_rad[i] = measured_tilt_rad[i].clamp(-travel, travel);
+            }
+            let speed = (step.point.thrust_n[i] / mu)
+                .sqrt()
+                .min(self.max_rotor_speed_rad_s);
+            rotor_speed_rad_s[i] = speed;
+            produced[i] = mu * speed * speed;
+            if produced[i] >= self.config.saturation_flag_fraction * self.max_thrust_n {
+                saturated_rotor_mask |= bit;
+            }
+        }
+        let at_measured_rad: [f64; N] = std::array::from_fn(|i| {
+            if available.fixed_mask & (1 << i) != 0 {
+                available.fixed_tilt_rad[i]
+            } else {
+                measured_tilt_rad[i]
+            }
+        });
+        let achieved = self.effectiveness.tilted(&direction_rad) * produced;
+        let now = self.effectiveness.tilted(&at_measured_rad) * produced;
+        if achieved.iter().chain(now.iter()).any(|v| !v.is_finite()) {
+            return Err(AllocationError::NonFiniteResult);
+        }
+        let error = achieved - wrench;
+        let outcome = SolveOutcome::Differential {
+            force_error_n: error.fixed_rows::<3>(0).norm(),
+            moment_error_n_m: error.fixed_rows::<3>(3).norm(),
+        };
+        Ok(Allocation {
+            rotor_speed_rad_s,
+            tilt_rad,
+            achieved_force_body_n: achieved.fixed_rows::<3>(0).into_owned(),
+            achieved_moment_body_n_m: achieved.fixed_rows::<3>(3).into_owned(),
+            force_at_measured_tilt_body_n: now.fixed_rows::<3>(0).into_owned(),
+            moment_at_measured_tilt_body_n_m: now.fixed_rows::<3>(3).into_owned(),
+            saturated_rotor_mask,
+            tilt_held_mask: 0,
+            excluded_rotor_mask: available.excluded_mask,
+            fixed_tilt_mask: available.fixed_mask,
+            wrench_saturated: outcome.is_reduced(),
+            outcome,
+        })
+    }
+
+    /// Allocates the body wrench (in B, the moment about the rotor-plane centre), given the tilts the rotors have now,
+    /// with the pseudo-inverse method (each cycle on its own, whatever `method` says).
     pub fn allocate(
         &self,
         force_body_n: Vector3<f64>,

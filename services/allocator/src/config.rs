@@ -44,6 +44,48 @@ pub struct AllocatorConfig {
     pub max_tilt_reading_age_s: f64,
     /// A drive that was faulted or stale must be healthy this long before it is used again, s.
     pub tilt_readmit_s: f64,
+    /// Which allocation flies: `pseudo-inverse` (the paper's, with the limits, stateless) or
+    /// `differential` (incremental, the tilt rate and travel as constraints; `differential`).
+    pub method: AllocationMethod,
+    /// The differential allocation's settings (read whichever method flies).
+    pub differential: DifferentialConfig,
+}
+
+/// The allocation method (`method` in allocator.toml).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AllocationMethod {
+    /// Each cycle on its own: the pseudo-inverse, the null-space redistribution within the
+    /// rotor limits, the tilt as the atan2 of the decomposed forces (its nearest equivalent).
+    PseudoInverse,
+    /// Each cycle an increment from the last command, solved as a box-constrained least
+    /// squares with the tilt rate and the travel as bounds (`differential.rs`).
+    Differential,
+}
+
+/// `[differential]` in allocator.toml; see `differential.rs` for the problem they weigh.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DifferentialConfig {
+    /// The moment error's weight, as the force at the arm's end that makes it, relative to
+    /// the force error's (1): how much the attitude comes before the position. ≥ 1.
+    pub moment_priority: f64,
+    /// The efficiency term's weight relative to the force error's, > 0 and ≤ 1e-3 (it must
+    /// only choose among the increments that make the wrench).
+    pub efficiency_weight: f64,
+    /// p of the efficiency Σ (f/f_max)^p: 2 is the paper's minimum norm (Σ n⁴), larger
+    /// shares the load more evenly. In [2, 8].
+    pub efficiency_exponent: f64,
+    /// Weight of Σ dalpha², N² per rad², relative to the force error's: a tie-break for tilts
+    /// that do not matter. > 0 and ≤ 1e-3.
+    pub tilt_damping_weight: f64,
+    /// The thrust floor of every rotor in use while a wrench is requested, N: it keeps each
+    /// tilt's effect on the wrench non-zero, so that a rotor that must reverse turns. > 0 and
+    /// below a tenth of the maximum thrust.
+    pub min_thrust_n: f64,
+    /// The allocation's period, s: a tilt moves at most max_tilt_rate_rad_s times this per
+    /// cycle. In (0, 0.1].
+    pub cycle_period_s: f64,
 }
 
 /// A configuration value the allocator cannot work with.
@@ -144,6 +186,50 @@ impl AllocatorConfig {
                 return Err(refuse(key, v, "must be finite and > 0"));
             }
         }
+        let d = &self.differential;
+        let checks: [(&'static str, f64, bool, &'static str); 6] = [
+            (
+                "differential.moment_priority",
+                d.moment_priority,
+                d.moment_priority >= 1.0 && d.moment_priority <= 1e6,
+                "must be in [1, 1e6]",
+            ),
+            (
+                "differential.efficiency_weight",
+                d.efficiency_weight,
+                d.efficiency_weight > 0.0 && d.efficiency_weight <= 1e-3,
+                "must be in (0, 1e-3]",
+            ),
+            (
+                "differential.efficiency_exponent",
+                d.efficiency_exponent,
+                (2.0..=8.0).contains(&d.efficiency_exponent),
+                "must be in [2, 8]",
+            ),
+            (
+                "differential.tilt_damping_weight",
+                d.tilt_damping_weight,
+                d.tilt_damping_weight > 0.0 && d.tilt_damping_weight <= 1e-3,
+                "must be in (0, 1e-3]",
+            ),
+            (
+                "differential.min_thrust_n",
+                d.min_thrust_n,
+                d.min_thrust_n > 0.0 && d.min_thrust_n.is_finite(),
+                "must be finite and > 0 (and below a tenth of the maximum thrust)",
+            ),
+            (
+                "differential.cycle_period_s",
+                d.cycle_period_s,
+                d.cycle_period_s > 0.0 && d.cycle_period_s <= 0.1,
+                "must be in (0, 0.1]",
+            ),
+        ];
+        for (key, value, ok, reason) in checks {
+            if !ok {
+                return Err(refuse(key, value, reason));
+            }
+        }
         Ok(())
     }
 }
@@ -204,6 +290,15 @@ mod tests {
             c.validate().unwrap_err().key,
             "rotor_speed_tolerance_fraction"
         );
+        let mut c = good.clone();
+        c.differential.efficiency_exponent = 1.5;
+        assert_eq!(
+            c.validate().unwrap_err().key,
+            "differential.efficiency_exponent"
+        );
+        let mut c = good.clone();
+        c.differential.cycle_period_s = 0.0;
+        assert_eq!(c.validate().unwrap_err().key, "differential.cycle_period_s");
         let mut c = good;
         c.max_tilt_reading_age_s = f64::NAN;
         assert_eq!(c.validate().unwrap_err().key, "max_tilt_reading_age_s");

@@ -6,15 +6,21 @@
 //! together behind [`Allocator::allocate`]. No iceoryx2 here: `main.rs` converts messages.
 
 pub mod allocator;
+pub mod bench;
 pub mod config;
+pub mod differential;
 pub mod effectiveness;
 pub mod monitor;
 pub mod solver;
 pub mod tilt;
 pub mod tilt_aware;
 
-pub use allocator::{Allocation, AllocationError, Allocator, AllocatorBuildError, Availability};
-pub use config::{AllocatorConfig, ConfigError, ConfigLoadError};
+pub use allocator::{
+    Allocation, AllocationError, Allocator, AllocatorBuildError, Availability, PreviousCommand,
+};
+pub use config::{
+    AllocationMethod, AllocatorConfig, ConfigError, ConfigLoadError, DifferentialConfig,
+};
 pub use effectiveness::{DecomposedForces, Effectiveness, Wrench};
 pub use monitor::{DriveReport, Monitor, MonitorState, RotorSpeeds, TiltReadings};
 pub use solver::{Solution, SolveOutcome, Solver, SolverBuildError};

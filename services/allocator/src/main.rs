@@ -126,10 +126,13 @@ impl Task for AllocatorTask {
                 *t = self.last_command.map_or(0.0, |(_, tilts)| tilts[i]);
             }
         }
-        let allocation = match self.allocator.allocate(
+        // The differential allocation starts from the last command (handed over on a swap or
+        // restart with the rest of the state, so a successor computes the same increment).
+        let allocation = match self.allocator.allocate_next(
             vector(&wrench.force_body_n),
             vector(&wrench.moment_body_n_m),
             &tilt,
+            self.last_command.as_ref(),
         ) {
             Ok(allocation) => allocation,
             Err(e) => return self.hold(wrench, &tilt, &e.to_string()),

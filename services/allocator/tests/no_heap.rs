@@ -64,6 +64,19 @@ fn allocate_does_not_allocate_on_any_solver_path() {
             );
             assert_eq!(after, before, "{:?} allocated", out.outcome);
         }
+        // The differential allocation, from no command and from the last one.
+        let mut previous = None;
+        for (force, moment, _) in cases {
+            let before = ALLOCATIONS.load(Ordering::SeqCst);
+            let out = a.allocate_differential(force, moment, &[0.1; N], previous.as_ref());
+            assert_eq!(
+                ALLOCATIONS.load(Ordering::SeqCst),
+                before,
+                "differential allocated"
+            );
+            let out = out.expect("finite");
+            previous = Some((out.rotor_speed_rad_s, out.tilt_rad));
+        }
         // The refusal path too.
         let before = ALLOCATIONS.load(Ordering::SeqCst);
         let refused = a.allocate(

@@ -36,12 +36,34 @@ pub enum SolveOutcome {
     ForceReduced { force_scale: f64 },
     /// Not even the moment alone is attainable: the whole wrench is scaled by `wrench_scale`.
     WrenchScaled { wrench_scale: f64 },
+    /// The differential allocation (`differential`): what the new state misses of the
+    /// requested wrench (a tilt slewing at its rate limit, a wrench beyond the rotors).
+    Differential {
+        force_error_n: f64,
+        moment_error_n_m: f64,
+    },
 }
+
+/// The differential allocation's wrench counts as met within these (rounding and the
+/// efficiency term's pull leave about 1e-5 N).
+pub const DIFFERENTIAL_FORCE_TOLERANCE_N: f64 = 1e-3;
+/// See [`DIFFERENTIAL_FORCE_TOLERANCE_N`].
+pub const DIFFERENTIAL_MOMENT_TOLERANCE_N_M: f64 = 1e-4;
 
 impl SolveOutcome {
     /// True when the allocated wrench is less than the requested one.
     pub fn is_reduced(&self) -> bool {
-        matches!(self, Self::ForceReduced { .. } | Self::WrenchScaled { .. })
+        match self {
+            Self::ForceReduced { .. } | Self::WrenchScaled { .. } => true,
+            Self::Differential {
+                force_error_n,
+                moment_error_n_m,
+            } => {
+                *force_error_n > DIFFERENTIAL_FORCE_TOLERANCE_N
+                    || *moment_error_n_m > DIFFERENTIAL_MOMENT_TOLERANCE_N_M
+            }
+            Self::PseudoInverse | Self::Redistributed => false,
+        }
     }
 }
 

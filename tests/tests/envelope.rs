@@ -57,7 +57,12 @@ fn max_position_error_m(log: &Path, from_s: f64, until_s: f64) -> f64 {
         .filter(|r| r[0] >= from_s && r[0] < until_s)
         .filter_map(|r| {
             let g = truth_at.get(&key(r[0]))?;
-            Some((0..3).map(|k| (g[xt + k] - r[x + k]).powi(2)).sum::<f64>().sqrt())
+            Some(
+                (0..3)
+                    .map(|k| (g[xt + k] - r[x + k]).powi(2))
+                    .sum::<f64>()
+                    .sqrt(),
+            )
         })
         .fold(0.0, f64::max)
 }
@@ -89,7 +94,10 @@ fn a_vehicle_heavy_enough_to_saturate_the_minimum_norm_at_90_pitch_does_not_satu
     let config = config_copy("envelope-heavy");
     let path = config.join("vehicle.toml");
     let text = std::fs::read_to_string(&path).expect("vehicle.toml");
-    assert!(text.contains("mass_kg = 3.2\n"), "vehicle.toml has no `mass_kg = 3.2`");
+    assert!(
+        text.contains("mass_kg = 3.2\n"),
+        "vehicle.toml has no `mass_kg = 3.2`"
+    );
     std::fs::write(&path, text.replace("mass_kg = 3.2\n", "mass_kg = 4.32\n")).expect("write");
     let log = config.parent().expect("scratch dir").join("log");
     let json = fly_with(&config, "hold-pitch-90", 2018, &log);

@@ -33,8 +33,9 @@ fn main() {
             };
             let t = solve_times(&config, cycles, mass_scale).expect("the scripted run allocates");
             println!(
-                "{method:?} mass x{mass_scale}: {} cycles, solve p50 {:.1} us, p99 {:.1} us, max {:.1} us, largest tilt step {:.4} rad",
-                t.cycles, t.p50_us, t.p99_us, t.max_us, t.max_tilt_step_rad
+                "{method:?} mass x{mass_scale}: {} cycles, solve p50 {:.1} us, p99 {:.1} us, max {:.1} us; best of {} p50 {:.1} us, max {:.1} us; largest tilt step {:.4} rad",
+                t.cycles, t.p50_us, t.p99_us, t.max_us, voliro_allocator::bench::REPEATS,
+                t.best_of_repeats_p50_us, t.best_of_repeats_max_us, t.max_tilt_step_rad
             );
         }
     }

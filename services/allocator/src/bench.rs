@@ -23,6 +23,11 @@ pub struct SolveTimes {
     pub p50_us: f64,
     pub p99_us: f64,
     pub max_us: f64,
+    /// The same cycles, each solved `REPEATS` times and the fastest kept: the cost of the
+    /// computation without the preemptions of a loaded machine (the work is deterministic, so
+    /// every repeat does the same). p50 and max, µs.
+    pub best_of_repeats_p50_us: f64,
+    pub best_of_repeats_max_us: f64,
     /// The largest tilt change between consecutive commands over the run, rad.
     pub max_tilt_step_rad: f64,
 }
@@ -50,6 +55,9 @@ fn scripted_wrench(k: usize, cycles: usize, weight_n: f64) -> (Vector3<f64>, Vec
     (force, moment)
 }
 
+/// Each cycle is solved this many times for `best_of_repeats_*`.
+pub const REPEATS: usize = 5;
+
 /// Runs `cycles` allocations with `config`'s method on the reference vehicle with its mass
 /// scaled by `mass_scale` (the allocator knows the scaled mass only through the wrench).
 pub fn solve_times(
@@ -62,6 +70,7 @@ pub fn solve_times(
     let weight_n = mass_scale * params.mass_kg * GRAVITY_M_S2;
     let mut previous: Option<PreviousCommand> = None;
     let mut times_us = Vec::with_capacity(cycles);
+    let mut best_us = Vec::with_capacity(cycles);
     let mut max_tilt_step_rad = 0.0f64;
     for k in 0..cycles {
         let (force, moment) = scripted_wrench(k, cycles, weight_n);
@@ -70,7 +79,18 @@ pub fn solve_times(
         let allocation = allocator
             .allocate_next(force, moment, &measured, previous.as_ref())
             .map_err(|e| e.to_string())?;
-        times_us.push(start.elapsed().as_secs_f64() * 1e6);
+        let first_us = start.elapsed().as_secs_f64() * 1e6;
+        times_us.push(first_us);
+        let mut best = first_us;
+        for _ in 1..REPEATS {
+            let start = Instant::now();
+            let again = allocator.allocate_next(force, moment, &measured, previous.as_ref());
+            best = best.min(start.elapsed().as_secs_f64() * 1e6);
+            if again.as_ref().ok() != Some(&allocation) {
+                return Err("a repeated solve gave another answer".into());
+            }
+        }
+        best_us.push(best);
         if let Some((_, tilt)) = previous {
             for (now, before) in allocation.tilt_rad.iter().zip(tilt) {
                 max_tilt_step_rad = max_tilt_step_rad.max((now - before).abs());
@@ -79,12 +99,15 @@ pub fn solve_times(
         previous = Some((allocation.rotor_speed_rad_s, allocation.tilt_rad));
     }
     times_us.sort_by(f64::total_cmp);
-    let at = |q: f64| times_us[((times_us.len() - 1) as f64 * q).round() as usize];
+    best_us.sort_by(f64::total_cmp);
+    let at = |v: &[f64], q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
     Ok(SolveTimes {
         cycles,
-        p50_us: at(0.5),
-        p99_us: at(0.99),
-        max_us: at(1.0),
+        p50_us: at(&times_us, 0.5),
+        p99_us: at(&times_us, 0.99),
+        max_us: at(&times_us, 1.0),
+        best_of_repeats_p50_us: at(&best_us, 0.5),
+        best_of_repeats_max_us: at(&best_us, 1.0),
         max_tilt_step_rad,
     })
 }

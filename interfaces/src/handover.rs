@@ -28,7 +28,7 @@ use crate::ROTOR_COUNT;
 /// What one handover message says.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::HandoverKind::v3")]
+#[type_name("voliro::HandoverKind::v4")]
 pub enum HandoverKind {
     /// A new instance has restored the state of `cycle_stamp_ns` and runs in shadow.
     #[default]
@@ -56,7 +56,7 @@ pub enum HandoverKind {
 /// One step of the handover protocol, on [`HANDOVER`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::HandoverMessage::v3")]
+#[type_name("voliro::HandoverMessage::v4")]
 pub struct HandoverMessage {
     pub header: Header,
     /// The process both instances are of, NUL-padded ASCII.
@@ -91,7 +91,7 @@ impl Default for HandoverMessage {
 /// last attitude it knew.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::PositionControlState::v3")]
+#[type_name("voliro::PositionControlState::v4")]
 pub struct PositionControlState {
     /// `cycle_stamp_ns`: the cycle this state follows (0: never written).
     pub header: Header,
@@ -104,13 +104,24 @@ pub struct PositionControlState {
     pub known_attitude_q_wxyz: [f64; 4],
     pub has_last_stamp: u32,
     pub has_known_attitude: u32,
+    /// The external-force observer (position-control.toml): its momentum integral, N s, its
+    /// estimate, N, and the force commanded last cycle, N, all in W; valid if
+    /// `has_observer`.
+    pub observer_integral_n_s: [f64; 3],
+    pub external_force_w_n: [f64; 3],
+    pub last_force_w_n: [f64; 3],
+    /// The external force along the contact normal when force control began, N; valid if
+    /// `has_contact_disturbance`.
+    pub contact_disturbance_n: f64,
+    pub has_observer: u32,
+    pub has_contact_disturbance: u32,
 }
 
 /// The commander's state: its flight state machine (phase, mission clock, held pose, land
 /// detector), so that a successor neither restarts the mission nor forgets a failsafe.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CommanderState::v3")]
+#[type_name("voliro::CommanderState::v4")]
 pub struct CommanderState {
     pub header: Header,
     /// Stack time of the first cycle, ns; valid if `has_stack_start`.
@@ -142,9 +153,31 @@ pub struct CommanderState {
 /// it last answered, so that a successor neither answers it again nor skips the next.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CycleOnlyState::v3")]
+#[type_name("voliro::CycleOnlyState::v4")]
 pub struct CycleOnlyState {
     pub header: Header,
+}
+
+/// The attitude controller's state: its external-moment observer (attitude-control.toml), so
+/// that a successor estimates on from where it left off. All in B.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("voliro::AttitudeControlState::v4")]
+pub struct AttitudeControlState {
+    pub header: Header,
+    /// The observer's angular-momentum integral, N m s.
+    pub observer_integral_n_m_s: [f64; 3],
+    /// Its estimate of the external moment about the CoG, N m.
+    pub external_moment_n_m: [f64; 3],
+    /// The moment about the CoG commanded last cycle, N m.
+    pub last_moment_n_m: [f64; 3],
+    /// The body rate of the last estimate, rad/s.
+    pub last_body_rate_rad_s: [f64; 3],
+    /// The estimate stamp the observer last advanced at, ns.
+    pub last_stamp_ns: u64,
+    /// 1 while the observer runs (in the air); the fields above are valid.
+    pub has_observer: u32,
+    pub reserved: u32,
 }
 
 /// Cycles of the rotor-speed floor the allocator keeps, so that a speed measured up to this
@@ -157,7 +190,7 @@ pub const ALLOCATOR_FLOOR_HISTORY: usize = 64;
 /// have. Stamps are on the stack clock, ns; `u64::MAX` means "none".
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::AllocatorState::v3")]
+#[type_name("voliro::AllocatorState::v4")]
 pub struct AllocatorState {
     pub header: Header,
     /// 0: no command sent yet.
@@ -232,7 +265,7 @@ impl Default for AllocatorState {
 /// One IMU reading inside the estimator's state.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ImuReadingState::v3")]
+#[type_name("voliro::ImuReadingState::v4")]
 pub struct ImuReadingState {
     pub stamp_ns: u64,
     pub gyro_rad_s: [f64; 3],
@@ -248,7 +281,7 @@ pub struct ImuReadingState {
 /// state, so a pose captured before it is fused at that state instead.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::EstimatorState::v3")]
+#[type_name("voliro::EstimatorState::v4")]
 pub struct EstimatorState {
     pub header: Header,
     /// 0 initializing, 1 running, 2 fault, 3 acquiring (a candidate filter, gated

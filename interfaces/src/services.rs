@@ -91,7 +91,7 @@ impl<T> Topic<T> {
         }
     }
 
-    /// The full iceoryx2 service name, e.g. `voliro/v3/default/sensors/imu`. The namespace
+    /// The full iceoryx2 service name, e.g. `voliro/v4/default/sensors/imu`. The namespace
     /// keeps two stacks on one machine (parallel tests) apart; the version keeps revisions
     /// apart.
     pub fn service_name(&self, namespace: &str) -> String {
@@ -154,7 +154,7 @@ pub const FAULT_STATUS: Topic<FaultStatus> =
 
 pub const POSITION_CONTROL_STATE: Topic<PositionControlState> =
     Topic::new("handover/position-control", QOS_STATE, Delivery::Stream);
-pub const ATTITUDE_CONTROL_STATE: Topic<CycleOnlyState> =
+pub const ATTITUDE_CONTROL_STATE: Topic<AttitudeControlState> =
     Topic::new("handover/attitude-control", QOS_STATE, Delivery::Stream);
 pub const ALLOCATOR_STATE: Topic<AllocatorState> =
     Topic::new("handover/allocator", QOS_STATE, Delivery::Stream);

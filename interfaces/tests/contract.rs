@@ -136,7 +136,9 @@ fn every_payload() -> Vec<(String, String)> {
             phase,
             failsafe,
             armed,
-            in_air
+            in_air,
+            contact_normal_w,
+            contact_force_n
         }),
         layout!(FlightPhase),
         layout!(FailsafeCause),
@@ -176,7 +178,10 @@ fn every_payload() -> Vec<(String, String)> {
             rotor_speed_rad_s,
             tilt_rad,
             on_ground,
-            crashed
+            crashed,
+            contact_force_w_n,
+            in_contact,
+            reserved
         }),
         layout!(Health {
             header,
@@ -235,7 +240,13 @@ fn every_payload() -> Vec<(String, String)> {
             last_stamp_ns,
             known_attitude_q_wxyz,
             has_last_stamp,
-            has_known_attitude
+            has_known_attitude,
+            observer_integral_n_s,
+            external_force_w_n,
+            last_force_w_n,
+            contact_disturbance_n,
+            has_observer,
+            has_contact_disturbance
         }),
         layout!(CommanderState {
             header,
@@ -257,6 +268,16 @@ fn every_payload() -> Vec<(String, String)> {
             reserved
         }),
         layout!(CycleOnlyState { header }),
+        layout!(AttitudeControlState {
+            header,
+            observer_integral_n_m_s,
+            external_moment_n_m,
+            last_moment_n_m,
+            last_body_rate_rad_s,
+            last_stamp_ns,
+            has_observer,
+            reserved
+        }),
         layout!(ImuReadingState {
             stamp_ns,
             gyro_rad_s,

@@ -107,7 +107,8 @@ message!(
     velocity_m_s,
     acceleration_m_s2,
     attitude_q_wxyz,
-    body_rate_rad_s
+    body_rate_rad_s,
+    contact_normal_w
 );
 message!(ForceSetpoint, force_body_n);
 message!(WrenchSetpoint, force_body_n, moment_body_n_m);
@@ -132,13 +133,27 @@ message!(
     attitude_q_wxyz,
     body_rate_rad_s,
     rotor_speed_rad_s,
-    tilt_rad
+    tilt_rad,
+    contact_force_w_n
 );
 message!(Health);
 message!(TiltState, tilt_rad);
 message!(EscStatus, output);
 message!(HandoverMessage);
-message!(PositionControlState, integral_m_s2);
+message!(
+    PositionControlState,
+    integral_m_s2,
+    observer_integral_n_s,
+    external_force_w_n,
+    last_force_w_n
+);
+message!(
+    AttitudeControlState,
+    observer_integral_n_m_s,
+    external_moment_n_m,
+    last_moment_n_m,
+    last_body_rate_rad_s
+);
 message!(CommanderState);
 message!(CycleOnlyState);
 message!(AllocatorState, rotor_speed_rad_s, tilt_rad);

@@ -7,6 +7,15 @@
 //! with the gyro; `sign(q_w,err)` picks the shorter way round, as in the paper, to avoid
 //! unwinding. The rate loop is `M = J k_r (ω_des − ω̂) + ω̂ × J ω̂ − r_off × F` with `k_r` in 1/s,
 //! the paper's `k_r` scaled by the inertia so that each axis has the same bandwidth.
+//!
+//! **The external-moment observer** ([`ExternalMomentObserver`], `external_moment_observer` in
+//! attitude-control.toml). Euler's equation about the CoG, in B: `J ω̇ + ω × J ω = M + M_ext`,
+//! `M` the moment the rotors were asked for about the CoG and `M_ext` everything else (an
+//! inertia or rotor-drag error, a CoG that is not where the model says, a contact force's
+//! lever, the rotors' gyroscopic moments). With the body angular momentum `L = J ω`, the
+//! residual `M̂ = K (L(t) − L(0) − ∫₀ᵗ (M − ω × J ω + M̂) dτ)` obeys `dM̂/dt = K (M_ext − M̂)`:
+//! first order, time constant `1/K`, from the estimated body rate alone (the gyro less its
+//! bias; no differentiated rate). The rate loop subtracts `M̂`.
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use serde::Deserialize;
@@ -29,6 +38,34 @@ pub struct AttitudeControlConfig {
     /// An estimate older than this (against the force's cycle) is not flown on: no moment is
     /// commanded from a state that is not current, s.
     pub estimate_max_age_s: f64,
+    /// Whether the external-moment observer runs and its estimate is subtracted from the
+    /// moment (false: today's cascade alone, memoryless).
+    #[serde(default)]
+    pub external_moment_observer: bool,
+    /// Its time constant `1/K`, s.
+    #[serde(default = "default_moment_time_constant_s")]
+    pub external_moment_time_constant_s: f64,
+    /// The largest external moment it may compensate, per axis, N m (beyond: held there and
+    /// reported).
+    #[serde(default = "default_moment_limit_n_m")]
+    pub external_moment_limit_n_m: f64,
+    /// Estimates further apart than this are a gap: the observer restarts its integral, s.
+    #[serde(default = "default_max_dt_s")]
+    pub max_dt_s: f64,
+    /// The lag of the rotors' moment behind the command that the observer models, s (0:
+    /// the command acts at once).
+    #[serde(default)]
+    pub external_moment_actuator_lag_s: f64,
+}
+
+fn default_moment_time_constant_s() -> f64 {
+    0.05
+}
+fn default_moment_limit_n_m() -> f64 {
+    1.0
+}
+fn default_max_dt_s() -> f64 {
+    0.05
 }
 
 /// A config value that makes no sense.
@@ -56,7 +93,31 @@ impl AttitudeControlConfig {
         positive("max_body_rate_rad_s", &[self.max_body_rate_rad_s])?;
         positive("force_deadline_s", &[self.force_deadline_s])?;
         positive("setpoint_max_age_s", &[self.setpoint_max_age_s])?;
-        positive("estimate_max_age_s", &[self.estimate_max_age_s])
+        positive("estimate_max_age_s", &[self.estimate_max_age_s])?;
+        positive(
+            "external_moment_time_constant_s",
+            &[self.external_moment_time_constant_s],
+        )?;
+        positive(
+            "external_moment_limit_n_m",
+            &[self.external_moment_limit_n_m],
+        )?;
+        positive("max_dt_s", &[self.max_dt_s])?;
+        let lag = self.external_moment_actuator_lag_s;
+        if !(lag.is_finite() && lag >= 0.0) {
+            return Err(ConfigError {
+                key: "external_moment_actuator_lag_s",
+                reason: "must be finite and >= 0",
+            });
+        }
+        // One step per estimate (1 ms): the discrete pole 1 − dt/τ must stay well inside.
+        if self.external_moment_time_constant_s < 0.01 {
+            return Err(ConfigError {
+                key: "external_moment_time_constant_s",
+                reason: "must be >= 0.01 s (ten estimate periods)",
+            });
+        }
+        Ok(())
     }
 }
 
@@ -93,13 +154,130 @@ pub struct AttitudeReference {
     pub body_rate_rad_s: Vector3<f64>,
 }
 
-/// The cascade. It has no memory: each cycle depends only on its inputs.
+/// A momentum-based observer of the external moment about the CoG, in B (derivation in the
+/// crate's doc). Discretely, with the body rate `ω_k` of estimate k and the moment `M_{k−1}`
+/// commanded at the estimate before: `I_k = I_{k−1} + (M_{k−1} − ω_{k−1} × J ω_{k−1} + M̂_{k−1})
+/// dt`, `M̂_k = K (J ω_k − I_k)`; for a constant `M_ext` (and the gyroscopic term constant over
+/// the step) `M̂_k − M_ext = (1 − K dt)(M̂_{k−1} − M_ext)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExternalMomentObserver {
+    inertia_kg_m2: Matrix3<f64>,
+    gain_per_s: f64,
+    max_dt_s: f64,
+    /// The rotors' lag the commanded moment goes through before it acts, s (0: none).
+    actuator_time_constant_s: f64,
+    /// The share of a new command that acts over the next step: `1 − e^{−dt/τ_a}` of the
+    /// last step (1 on the first).
+    command_share: f64,
+    state: Option<MomentObserverState>,
+}
+
+/// The observer's state (for the handover): the momentum integral, N m s, the estimate, N m,
+/// the moment commanded last, N m, the gyroscopic moment at the last rate, N m, and the stamp
+/// of the last estimate, ns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MomentObserverState {
+    pub integral_n_m_s: Vector3<f64>,
+    pub estimate_n_m: Vector3<f64>,
+    pub last_moment_n_m: Vector3<f64>,
+    pub last_body_rate_rad_s: Vector3<f64>,
+    pub last_stamp_ns: u64,
+}
+
+impl ExternalMomentObserver {
+    pub fn new(
+        inertia_kg_m2: Matrix3<f64>,
+        time_constant_s: f64,
+        max_dt_s: f64,
+        actuator_time_constant_s: f64,
+    ) -> Self {
+        Self {
+            inertia_kg_m2,
+            gain_per_s: 1.0 / time_constant_s,
+            max_dt_s,
+            actuator_time_constant_s,
+            command_share: 1.0,
+            state: None,
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.state = None;
+    }
+
+    pub fn state(&self) -> Option<MomentObserverState> {
+        self.state
+    }
+
+    pub fn restore(&mut self, state: Option<MomentObserverState>) {
+        self.state = state;
+    }
+
+    /// Advances to the estimate stamped `stamp_ns` with body rate `omega`; returns `M̂`. The
+    /// first estimate, an older or repeated stamp, or a gap longer than `max_dt_s` starts the
+    /// integral from the present momentum, keeping the estimate.
+    pub fn update(&mut self, stamp_ns: u64, omega: &Vector3<f64>) -> Vector3<f64> {
+        let j = &self.inertia_kg_m2;
+        let k = self.gain_per_s;
+        let momentum = j * omega;
+        let next = match self.state {
+            Some(s)
+                if stamp_ns > s.last_stamp_ns
+                    && (stamp_ns - s.last_stamp_ns) as f64 * 1e-9 <= self.max_dt_s =>
+            {
+                let dt = (stamp_ns - s.last_stamp_ns) as f64 * 1e-9;
+                self.command_share = if self.actuator_time_constant_s > 0.0 {
+                    1.0 - (-dt / self.actuator_time_constant_s).exp()
+                } else {
+                    1.0
+                };
+                let w = s.last_body_rate_rad_s;
+                let integral = s.integral_n_m_s
+                    + (s.last_moment_n_m - w.cross(&(j * w)) + s.estimate_n_m) * dt;
+                MomentObserverState {
+                    integral_n_m_s: integral,
+                    estimate_n_m: k * (momentum - integral),
+                    last_moment_n_m: s.last_moment_n_m,
+                    last_body_rate_rad_s: *omega,
+                    last_stamp_ns: stamp_ns,
+                }
+            }
+            previous => {
+                self.command_share = 1.0;
+                let estimate = previous.map_or(Vector3::zeros(), |s| s.estimate_n_m);
+                MomentObserverState {
+                    integral_n_m_s: momentum - estimate / k,
+                    estimate_n_m: estimate,
+                    last_moment_n_m: previous.map_or(Vector3::zeros(), |s| s.last_moment_n_m),
+                    last_body_rate_rad_s: *omega,
+                    last_stamp_ns: stamp_ns,
+                }
+            }
+        };
+        self.state = Some(next);
+        next.estimate_n_m
+    }
+
+    /// The moment about the CoG commanded this cycle, N m. What acts over the next step is
+    /// the rotors' response to it: with `actuator_time_constant_s`, a first-order lag from
+    /// the moment acting now (exact for a piecewise-constant command), which is what the
+    /// integral then uses; otherwise the command itself.
+    pub fn record_command(&mut self, moment_n_m: &Vector3<f64>) {
+        let share = self.command_share;
+        if let Some(s) = self.state.as_mut() {
+            s.last_moment_n_m += share * (moment_n_m - s.last_moment_n_m);
+        }
+    }
+}
+
+/// The cascade. Without the observer it has no memory: each cycle depends only on its inputs.
 #[derive(Debug, Clone)]
 pub struct AttitudeController {
     config: AttitudeControlConfig,
     inertia_kg_m2: Matrix3<f64>,
     /// From the centre of gravity to the centre of the rotor plane, in B, m.
     com_offset_m: Vector3<f64>,
+    observer: ExternalMomentObserver,
 }
 
 /// One cycle's result.
@@ -110,6 +288,10 @@ pub struct AttitudeOutput {
     pub moment_n_m: Vector3<f64>,
     /// True if the attitude loop asked for more than `max_body_rate_rad_s` and was limited.
     pub rate_limited: bool,
+    /// The observer's estimate of the external moment about the CoG, N m (zero without).
+    pub external_moment_n_m: Vector3<f64>,
+    /// True if that estimate was beyond `external_moment_limit_n_m` and held there.
+    pub observer_limited: bool,
 }
 
 impl AttitudeController {
@@ -118,20 +300,68 @@ impl AttitudeController {
         inertia_kg_m2: Matrix3<f64>,
         com_offset_m: Vector3<f64>,
     ) -> Self {
+        let observer = ExternalMomentObserver::new(
+            inertia_kg_m2,
+            config.external_moment_time_constant_s,
+            config.max_dt_s,
+            config.external_moment_actuator_lag_s,
+        );
         Self {
             config,
             inertia_kg_m2,
             com_offset_m,
+            observer,
         }
     }
 
-    /// The moment for this cycle, given the body force the position loop asked for.
+    /// Stops the observer (on the ground, disarmed, without an estimate).
+    pub fn reset(&mut self) {
+        self.observer.reset();
+    }
+
+    pub fn observer_state(&self) -> Option<MomentObserverState> {
+        self.observer.state()
+    }
+
+    pub fn restore_observer(&mut self, state: Option<MomentObserverState>) {
+        self.observer.restore(state);
+    }
+
+    /// The moment for this cycle, given the body force the position loop asked for; without
+    /// the observer.
     pub fn update(
-        &self,
+        &mut self,
         state: &AttitudeState,
         reference: &AttitudeReference,
         force_body_n: &Vector3<f64>,
     ) -> AttitudeOutput {
+        self.update_observed(state, reference, force_body_n, None)
+    }
+
+    /// [`Self::update`], with the observer advanced to the estimate stamped `observe` (when
+    /// it is configured and `observe` is given: in the air); `None` resets it.
+    pub fn update_observed(
+        &mut self,
+        state: &AttitudeState,
+        reference: &AttitudeReference,
+        force_body_n: &Vector3<f64>,
+        observe: Option<u64>,
+    ) -> AttitudeOutput {
+        let (external_moment_n_m, observer_limited) =
+            match observe.filter(|_| self.config.external_moment_observer) {
+                Some(stamp_ns) => {
+                    let raw = self.observer.update(stamp_ns, &state.body_rate_rad_s);
+                    let limit = self.config.external_moment_limit_n_m;
+                    (
+                        raw.map(|m| m.clamp(-limit, limit)),
+                        raw.iter().any(|m| m.abs() > limit),
+                    )
+                }
+                None => {
+                    self.observer.reset();
+                    (Vector3::zeros(), false)
+                }
+            };
         let error = state.attitude.inverse() * reference.attitude;
         let q = error.quaternion();
         let shorter_way = if q.w >= 0.0 { 1.0 } else { -1.0 };
@@ -152,8 +382,10 @@ impl AttitudeController {
         let omega = state.body_rate_rad_s;
         let angular_acceleration =
             Vector3::from(self.config.k_rate_per_s).component_mul(&(rate_setpoint - omega));
-        let moment_about_cog =
-            self.inertia_kg_m2 * angular_acceleration + omega.cross(&(self.inertia_kg_m2 * omega));
+        let moment_about_cog = self.inertia_kg_m2 * angular_acceleration
+            + omega.cross(&(self.inertia_kg_m2 * omega))
+            - external_moment_n_m;
+        self.observer.record_command(&moment_about_cog);
         // The rotors act about the rotor-plane centre; the force there adds r_off × F about
         // the CoG, so ask the rotors for that much less.
         let moment_n_m = moment_about_cog - self.com_offset_m.cross(force_body_n);
@@ -161,6 +393,8 @@ impl AttitudeController {
             body_rate_setpoint_rad_s: rate_setpoint,
             moment_n_m,
             rate_limited,
+            external_moment_n_m,
+            observer_limited,
         }
     }
 }
@@ -193,6 +427,11 @@ mod tests {
                 setpoint_max_age_s: 0.5,
                 estimate_max_age_s: 0.02,
                 force_deadline_s: 0.05,
+                external_moment_observer: false,
+                external_moment_time_constant_s: 0.05,
+                external_moment_limit_n_m: 1.0,
+                max_dt_s: 0.05,
+                external_moment_actuator_lag_s: 0.0,
             },
             Matrix3::from_diagonal(&Vector3::new(0.03, 0.04, 0.09)),
             com_offset_m,
@@ -215,7 +454,7 @@ mod tests {
 
     #[test]
     fn small_pitch_error_gives_positive_pitch_moment_with_the_gains() {
-        let c = controller(Vector3::zeros());
+        let mut c = controller(Vector3::zeros());
         let angle = 0.01;
         let out = c.update(
             &still(UnitQuaternion::identity()),
@@ -232,7 +471,7 @@ mod tests {
     fn error_is_in_the_body_frame() {
         // Upside down (180° about y), a roll error about body x must give a body-x moment of
         // the same sign, not a mirrored one.
-        let c = controller(Vector3::zeros());
+        let mut c = controller(Vector3::zeros());
         let base = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), PI);
         let goal = base * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.05);
         let out = c.update(&still(base), &target(goal), &Vector3::zeros());
@@ -242,7 +481,7 @@ mod tests {
     #[test]
     fn the_shorter_way_round_is_taken() {
         // A 350° rotation about z is a −10° one: the controller must turn negatively.
-        let c = controller(Vector3::zeros());
+        let mut c = controller(Vector3::zeros());
         let goal = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 350f64.to_radians());
         let out = c.update(
             &still(UnitQuaternion::identity()),
@@ -262,7 +501,7 @@ mod tests {
 
     #[test]
     fn spinning_body_gets_the_gyroscopic_term() {
-        let c = controller(Vector3::zeros());
+        let mut c = controller(Vector3::zeros());
         let omega = Vector3::new(1.0, 2.0, 0.5);
         let state = AttitudeState {
             attitude: UnitQuaternion::identity(),
@@ -282,7 +521,7 @@ mod tests {
     fn com_offset_moment_is_removed_from_the_rotor_moment() {
         // CoG 1 cm below the rotor plane centre... r_off points from CoG to centre: −z (up).
         let r_off = Vector3::new(0.0, 0.0, -0.01);
-        let c = controller(r_off);
+        let mut c = controller(r_off);
         let force = Vector3::new(2.0, 0.0, -30.0);
         let out = c.update(
             &still(UnitQuaternion::identity()),
@@ -297,7 +536,7 @@ mod tests {
 
     #[test]
     fn large_errors_are_rate_limited_and_reported() {
-        let c = controller(Vector3::zeros());
+        let mut c = controller(Vector3::zeros());
         let goal = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 2.0);
         let out = c.update(
             &still(UnitQuaternion::identity()),
@@ -306,5 +545,101 @@ mod tests {
         );
         assert!(out.rate_limited);
         assert!((out.body_rate_setpoint_rad_s.norm() - 3.0).abs() < 1e-12);
+    }
+
+    /// A rigid body integrated independently (RK4 of Euler's equation with a full inertia
+    /// matrix, 10 substeps per 1 ms step) under a varying commanded moment and a constant
+    /// external one, spinning so that ω × Jω matters: the observer's estimate follows the
+    /// first-order law M_ext (1 − e^{−t/τ}) and ends on M_ext.
+    #[test]
+    fn the_observer_converges_to_a_constant_external_moment_with_its_time_constant() {
+        let j = Matrix3::new(0.03, 0.001, 0.0, 0.001, 0.04, 0.002, 0.0, 0.002, 0.09);
+        let j_inv = j.try_inverse().unwrap();
+        let tau = 0.05;
+        let external = Vector3::new(0.05, -0.12, 0.03);
+        let mut observer = ExternalMomentObserver::new(j, tau, 0.05, 0.0);
+        let mut omega = Vector3::new(0.3, -0.2, 0.5);
+        observer.update(0, &omega);
+        let dt = 1e-3;
+        let derivative =
+            |w: &Vector3<f64>, m: &Vector3<f64>| j_inv * (m + external - w.cross(&(j * w)));
+        for k in 1..=400u64 {
+            let t = k as f64 * dt;
+            let moment = Vector3::new(0.02 * (5.0 * t).sin(), 0.01, -0.01 * (3.0 * t).cos());
+            observer.record_command(&moment);
+            let h = dt / 10.0;
+            for _ in 0..10 {
+                let k1 = derivative(&omega, &moment);
+                let k2 = derivative(&(omega + 0.5 * h * k1), &moment);
+                let k3 = derivative(&(omega + 0.5 * h * k2), &moment);
+                let k4 = derivative(&(omega + h * k3), &moment);
+                omega += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+            }
+            let estimate = observer.update(k * 1_000_000, &omega);
+            let expected = external * (1.0 - (-t / tau).exp());
+            // The observer holds ω × Jω over each step: an error of the order of its change.
+            assert!(
+                (estimate - expected).norm() < 0.03 * external.norm(),
+                "{k}: {estimate} vs {expected}"
+            );
+        }
+        let last = observer.state().unwrap().estimate_n_m;
+        assert!((last - external).norm() < 0.01 * external.norm(), "{last}");
+    }
+
+    /// The cascade with the observer on a body whose inertia is 15% more than the model's and
+    /// with a constant disturbing moment: its attitude error is far smaller than without.
+    #[test]
+    fn the_observer_holds_the_attitude_against_a_moment_and_an_inertia_error() {
+        let fly = |observer: bool| {
+            let mut c = AttitudeController::new(
+                AttitudeControlConfig {
+                    k_attitude_per_s: [6.0, 6.0, 4.0],
+                    k_rate_per_s: [25.0, 25.0, 15.0],
+                    max_body_rate_rad_s: 3.0,
+                    setpoint_max_age_s: 0.5,
+                    estimate_max_age_s: 0.02,
+                    force_deadline_s: 0.05,
+                    external_moment_observer: observer,
+                    external_moment_time_constant_s: 0.05,
+                    external_moment_limit_n_m: 1.0,
+                    max_dt_s: 0.05,
+                    external_moment_actuator_lag_s: 0.0,
+                },
+                Matrix3::from_diagonal(&Vector3::new(0.03, 0.04, 0.09)),
+                Vector3::zeros(),
+            );
+            let j_true = Matrix3::from_diagonal(&Vector3::new(0.0345, 0.046, 0.099));
+            let j_inv = j_true.try_inverse().unwrap();
+            let disturbance = Vector3::new(0.1, -0.2, 0.05);
+            let mut attitude = UnitQuaternion::identity();
+            let mut omega = Vector3::zeros();
+            let mut applied = Vector3::zeros();
+            let mut worst = 0.0f64;
+            for k in 0..3000u64 {
+                let state = AttitudeState {
+                    attitude,
+                    body_rate_rad_s: omega,
+                };
+                let out = c.update_observed(
+                    &state,
+                    &target(UnitQuaternion::identity()),
+                    &Vector3::zeros(),
+                    Some(k * 1_000_000),
+                );
+                let dt = 1e-3;
+                let alpha = j_inv * (applied + disturbance - omega.cross(&(j_true * omega)));
+                attitude *= UnitQuaternion::from_scaled_axis((omega + 0.5 * alpha * dt) * dt);
+                omega += alpha * dt;
+                applied = out.moment_n_m;
+                if k > 1000 {
+                    worst = worst.max(attitude.angle());
+                }
+            }
+            worst
+        };
+        let (with, without) = (fly(true), fly(false));
+        assert!(without > 0.01, "{without}");
+        assert!(with < 0.02 * without, "{with} vs {without}");
     }
 }

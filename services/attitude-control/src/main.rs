@@ -6,13 +6,14 @@ use std::time::Duration;
 use anyhow::Context;
 use voliro_attitude_control::{
     reference_for_age, AttitudeControlConfig, AttitudeController, AttitudeReference, AttitudeState,
+    MomentObserverState,
 };
 use voliro_runtime::convert::{array, is_unit_quaternion, quaternion, vector};
 use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
 use interfaces::{
-    CycleOnlyState, EstimatorStatus, ForceSetpoint, PoseSetpoint, StateEstimate, Topic,
+    AttitudeControlState, EstimatorStatus, ForceSetpoint, PoseSetpoint, StateEstimate, Topic,
     WrenchSetpoint,
 };
 
@@ -36,6 +37,8 @@ struct AttitudeControl {
     last_moment_body_n_m: [f64; 3],
     /// Cycles whose result was refused.
     refused_cycles: u64,
+    /// Whether the last cycle held the observer's estimate at its limit (for the log).
+    observer_limited: bool,
     estimates: Subscriber<StateEstimate>,
     setpoints: Subscriber<PoseSetpoint>,
     wrench: Publisher<WrenchSetpoint>,
@@ -96,14 +99,33 @@ impl Task for AttitudeControl {
                         tracing::info!(cycle_ns = cycle, "pose setpoints are back");
                     }
                 }
-                array(
-                    &self
-                        .controller
-                        .update(&state, &reference, &force_body_n)
-                        .moment_n_m,
-                )
+                // The observer runs in the air only (on the ground the ground's reaction
+                // holds the attitude, and is no moment to push against at lift-off).
+                let observe = (setpoint.in_air != 0).then_some(estimate.header.stamp_ns);
+                let out =
+                    self.controller
+                        .update_observed(&state, &reference, &force_body_n, observe);
+                let limited = out.observer_limited;
+                if limited != std::mem::replace(&mut self.observer_limited, limited) {
+                    if limited {
+                        tracing::warn!(
+                            cycle_ns = cycle,
+                            external_moment_n_m = ?out.external_moment_n_m,
+                            "the external moment estimate is beyond its limit: compensating only up to it"
+                        );
+                    } else {
+                        tracing::info!(
+                            cycle_ns = cycle,
+                            "the external moment estimate is within its limit again"
+                        );
+                    }
+                }
+                array(&out.moment_n_m)
             }
-            _ => [0.0; 3],
+            _ => {
+                self.controller.reset();
+                [0.0; 3]
+            }
         };
         // Garbage in every value is finite: a moment that is not is refused, and the last one
         // holds for this cycle (the allocator refuses what is finite but absurd).
@@ -143,19 +165,38 @@ impl Task for AttitudeControl {
     }
 }
 
-/// Nothing carries over between cycles; the handover says only which cycle was answered last.
+/// The observer's state carries over (without the observer: nothing but the cycle).
 impl Swappable for AttitudeControl {
-    type State = CycleOnlyState;
+    type State = AttitudeControlState;
 
-    fn state_topic() -> Topic<CycleOnlyState> {
+    fn state_topic() -> Topic<AttitudeControlState> {
         interfaces::ATTITUDE_CONTROL_STATE
     }
 
-    fn snapshot(&self) -> CycleOnlyState {
-        CycleOnlyState::default()
+    fn snapshot(&self) -> AttitudeControlState {
+        match self.controller.observer_state() {
+            None => AttitudeControlState::default(),
+            Some(s) => AttitudeControlState {
+                observer_integral_n_m_s: array(&s.integral_n_m_s),
+                external_moment_n_m: array(&s.estimate_n_m),
+                last_moment_n_m: array(&s.last_moment_n_m),
+                last_body_rate_rad_s: array(&s.last_body_rate_rad_s),
+                last_stamp_ns: s.last_stamp_ns,
+                has_observer: 1,
+                ..Default::default()
+            },
+        }
     }
 
-    fn restore(&mut self, _state: &CycleOnlyState) -> Result<(), String> {
+    fn restore(&mut self, state: &AttitudeControlState) -> Result<(), String> {
+        let observer = (state.has_observer != 0).then(|| MomentObserverState {
+            integral_n_m_s: vector(&state.observer_integral_n_m_s),
+            estimate_n_m: vector(&state.external_moment_n_m),
+            last_moment_n_m: vector(&state.last_moment_n_m),
+            last_body_rate_rad_s: vector(&state.last_body_rate_rad_s),
+            last_stamp_ns: state.last_stamp_ns,
+        });
+        self.controller.restore_observer(observer);
         Ok(())
     }
 }
@@ -177,6 +218,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         without_estimate: false,
         last_moment_body_n_m: [0.0; 3],
         refused_cycles: 0,
+        observer_limited: false,
         holding: false,
         controller: AttitudeController::new(
             config,

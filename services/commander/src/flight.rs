@@ -561,6 +561,8 @@ impl Flight {
             body_rate_rad_s: Vector3::zeros(),
             scored,
             finished: false,
+            // A hold or a landing flies position only: whatever pushed stops pushing.
+            contact: None,
         };
         match self.state.phase {
             Phase::Disarmed => at_rest(self.state.pose, false),
@@ -632,6 +634,7 @@ pub fn landing_sample(config: &FlightConfig, start: Pose, ground_z_m: f64, t_s: 
         body_rate_rad_s,
         scored: false,
         finished: false,
+        contact: None,
     }
 }
 
@@ -698,6 +701,8 @@ mod tests {
             t_s,
             position_m: [0.0, 0.0, z],
             yaw_roll_pitch_deg: [0.0, 0.0, 0.0],
+            push_direction_w: None,
+            push_force_n: 0.0,
         };
         let scenario = Scenario {
             description: String::new(),
@@ -707,6 +712,7 @@ mod tests {
             endless: false,
             arm_at_s,
             faults: vec![],
+            contact: None,
         };
         scenario.validate().unwrap();
         Flight::new(config(), Trajectory::new(scenario))

@@ -211,6 +211,8 @@ impl Task for Commander {
                 failsafe: failsafe_cause(output.cause),
                 armed: output.armed as u32,
                 in_air: output.in_air as u32,
+                contact_normal_w: sample.contact.map_or([0.0; 3], |c| array(&c.normal_w)),
+                contact_force_n: sample.contact.map_or(0.0, |c| c.force_n),
                 ..Default::default()
             },
             imu.header.stamp_ns,

@@ -12,6 +12,17 @@ pub struct Keyframe {
     /// zxy Euler angles (yaw ψ about z, roll φ about x, pitch θ about y), degrees:
     /// `R = Rz(ψ) Rx(φ) Ry(θ)`.
     pub yaw_roll_pitch_deg: [f64; 3],
+    /// Push on the surroundings here: the direction in W (NED) along which the vehicle pushes
+    /// (into a wall; normalised on load), or none for position control. Between two
+    /// keyframes that push along the same direction the force blends from one's
+    /// `push_force_n` to the other's (minimum-jerk, as the pose) and only the position across
+    /// that direction is flown; any other segment is position control on every axis. So a
+    /// push starts and ends with keyframes pushing 0 N.
+    #[serde(default)]
+    pub push_direction_w: Option<[f64; 3]>,
+    /// The force of the push, N (>= 0; only with `push_direction_w`).
+    #[serde(default)]
+    pub push_force_n: f64,
 }
 
 /// A scenario, as written in `config/scenarios/<name>.toml`.
@@ -40,6 +51,10 @@ pub struct Scenario {
     /// applies them; the commander ignores them).
     #[serde(default, rename = "fault")]
     pub faults: Vec<ScenarioFault>,
+    /// A wall for the simulator (`[contact]`, services/simulator/src/contact.rs); the
+    /// commander does not read it.
+    #[serde(default)]
+    pub contact: Option<serde::de::IgnoredAny>,
 }
 
 /// A fault of a scenario: `target` and `kind` as `voliro fault` takes them.
@@ -67,6 +82,10 @@ pub enum ScenarioError {
     /// A value is NaN or infinite.
     #[error("`keyframe[{index}].{key}`: must be finite")]
     NotFinite { index: usize, key: &'static str },
+    /// A push makes no sense: a zero or non-finite direction, or a force that is negative,
+    /// not finite, or given without a direction.
+    #[error("`keyframe[{index}].{key}`: a push needs a non-zero finite direction and a finite force >= 0 (a force only with a direction)")]
+    BadPush { index: usize, key: &'static str },
     /// Keyframe times do not increase.
     #[error("`keyframe[{index}].t_s` = {t_s}: must be later than the previous keyframe")]
     TimeNotIncreasing { index: usize, t_s: f64 },
@@ -112,6 +131,23 @@ impl Scenario {
                 return Err(ScenarioError::NotFinite {
                     index,
                     key: "yaw_roll_pitch_deg",
+                });
+            }
+            if let Some(d) = k.push_direction_w {
+                let norm = d.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if !(norm.is_finite() && norm > 1e-6) {
+                    return Err(ScenarioError::BadPush {
+                        index,
+                        key: "push_direction_w",
+                    });
+                }
+            }
+            if !(k.push_force_n.is_finite() && k.push_force_n >= 0.0)
+                || (k.push_direction_w.is_none() && k.push_force_n != 0.0)
+            {
+                return Err(ScenarioError::BadPush {
+                    index,
+                    key: "push_force_n",
                 });
             }
             if index > 0 && k.t_s <= self.keyframes[index - 1].t_s {

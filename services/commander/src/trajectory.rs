@@ -15,6 +15,15 @@ pub struct PoseSample {
     pub body_rate_rad_s: Vector3<f64>,
     pub scored: bool,
     pub finished: bool,
+    /// Force control along a direction (a keyframe's push), if this segment pushes.
+    pub contact: Option<ContactSample>,
+}
+
+/// A push: along the unit `normal_w` (W), with `force_n`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactSample {
+    pub normal_w: Vector3<f64>,
+    pub force_n: f64,
 }
 
 /// `R = Rz(ψ) Rx(φ) Ry(θ)`, the paper's zxy convention.
@@ -87,7 +96,19 @@ impl Trajectory {
         let euler = ea + s * delta_e;
         let euler_rate = ds * delta_e;
 
+        // A segment pushes if both its keyframes push along the same direction (the last
+        // keyframe, held after the end, pushes on if it pushes).
+        let direction = |d: Option<[f64; 3]>| d.map(|d| Vector3::from(d).normalize());
+        let (da, db) = (direction(a.push_direction_w), direction(b.push_direction_w));
+        let contact = match (da, db) {
+            (Some(na), Some(nb)) if (na - nb).norm() < 1e-9 => Some(ContactSample {
+                normal_w: na,
+                force_n: a.push_force_n + s * (b.push_force_n - a.push_force_n),
+            }),
+            _ => None,
+        };
         PoseSample {
+            contact,
             position_m: pa + s * delta_p,
             velocity_m_s: ds * delta_p,
             acceleration_m_s2: dds * delta_p,
@@ -102,13 +123,15 @@ impl Trajectory {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::Keyframe;
+    use crate::scenario::{Keyframe, ScenarioError};
 
     fn scenario() -> Scenario {
         let k = |t_s, position_m, yaw_roll_pitch_deg| Keyframe {
             t_s,
             position_m,
             yaw_roll_pitch_deg,
+            push_direction_w: None,
+            push_force_n: 0.0,
         };
         Scenario {
             description: "test".into(),
@@ -122,6 +145,7 @@ mod tests {
             endless: false,
             arm_at_s: 0.0,
             faults: Vec::new(),
+            contact: None,
         }
     }
 
@@ -177,6 +201,8 @@ mod tests {
             t_s,
             position_m,
             yaw_roll_pitch_deg: [0.0; 3],
+            push_direction_w: None,
+            push_force_n: 0.0,
         };
         let mut scenario = Scenario {
             description: "hold".into(),
@@ -186,6 +212,7 @@ mod tests {
             endless: true,
             arm_at_s: 0.0,
             faults: Vec::new(),
+            contact: None,
         };
         scenario.validate().unwrap();
         let t = Trajectory::new(scenario.clone());
@@ -238,6 +265,35 @@ mod tests {
         assert!(matches!(
             s.validate(),
             Err(crate::ScenarioError::NotFinite { index: 1, .. })
+        ));
+    }
+
+    #[test]
+    fn a_push_blends_its_force_between_keyframes_pushing_the_same_way_only() {
+        let mut sc = scenario();
+        let north = Some([2.0, 0.0, 0.0]);
+        sc.keyframes[1].push_direction_w = north;
+        sc.keyframes[2].push_direction_w = north;
+        sc.keyframes[2].push_force_n = 6.0;
+        sc.validate().unwrap();
+        let t = Trajectory::new(sc.clone());
+        assert_eq!(t.sample(2.0).contact, None);
+        let mid = t.sample(7.0).contact.unwrap();
+        assert!((mid.normal_w - Vector3::x()).norm() < 1e-12);
+        // Halfway in time the minimum-jerk blend is at half.
+        assert!((mid.force_n - 3.0).abs() < 1e-12);
+        assert!((t.sample(10.0).contact.unwrap().force_n - 6.0).abs() < 1e-12);
+        let mut bad = sc.clone();
+        bad.keyframes[0].push_force_n = 1.0;
+        assert!(matches!(
+            bad.validate(),
+            Err(ScenarioError::BadPush { index: 0, .. })
+        ));
+        let mut bad = sc;
+        bad.keyframes[1].push_direction_w = Some([0.0; 3]);
+        assert!(matches!(
+            bad.validate(),
+            Err(ScenarioError::BadPush { index: 1, .. })
         ));
     }
 }

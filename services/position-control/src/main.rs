@@ -5,7 +5,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use voliro_position_control::{
-    reference_for_age, PositionControlConfig, PositionController, PositionReference, PositionState,
+    contact_reference, reference_for_age, ObserverState, PositionControlConfig, PositionController,
+    PositionReference, PositionState,
 };
 use voliro_runtime::convert::array;
 use voliro_runtime::convert::{is_unit_quaternion, quaternion, vector, wxyz};
@@ -36,6 +37,10 @@ struct PositionControl {
     last_force_body_n: Option<[f64; 3]>,
     /// Cycles whose inputs or result were refused.
     refused_cycles: u64,
+    /// The largest contact force a setpoint may ask for, N.
+    max_contact_force_n: f64,
+    /// Whether the last cycle held the observer's estimate at its limit (for the log).
+    observer_limited: bool,
     setpoints: Subscriber<PoseSetpoint>,
     force: Publisher<ForceSetpoint>,
     lockstep_timeout: Option<Duration>,
@@ -110,6 +115,25 @@ impl Task for PositionControl {
         {
             return self.hold_last(estimate, cycle, "a malformed estimate or setpoint");
         }
+        let contact = match setpoint
+            .map(|sp| {
+                contact_reference(
+                    sp.contact_normal_w,
+                    sp.contact_force_n,
+                    self.max_contact_force_n,
+                )
+            })
+            .transpose()
+        {
+            Ok(contact) => contact.flatten(),
+            Err(e) => {
+                tracing::warn!(
+                    cycle_ns = cycle,
+                    "refused the setpoint's contact request: {e}"
+                );
+                return self.hold_last(estimate, cycle, "a setpoint's contact request");
+            }
+        };
         let usable = matches!(
             estimate.status,
             EstimatorStatus::Tracking
@@ -170,7 +194,30 @@ impl Task for PositionControl {
                         tracing::info!(cycle_ns = cycle, "pose setpoints are back");
                     }
                 }
-                array(&self.controller.update(&state, &reference, sp.in_air != 0))
+                // A stale setpoint's contact request is not flown either: hold at rest.
+                let contact = contact.filter(|_| !holding);
+                let out = self.controller.update_with_contact(
+                    &state,
+                    &reference,
+                    contact.as_ref(),
+                    sp.in_air != 0,
+                );
+                let limited = self.controller.observer_limited();
+                if limited != std::mem::replace(&mut self.observer_limited, limited) {
+                    if limited {
+                        tracing::warn!(
+                            cycle_ns = cycle,
+                            external_force_w_n = ?out.external_force_w_n,
+                            "the external force estimate is beyond its limit: compensating only up to it"
+                        );
+                    } else {
+                        tracing::info!(
+                            cycle_ns = cycle,
+                            "the external force estimate is within its limit again"
+                        );
+                    }
+                }
+                array(&out.force_body_n)
             }
         };
         if !force_body_n.iter().all(|f| f.is_finite()) {
@@ -197,6 +244,7 @@ impl Swappable for PositionControl {
     }
 
     fn snapshot(&self) -> PositionControlState {
+        let (observer, contact_disturbance) = self.controller.observer_state();
         PositionControlState {
             integral_m_s2: array(&self.controller.integral_m_s2()),
             last_stamp_ns: self.controller.last_stamp_ns().unwrap_or(0),
@@ -205,6 +253,12 @@ impl Swappable for PositionControl {
                 .known_attitude
                 .map_or([1.0, 0.0, 0.0, 0.0], |q| wxyz(&q)),
             has_known_attitude: self.known_attitude.is_some() as u32,
+            observer_integral_n_s: observer.map_or([0.0; 3], |o| array(&o.integral)),
+            external_force_w_n: observer.map_or([0.0; 3], |o| array(&o.estimate)),
+            last_force_w_n: observer.map_or([0.0; 3], |o| array(&o.last_command)),
+            has_observer: observer.is_some() as u32,
+            contact_disturbance_n: contact_disturbance.unwrap_or(0.0),
+            has_contact_disturbance: contact_disturbance.is_some() as u32,
             ..Default::default()
         }
     }
@@ -219,9 +273,22 @@ impl Swappable for PositionControl {
             }
             self.known_attitude = Some(quaternion(&q));
         }
+        let observer = (state.has_observer != 0).then(|| ObserverState {
+            integral: vector(&state.observer_integral_n_s),
+            estimate: vector(&state.external_force_w_n),
+            last_command: vector(&state.last_force_w_n),
+        });
+        let contact_disturbance =
+            (state.has_contact_disturbance != 0).then_some(state.contact_disturbance_n);
+        if !contact_disturbance.unwrap_or(0.0).is_finite() {
+            return Err("the contact disturbance is not finite".to_string());
+        }
         self.controller
             .restore(vector(&state.integral_m_s2), last_stamp_ns)
-            .map_err(|e| e.to_string())
+            .map_err(|e| e.to_string())?;
+        self.controller
+            .restore_observer(observer, contact_disturbance);
+        Ok(())
     }
 }
 
@@ -243,6 +310,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         known_attitude: None,
         last_force_body_n: None,
         refused_cycles: 0,
+        max_contact_force_n: config.max_contact_force_n,
+        observer_limited: false,
         controller: PositionController::new(config, vehicle.mass_kg),
         setpoints: bus.waking_subscriber(interfaces::POSE_SETPOINT, 4)?,
         force: bus.publisher(interfaces::FORCE_SETPOINT)?,

@@ -1,6 +1,7 @@
 //! The simulator: Voliro's rigid-body, rotor and tilt dynamics, body drag and wind, the ground,
 //! seeded IMU and mocap, and the vehicle's faults (broken rotors and tilts, sensor failures,
-//! wind with Dryden turbulence, a payload) started and ended at simulated instants.
+//! wind with Dryden turbulence, a payload) started and ended at simulated instants, and a wall to
+//! touch ([`contact`]).
 //!
 //! A pure library (no messaging): [`Simulator::step`] advances one IMU period in fixed RK4
 //! substeps, in lockstep with whoever calls it. The state is plain data ([`VehicleState`]) and
@@ -14,6 +15,7 @@ pub mod actuators;
 pub mod aero;
 pub mod body;
 pub mod config;
+pub mod contact;
 pub mod fault_desk;
 pub mod faults;
 pub mod ground;

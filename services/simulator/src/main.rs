@@ -56,6 +56,42 @@ struct Args {
     /// flight controller's UDP address once it is listening.
     #[arg(long)]
     hardware_dir: Option<std::path::PathBuf>,
+    /// The scenario flown (`<config-dir>/scenarios/<name>.toml`): its `[contact]` table, if
+    /// any, puts a wall in the world (services/simulator/src/contact.rs).
+    #[arg(long)]
+    scenario: Option<String>,
+}
+
+/// The wall of the scenario's `[contact]` table for this seed, if it has an enabled one.
+fn scenario_wall(
+    args: &Args,
+    seed: u64,
+) -> anyhow::Result<Option<voliro_simulator::contact::ContactModel>> {
+    let Some(name) = &args.scenario else {
+        return Ok(None);
+    };
+    let scenarios = args.service.config_dir.join("scenarios");
+    let scenario: voliro_simulator::contact::ScenarioContact = load_config(
+        &scenarios,
+        &format!("{name}.toml"),
+        |s: &voliro_simulator::contact::ScenarioContact| {
+            s.contact.as_ref().map_or(Ok(()), |c| c.validate())
+        },
+    )?;
+    let Some(contact) = scenario.contact else {
+        return Ok(None);
+    };
+    let wall = contact.model(seed);
+    if let Some(w) = &wall {
+        tracing::info!(
+            stiffness_n_m = w.stiffness_n_m,
+            friction_coefficient = w.friction_coefficient,
+            "a wall at {:?}, normal {:?}",
+            w.plane_point_w_m,
+            w.normal_w
+        );
+    }
+    Ok(wall)
 }
 
 /// Who plays the sensors and actuators.
@@ -132,6 +168,10 @@ fn ground_truth(sim: &Simulator) -> GroundTruth {
         tilt_rad: actuators.tilt_rad,
         on_ground: truth.on_ground as u32,
         crashed: truth.crashed as u32,
+        contact_force_w_n: sim
+            .contact_force()
+            .map_or([0.0; 3], |c| array(&c.force_w_n)),
+        in_contact: sim.contact_force().is_some() as u32,
         ..Default::default()
     }
 }
@@ -339,6 +379,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let config: SimConfig = load_config(dir, "simulator.toml", SimConfig::validate)?;
     let seed = args.seed.unwrap_or(config.seed);
     let mut sim = Simulator::new(&vehicle, &config, seed)?;
+    sim.set_contact(scenario_wall(&args, seed)?);
     let end_ns = args.duration_s.map(|s| (s * 1e9).round() as u64);
     if args.hardware == Hardware::Emulated {
         let run = hardware_loop::run(&args, &vehicle, &config, sim, end_ns)?;

@@ -10,6 +10,7 @@ use crate::body::{
     derivatives, rk4_step, rk4_step_with, BodyWrench, MassProperties, RigidBodyState,
     WrenchOverStep,
 };
+use crate::contact::ContactModel;
 use crate::faults::ActuatorFaults;
 use crate::ground::{GroundModel, Touchdown};
 use crate::SimConfig;
@@ -46,6 +47,8 @@ pub struct Model {
     pub actuators: ActuatorModel,
     pub ground: GroundModel,
     pub aero: AeroConfig,
+    /// A wall the vehicle can touch (`None`: none, and the physics is that without walls).
+    pub contact: Option<ContactModel>,
 }
 
 impl Model {
@@ -72,6 +75,7 @@ impl Model {
                 friction_time_constant_s: config.ground_friction_time_constant_s,
             },
             aero: config.aero,
+            contact: None,
         }
     }
 
@@ -116,7 +120,11 @@ impl Model {
     pub fn applied_wrench(&self, state: &VehicleState, d: &Disturbance) -> BodyWrench {
         let rotors = self.rotor_wrench_in(&state.actuators, d);
         let air = self.aero.air_velocity_w(d.wind_w_m_s);
-        self.with_drag(&state.body, &rotors, air.as_ref())
+        let wrench = self.with_drag(&state.body, &rotors, air.as_ref());
+        match &self.contact {
+            None => wrench,
+            Some(wall) => wall.add_to(&state.body, &wrench),
+        }
     }
 
     /// Whether a vehicle in `state` is held by the ground right now.
@@ -199,10 +207,14 @@ pub fn substep_in(
         mid: model.rotor_wrench_in(&act_mid, d),
         end: model.rotor_wrench_in(&act_end, d),
     };
-    next.body = match air {
-        None => rk4_step(&state.body, &wrench, dt_s, &model.mass),
-        Some(air) => rk4_step_with(&state.body, &wrench, dt_s, &model.mass, |stage, w| {
+    next.body = match (air, &model.contact) {
+        (None, None) => rk4_step(&state.body, &wrench, dt_s, &model.mass),
+        (Some(air), None) => rk4_step_with(&state.body, &wrench, dt_s, &model.mass, |stage, w| {
             model.with_drag(stage, w, Some(&air))
+        }),
+        // A wall: its push depends on the state, so it is evaluated at every RK4 stage.
+        (air, Some(wall)) => rk4_step_with(&state.body, &wrench, dt_s, &model.mass, |stage, w| {
+            wall.add_to(stage, &model.with_drag(stage, w, air.as_ref()))
         }),
     };
     next.on_ground = false;

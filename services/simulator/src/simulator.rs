@@ -267,6 +267,17 @@ impl Simulator {
     pub fn model(&self) -> &Model {
         &self.model
     }
+
+    /// Puts a wall in the world from now on (`None`: none). Call before the first step: the
+    /// t = 0 IMU sample was taken without it.
+    pub fn set_contact(&mut self, wall: Option<crate::contact::ContactModel>) {
+        self.model.contact = wall;
+    }
+
+    /// The wall's push on the vehicle now, if it touches one.
+    pub fn contact_force(&self) -> Option<crate::contact::ContactForce> {
+        self.model.contact.as_ref()?.force(&self.state.body)
+    }
 }
 
 mod fault_api;

@@ -96,6 +96,8 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackP
             "commander" => args.extend(["--scenario".into(), options.scenario.to_string()]),
             "simulator" => {
                 args.extend(["--wait-for".into(), peers.join(",")]);
+                // The scenario's `[contact]` table (a wall) is the simulator's to read.
+                args.extend(["--scenario".into(), options.scenario.to_string()]);
                 if let Some(duration_s) = options.duration_s {
                     args.extend(["--duration-s".into(), duration_s.to_string()]);
                 }

@@ -9,8 +9,9 @@ pub const ESTIMATE_FILE: &str = "estimate.csv";
 /// Actuator file name.
 pub const ACTUATORS_FILE: &str = "actuators.csv";
 
-/// Columns of `ground_truth.csv`; booleans are 0/1.
-pub const GROUND_TRUTH_HEADER: [&str; 16] = [
+/// Columns of `ground_truth.csv`; booleans are 0/1; `contact_f*_n` is a wall's push on the
+/// vehicle in W, N.
+pub const GROUND_TRUTH_HEADER: [&str; 20] = [
     "t_s",
     "x_m",
     "y_m",
@@ -27,14 +28,33 @@ pub const GROUND_TRUTH_HEADER: [&str; 16] = [
     "r_rad_s",
     "on_ground",
     "crashed",
+    "contact_fx_n",
+    "contact_fy_n",
+    "contact_fz_n",
+    "in_contact",
 ];
 
 /// Columns of `setpoint.csv`; `scored` is 0/1; `phase` and `failsafe` are the commander's
 /// `FlightPhase` and `FailsafeCause` as numbers (0 Disarmed, 1 Mission, 2 Hold, 3 Land; 0 none,
 /// 1 mission finished, 2 mocap lost, 3 estimate unusable, 4 actuator failed, 5 process
-/// unhealthy, 6 commanded).
-pub const SETPOINT_HEADER: [&str; 11] = [
-    "t_s", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz", "scored", "phase", "failsafe",
+/// unhealthy, 6 commanded). `push_*` is the push of force control (direction in W, force in
+/// N; all zero without).
+pub const SETPOINT_HEADER: [&str; 15] = [
+    "t_s",
+    "x_m",
+    "y_m",
+    "z_m",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "scored",
+    "phase",
+    "failsafe",
+    "push_nx",
+    "push_ny",
+    "push_nz",
+    "push_force_n",
 ];
 
 /// Columns of `estimate.csv`; `tracking` is 0/1.

@@ -24,7 +24,7 @@ pub use write::{write_csv_dir, WriteError};
 use voliro_vehicle::ROTOR_COUNT_USIZE;
 
 /// The simulator's true state at one cycle.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct GroundTruthRow {
     /// Simulated time.
     pub t_s: f64,
@@ -40,10 +40,14 @@ pub struct GroundTruthRow {
     pub on_ground: bool,
     /// The simulator declared a crash.
     pub crashed: bool,
+    /// The push of a contact surface (the simulator's wall) on the vehicle, in W, N.
+    pub contact_force_w_n: [f64; 3],
+    /// The vehicle touches the contact surface.
+    pub in_contact: bool,
 }
 
 /// The reference the controllers track at one cycle.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SetpointRow {
     /// Simulated time.
     pub t_s: f64,
@@ -57,6 +61,9 @@ pub struct SetpointRow {
     pub phase: u32,
     /// The commander's failsafe cause, as its number.
     pub failsafe: u32,
+    /// The direction the vehicle is to push along, in W (zero: no push), and the force, N.
+    pub push_direction_w: [f64; 3],
+    pub push_force_n: f64,
 }
 
 /// The estimator's output at one cycle.

@@ -83,6 +83,8 @@ pub fn read_csv_dir(dir: &Path) -> Result<FlightLog, ReadError> {
                 body_rate_rad_s: c.f64s()?,
                 on_ground: c.flag()?,
                 crashed: c.flag()?,
+                contact_force_w_n: c.f64s()?,
+                in_contact: c.flag()?,
             })
         })?,
         setpoint: read_file(dir, SETPOINT_FILE, &SETPOINT_HEADER, |c| {
@@ -93,6 +95,8 @@ pub fn read_csv_dir(dir: &Path) -> Result<FlightLog, ReadError> {
                 scored: c.flag()?,
                 phase: c.u32()?,
                 failsafe: c.u32()?,
+                push_direction_w: c.f64s()?,
+                push_force_n: c.f64()?,
             })
         })?,
         estimate: read_file(dir, ESTIMATE_FILE, &ESTIMATE_HEADER, |c| {

@@ -52,6 +52,7 @@ pub fn noisy_flip_log(cycles: usize, seed: u64) -> FlightLog {
             scored,
             phase: 1,
             failsafe: 0,
+            ..Default::default()
         });
         log.ground_truth.push(GroundTruthRow {
             t_s,
@@ -61,6 +62,7 @@ pub fn noisy_flip_log(cycles: usize, seed: u64) -> FlightLog {
             body_rate_rad_s: noise3(),
             on_ground: k == 0,
             crashed: false,
+            ..Default::default()
         });
         log.estimate.push(EstimateRow {
             t_s,

@@ -123,6 +123,8 @@ fn truth_fields(r: &GroundTruthRow, out: &mut Fields) {
     out.f64s(&r.body_rate_rad_s);
     out.flag(r.on_ground);
     out.flag(r.crashed);
+    out.f64s(&r.contact_force_w_n);
+    out.flag(r.in_contact);
 }
 
 fn setpoint_fields(r: &SetpointRow, out: &mut Fields) {
@@ -132,6 +134,8 @@ fn setpoint_fields(r: &SetpointRow, out: &mut Fields) {
     out.flag(r.scored);
     out.u32(r.phase);
     out.u32(r.failsafe);
+    out.f64s(&r.push_direction_w);
+    out.f64(r.push_force_n);
 }
 
 fn estimate_fields(r: &EstimateRow, out: &mut Fields) {

@@ -20,6 +20,7 @@ fn push_cycle(
         scored,
         phase: 1,
         failsafe: 0,
+        ..Default::default()
     });
     log.ground_truth.push(GroundTruthRow {
         t_s,
@@ -29,6 +30,7 @@ fn push_cycle(
         body_rate_rad_s: [0.0; 3],
         on_ground: false,
         crashed: false,
+        ..Default::default()
     });
     log.estimate.push(EstimateRow {
         t_s,

@@ -56,10 +56,12 @@ fn vehicle_value(config: &Path, key: &str) -> f64 {
 fn hover_with_a_heavier_vehicle_and_weaker_rotors_meets_the_bars() {
     let (json, log) = fly("hover");
     assert_eq!(json["crashed"], false, "{json}");
-    assert!(number(&json, "position_rmse_m") <= 0.02, "{json}");
+    // Issue 12's target under model error (measured 2.6 mm with the external-force observer,
+    // 11.0 mm without it).
+    assert!(number(&json, "position_rmse_m") <= 0.005, "{json}");
     assert!(number(&json, "attitude_rmse_deg") <= 1.0, "{json}");
 
-    // The mismatch reached the physics and the integrator found the thrust it needs: over the
+    // The mismatch reached the physics and the observer found the thrust it needs: over the
     // last two seconds of the mission (before its landing) the rotors hold the plant's weight, Σ μ' n² = m' g, which is 1.1 / 0.95
     // = 16% more than the model's rotor speeds squared would give.
     let config = log.parent().expect("scratch dir").join("config");
@@ -101,7 +103,9 @@ fn hover_with_a_heavier_vehicle_and_weaker_rotors_meets_the_bars() {
 fn flip_with_a_heavier_vehicle_and_weaker_rotors_meets_the_bars() {
     let (json, _) = fly("flip");
     assert_eq!(json["crashed"], false, "{json}");
-    assert!(number(&json, "position_max_error_m") <= 0.10, "{json}");
+    // Issue 12's target under model error, 2 cm (measured 4.5 mm with the observers, 62.6 mm
+    // without them).
+    assert!(number(&json, "position_max_error_m") <= 0.02, "{json}");
     assert!(
         (number(&json, "max_pitch_deg") - 180.0).abs() <= 1.0,
         "{json}"

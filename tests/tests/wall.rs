@@ -16,7 +16,6 @@ use voliro_system_tests::{config_copy, fly_with, number, Table};
 /// The wall's figures over the scored window (pushing 5 N), from the logs.
 #[derive(Debug)]
 struct WallFigures {
-    cycles: usize,
     force_rmse_n: f64,
     force_max_error_n: f64,
     out_of_contact_cycles: usize,
@@ -65,7 +64,6 @@ fn wall_figures(dir: &Path) -> WallFigures {
     );
     let n = cycles as f64;
     WallFigures {
-        cycles,
         force_rmse_n: (force_sq / n).sqrt(),
         force_max_error_n: force_max,
         out_of_contact_cycles: out_of_contact,

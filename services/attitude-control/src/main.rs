@@ -74,7 +74,14 @@ impl Task for AttitudeControl {
                 tracing::info!(cycle_ns = cycle, "a current, usable estimate again");
             }
         }
+        // Garbage in every value is finite: a malformed estimate or setpoint is refused before
+        // it reaches the controller (its observer would carry the garbage on for many cycles),
+        // and the last moment holds for this cycle (the allocator refuses what is finite but
+        // absurd).
+        let malformed = estimate.is_some_and(|e| !is_unit_quaternion(&e.attitude_q_wxyz))
+            || setpoint.is_some_and(|sp| !is_unit_quaternion(&sp.attitude_q_wxyz));
         let moment_body_n_m = match (estimate, setpoint) {
+            _ if malformed => [f64::NAN; 3],
             // Zero force means the position loop wants the rotors idle: no moment either.
             (Some(estimate), Some(setpoint)) if force_body_n.norm() > 0.0 => {
                 let state = AttitudeState {
@@ -127,10 +134,7 @@ impl Task for AttitudeControl {
                 [0.0; 3]
             }
         };
-        // Garbage in every value is finite: a moment that is not is refused, and the last one
-        // holds for this cycle (the allocator refuses what is finite but absurd).
-        let malformed = estimate.is_some_and(|e| !is_unit_quaternion(&e.attitude_q_wxyz))
-            || setpoint.is_some_and(|sp| !is_unit_quaternion(&sp.attitude_q_wxyz));
+        // A moment that is not finite is refused too.
         let moment_body_n_m = if !malformed && moment_body_n_m.iter().all(|m| m.is_finite()) {
             self.last_moment_body_n_m = moment_body_n_m;
             moment_body_n_m

@@ -10,6 +10,7 @@ use crate::body::{
     derivatives, rk4_step, rk4_step_over, rk4_step_with, BodyWrench, MassProperties,
     RigidBodyState, WrenchOverStep,
 };
+use crate::contact::ContactModel;
 use crate::faults::ActuatorFaults;
 use crate::ground::{GroundModel, Touchdown};
 use crate::rotor_aero::RotorAero;
@@ -52,6 +53,8 @@ pub struct Model {
     pub tilt_zero_offset_rad: Option<[f64; N]>,
     /// The rotors' inflow, wake and gyroscopic effects (`[rotor_aero]`), if any acts.
     pub rotor_aero: Option<RotorAero>,
+    /// A wall the vehicle can touch (`None`: none, and the physics is that without walls).
+    pub contact: Option<ContactModel>,
 }
 
 impl Model {
@@ -98,6 +101,7 @@ impl Model {
             aero: config.aero,
             tilt_zero_offset_rad: None,
             rotor_aero: None,
+            contact: None,
         }
     }
 
@@ -153,11 +157,16 @@ impl Model {
     /// of gravity: the rotors (under `d`'s faults) and the drag.
     pub fn applied_wrench(&self, state: &VehicleState, d: &Disturbance) -> BodyWrench {
         let air = self.aero.air_velocity_w(d.wind_w_m_s);
-        if let Some(rotor_aero) = &self.rotor_aero {
-            return self.aero_stage_wrench(rotor_aero, &state.body, &state.actuators, d, air);
+        let wrench = if let Some(rotor_aero) = &self.rotor_aero {
+            self.aero_stage_wrench(rotor_aero, &state.body, &state.actuators, d, air)
+        } else {
+            let rotors = self.rotor_wrench_in(&state.actuators, d);
+            self.with_drag(&state.body, &rotors, air.as_ref())
+        };
+        match &self.contact {
+            None => wrench,
+            Some(wall) => wall.add_to(&state.body, &wrench),
         }
-        let rotors = self.rotor_wrench_in(&state.actuators, d);
-        self.with_drag(&state.body, &rotors, air.as_ref())
     }
 
     /// With `[rotor_aero]`: the rotors' wrench depends on the body's motion through the air,
@@ -279,10 +288,14 @@ pub fn substep_in(
         mid: model.rotor_wrench_in(&act_mid, d),
         end: model.rotor_wrench_in(&act_end, d),
     };
-    next.body = match air {
-        None => rk4_step(&state.body, &wrench, dt_s, &model.mass),
-        Some(air) => rk4_step_with(&state.body, &wrench, dt_s, &model.mass, |stage, w| {
+    next.body = match (air, &model.contact) {
+        (None, None) => rk4_step(&state.body, &wrench, dt_s, &model.mass),
+        (Some(air), None) => rk4_step_with(&state.body, &wrench, dt_s, &model.mass, |stage, w| {
             model.with_drag(stage, w, Some(&air))
+        }),
+        // A wall: its push depends on the state, so it is evaluated at every RK4 stage.
+        (air, Some(wall)) => rk4_step_with(&state.body, &wrench, dt_s, &model.mass, |stage, w| {
+            wall.add_to(stage, &model.with_drag(stage, w, air.as_ref()))
         }),
     };
     land_if_in_contact(next, model)
@@ -320,7 +333,11 @@ fn substep_with_rotor_aero(
     }
     let stages = [state.actuators, act_mid, act_end];
     next.body = rk4_step_over(&state.body, &stages, dt_s, &model.mass, |stage, act| {
-        model.aero_stage_wrench(rotor_aero, stage, act, d, air)
+        let wrench = model.aero_stage_wrench(rotor_aero, stage, act, d, air);
+        match &model.contact {
+            None => wrench,
+            Some(wall) => wall.add_to(stage, &wrench),
+        }
     });
     land_if_in_contact(next, model)
 }

@@ -422,6 +422,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             let scenario = scenario.context("a scenario is needed")?;
             if let Some(runs) = run_set.runs {
+                let per_run = [
+                    ("--seed (use --first-seed)", seed.is_some()),
+                    ("--log", log.is_some()),
+                    ("--namespace", namespace.is_some()),
+                    ("--realtime", realtime),
+                    ("--hardware", hardware != HardwareArg::Simulated),
+                    ("--swap", !swap.is_empty()),
+                    ("--kill", !kill.is_empty()),
+                    ("--hang", !hang.is_empty()),
+                ];
+                if let Some((option, _)) = per_run.iter().find(|(_, given)| *given) {
+                    anyhow::bail!("--runs flies lockstep runs of their own seeds and namespaces: {option} is not an option of a run set");
+                }
                 let config_dir = sim::find_config_dir(config_dir.as_deref(), &bin_dir)?;
                 return run_monte_carlo(
                     &scenario,

@@ -1,12 +1,35 @@
 //! Beyond the paper's envelope (issue 12): the 90° cases the paper left out, flown in lockstep
-//! with the allocator.toml that ships (the differential allocation). The bars are set from
+//! with the differential allocation (a copy of the config with `method = "differential"`; the
+//! shipped default is still the pseudo-inverse). The bars are set from
 //! the measurements in ARCHITECTURE.md ("Allocation through the singular cases"), each between
 //! what the differential allocation flies and what the pseudo-inverse (`method =
 //! "pseudo-inverse"`) flies where the latter is really worse; the figures of both are there.
 
 use std::path::Path;
 
-use voliro_system_tests::{config_copy, fly, fly_with, number, toml_in, Table};
+use std::path::PathBuf;
+
+use voliro_system_tests::{config_copy, fly_with, number, toml_in, Table};
+
+/// A copy of the checkout's config that flies the differential allocation.
+fn differential_config(tag: &str) -> PathBuf {
+    let config = config_copy(tag);
+    let path = config.join("allocator.toml");
+    let text = std::fs::read_to_string(&path).expect("allocator.toml");
+    let from = "\nmethod = \"pseudo-inverse\"\n";
+    assert!(
+        text.contains(from),
+        "allocator.toml has no `method = \"pseudo-inverse\"`"
+    );
+    std::fs::write(&path, text.replace(from, "\nmethod = \"differential\"\n")).expect("write");
+    config
+}
+
+/// Flies `scenario` with `config`; the JSON and the log directory.
+fn fly_in(config: &Path, scenario: &str) -> (serde_json::Value, PathBuf) {
+    let log = config.parent().expect("scratch dir").join("log");
+    (fly_with(config, scenario, 2018, &log), log)
+}
 
 /// The rotors' top speed of the config in `config`, rad/s: sqrt(max thrust / mu).
 fn max_rotor_speed_rad_s(config: &Path) -> f64 {
@@ -73,7 +96,8 @@ const HELD_UNTIL_S: f64 = 22.0;
 
 #[test]
 fn hold_pitch_90_flies_with_more_rotor_margin_than_the_minimum_norm() {
-    let (json, log) = fly("hold-pitch-90", 2018, "envelope");
+    let config = differential_config("envelope-pitch");
+    let (json, log) = fly_in(&config, "hold-pitch-90");
     assert_eq!(json["crashed"], false, "{json}");
     assert_eq!(json["ended_on_ground"], true, "{json}");
     assert!(number(&json, "position_rmse_m") <= 0.008, "{json}");
@@ -81,7 +105,7 @@ fn hold_pitch_90_flies_with_more_rotor_margin_than_the_minimum_norm() {
     assert_eq!(number(&json, "rotor_saturation_fraction"), 0.0, "{json}");
     // Measured 0.835 n_max; the pseudo-inverse puts rotors 1 and 2 at 0.876 (the issue's
     // quasi-static 0.87).
-    let n_max = max_rotor_speed_rad_s(&voliro_system_tests::config_dir());
+    let n_max = max_rotor_speed_rad_s(&config);
     let peak = peak_speed_fraction(&log, n_max, HELD_FROM_S, HELD_UNTIL_S);
     assert!(peak <= 0.85, "peak rotor speed {peak:.3} n_max");
 }
@@ -91,7 +115,7 @@ fn a_vehicle_heavy_enough_to_saturate_the_minimum_norm_at_90_pitch_does_not_satu
     // 1.35 times the mass (4.32 kg), known to the controllers: the paper's case of a heavier
     // vehicle. Quasi-statically the minimum norm needs 1.03 of the maximum thrust of rotors 1
     // and 2 (the pseudo-inverse method flew it with both at n_max in every scored cycle).
-    let config = config_copy("envelope-heavy");
+    let config = differential_config("envelope-heavy");
     let path = config.join("vehicle.toml");
     let text = std::fs::read_to_string(&path).expect("vehicle.toml");
     assert!(
@@ -99,8 +123,7 @@ fn a_vehicle_heavy_enough_to_saturate_the_minimum_norm_at_90_pitch_does_not_satu
         "vehicle.toml has no `mass_kg = 3.2`"
     );
     std::fs::write(&path, text.replace("mass_kg = 3.2\n", "mass_kg = 4.32\n")).expect("write");
-    let log = config.parent().expect("scratch dir").join("log");
-    let json = fly_with(&config, "hold-pitch-90", 2018, &log);
+    let (json, log) = fly_in(&config, "hold-pitch-90");
     assert_eq!(json["crashed"], false, "{json}");
     assert!(number(&json, "position_rmse_m") <= 0.008, "{json}");
     assert_eq!(number(&json, "rotor_saturation_fraction"), 0.0, "{json}");
@@ -112,12 +135,13 @@ fn a_vehicle_heavy_enough_to_saturate_the_minimum_norm_at_90_pitch_does_not_satu
 
 #[test]
 fn rolling_through_90_and_a_full_roll_never_jump_a_tilt() {
-    let (json, log) = fly("roll-90", 2018, "envelope");
+    let config = differential_config("envelope-roll");
+    let (json, log) = fly_in(&config, "roll-90");
     assert_eq!(json["crashed"], false, "{json}");
     assert_eq!(json["ended_on_ground"], true, "{json}");
     // No commanded tilt moves more in one 1 ms cycle than the drive can (7.85 rad/s): the
     // pseudo-inverse commands 151° flips of rotors 1 and 2 at 90° roll and 2π unwinds.
-    let vehicle = toml_in(&voliro_system_tests::config_dir(), "vehicle.toml");
+    let vehicle = toml_in(&config, "vehicle.toml");
     let rate = vehicle["max_tilt_rate_rad_s"].as_float().expect("a number");
     let step = largest_tilt_step_rad(&log, "cmd");
     assert!(step <= rate * 1e-3 * (1.0 + 1e-9), "tilt step {step} rad");

@@ -5,7 +5,17 @@ mod common;
 
 use common::*;
 use nalgebra::{UnitQuaternion, Vector3};
-use voliro_allocator::{differential, Availability, PreviousCommand};
+use voliro_allocator::{
+    differential, AllocationMethod, AllocatorConfig, Availability, PreviousCommand,
+};
+
+/// The shipped config with the differential allocation (the default is the pseudo-inverse).
+fn differential_config() -> AllocatorConfig {
+    AllocatorConfig {
+        method: AllocationMethod::Differential,
+        ..shipped_config()
+    }
+}
 
 /// The weight in the body frame at roll `roll_rad` (about body x, zxy with yaw and pitch 0).
 fn weight_in_body(roll_rad: f64, weight_n: f64) -> Vector3<f64> {
@@ -41,7 +51,7 @@ fn a_slow_full_roll_never_steps_a_tilt_beyond_the_rate_limit_nor_leaves_the_trav
     // 360° in 14 s at 1 kHz, the weight held throughout, then 3 s level: every tilt within one
     // rate-limited step per cycle and ±6.18 rad; the rotors unwind on the way, and level again
     // the wrench is made.
-    let config = shipped_config();
+    let config = differential_config();
     let a = allocator(&config);
     let p = params();
     let step_limit = p.max_tilt_rate_rad_s * config.differential.cycle_period_s;
@@ -87,7 +97,7 @@ fn a_slow_full_roll_never_steps_a_tilt_beyond_the_rate_limit_nor_leaves_the_trav
 
 #[test]
 fn a_failed_rotor_and_a_stuck_tilt_are_flown_around() {
-    let config = shipped_config();
+    let config = differential_config();
     let mut a = allocator(&config);
     let force = weight_in_body(0.3, weight_n());
     let mut previous: Option<PreviousCommand> = None;

@@ -8,9 +8,10 @@ use iceoryx2::prelude::*;
 use voliro_interfaces::Topic;
 
 use crate::args::ServiceArgs;
+use crate::doorbell::{mechanism, Doorbell, Mechanism};
 use crate::faults::FaultTable;
 use crate::message::Message;
-use crate::ports::{OutputGate, PortFaults, Publisher, Subscriber};
+use crate::ports::{OutputGate, PortFaults, Publisher, Sleeper, Subscriber, Waker};
 
 /// A failure of the middleware, with what we were doing when it happened.
 #[derive(Debug, thiserror::Error)]
@@ -187,15 +188,15 @@ impl Bus {
             .publisher_builder()
             .create()
             .map_err(|e| port_error(&name, "publisher", e))?;
-        let notifier = if notify {
-            Some(
+        let notifier = match (notify, mechanism()) {
+            (false, _) => None,
+            (true, Mechanism::Futex) => Some(Waker::Bell(open_bell(&name)?)),
+            (true, Mechanism::Iceoryx2Event | Mechanism::Iceoryx2Eager) => Some(Waker::Event(
                 self.open_event(&topic, &name)?
                     .notifier_builder()
                     .create()
                     .map_err(|e| port_error(&name, "notifier", e))?,
-            )
-        } else {
-            None
+            )),
         };
         self.register(topic.name, PortSide::Publisher);
         Ok(Publisher::new(
@@ -225,22 +226,40 @@ impl Bus {
     }
 
     /// A subscriber that can also sleep until its topic is published: a trigger input, or an
-    /// input that lockstep waits on.
+    /// input that lockstep waits on. With the doorbell (the default) it costs a publisher
+    /// nothing while it is not asleep.
     pub fn waking_subscriber<T: Message>(
         &self,
         topic: Topic<T>,
         buffer_size: usize,
     ) -> Result<Subscriber<T>, BusError> {
         let (name, subscriber) = self.create_subscriber(&topic, buffer_size)?;
-        let listener = self
-            .open_event(&topic, &name)?
-            .listener_builder()
-            .create()
-            .map_err(|e| port_error(&name, "listener", e))?;
+        let sleeper = match mechanism() {
+            Mechanism::Futex => {
+                let bell = open_bell(&name)?;
+                let seen = bell.seq();
+                Sleeper::Bell { bell, seen }
+            }
+            Mechanism::Iceoryx2Event => Sleeper::Event {
+                factory: self.open_event(&topic, &name)?,
+                listener: None,
+            },
+            Mechanism::Iceoryx2Eager => {
+                let factory = self.open_event(&topic, &name)?;
+                let listener = factory
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| port_error(&name, "listener", e))?;
+                Sleeper::Event {
+                    factory,
+                    listener: Some(listener),
+                }
+            }
+        };
         Ok(Subscriber::new(
             name,
             subscriber,
-            Some(listener),
+            Some(sleeper),
             topic.delivery,
             PortFaults::new(topic.name, self.faults.clone(), self.lockstep),
         ))
@@ -311,6 +330,13 @@ impl Bus {
                 reason: format!("{e:?}"),
             })
     }
+}
+
+fn open_bell(name: &str) -> Result<Doorbell, BusError> {
+    Doorbell::open(name).map_err(|e| BusError::Service {
+        service: format!("{name} (doorbell)"),
+        reason: e.to_string(),
+    })
 }
 
 fn service_name(name: &str) -> Result<ServiceName, BusError> {

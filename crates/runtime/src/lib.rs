@@ -13,6 +13,7 @@ pub mod bus;
 pub mod clock;
 pub mod config;
 pub mod convert;
+pub mod doorbell;
 pub mod faults;
 pub mod handover;
 pub mod logging;
@@ -24,6 +25,7 @@ pub mod service_main;
 pub mod systemd;
 pub mod task;
 pub mod text;
+pub mod wakeups;
 
 pub mod prelude {
     pub use crate::args::{HandoverArgs, ServiceArgs};
@@ -37,7 +39,8 @@ pub mod prelude {
     pub use crate::ports::{Publisher, ReceiveOutcome, Subscriber};
     pub use crate::service_main::service_main;
     pub use crate::task::{
-        run, run_paced, shutdown_requested, Flow, RunOptions, Task, TaskError, TriggerPolicy,
+        run, run_paced, run_paced_waking, shutdown_requested, Flow, Paced, RunOptions, Task,
+        TaskError, TriggerPolicy,
     };
     pub use voliro_interfaces as interfaces;
 }

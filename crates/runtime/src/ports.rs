@@ -12,18 +12,60 @@ use iceoryx2::prelude::*;
 use voliro_interfaces::Delivery;
 
 use crate::bus::BusError;
+use crate::doorbell::{Doorbell, Woke};
 use crate::faults::{mix, unit, Effects, FaultTable};
 use crate::message::Message;
 
 type IoxPublisher<T> = iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>;
 type IoxSubscriber<T> = iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>;
 
+/// How a publisher wakes the topic's sleepers (see [`crate::doorbell`]).
+// One per port, never in a collection: the size of iceoryx2's variant costs nothing.
+#[allow(clippy::large_enum_variant)]
+pub(crate) enum Waker {
+    /// iceoryx2's event service: one datagram per listener.
+    Event(Notifier<ipc::Service>),
+    /// The futex doorbell: a syscall only while someone sleeps.
+    Bell(Doorbell),
+}
+
+impl Waker {
+    fn wake(&self) -> Result<(), String> {
+        match self {
+            Waker::Event(notifier) => {
+                let listeners = notifier.notify().map_err(|e| format!("{e:?}"))? as u64;
+                crate::wakeups::notified(listeners, listeners);
+            }
+            Waker::Bell(bell) => {
+                let sleepers = bell.ring() as u64;
+                crate::wakeups::notified(sleepers, (sleepers > 0) as u64);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// How a subscriber sleeps until its topic is published.
+#[allow(clippy::large_enum_variant)]
+pub(crate) enum Sleeper {
+    /// iceoryx2's event service. With `VOLIRO_WAKEUP=iceoryx2` the listener is created at the
+    /// first wait (`listener` None until then), so that an input that is only read, never
+    /// waited on, has no listener for every publish to send a token to; `iceoryx2-eager`
+    /// creates it with the subscriber, as the stack did before the doorbell.
+    Event {
+        factory: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+        listener: Option<Listener<ipc::Service>>,
+    },
+    /// The futex doorbell, and its sequence when the port last looked for data.
+    Bell { bell: Doorbell, seen: u32 },
+}
+
 /// Publishes `T`, filling in the header and waking the topic's listeners.
 pub struct Publisher<T: Message> {
     service: String,
     publisher: IoxPublisher<T>,
     /// None for a topic nobody sleeps on (handover state).
-    notifier: Option<Notifier<ipc::Service>>,
+    notifier: Option<Waker>,
     /// The process's output gate (see [`OutputGate`]); None for status topics, which every
     /// instance publishes whatever its role.
     gate: Option<Rc<OutputGate>>,
@@ -115,7 +157,7 @@ impl<T: Message> Publisher<T> {
     pub(crate) fn new(
         service: String,
         publisher: IoxPublisher<T>,
-        notifier: Option<Notifier<ipc::Service>>,
+        notifier: Option<Waker>,
         gate: Option<Rc<OutputGate>>,
         instance_id: u32,
         faults: PortFaults,
@@ -189,7 +231,7 @@ impl<T: Message> Publisher<T> {
             .map_err(|e| self.io("send", e))?;
         self.seq += 1;
         if let Some(notifier) = &self.notifier {
-            notifier.notify().map_err(|e| self.io("notify", e))?;
+            notifier.wake().map_err(|e| self.io("notify", e))?;
         }
         Ok(())
     }
@@ -242,7 +284,10 @@ const TRACKED_PUBLISHERS: usize = 4;
 pub struct Subscriber<T: Message> {
     service: String,
     subscriber: IoxSubscriber<T>,
-    listener: Option<Listener<ipc::Service>>,
+    /// None for a subscriber that is only read.
+    sleeper: Option<Sleeper>,
+    /// The last wait returned on a notification: the next receive tells whether it was empty.
+    woken: bool,
     delivery: Delivery,
     latest: Option<T>,
     tracks: [Option<SeqTrack>; TRACKED_PUBLISHERS],
@@ -266,14 +311,15 @@ impl<T: Message> Subscriber<T> {
     pub(crate) fn new(
         service: String,
         subscriber: IoxSubscriber<T>,
-        listener: Option<Listener<ipc::Service>>,
+        sleeper: Option<Sleeper>,
         delivery: Delivery,
         faults: PortFaults,
     ) -> Self {
         Self {
             service,
             subscriber,
-            listener,
+            sleeper,
+            woken: false,
             delivery,
             latest: None,
             tracks: [None; TRACKED_PUBLISHERS],
@@ -405,10 +451,20 @@ impl<T: Message> Subscriber<T> {
     /// Drains everything pending, calling `each` on every valid sample in arrival order.
     pub fn receive_each(&mut self, mut each: impl FnMut(&T)) -> Result<ReceiveOutcome, BusError> {
         let mut outcome = ReceiveOutcome::Nothing;
+        // The bell's sequence before looking: a publish after this makes the next wait return.
+        if let Some(Sleeper::Bell { bell, seen }) = &mut self.sleeper {
+            *seen = bell.seq();
+        }
+        let woken = std::mem::take(&mut self.woken);
         loop {
             let sample = match self.subscriber.receive() {
                 Ok(Some(sample)) => *sample.payload(),
-                Ok(None) => return Ok(outcome),
+                Ok(None) => {
+                    if woken && outcome == ReceiveOutcome::Nothing {
+                        crate::wakeups::empty_wake();
+                    }
+                    return Ok(outcome);
+                }
                 Err(e) => {
                     return Err(BusError::Io {
                         service: self.service.clone(),
@@ -467,12 +523,43 @@ impl<T: Message> Subscriber<T> {
     }
 
     /// Sleeps until the topic is published or `timeout` passes. Returns at once for a
-    /// subscriber without a listener.
-    pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
-        let Some(listener) = &self.listener else {
-            return Ok(());
+    /// subscriber without a listener, and when the topic was published since the last
+    /// receive. Call it after a receive that found nothing.
+    pub fn wait(&mut self, timeout: Duration) -> Result<(), BusError> {
+        let listener = match &mut self.sleeper {
+            None => return Ok(()),
+            Some(Sleeper::Bell { bell, seen }) => {
+                let woke = bell.wait(*seen, timeout);
+                let rang = matches!(woke, Woke::Rang { .. });
+                crate::wakeups::waited(matches!(woke, Woke::Rang { slept: true }), rang);
+                self.woken = rang;
+                return Ok(());
+            }
+            Some(Sleeper::Event { factory, listener }) => match listener {
+                Some(listener) => listener,
+                None => {
+                    // The first wait: from now on this port is notified. A sample published
+                    // before the listener existed woke nobody, so return for the caller to
+                    // look again before sleeping.
+                    let created =
+                        factory
+                            .listener_builder()
+                            .create()
+                            .map_err(|e| BusError::Port {
+                                service: self.service.clone(),
+                                port: "listener",
+                                reason: format!("{e:?}"),
+                            })?;
+                    *listener = Some(created);
+                    return Ok(());
+                }
+            },
         };
-        match listener.timed_wait(|_| {}, timeout) {
+        let mut tokens = 0u64;
+        let result = listener.timed_wait(|_| tokens += 1, timeout);
+        crate::wakeups::waited(true, tokens > 0);
+        self.woken = tokens > 0;
+        match result {
             Ok(_) => Ok(()),
             // A signal interrupts the wait; the loop then sees the shutdown request.
             Err(e) if format!("{e:?}").contains("Interrupt") => Ok(()),

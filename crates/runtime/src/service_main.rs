@@ -22,7 +22,9 @@ pub fn service_main<A: clap::Parser, E: Display>(
             tracing::warn!(process = name, %reason, "no real-time scheduling; running at normal priority");
         }
     }
-    match body(args) {
+    let outcome = body(args);
+    crate::wakeups::report(name);
+    match outcome {
         Ok(()) => {
             tracing::info!(process = name, "stopped cleanly");
             ExitCode::SUCCESS

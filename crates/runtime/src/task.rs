@@ -386,6 +386,34 @@ pub fn run_paced(
     period: Duration,
     mut tick: impl FnMut() -> Result<Flow, TaskError>,
 ) -> Result<RunSummary, TaskError> {
+    run_paced_waking(bus, period, |phase| match phase {
+        Paced::Tick => tick(),
+        Paced::Idle(for_at_most) => {
+            std::thread::sleep(for_at_most);
+            Ok(Flow::Continue)
+        }
+    })
+}
+
+/// What [`run_paced_waking`] asks of its closure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Paced {
+    /// The period is up: run the tick.
+    Tick,
+    /// Time is left before the next tick: wait for at most this long (e.g. on an input, to
+    /// take it the moment it arrives), then return.
+    Idle(Duration),
+}
+
+/// [`run_paced`], with the time between ticks given to the closure (`Paced::Idle`) instead of
+/// slept away: a source that wants to see its answers as they arrive (the simulator stamping
+/// the actuator command's arrival) waits on that input there. It is called again until the
+/// tick is due.
+pub fn run_paced_waking(
+    bus: &Bus,
+    period: Duration,
+    mut step: impl FnMut(Paced) -> Result<Flow, TaskError>,
+) -> Result<RunSummary, TaskError> {
     let mut health = HealthReporter::new(bus)?;
     let mut systemd = SystemdNotifier::from_env();
     shutdown_requested();
@@ -399,10 +427,24 @@ pub fn run_paced(
         if shutdown_requested() {
             break Ok(());
         }
-        let now = Instant::now();
-        if now < next {
-            std::thread::sleep(next - now);
-        } else if now - next > period {
+        let mut now = Instant::now();
+        let mut finished = false;
+        while now < next {
+            match step(Paced::Idle(next - now)) {
+                Ok(Flow::Continue) => {}
+                Ok(Flow::Finish) => finished = true,
+                Err(TaskError::Fatal(reason)) => return Err(TaskError::Fatal(reason)),
+                Err(e) => tracing::warn!(error = %e, "waiting between ticks failed; continuing"),
+            }
+            if finished || shutdown_requested() {
+                break;
+            }
+            now = Instant::now();
+        }
+        if finished {
+            break Ok(());
+        }
+        if now >= next && now - next > period {
             summary.deadline_misses += 1;
             health.deadline_misses += 1;
             next = now;
@@ -410,7 +452,7 @@ pub fn run_paced(
         next += period;
         let started = Instant::now();
         summary.cycles += 1;
-        match tick() {
+        match step(Paced::Tick) {
             Ok(Flow::Continue) => {}
             Ok(Flow::Finish) => break Ok(()),
             Err(TaskError::Fatal(reason)) => break Err(TaskError::Fatal(reason)),

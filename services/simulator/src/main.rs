@@ -16,8 +16,8 @@ use voliro_simulator::{ActuatorInput, SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
 
 use interfaces::{
-    ActuatorCommand, ActuatorState, ForceSetpoint, GroundTruth, ImuSample, LockstepControl,
-    LockstepPhase, MocapPose, PoseSetpoint, StateEstimate, WrenchSetpoint,
+    ActuatorCommand, ActuatorState, GroundTruth, ImuSample, LockstepControl, LockstepPhase,
+    MocapPose, PoseSetpoint,
 };
 
 #[derive(clap::Parser)]
@@ -143,32 +143,35 @@ fn command_input(command: &ActuatorCommand) -> ActuatorInput {
     }
 }
 
-/// The chain's outputs, watched only to name the stage that stops answering.
+/// Names the stage that stops answering, from the processes' health reports: each says the
+/// cycle it last ran (`last_cycle_ns`) at least every 100 ms, idle or not. The chain's own
+/// topics are not watched: a subscriber on each, read only when a run stalls, had its queue
+/// overflow on every step.
 struct ChainWatch {
-    estimate: Subscriber<StateEstimate>,
-    setpoint: Subscriber<PoseSetpoint>,
-    force: Subscriber<ForceSetpoint>,
-    wrench: Subscriber<WrenchSetpoint>,
+    health: Subscriber<interfaces::Health>,
+    last_cycle_ns: std::collections::HashMap<String, u64>,
 }
 
 impl ChainWatch {
+    /// The chain's stages in the order a cycle passes them.
+    const STAGES: [&'static str; 5] = [
+        "estimator",
+        "commander",
+        "position-control",
+        "attitude-control",
+        "allocator",
+    ];
+
     fn stalled_stage(&mut self, cycle_ns: u64) -> Result<&'static str, TaskError> {
-        fn behind<T: Message>(s: &mut Subscriber<T>, cycle_ns: u64) -> Result<bool, TaskError> {
-            s.receive()?;
-            Ok(s.latest()
-                .is_none_or(|m| m.header().cycle_stamp_ns < cycle_ns))
-        }
-        Ok(if behind(&mut self.estimate, cycle_ns)? {
-            "estimator"
-        } else if behind(&mut self.setpoint, cycle_ns)? {
-            "commander"
-        } else if behind(&mut self.force, cycle_ns)? {
-            "position-control"
-        } else if behind(&mut self.wrench, cycle_ns)? {
-            "attitude-control"
-        } else {
-            "allocator"
-        })
+        let seen = &mut self.last_cycle_ns;
+        self.health.receive_each(|h| {
+            let cycle = seen.entry(voliro_runtime::text::text(&h.name)).or_insert(0);
+            *cycle = (*cycle).max(h.header.cycle_stamp_ns);
+        })?;
+        Ok(Self::STAGES
+            .into_iter()
+            .find(|stage| seen.get(*stage).is_none_or(|&c| c < cycle_ns))
+            .unwrap_or("allocator"))
     }
 }
 
@@ -376,10 +379,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             },
             outputs,
             watch: ChainWatch {
-                estimate: bus.subscriber(interfaces::STATE_ESTIMATE, 2)?,
-                setpoint: bus.subscriber(interfaces::POSE_SETPOINT, 2)?,
-                force: bus.subscriber(interfaces::FORCE_SETPOINT, 2)?,
-                wrench: bus.subscriber(interfaces::WRENCH_SETPOINT, 2)?,
+                health: bus.subscriber(interfaces::HEALTH, 256)?,
+                last_cycle_ns: Default::default(),
             },
             faults: VehicleFaultDesk::new(&bus, args.vehicle_faults.clone())?,
             pauses: Pauses {
@@ -414,13 +415,23 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         let mut mission_end = MissionEnd {
             setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
         };
-        run_paced(&bus, period, || {
-            commands.receive_each(|command| {
-                let cycle = command.header.cycle_stamp_ns;
-                if let Some((_, at)) = published.iter().find(|(c, _)| *c == cycle) {
-                    latencies_us.push(at.elapsed().as_secs_f64() * 1e6);
-                }
-            })?;
+        // Between ticks the simulator sleeps on the command topic, so that each command's
+        // arrival is stamped when it happens, not at the next tick.
+        run_paced_waking(&bus, period, |phase| {
+            let mut stamp_arrivals = |commands: &mut Subscriber<ActuatorCommand>| {
+                commands.receive_each(|command| {
+                    let cycle = command.header.cycle_stamp_ns;
+                    if let Some((_, at)) = published.iter().find(|(c, _)| *c == cycle) {
+                        latencies_us.push(at.elapsed().as_secs_f64() * 1e6);
+                    }
+                })
+            };
+            if let Paced::Idle(for_at_most) = phase {
+                commands.wait(for_at_most)?;
+                stamp_arrivals(&mut commands)?;
+                return Ok(Flow::Continue);
+            }
+            stamp_arrivals(&mut commands)?;
             if let Some(command) = commands.latest() {
                 if let Err(e) = sim.set_command(&command_input(command)) {
                     tracing::warn!(error = %e, "refused the actuator command; the previous one stays");
@@ -471,7 +482,13 @@ fn report_json(
         "chain_latency_us": {
             "p50": percentile(&sorted, 50.0),
             "p99": percentile(&sorted, 99.0),
+            "p999": percentile(&sorted, 99.9),
             "max": sorted.last().copied().unwrap_or(0.0),
+            "answered": sorted.len(),
+            "later_than_period": sorted
+                .iter()
+                .filter(|&&us| us > config.imu_period_ns() as f64 * 1e-3)
+                .count(),
         },
     })
 }

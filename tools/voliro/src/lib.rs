@@ -3,6 +3,7 @@
 //! (`alloc`), and the estimator run offline on recorded files (`offline`).
 
 pub mod alloc;
+pub mod bench;
 pub mod drive_monitor;
 pub mod euler;
 pub mod fault;

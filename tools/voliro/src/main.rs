@@ -251,6 +251,12 @@ enum Command {
         #[arg(long)]
         config_dir: Option<PathBuf>,
     },
+    /// Measure the stack beside baselines of the same run (rings over a futex, Unix sockets
+    /// and iceoryx2; lockstep, real time, under load, compute, scale) and write BENCHMARKS.md.
+    Bench(voliro_cli::bench::BenchArgs),
+    /// One process of a `voliro bench` ring.
+    #[command(hide = true)]
+    BenchStage(voliro_cli::bench::ring::StageArgs),
 }
 
 /// `--hardware`.
@@ -529,6 +535,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Bench(args) => {
+            let report = voliro_cli::bench::run(&args, &bin_dir()?)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&report)?);
+            }
+            Ok(())
+        }
+        Command::BenchStage(args) => voliro_cli::bench::ring::run_stage(&args),
         Command::Estimate(args) => {
             voliro_cli::offline::cli::run_estimate(args, || sim::find_config_dir(None, &bin_dir()?))
         }

@@ -12,6 +12,12 @@ use crate::flight_log::{ActuatorRow, EstimateRow, FlightLog, GroundTruthRow, Set
 /// Deep enough to hold several seconds of simulated flight between two drains.
 const RECORD_BUFFER: usize = 4096;
 
+/// How often [`Recorder::drain_when_due`] drains. The recorder shares two cores with the chain:
+/// draining on every pass of the supervisor's 2 ms poll read five topics 500 times a second.
+/// At 20 ms a drain reads 20 cycles in real time and, in lockstep at up to 25 cycles per ms,
+/// 500: an eighth of the buffer, which leaves the recorder 140 ms of being descheduled.
+const DRAIN_PERIOD: std::time::Duration = std::time::Duration::from_millis(20);
+
 pub struct Recorder {
     truth: Subscriber<ifc::GroundTruth>,
     setpoint: Subscriber<ifc::PoseSetpoint>,
@@ -26,6 +32,7 @@ pub struct Recorder {
     /// Commands waiting for the truth of their cycle.
     pending_commands: std::collections::VecDeque<ifc::ActuatorCommand>,
     last_command_cycle_ns: Option<u64>,
+    last_drain: std::time::Instant,
 }
 
 fn t_s(header: &ifc::Header) -> f64 {
@@ -46,11 +53,21 @@ impl Recorder {
             pending_state: BTreeMap::new(),
             pending_commands: Default::default(),
             last_command_cycle_ns: None,
+            last_drain: std::time::Instant::now(),
         })
+    }
+
+    /// Drains if the last drain is [`DRAIN_PERIOD`] ago: the call for a polling loop.
+    pub fn drain_when_due(&mut self) -> Result<(), BusError> {
+        if self.last_drain.elapsed() < DRAIN_PERIOD {
+            return Ok(());
+        }
+        self.drain()
     }
 
     /// Drains everything pending into the log.
     pub fn drain(&mut self) -> Result<(), BusError> {
+        self.last_drain = std::time::Instant::now();
         let log = &mut self.log;
         let pending = &mut self.pending_state;
         self.truth.receive_each(|m| {

@@ -41,7 +41,15 @@ pub struct SimulatorReport {
 pub struct LatencySummary {
     pub p50: f64,
     pub p99: f64,
+    #[serde(default)]
+    pub p999: f64,
     pub max: f64,
+    /// Cycles whose actuator command came back.
+    #[serde(default)]
+    pub answered: u64,
+    /// Of those, the ones answered later than one IMU period (a missed deadline).
+    #[serde(default)]
+    pub later_than_period: u64,
 }
 
 /// The JSON object `voliro sim --json` prints.
@@ -215,7 +223,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         if shutdown_requested() {
             break Err(anyhow::anyhow!("interrupted"));
         }
-        recorder.drain()?;
+        recorder.drain_when_due()?;
         fault_status.receive_each(|s| statuses.push(*s))?;
         if last_health.elapsed() >= Duration::from_millis(100) {
             health.publish()?;

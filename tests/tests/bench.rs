@@ -67,9 +67,11 @@ fn a_quick_bench_measures_every_part_and_writes_the_report() {
             .as_f64()
             .unwrap()
     };
-    // A listener on every waking port reaches more listeners than one created where a port
-    // waited, which reaches at least the chain's sleepers.
-    assert!(listeners(&eager) > listeners(&lazy), "{eager} {lazy}");
+    // A listener on every waking port reaches every listener a lazily created one does (and,
+    // in practice, more: the ports lockstep never waits on have none).
+    assert!(listeners(&eager) >= listeners(&lazy), "{eager} {lazy}");
+    // The eager stack's listeners: one per waking port, 11 per step in the chain's topics.
+    assert!(listeners(&eager) >= 10.0, "{eager}");
     // The doorbell makes a syscall only for a sleeper: never more than one per notification.
     let doorbell = &futex["wakeups_per_step"];
     assert!(

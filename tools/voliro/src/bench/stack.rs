@@ -462,7 +462,10 @@ fn scenario_text(seconds: Option<f64>) -> String {
             )
         }
     };
-    let scored_from = climb_s;
+    // Scored from the start of the mission: a real-time flight at normal priority on a loaded
+    // machine may hold (a stage reported late) and land before a later window begins, and a
+    // flight with no scored row fails `voliro sim`. The bench does not use the score.
+    let scored_from = 0.0;
     format!(
         "description = \"voliro bench: take off, hold, land (generated)\"\n\
          scored_from_s = {scored_from:.3}\n\

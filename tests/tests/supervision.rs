@@ -300,8 +300,9 @@ fn a_schedule_that_makes_no_sense_is_refused_before_anything_starts() {
 
 #[test]
 fn a_swap_to_a_controller_that_cannot_take_the_state_is_refused_and_changes_nothing() {
-    // A plant 10% heavier than the controllers think: the position integral holds about
-    // 1 m/s² at 10 s. A replacement whose integral limit is lower cannot continue from it.
+    // A plant 10% heavier than the controllers think: at 10 s the external-force observer
+    // holds about 2.9 N up (without it, the position integral about 1 m/s²). A replacement
+    // whose limits are lower cannot continue from either.
     let plant = config_copy("heavier-plant");
     let path = plant.join("simulator.toml");
     let text = std::fs::read_to_string(&path).unwrap();
@@ -310,7 +311,12 @@ fn a_swap_to_a_controller_that_cannot_take_the_state_is_refused_and_changes_noth
     std::fs::copy(&path, tight.join("simulator.toml")).unwrap();
     let gains = tight.join("position-control.toml");
     let text = std::fs::read_to_string(&gains).unwrap();
-    let tighter = text.replace("integral_limit_m_s2 = 2.0", "integral_limit_m_s2 = 0.2");
+    let tighter = text
+        .replace("integral_limit_m_s2 = 2.0", "integral_limit_m_s2 = 0.2")
+        .replace(
+            "external_force_limit_n = 15.0",
+            "external_force_limit_n = 1.0",
+        );
     assert_ne!(text, tighter);
     std::fs::write(&gains, tighter).unwrap();
     let without = scratch_dir("heavier-without");

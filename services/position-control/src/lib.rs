@@ -168,6 +168,14 @@ pub enum RestoreError {
         value_m_s2: f64,
         limit_m_s2: f64,
     },
+    #[error("the external force estimate on axis {axis} is {value_n} N, beyond this controller's limit of {limit_n} N")]
+    ObserverBeyondLimit {
+        axis: usize,
+        value_n: f64,
+        limit_n: f64,
+    },
+    #[error("the observer's state is not finite")]
+    ObserverNonFinite,
 }
 
 /// The estimated state the controller needs.
@@ -403,14 +411,33 @@ impl PositionController {
         (self.observer.state(), self.contact_disturbance_n)
     }
 
-    /// Continues the observer and the force control from another instance.
+    /// Continues the observer and the force control from another instance. An estimate
+    /// beyond this controller's `external_force_limit_n` is refused, not clipped, as the
+    /// integral is.
     pub fn restore_observer(
         &mut self,
         state: Option<ObserverState>,
         contact_disturbance_n: Option<f64>,
-    ) {
+    ) -> Result<(), RestoreError> {
+        if let Some(s) = &state {
+            let finite = |v: &Vector3<f64>| v.iter().all(|x| x.is_finite());
+            if !(finite(&s.integral) && finite(&s.estimate) && finite(&s.last_command))
+                || !contact_disturbance_n.unwrap_or(0.0).is_finite()
+            {
+                return Err(RestoreError::ObserverNonFinite);
+            }
+            let limit = self.config.external_force_limit_n;
+            if let Some(axis) = (0..3).find(|&a| s.estimate[a].abs() > limit) {
+                return Err(RestoreError::ObserverBeyondLimit {
+                    axis,
+                    value_n: s.estimate[axis],
+                    limit_n: limit,
+                });
+            }
+        }
         self.observer.restore(state);
         self.contact_disturbance_n = contact_disturbance_n;
+        Ok(())
     }
 
     /// Whether the last cycle held the observer's estimate at `external_force_limit_n`.

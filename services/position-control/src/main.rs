@@ -280,15 +280,12 @@ impl Swappable for PositionControl {
         });
         let contact_disturbance =
             (state.has_contact_disturbance != 0).then_some(state.contact_disturbance_n);
-        if !contact_disturbance.unwrap_or(0.0).is_finite() {
-            return Err("the contact disturbance is not finite".to_string());
-        }
         self.controller
-            .restore(vector(&state.integral_m_s2), last_stamp_ns)
+            .restore_observer(observer, contact_disturbance)
             .map_err(|e| e.to_string())?;
         self.controller
-            .restore_observer(observer, contact_disturbance);
-        Ok(())
+            .restore(vector(&state.integral_m_s2), last_stamp_ns)
+            .map_err(|e| e.to_string())
     }
 }
 

@@ -421,9 +421,11 @@ impl PositionController {
     ) -> Result<(), RestoreError> {
         if let Some(s) = &state {
             let finite = |v: &Vector3<f64>| v.iter().all(|x| x.is_finite());
-            if !(finite(&s.integral) && finite(&s.estimate) && finite(&s.last_command))
-                || !contact_disturbance_n.unwrap_or(0.0).is_finite()
-            {
+            let all_finite = finite(&s.integral)
+                && finite(&s.estimate)
+                && finite(&s.last_command)
+                && contact_disturbance_n.unwrap_or(0.0).is_finite();
+            if !all_finite {
                 return Err(RestoreError::ObserverNonFinite);
             }
             let limit = self.config.external_force_limit_n;

@@ -31,8 +31,8 @@ fn headers_are_the_documented_ones() {
     let dir = temp_dir("headers");
     write_csv_dir(&log, &dir).expect("write");
     let expect = [
-        (GROUND_TRUTH_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_m_s,vy_m_s,vz_m_s,p_rad_s,q_rad_s,r_rad_s,on_ground,crashed"),
-        (SETPOINT_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,scored,phase,failsafe"),
+        (GROUND_TRUTH_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_m_s,vy_m_s,vz_m_s,p_rad_s,q_rad_s,r_rad_s,on_ground,crashed,contact_fx_n,contact_fy_n,contact_fz_n,in_contact"),
+        (SETPOINT_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,scored,phase,failsafe,push_nx,push_ny,push_nz,push_force_n"),
         (ESTIMATE_FILE, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_m_s,vy_m_s,vz_m_s,gyro_bias_x_rad_s,gyro_bias_y_rad_s,gyro_bias_z_rad_s,accel_bias_x_m_s2,accel_bias_y_m_s2,accel_bias_z_m_s2,tracking,status,var_x_m2,var_y_m2,var_z_m2,var_att_x_rad2,var_att_y_rad2,var_att_z_rad2"),
         (ACTUATORS_FILE, "t_s,n_cmd_1_rad_s,n_cmd_2_rad_s,n_cmd_3_rad_s,n_cmd_4_rad_s,n_cmd_5_rad_s,n_cmd_6_rad_s,n_meas_1_rad_s,n_meas_2_rad_s,n_meas_3_rad_s,n_meas_4_rad_s,n_meas_5_rad_s,n_meas_6_rad_s,tilt_cmd_1_rad,tilt_cmd_2_rad,tilt_cmd_3_rad,tilt_cmd_4_rad,tilt_cmd_5_rad,tilt_cmd_6_rad,tilt_meas_1_rad,tilt_meas_2_rad,tilt_meas_3_rad,tilt_meas_4_rad,tilt_meas_5_rad,tilt_meas_6_rad,saturated_mask,failed_rotor_mask,fixed_tilt_mask"),
     ];
@@ -86,7 +86,7 @@ fn corrupted(file: &str, line: usize, text: &str) -> ReadError {
 
 #[test]
 fn bad_field_names_file_line_and_column() {
-    let err = corrupted(SETPOINT_FILE, 3, "0.001,0,0,-1,1,0,0,0,yes,1,0");
+    let err = corrupted(SETPOINT_FILE, 3, "0.001,0,0,-1,1,0,0,0,yes,1,0,0,0,0,0");
     let msg = err.to_string();
     assert!(
         matches!(
@@ -106,7 +106,11 @@ fn bad_field_names_file_line_and_column() {
         "{msg}"
     );
 
-    let err = corrupted(GROUND_TRUTH_FILE, 4, "0.002,1,2,x3,1,0,0,0,0,0,0,0,0,0,0,0");
+    let err = corrupted(
+        GROUND_TRUTH_FILE,
+        4,
+        "0.002,1,2,x3,1,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0",
+    );
     assert!(
         matches!(
             err,

@@ -202,7 +202,7 @@ fn controllers(
         AttitudeControlConfig::validate,
     )?;
     let mut position = PositionController::new(position_config, vehicle.mass_kg);
-    let attitude = AttitudeController::new(
+    let mut attitude = AttitudeController::new(
         attitude_config,
         vehicle.inertia(),
         Vector3::from(vehicle.com_offset_m),

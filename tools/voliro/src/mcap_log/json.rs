@@ -299,6 +299,8 @@ json_struct!(ifc::PoseSetpoint {
     failsafe,
     armed,
     in_air,
+    contact_normal_w,
+    contact_force_n,
 });
 json_struct!(ifc::ForceSetpoint {
     header,
@@ -337,6 +339,8 @@ json_struct!(ifc::GroundTruth {
     tilt_rad,
     on_ground,
     crashed,
+    contact_force_w_n,
+    in_contact,
 });
 json_struct!(ifc::Health {
     header,

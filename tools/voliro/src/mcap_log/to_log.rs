@@ -31,6 +31,8 @@ pub fn flight_log(recording: &Recording) -> anyhow::Result<(FlightLog, usize)> {
             body_rate_rad_s: m.body_rate_rad_s,
             on_ground: m.on_ground != 0,
             crashed: m.crashed != 0,
+            contact_force_w_n: m.contact_force_w_n,
+            in_contact: m.in_contact != 0,
         })
         .collect();
     let setpoint = setpoints
@@ -42,6 +44,8 @@ pub fn flight_log(recording: &Recording) -> anyhow::Result<(FlightLog, usize)> {
             scored: m.scored != 0,
             phase: m.phase as u32,
             failsafe: m.failsafe as u32,
+            push_direction_w: m.contact_normal_w,
+            push_force_n: m.contact_force_n,
         })
         .collect();
     let estimate = estimates

@@ -14,6 +14,7 @@
 
 pub mod drivers;
 pub mod faults;
+pub mod gcs;
 pub mod handover;
 pub mod messages;
 pub mod services;
@@ -21,6 +22,7 @@ pub mod supervisor;
 
 pub use drivers::*;
 pub use faults::*;
+pub use gcs::*;
 pub use handover::*;
 pub use messages::*;
 pub use services::*;
@@ -29,7 +31,7 @@ pub use supervisor::*;
 pub use iceoryx2::prelude::ZeroCopySend;
 
 /// Bumped whenever the layout or meaning of any message changes.
-pub const INTERFACE_VERSION: u32 = 3;
+pub const INTERFACE_VERSION: u32 = 4;
 
 /// Number of rotor units (each one a rotor speed and a tilt angle).
 pub const ROTOR_COUNT: usize = 6;

@@ -4,6 +4,7 @@ use core::marker::PhantomData;
 
 use crate::drivers::*;
 use crate::faults::*;
+use crate::gcs::*;
 use crate::handover::*;
 use crate::messages::*;
 use crate::supervisor::*;
@@ -91,7 +92,7 @@ impl<T> Topic<T> {
         }
     }
 
-    /// The full iceoryx2 service name, e.g. `voliro/v3/default/sensors/imu`. The namespace
+    /// The full iceoryx2 service name, e.g. `voliro/v4/default/sensors/imu`. The namespace
     /// keeps two stacks on one machine (parallel tests) apart; the version keeps revisions
     /// apart.
     pub fn service_name(&self, namespace: &str) -> String {
@@ -151,6 +152,11 @@ pub const FAULT_REQUEST: Topic<FaultRequest> =
     Topic::new("system/fault/request", QOS_STATUS, Delivery::Stream);
 pub const FAULT_STATUS: Topic<FaultStatus> =
     Topic::new("system/fault/status", QOS_STATUS, Delivery::Stream);
+pub const OFFBOARD_SETPOINT: Topic<OffboardSetpoint> =
+    Topic::new("gcs/offboard_setpoint", QOS_STATUS, Delivery::Stream);
+pub const GCS_COMMAND: Topic<GcsCommand> = Topic::new("gcs/command", QOS_STATUS, Delivery::Stream);
+pub const COMMANDER_STATUS: Topic<CommanderStatus> =
+    Topic::new("gcs/commander_status", QOS_STATUS, Delivery::Stream);
 
 pub const POSITION_CONTROL_STATE: Topic<PositionControlState> =
     Topic::new("handover/position-control", QOS_STATE, Delivery::Stream);
@@ -164,7 +170,7 @@ pub const ESTIMATOR_STATE: Topic<EstimatorState> =
     Topic::new("handover/estimator", QOS_STATE, Delivery::Stream);
 
 /// Every topic's name, for tools that list the graph.
-pub const ALL_TOPIC_NAMES: [&str; 19] = [
+pub const ALL_TOPIC_NAMES: [&str; 22] = [
     IMU.name,
     MOCAP.name,
     STATE_ESTIMATE.name,
@@ -184,6 +190,9 @@ pub const ALL_TOPIC_NAMES: [&str; 19] = [
     LOCKSTEP_CONTROL.name,
     FAULT_REQUEST.name,
     FAULT_STATUS.name,
+    OFFBOARD_SETPOINT.name,
+    GCS_COMMAND.name,
+    COMMANDER_STATUS.name,
 ];
 
 /// The processes that hand their state over (hot-swap, restart), and their state topics.

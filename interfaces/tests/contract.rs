@@ -85,6 +85,30 @@ fn every_payload() -> Vec<(String, String)> {
             end_cycle_ns,
             reason
         }),
+        layout!(OffboardSetpoint {
+            header,
+            source_time_boot_ms,
+            source_system_id,
+            position_m,
+            attitude_q_wxyz
+        }),
+        layout!(GcsCommandKind),
+        layout!(GcsCommand {
+            header,
+            command_id,
+            kind,
+            source_system_id
+        }),
+        layout!(GcsCommandResult),
+        layout!(CommanderStatus {
+            header,
+            command_id,
+            command_result,
+            command_instance_id,
+            offboard_accepted,
+            offboard_refused_malformed,
+            offboard_refused_outside_fence
+        }),
         layout!(Header {
             stamp_ns,
             cycle_stamp_ns,

@@ -155,6 +155,9 @@ message!(StackStatus);
 message!(LockstepControl);
 message!(FaultRequest);
 message!(FaultStatus);
+message!(OffboardSetpoint, position_m, attitude_q_wxyz);
+message!(GcsCommand);
+message!(CommanderStatus);
 
 #[cfg(test)]
 mod tests {

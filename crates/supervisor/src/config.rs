@@ -70,6 +70,9 @@ pub struct ProcessConfig {
     /// or `real`, the vehicle), never in plain simulation.
     #[serde(default)]
     pub only_with_hardware: bool,
+    /// Started only when asked for by name (`voliro sim|launch --with <name>`): the ground link.
+    #[serde(default)]
+    pub optional: bool,
     /// `SCHED_FIFO` priority (1–99) in real-time runs, passed as `VOLIRO_REALTIME_PRIORITY`
     /// (see `voliro_runtime::realtime`); none: normal scheduling. Lockstep runs ignore it.
     #[serde(default)]

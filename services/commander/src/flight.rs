@@ -16,7 +16,9 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::Deserialize;
 
+use crate::offboard::Offboard;
 use crate::trajectory::{PoseSample, Trajectory};
+use voliro_runtime::prelude::interfaces::{GcsCommandKind, GcsCommandResult};
 
 /// The failsafe policy's numbers: `config/commander.toml`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -152,6 +154,8 @@ pub enum Phase {
     Mission,
     Hold,
     Land,
+    /// Flying the ground station's setpoints (`offboard`).
+    Offboard,
 }
 
 /// Why the mission was left, most urgent last (a landing for one cause takes a more urgent
@@ -160,6 +164,10 @@ pub enum Phase {
 pub enum Cause {
     #[default]
     None,
+    /// The operator's command (a hold, a landing).
+    Commanded,
+    /// Offboard: the setpoint stream stopped.
+    OffboardLost,
     MissionFinished,
     ProcessUnhealthy,
     ActuatorFailed,
@@ -246,6 +254,11 @@ pub struct Flight {
     /// Stack time after the first cycle at which to arm, ns.
     arm_after_ns: u64,
     state: FlightState,
+    /// The ground station's setpoints; None: offboard is not configured.
+    offboard: Option<Offboard>,
+    /// Offboard has been flown this flight: a failsafe hold that clears goes on holding rather
+    /// than jump back to the mission.
+    offboard_flown: bool,
 }
 
 fn seconds(ns: u64) -> f64 {
@@ -265,15 +278,37 @@ impl Flight {
                 position_m: first.position_m,
                 attitude: first.attitude,
             }),
+            offboard: None,
+            offboard_flown: false,
         }
+    }
+
+    /// Lets the ground station fly the vehicle (`offboard`).
+    pub fn with_offboard(mut self, offboard: Offboard) -> Self {
+        self.offboard = Some(offboard);
+        self
+    }
+
+    pub fn offboard(&self) -> Option<&Offboard> {
+        self.offboard.as_ref()
+    }
+
+    pub fn offboard_mut(&mut self) -> Option<&mut Offboard> {
+        self.offboard.as_mut()
     }
 
     pub fn state(&self) -> &FlightState {
         &self.state
     }
 
-    /// Continues from another instance's state (a hot-swap, a restart).
-    pub fn restore(&mut self, state: FlightState) {
+    /// Continues from another instance's state (a hot-swap, a restart). The offboard
+    /// reference is not handed over: a successor of an instance in offboard holds there.
+    pub fn restore(&mut self, mut state: FlightState) {
+        if state.phase == Phase::Offboard {
+            state.phase = Phase::Hold;
+            state.cause = Cause::Commanded;
+            self.offboard_flown = true;
+        }
         self.state = state;
     }
 
@@ -306,8 +341,17 @@ impl Flight {
 
     fn hold(&mut self, now_ns: u64, cause: Cause, why: String) -> Transition {
         self.state.pose = self.current_pose(now_ns);
-        self.state.held_mission_s = self.mission_time_s(now_ns);
+        if self.state.phase == Phase::Mission {
+            self.state.held_mission_s = self.mission_time_s(now_ns);
+        }
+        self.leave_offboard();
         self.enter(now_ns, Phase::Hold, cause, why)
+    }
+
+    fn leave_offboard(&mut self) {
+        if let Some(o) = self.offboard.as_mut() {
+            o.stop();
+        }
     }
 
     fn land(&mut self, now_ns: u64, cause: Cause, why: String) -> Transition {
@@ -323,6 +367,7 @@ impl Flight {
             };
         }
         self.state.pose = self.current_pose(now_ns);
+        self.leave_offboard();
         self.enter(now_ns, Phase::Land, cause, why)
     }
 
@@ -378,6 +423,7 @@ impl Flight {
         }
 
         if self.state.armed {
+            self.fly_offboard(now_ns, &mut transitions);
             self.failsafe(now_ns, quality, seen, &mut transitions);
         }
         if self.state.phase == Phase::Land {
@@ -394,6 +440,142 @@ impl Flight {
             in_air: self.state.in_air,
         };
         (output, transitions)
+    }
+
+    /// Offboard: the reference moves on while the stream is fresh; a stream that stopped is a
+    /// hold, and the hold a landing after `loss_hold_s`.
+    fn fly_offboard(&mut self, now_ns: u64, transitions: &mut Vec<Transition>) {
+        let Some(offboard) = self.offboard.as_mut() else {
+            return;
+        };
+        match self.state.phase {
+            Phase::Offboard if offboard.fresh(now_ns) => {
+                offboard.advance(now_ns);
+                // A successor restored from this state holds where the reference is.
+                if let Some(s) = offboard.sample() {
+                    self.state.pose = Pose {
+                        position_m: s.position_m,
+                        attitude: s.attitude,
+                    };
+                }
+            }
+            Phase::Offboard => {
+                let timeout_s = offboard.config().setpoint_timeout_s;
+                transitions.push(self.hold(
+                    now_ns,
+                    Cause::OffboardLost,
+                    format!("no offboard setpoint for {timeout_s} s: holding"),
+                ));
+            }
+            Phase::Hold if self.state.cause == Cause::OffboardLost => {
+                let held_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
+                if held_s >= offboard.config().loss_hold_s {
+                    transitions.push(self.land(
+                        now_ns,
+                        Cause::OffboardLost,
+                        format!("offboard lost for {held_s:.2} s: landing"),
+                    ));
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The ground station's command, at `now_ns`: whether it was carried out, and the
+    /// transitions. Nothing here may drop the vehicle: a disarm is refused in the air.
+    pub fn command(
+        &mut self,
+        now_ns: u64,
+        kind: GcsCommandKind,
+        estimate: Option<&EstimateView>,
+    ) -> (GcsCommandResult, Vec<Transition>) {
+        let max_age_s = self.config.estimate_max_age_s;
+        let usable = estimate.filter(|e| {
+            e.quality == EstimateQuality::Usable
+                && seconds(now_ns.saturating_sub(e.cycle_stamp_ns)) <= max_age_s
+        });
+        let estimate_usable = usable.is_some();
+        let phase = self.state.phase;
+        let in_air = self.state.in_air;
+        let mut transitions = Vec::new();
+        let accepted = match kind {
+            GcsCommandKind::Arm => {
+                if let (Phase::Disarmed, false, Some(e)) = (phase, self.state.finished, usable) {
+                    self.state.armed = true;
+                    self.state.armed_position_m = e.position_m;
+                    self.state.mission_origin_ns = now_ns;
+                    transitions.push(self.enter(
+                        now_ns,
+                        Phase::Mission,
+                        Cause::None,
+                        "armed by the ground station: the mission clock starts".into(),
+                    ));
+                    true
+                } else {
+                    self.state.armed
+                }
+            }
+            GcsCommandKind::Disarm => {
+                if !in_air && phase != Phase::Disarmed {
+                    transitions.push(self.disarm(now_ns, "disarmed by the ground station".into()));
+                }
+                !in_air
+            }
+            GcsCommandKind::Hold | GcsCommandKind::OffboardStop => match phase {
+                Phase::Mission | Phase::Offboard => {
+                    transitions.push(self.hold(
+                        now_ns,
+                        Cause::Commanded,
+                        format!("{kind:?} from the ground station"),
+                    ));
+                    true
+                }
+                Phase::Hold => true,
+                _ => false,
+            },
+            GcsCommandKind::Land => match phase {
+                Phase::Mission | Phase::Hold | Phase::Offboard if in_air => {
+                    transitions.push(self.land(
+                        now_ns,
+                        Cause::Commanded,
+                        "landing on the ground station's command".into(),
+                    ));
+                    true
+                }
+                Phase::Land => true,
+                _ => false,
+            },
+            GcsCommandKind::OffboardStart => {
+                let can = in_air
+                    && estimate_usable
+                    && matches!(phase, Phase::Mission | Phase::Hold | Phase::Offboard)
+                    && self.offboard.as_ref().is_some_and(|o| o.fresh(now_ns));
+                if can && phase != Phase::Offboard {
+                    let from = self.sample(now_ns);
+                    if phase == Phase::Mission {
+                        self.state.held_mission_s = self.mission_time_s(now_ns);
+                    }
+                    if let Some(o) = self.offboard.as_mut() {
+                        o.start(now_ns, &from);
+                    }
+                    self.offboard_flown = true;
+                    transitions.push(self.enter(
+                        now_ns,
+                        Phase::Offboard,
+                        Cause::None,
+                        "offboard: flying the ground station's setpoints".into(),
+                    ));
+                }
+                can
+            }
+            GcsCommandKind::None => false,
+        };
+        let result = if accepted {
+            GcsCommandResult::Accepted
+        } else {
+            GcsCommandResult::Denied
+        };
+        (result, transitions)
     }
 
     /// The failsafe policy: what to do about the estimate, the actuators, the processes and
@@ -430,7 +612,7 @@ impl Flight {
         // Dead reckoning: hold, then land; mocap back during the hold resumes the mission.
         if quality == EstimateQuality::DeadReckoning {
             match phase {
-                Phase::Mission => transitions.push(self.hold(
+                Phase::Mission | Phase::Offboard => transitions.push(self.hold(
                     now_ns,
                     Cause::MocapLost,
                     "mocap lost: holding on dead reckoning".into(),
@@ -455,7 +637,7 @@ impl Flight {
             let cause = self.state.cause;
             let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
             match phase {
-                Phase::Mission => transitions.push(self.hold(
+                Phase::Mission | Phase::Offboard => transitions.push(self.hold(
                     now_ns,
                     Cause::ActuatorFailed,
                     format!("{what}: holding"),
@@ -479,7 +661,7 @@ impl Flight {
         let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
         match &seen.unhealthy {
             Some(what) => match phase {
-                Phase::Mission => transitions.push(self.hold(
+                Phase::Mission | Phase::Offboard => transitions.push(self.hold(
                     now_ns,
                     Cause::ProcessUnhealthy,
                     format!("{what}: holding"),
@@ -517,6 +699,15 @@ impl Flight {
     }
 
     fn resume(&mut self, now_ns: u64, why: String) -> Transition {
+        if self.offboard_flown {
+            // The mission was left for offboard: jumping back to it is nobody's wish.
+            return self.enter(
+                now_ns,
+                Phase::Hold,
+                Cause::Commanded,
+                format!("{why}; after offboard: holding"),
+            );
+        }
         let held_ns = (self.state.held_mission_s * 1e9).round() as u64;
         self.state.mission_origin_ns = now_ns.saturating_sub(held_ns);
         self.enter(now_ns, Phase::Mission, Cause::None, why)
@@ -569,6 +760,11 @@ impl Flight {
                 let scored = self.trajectory.sample(self.state.held_mission_s).scored;
                 at_rest(self.state.pose, scored)
             }
+            Phase::Offboard => self
+                .offboard
+                .as_ref()
+                .and_then(Offboard::sample)
+                .unwrap_or_else(|| at_rest(self.state.pose, false)),
             Phase::Land => landing_sample(
                 &self.config,
                 self.state.pose,

@@ -12,6 +12,7 @@
 
 pub mod flight;
 pub mod health;
+pub mod offboard;
 pub mod scenario;
 pub mod trajectory;
 
@@ -20,6 +21,7 @@ pub use flight::{
     Observation, Phase, Pose, Transition,
 };
 pub use health::{HealthWatch, HealthWatchConfig, Report, Verdict};
+pub use offboard::{Offboard, OffboardConfig, OffboardCounters, Refusal};
 pub use scenario::{Keyframe, Scenario, ScenarioError, ScenarioFault};
 pub use trajectory::{euler_zxy_to_quaternion, PoseSample, Trajectory};
 
@@ -29,11 +31,13 @@ pub use trajectory::{euler_zxy_to_quaternion, PoseSample, Trajectory};
 pub struct CommanderConfig {
     pub flight: FlightConfig,
     pub health: HealthWatchConfig,
+    pub offboard: OffboardConfig,
 }
 
 impl CommanderConfig {
     pub fn validate(&self) -> Result<(), flight::FlightConfigError> {
         self.flight.validate()?;
+        self.offboard.validate()?;
         let silent_after_s = self.health.silent_after_s;
         if !(silent_after_s.is_finite() && silent_after_s > 0.0) {
             return Err(flight::FlightConfigError {

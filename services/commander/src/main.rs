@@ -8,15 +8,19 @@ use std::time::Duration;
 use anyhow::Context;
 use voliro_commander::{
     Cause, CommanderConfig, EstimateQuality, EstimateView, Flight, FlightState, HealthWatch,
-    Observation, Phase, Pose, Report, Scenario, Trajectory,
+    Observation, Offboard, Phase, Pose, Report, Scenario, Trajectory,
 };
 use voliro_runtime::convert::{array, is_unit_quaternion, quaternion, vector, wxyz};
 use voliro_runtime::prelude::*;
 
 use interfaces::{
-    CommanderState, EstimatorStatus, FailsafeCause, FlightPhase, Health, HealthState, ImuSample,
-    InstanceRole, PoseSetpoint, StateEstimate, Topic,
+    CommanderState, CommanderStatus, EstimatorStatus, FailsafeCause, FlightPhase, GcsCommand,
+    Health, HealthState, ImuSample, InstanceRole, OffboardSetpoint, PoseSetpoint, StateEstimate,
+    Topic,
 };
+
+/// CommanderStatus goes out at this period of stack time, and at once after a command, ns.
+const STATUS_PERIOD_NS: u64 = 100_000_000;
 
 #[derive(clap::Parser)]
 struct Args {
@@ -44,6 +48,16 @@ struct Commander {
     /// the second are what this cycle decides on.
     previous_cycles_ns: [Option<u64>; 2],
     lockstep_timeout: Option<Duration>,
+    /// The ground link (gcs-bridge): its setpoints and commands, and the answers.
+    gcs: GcsPorts,
+}
+
+struct GcsPorts {
+    setpoints: Subscriber<OffboardSetpoint>,
+    commands: Subscriber<GcsCommand>,
+    status: Publisher<CommanderStatus>,
+    last: CommanderStatus,
+    last_published_ns: Option<u64>,
 }
 
 fn quality(status: EstimatorStatus) -> EstimateQuality {
@@ -62,6 +76,7 @@ fn flight_phase(phase: Phase) -> FlightPhase {
         Phase::Mission => FlightPhase::Mission,
         Phase::Hold => FlightPhase::Hold,
         Phase::Land => FlightPhase::Land,
+        Phase::Offboard => FlightPhase::Offboard,
     }
 }
 
@@ -71,12 +86,15 @@ fn phase_of(phase: FlightPhase) -> Phase {
         FlightPhase::Mission => Phase::Mission,
         FlightPhase::Hold => Phase::Hold,
         FlightPhase::Land => Phase::Land,
+        FlightPhase::Offboard => Phase::Offboard,
     }
 }
 
 fn failsafe_cause(cause: Cause) -> FailsafeCause {
     match cause {
         Cause::None => FailsafeCause::None,
+        Cause::Commanded => FailsafeCause::Commanded,
+        Cause::OffboardLost => FailsafeCause::OffboardLost,
         Cause::MissionFinished => FailsafeCause::MissionFinished,
         Cause::ProcessUnhealthy => FailsafeCause::ProcessUnhealthy,
         Cause::ActuatorFailed => FailsafeCause::ActuatorFailed,
@@ -87,7 +105,9 @@ fn failsafe_cause(cause: Cause) -> FailsafeCause {
 
 fn cause_of(cause: FailsafeCause) -> Cause {
     match cause {
-        FailsafeCause::None | FailsafeCause::Commanded => Cause::None,
+        FailsafeCause::None => Cause::None,
+        FailsafeCause::Commanded => Cause::Commanded,
+        FailsafeCause::OffboardLost => Cause::OffboardLost,
         FailsafeCause::MissionFinished => Cause::MissionFinished,
         FailsafeCause::ProcessUnhealthy => Cause::ProcessUnhealthy,
         FailsafeCause::ActuatorFailed => Cause::ActuatorFailed,
@@ -151,6 +171,60 @@ impl Commander {
     }
 }
 
+impl Commander {
+    /// The ground station's setpoints (checked into the offboard target) and commands
+    /// (answered in `CommanderStatus`). Without a gcs-bridge nothing arrives and nothing
+    /// changes: lockstep flights stay what they were.
+    fn take_gcs(
+        &mut self,
+        now_ns: u64,
+        estimate: Option<&EstimateView>,
+    ) -> Result<Vec<voliro_commander::Transition>, TaskError> {
+        let flight = &mut self.flight;
+        self.gcs.setpoints.receive_each(|s| {
+            if let Some(offboard) = flight.offboard_mut() {
+                if let Err(refusal) = offboard.offer(now_ns, &s.position_m, &s.attitude_q_wxyz) {
+                    tracing::warn!(
+                        ?refusal,
+                        position_m = ?s.position_m,
+                        attitude_q_wxyz = ?s.attitude_q_wxyz,
+                        source_system_id = s.source_system_id,
+                        "offboard setpoint refused"
+                    );
+                }
+            }
+        })?;
+        let mut commands = Vec::new();
+        self.gcs.commands.receive_each(|c| commands.push(*c))?;
+        let mut transitions = Vec::new();
+        let mut answered = false;
+        for c in commands {
+            let (result, t) = self.flight.command(now_ns, c.kind, estimate);
+            tracing::info!(command_id = c.command_id, kind = ?c.kind, ?result, "ground station command");
+            transitions.extend(t);
+            self.gcs.last.command_id = c.command_id;
+            self.gcs.last.command_result = result;
+            self.gcs.last.command_instance_id = c.header.instance_id;
+            answered = true;
+        }
+        if let Some(o) = self.flight.offboard() {
+            let c = o.counters();
+            self.gcs.last.offboard_accepted = c.accepted;
+            self.gcs.last.offboard_refused_malformed = c.refused_malformed;
+            self.gcs.last.offboard_refused_outside_fence = c.refused_outside_fence;
+        }
+        let due = self
+            .gcs
+            .last_published_ns
+            .is_none_or(|t| now_ns.saturating_sub(t) >= STATUS_PERIOD_NS);
+        if answered || due {
+            self.gcs.status.publish(self.gcs.last, now_ns, now_ns)?;
+            self.gcs.last_published_ns = Some(now_ns);
+        }
+        Ok(transitions)
+    }
+}
+
 impl Task for Commander {
     type Trigger = ImuSample;
 
@@ -185,7 +259,9 @@ impl Task for Commander {
             actuator_failed: verdict.actuator_failed,
             unhealthy: verdict.unhealthy,
         };
-        let (output, transitions) = self.flight.step(now_ns, &seen);
+        let mut transitions = self.take_gcs(now_ns, estimate.as_ref())?;
+        let (output, stepped) = self.flight.step(now_ns, &seen);
+        transitions.extend(stepped);
         for t in &transitions {
             tracing::warn!(
                 t_s = now_ns as f64 * 1e-9,
@@ -220,7 +296,16 @@ impl Task for Commander {
     }
 
     fn rejected_inputs(&self) -> u64 {
-        self.estimates.rejected() + self.healths.rejected() + self.refused_estimates
+        let offboard = self.flight.offboard().map_or(0, |o| {
+            let c = o.counters();
+            c.refused_malformed + c.refused_outside_fence
+        });
+        self.estimates.rejected()
+            + self.healths.rejected()
+            + self.refused_estimates
+            + self.gcs.setpoints.rejected()
+            + self.gcs.commands.rejected()
+            + offboard
     }
 }
 
@@ -301,7 +386,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let bus = Bus::open("commander", &args.service)?;
     let mut imu = bus.waking_subscriber(interfaces::IMU, 4)?;
     let mut task = Commander {
-        flight: Flight::new(config.flight, Trajectory::new(scenario)),
+        flight: Flight::new(config.flight, Trajectory::new(scenario))
+            .with_offboard(Offboard::new(config.offboard)),
         health: HealthWatch::new(config.health),
         estimates: bus.waking_subscriber(interfaces::STATE_ESTIMATE, 8)?,
         recent_estimates: VecDeque::new(),
@@ -311,6 +397,13 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         setpoint: bus.publisher(interfaces::POSE_SETPOINT)?,
         previous_cycles_ns: [None, None],
         lockstep_timeout: args.service.lockstep_wait(),
+        gcs: GcsPorts {
+            setpoints: bus.subscriber(interfaces::OFFBOARD_SETPOINT, 64)?,
+            commands: bus.subscriber(interfaces::GCS_COMMAND, 16)?,
+            status: bus.publisher(interfaces::COMMANDER_STATUS)?,
+            last: CommanderStatus::default(),
+            last_published_ns: None,
+        },
     };
     run_swappable(
         &bus,

@@ -32,7 +32,8 @@
 //! Everything here takes time as an argument; the binary supplies the clock and the bus.
 
 pub mod events;
-pub mod frame;
+/// The MAVLink 2 decoder, shared with the gcs-bridge.
+pub use voliro_mavlink_frame as frame;
 pub mod imu;
 pub mod inbound;
 pub mod link;

@@ -41,6 +41,11 @@ pub struct SimConfig {
     /// Standard deviation of each component of the mocap attitude noise (a small body-frame
     /// rotation vector), rad.
     pub mocap_attitude_noise_std_rad: f64,
+    /// The mocap comes from outside (a relay through the gcs-bridge): the simulator computes
+    /// its own poses as before (the same random draws) but does not publish them. Off by
+    /// default.
+    #[serde(default)]
+    pub external_mocap: bool,
     /// Position of the centre of gravity at t = 0, in W (NED), m. With z = −landing_gear_height_m
     /// the vehicle starts resting on the ground; higher up (more negative z) it starts falling.
     pub initial_position_m: [f64; 3],

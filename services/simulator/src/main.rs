@@ -69,7 +69,8 @@ enum Hardware {
 
 struct Outputs {
     imu: Publisher<ImuSample>,
-    mocap: Publisher<MocapPose>,
+    /// None with `external_mocap`: someone else publishes the mocap.
+    mocap: Option<Publisher<MocapPose>>,
     actuator_state: Publisher<ActuatorState>,
     truth: Publisher<GroundTruth>,
 }
@@ -80,7 +81,10 @@ impl Outputs {
     fn publish(&mut self, sim: &mut Simulator) -> Result<(), TaskError> {
         let t = sim.time_ns();
         while let Some(pose) = sim.take_mocap() {
-            self.mocap.publish(
+            let Some(mocap) = self.mocap.as_mut() else {
+                continue;
+            };
+            mocap.publish(
                 MocapPose {
                     capture_stamp_ns: pose.capture_stamp_ns,
                     position_m: array(&pose.position_m),
@@ -355,7 +359,12 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let bus = Bus::open("simulator", &args.service)?;
     let mut outputs = Outputs {
         imu: bus.publisher(interfaces::IMU)?,
-        mocap: bus.publisher(interfaces::MOCAP)?,
+        mocap: if config.external_mocap {
+            tracing::info!("external_mocap: the simulator's mocap poses are not published");
+            None
+        } else {
+            Some(bus.publisher(interfaces::MOCAP)?)
+        },
         actuator_state: bus.publisher(interfaces::ACTUATOR_STATE)?,
         truth: bus.publisher(interfaces::GROUND_TRUTH)?,
     };

@@ -31,6 +31,8 @@ pub struct LaunchOptions {
     pub log_dir: Option<PathBuf>,
     /// Stop by itself after this much wall time, s (measurements, tests).
     pub duration_s: Option<f64>,
+    /// Optional processes to start as well (`--with gcs-bridge`).
+    pub with: Vec<String>,
 }
 
 /// What `voliro launch --json` prints when it stops.
@@ -193,6 +195,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
             pauses: &[],
             extra_peers: &[],
             extra_args: &Default::default(),
+            with: &options.with,
         },
     )?;
     for (spec, _) in &plan.specs {

@@ -66,6 +66,10 @@ enum Command {
         /// The config directory the swapped-in instances read (default: the same).
         #[arg(long)]
         swap_config_dir: Option<PathBuf>,
+        /// Start an optional process of stack.toml as well (`gcs-bridge`: the ground link;
+        /// real time only). Repeatable.
+        #[arg(long, value_name = "PROCESS")]
+        with: Vec<String>,
         /// SIGKILL `<process>` at simulated time `<t_s>` (lockstep); the supervisor restarts it
         /// per its policy, resuming from its last state. Repeatable.
         #[arg(long, value_name = "PROCESS@T_S")]
@@ -100,6 +104,9 @@ enum Command {
         /// Print what the stack did as one JSON line when it stops.
         #[arg(long)]
         json: bool,
+        /// Start an optional process of stack.toml as well (`gcs-bridge`). Repeatable.
+        #[arg(long, value_name = "PROCESS")]
+        with: Vec<String>,
     },
     /// Each process of a running stack: its state, pid, restarts and active instance.
     Status {
@@ -310,6 +317,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             swap_config_dir,
             kill,
             hang,
+            with,
         } => {
             let bin_dir = bin_dir()?;
             let mut schedule = Vec::new();
@@ -353,6 +361,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     binary: swap_binary.map(absolute).transpose()?,
                     config_dir: swap_config_dir.map(absolute).transpose()?,
                 },
+                with,
             };
             let result = sim::run(&options)?;
             if json {
@@ -370,6 +379,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             log,
             duration_s,
             json,
+            with,
         } => {
             let bin_dir = bin_dir()?;
             let options = voliro_cli::launch::LaunchOptions {
@@ -380,6 +390,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 namespace,
                 log_dir: log,
                 duration_s,
+                with,
             };
             let summary = voliro_cli::launch::run(&options)?;
             if json {

@@ -109,6 +109,8 @@ pub struct SimOptions {
     pub schedule: Vec<Scheduled>,
     /// What a scheduled swap swaps to.
     pub swap_to: SwapTo,
+    /// Optional processes to start as well (`--with gcs-bridge`).
+    pub with: Vec<String>,
 }
 
 /// The longest a flight of `scenario` may run, on the stack clock, s: the mission from its
@@ -135,7 +137,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         "vehicle.toml",
         voliro_vehicle::VehicleParams::validate,
     )?;
-    let names: Vec<String> = stack_plan::selected(&stack, options.hardware)
+    let names: Vec<String> = stack_plan::selected(&stack, options.hardware, &options.with)
         .iter()
         .map(|p| p.name.clone())
         .collect();
@@ -191,6 +193,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             pauses: &pauses,
             extra_peers: &["voliro"],
             extra_args: &fault_plan.args,
+            with: &options.with,
         },
     )?;
 

@@ -35,6 +35,8 @@ pub struct PlanOptions<'a> {
     pub extra_peers: &'a [&'a str],
     /// Extra arguments per process (a scenario's faults).
     pub extra_args: &'a std::collections::BTreeMap<String, Vec<String>>,
+    /// The optional processes to start (`--with`).
+    pub with: &'a [String],
 }
 
 /// The processes to run and where their config is.
@@ -53,11 +55,16 @@ impl StackPlan {
 }
 
 /// The processes of `stack` that run with `hardware`: the drivers only with hardware, the
-/// simulator only without real hardware.
-pub fn selected(stack: &StackConfig, hardware: HardwareMode) -> Vec<&ProcessConfig> {
+/// simulator only without real hardware, the optional ones only when named in `with`.
+pub fn selected<'s>(
+    stack: &'s StackConfig,
+    hardware: HardwareMode,
+    with: &[String],
+) -> Vec<&'s ProcessConfig> {
     stack
         .processes
         .iter()
+        .filter(|p| !p.optional || with.contains(&p.name))
         .filter(|p| match hardware {
             HardwareMode::Simulated => !p.only_with_hardware,
             HardwareMode::Emulated => true,
@@ -67,7 +74,16 @@ pub fn selected(stack: &StackConfig, hardware: HardwareMode) -> Vec<&ProcessConf
 }
 
 pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackPlan> {
-    let processes = selected(stack, options.hardware);
+    for name in options.with {
+        if !stack
+            .processes
+            .iter()
+            .any(|p| p.optional && &p.name == name)
+        {
+            anyhow::bail!("--with {name}: stack.toml has no optional process of that name");
+        }
+    }
+    let processes = selected(stack, options.hardware, options.with);
     let run_dirs = match options.hardware {
         HardwareMode::Emulated => Some(hardware::prepare(options.config_dir, options.work_dir)?),
         _ => None,

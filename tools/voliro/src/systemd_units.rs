@@ -260,7 +260,7 @@ pub fn write_units(
         anyhow::bail!("namespace {:?}: must be one word", options.namespace);
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let processes = stack_plan::selected(stack, options.hardware);
+    let processes = stack_plan::selected(stack, options.hardware, &[]);
     let running: Vec<&str> = processes.iter().map(|p| p.name.as_str()).collect();
     let mut written = Vec::new();
     for p in &processes {
@@ -310,7 +310,7 @@ mod tests {
     #[test]
     fn a_unit_says_what_stack_toml_says() {
         let stack = shipped();
-        let running: Vec<&str> = stack_plan::selected(&stack, HardwareMode::Real)
+        let running: Vec<&str> = stack_plan::selected(&stack, HardwareMode::Real, &[])
             .iter()
             .map(|p| p.name.as_str())
             .collect();

@@ -1,4 +1,4 @@
-//! MAVLink 2 framing with every rejected byte accounted for.
+//! MAVLink 2 framing with every rejected byte accounted for, and signatures checked.
 //!
 //! The mavlink crate's own reader (mavlink-core 0.21 `frame_decoder.rs`) skips a frame with a
 //! bad checksum or an unknown id silently, so a bridge built on it cannot count what it
@@ -7,9 +7,14 @@
 //!
 //! A candidate that fails is retried from its second byte, so a real frame that follows a
 //! stray start marker is never lost. MAVLink 1 frames are not accepted: the link is MAVLink 2.
+//!
+//! With a key ([`FrameDecoder::with_signing`]) a signed frame's signature is checked with the
+//! mavlink crate's `SigningData` (SHA-256 over key, frame and signature header, its 48 first
+//! bits; a timestamp not after the stream's last one is a replay, refused as well), and the
+//! verdict travels with the frame: the receiver decides what an unsigned frame may do.
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MavlinkVersion, Message};
+use mavlink::{MAVLinkV2MessageRaw, MavlinkVersion, Message, SigningConfig, SigningData};
 
 const STX_V2: u8 = 0xFD;
 /// Start marker, length, incompatibility and compatibility flags, sequence, system,
@@ -28,6 +33,20 @@ pub struct Frame {
     pub component_id: u8,
     pub sequence: u8,
     pub message: MavMessage,
+    pub signature: Signature,
+}
+
+/// What a frame's signature says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Signature {
+    /// The frame carries none.
+    Unsigned,
+    /// Signed, but the decoder has no key to check it with.
+    Unchecked,
+    /// Signed with the key, and newer than the stream's last signed frame.
+    Valid,
+    /// Signed with another key, tampered with, or a replay.
+    Invalid,
 }
 
 /// What the decoder refused, by reason.
@@ -61,10 +80,36 @@ impl DecodeCounters {
 }
 
 /// Incremental MAVLink 2 decoder for a byte stream (serial) or a sequence of datagrams (UDP).
-#[derive(Debug, Clone, Default)]
+#[derive(Default)]
 pub struct FrameDecoder {
     buffer: Vec<u8>,
     counters: DecodeCounters,
+    /// The key, and the replay state of each stream it has seen.
+    signing: Option<(SigningConfig, SigningData)>,
+}
+
+/// A clone checks with the same key, its replay state starting afresh.
+impl Clone for FrameDecoder {
+    fn clone(&self) -> Self {
+        Self {
+            buffer: self.buffer.clone(),
+            counters: self.counters,
+            signing: self
+                .signing
+                .as_ref()
+                .map(|(c, _)| (c.clone(), SigningData::from_config(c.clone()))),
+        }
+    }
+}
+
+impl std::fmt::Debug for FrameDecoder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FrameDecoder")
+            .field("buffered", &self.buffer.len())
+            .field("counters", &self.counters)
+            .field("signing", &self.signing.is_some())
+            .finish()
+    }
 }
 
 enum Candidate {
@@ -79,6 +124,15 @@ enum Candidate {
 impl FrameDecoder {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A decoder that checks signed frames with `signing`'s key (its `allow_unsigned` is not
+    /// used: an unsigned frame comes out as [`Signature::Unsigned`] for the caller to judge).
+    pub fn with_signing(signing: SigningConfig) -> Self {
+        Self {
+            signing: Some((signing.clone(), SigningData::from_config(signing))),
+            ..Self::default()
+        }
     }
 
     pub fn counters(&self) -> DecodeCounters {
@@ -116,8 +170,9 @@ impl FrameDecoder {
             }
             match self.candidate(start) {
                 Candidate::Frame(len) => {
-                    if let Some(frame) = parse(&mut self.counters, &self.buffer[start..start + len])
-                    {
+                    let bytes = &self.buffer[start..start + len];
+                    let signature = check_signature(self.signing.as_ref().map(|(_, d)| d), bytes);
+                    if let Some(frame) = parse(&mut self.counters, bytes, signature) {
                         on_frame(frame);
                     }
                     start += len;
@@ -169,8 +224,25 @@ impl FrameDecoder {
     }
 }
 
+/// The verdict on a CRC-checked frame's signature.
+fn check_signature(signing: Option<&SigningData>, frame: &[u8]) -> Signature {
+    if frame[2] & IFLAG_SIGNED == 0 {
+        return Signature::Unsigned;
+    }
+    let Some(signing) = signing else {
+        return Signature::Unchecked;
+    };
+    let mut raw = MAVLinkV2MessageRaw::new();
+    raw.as_mut_slice()[..frame.len()].copy_from_slice(frame);
+    if signing.verify_signature(&raw) {
+        Signature::Valid
+    } else {
+        Signature::Invalid
+    }
+}
+
 /// A CRC-checked frame → its message, or a counted parse error.
-fn parse(counters: &mut DecodeCounters, frame: &[u8]) -> Option<Frame> {
+fn parse(counters: &mut DecodeCounters, frame: &[u8], signature: Signature) -> Option<Frame> {
     let payload_len = usize::from(frame[1]);
     let message_id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
     let payload = &frame[HEADER_LEN..HEADER_LEN + payload_len];
@@ -182,6 +254,7 @@ fn parse(counters: &mut DecodeCounters, frame: &[u8]) -> Option<Frame> {
                 component_id: frame[6],
                 sequence: frame[4],
                 message,
+                signature,
             })
         }
         Err(e) => {

@@ -6,8 +6,8 @@ use mavlink::{MavHeader, MavlinkVersion, Message};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::frame::{
-    DecodeCounters, Frame, CRC_LEN, HEADER_LEN, IFLAG_SIGNED, SIGNATURE_LEN, STX_V2,
+use crate::{
+    DecodeCounters, Frame, Signature, CRC_LEN, HEADER_LEN, IFLAG_SIGNED, SIGNATURE_LEN, STX_V2,
 };
 
 pub(super) struct Gen {
@@ -70,7 +70,8 @@ impl Gen {
         let (header, message) = (self.header(), self.message());
         let mut bytes = Vec::new();
         mavlink::write_v2_msg(&mut bytes, header, &message).unwrap();
-        if self.rng.random_range(0..8) == 0 {
+        let signed = self.rng.random_range(0..8) == 0;
+        if signed {
             bytes[2] = IFLAG_SIGNED;
             reseal(&mut bytes);
             let signature: [u8; SIGNATURE_LEN] = self.rng.random();
@@ -81,6 +82,11 @@ impl Gen {
             component_id: bytes[6],
             sequence: bytes[4],
             message,
+            signature: if signed {
+                Signature::Unchecked
+            } else {
+                Signature::Unsigned
+            },
         };
         (bytes, frame)
     }

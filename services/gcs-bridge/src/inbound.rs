@@ -1,0 +1,412 @@
+//! Frames from the ground station and the mocap relay: checked, counted, and turned into
+//! what the bus carries.
+//!
+//! Every frame passes, in order: the decoder (CRC, known id, flags; `voliro-mavlink-frame`),
+//! the signature (with a key: unsigned, badly signed and replayed frames are refused), the
+//! system id (only configured ground stations and relays), the target (ours or broadcast),
+//! then the message's own checks (finite, a unit quaternion, a frame we know). What fails is
+//! counted by reason in [`InboundCounters`], never acted on.
+
+use mavlink::dialects::common::{
+    AttitudeTargetTypemask, MavCmd, MavFrame, MavMessage, PositionTargetTypemask, COMMAND_LONG_DATA,
+};
+use mavlink::SigningConfig;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use voliro_mavlink_frame::{DecodeCounters, Frame, FrameDecoder, Signature};
+use voliro_runtime::prelude::interfaces::GcsCommandKind;
+
+use crate::frames::{enu_to_ned, NedPose};
+
+/// Refusals by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InboundCounters {
+    /// Datagrams that held no valid frame at all.
+    pub garbage_datagrams: u64,
+    /// With a key: frames without a signature.
+    pub unsigned: u64,
+    /// With a key: frames whose signature is wrong or a replay.
+    pub bad_signature: u64,
+    /// Frames of a system that is neither a configured ground station nor a relay.
+    pub foreign_system: u64,
+    /// Setpoints, commands or mocap addressed to another system.
+    pub other_target: u64,
+    /// A setpoint or mocap pose with a non-finite value or an attitude that is no unit
+    /// quaternion.
+    pub malformed: u64,
+    /// A setpoint in a frame or with a type mask the bridge does not take.
+    pub unsupported_setpoint: u64,
+    /// A setpoint half that found no partner within the pairing window.
+    pub unpaired: u64,
+    /// Mocap poses refused (relay off, unknown frame).
+    pub mocap_refused: u64,
+    /// Datagrams the receive thread dropped because the queue was full (set by the binary).
+    pub flood_dropped: u64,
+    /// Pose setpoints paired and passed on.
+    pub setpoints: u64,
+    /// Commands passed on or answered.
+    pub commands: u64,
+    /// Mocap poses passed on.
+    pub mocap_poses: u64,
+}
+
+impl InboundCounters {
+    /// Everything refused, whatever the reason.
+    pub fn refused(&self, decode: &DecodeCounters) -> u64 {
+        decode.malformed()
+            + self.unsigned
+            + self.bad_signature
+            + self.foreign_system
+            + self.other_target
+            + self.malformed
+            + self.unsupported_setpoint
+            + self.unpaired
+            + self.mocap_refused
+            + self.flood_dropped
+    }
+}
+
+/// A full pose setpoint, paired from its two halves.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseTarget {
+    pub system_id: u8,
+    pub time_boot_ms: u32,
+    pub position_m: [f64; 3],
+    /// Unit, (w, x, y, z).
+    pub attitude_q_wxyz: [f64; 4],
+}
+
+/// A COMMAND_LONG, with what it maps to (None: not implemented, answered UNSUPPORTED).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandRequest {
+    pub command: MavCmd,
+    pub kind: Option<GcsCommandKind>,
+    pub system_id: u8,
+    pub component_id: u8,
+}
+
+/// What the inbound side produced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Inbound {
+    Setpoint(PoseTarget),
+    Command(CommandRequest),
+    /// A mocap pose of the marker frame, NED/FRD, and its capture stamp on the stack clock.
+    Mocap {
+        pose: NedPose,
+        capture_stamp_ns: u64,
+    },
+}
+
+/// What the inbound side needs of the config.
+#[derive(Debug, Clone)]
+pub struct InboundSettings {
+    pub own_system_id: u8,
+    pub ground_station_system_ids: Vec<u8>,
+    pub mocap_system_ids: Vec<u8>,
+    pub mocap_relay: bool,
+    pub mocap_latency_ns: u64,
+    pub pairing_window_ms: u32,
+    /// A key is configured: only validly signed frames count.
+    pub signing: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Half<T> {
+    system_id: u8,
+    time_boot_ms: u32,
+    value: T,
+    arrival_ns: u64,
+}
+
+/// The inbound side's state: the decoder (with the signing state) and the unpaired halves.
+pub struct InboundSide {
+    settings: InboundSettings,
+    decoder: FrameDecoder,
+    counters: InboundCounters,
+    position: Option<Half<[f64; 3]>>,
+    attitude: Option<Half<[f64; 4]>>,
+}
+
+/// The slack a half waits for its partner beyond the pairing window, ns: two datagrams sent
+/// back to back may be scheduled apart on a loaded ground station.
+const PAIRING_SLACK_NS: u64 = 50_000_000;
+
+/// How far from 1 the norm of a received quaternion may be: MAVLink carries float32, and a
+/// client's own arithmetic adds a little. It is renormalised after.
+const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+impl InboundSide {
+    pub fn new(settings: InboundSettings, signing: Option<SigningConfig>) -> Self {
+        let decoder = match signing {
+            Some(s) => FrameDecoder::with_signing(s),
+            None => FrameDecoder::new(),
+        };
+        Self {
+            settings,
+            decoder,
+            counters: InboundCounters::default(),
+            position: None,
+            attitude: None,
+        }
+    }
+
+    pub fn counters(&self) -> InboundCounters {
+        self.counters
+    }
+
+    pub fn decode_counters(&self) -> DecodeCounters {
+        self.decoder.counters()
+    }
+
+    pub fn count_flood_drops(&mut self, dropped: u64) {
+        self.counters.flood_dropped = dropped;
+    }
+
+    /// Takes one datagram that arrived at `now_ns`.
+    pub fn on_datagram(&mut self, now_ns: u64, datagram: &[u8], mut out: impl FnMut(Inbound)) {
+        let mut frames = Vec::new();
+        self.decoder.push_datagram(datagram, |f| frames.push(f));
+        if frames.is_empty() && !datagram.is_empty() {
+            self.counters.garbage_datagrams += 1;
+        }
+        for frame in frames {
+            self.on_frame(now_ns, frame, &mut out);
+        }
+    }
+
+    /// Drops halves that waited too long for their partner.
+    pub fn expire(&mut self, now_ns: u64) {
+        let limit_ns = u64::from(self.settings.pairing_window_ms) * 1_000_000 + PAIRING_SLACK_NS;
+        if self
+            .position
+            .is_some_and(|h| now_ns.saturating_sub(h.arrival_ns) > limit_ns)
+        {
+            self.position = None;
+            self.counters.unpaired += 1;
+        }
+        if self
+            .attitude
+            .is_some_and(|h| now_ns.saturating_sub(h.arrival_ns) > limit_ns)
+        {
+            self.attitude = None;
+            self.counters.unpaired += 1;
+        }
+    }
+
+    fn on_frame(&mut self, now_ns: u64, frame: Frame, out: &mut impl FnMut(Inbound)) {
+        if self.settings.signing {
+            match frame.signature {
+                Signature::Valid => {}
+                Signature::Unsigned => {
+                    self.counters.unsigned += 1;
+                    return;
+                }
+                Signature::Invalid | Signature::Unchecked => {
+                    self.counters.bad_signature += 1;
+                    return;
+                }
+            }
+        }
+        let from_ground_station = self
+            .settings
+            .ground_station_system_ids
+            .contains(&frame.system_id);
+        let from_relay = self.settings.mocap_system_ids.contains(&frame.system_id);
+        if !from_ground_station && !from_relay {
+            self.counters.foreign_system += 1;
+            return;
+        }
+        let own = self.settings.own_system_id;
+        let for_us = |target: u8| target == own || target == 0;
+        match frame.message {
+            // The ground station's own heartbeat and whatever else it sends that we do not
+            // act on: taken, not counted as refused.
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(p) if from_ground_station => {
+                if !for_us(p.target_system) {
+                    self.counters.other_target += 1;
+                    return;
+                }
+                let ignored = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE
+                    | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Y_IGNORE
+                    | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Z_IGNORE;
+                if p.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED
+                    || p.type_mask.intersects(ignored)
+                {
+                    self.counters.unsupported_setpoint += 1;
+                    return;
+                }
+                let position = [f64::from(p.x), f64::from(p.y), f64::from(p.z)];
+                if !position.iter().all(|v| v.is_finite()) {
+                    self.counters.malformed += 1;
+                    return;
+                }
+                if self.position.take().is_some() {
+                    self.counters.unpaired += 1;
+                }
+                self.position = Some(Half {
+                    system_id: frame.system_id,
+                    time_boot_ms: p.time_boot_ms,
+                    value: position,
+                    arrival_ns: now_ns,
+                });
+                self.pair(out);
+            }
+            MavMessage::SET_ATTITUDE_TARGET(a) if from_ground_station => {
+                if !for_us(a.target_system) {
+                    self.counters.other_target += 1;
+                    return;
+                }
+                if a.type_mask
+                    .contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE)
+                {
+                    self.counters.unsupported_setpoint += 1;
+                    return;
+                }
+                let Some(q) = unit_quaternion(&a.q) else {
+                    self.counters.malformed += 1;
+                    return;
+                };
+                if self.attitude.take().is_some() {
+                    self.counters.unpaired += 1;
+                }
+                self.attitude = Some(Half {
+                    system_id: frame.system_id,
+                    time_boot_ms: a.time_boot_ms,
+                    value: q,
+                    arrival_ns: now_ns,
+                });
+                self.pair(out);
+            }
+            MavMessage::COMMAND_LONG(c) if from_ground_station => {
+                if !for_us(c.target_system) {
+                    self.counters.other_target += 1;
+                    return;
+                }
+                self.counters.commands += 1;
+                out(Inbound::Command(CommandRequest {
+                    command: c.command,
+                    kind: command_kind(&c),
+                    system_id: frame.system_id,
+                    component_id: frame.component_id,
+                }));
+            }
+            MavMessage::ATT_POS_MOCAP(m) if from_relay => {
+                let pose = mocap_pose(&[m.x, m.y, m.z], &m.q, false);
+                self.mocap(now_ns, pose, out);
+            }
+            MavMessage::ODOMETRY(o) if from_relay => {
+                let pose = match (o.frame_id, o.child_frame_id) {
+                    (MavFrame::MAV_FRAME_LOCAL_NED, MavFrame::MAV_FRAME_BODY_FRD) => {
+                        mocap_pose(&[o.x, o.y, o.z], &o.q, false)
+                    }
+                    (MavFrame::MAV_FRAME_LOCAL_ENU, MavFrame::MAV_FRAME_BODY_FRD) => {
+                        mocap_pose(&[o.x, o.y, o.z], &o.q, true)
+                    }
+                    _ => Err(MocapRefusal::Frame),
+                };
+                self.mocap(now_ns, pose, out);
+            }
+            _ => {}
+        }
+    }
+
+    fn mocap(
+        &mut self,
+        now_ns: u64,
+        pose: Result<NedPose, MocapRefusal>,
+        out: &mut impl FnMut(Inbound),
+    ) {
+        match pose {
+            _ if !self.settings.mocap_relay => self.counters.mocap_refused += 1,
+            Ok(pose) => {
+                self.counters.mocap_poses += 1;
+                out(Inbound::Mocap {
+                    pose,
+                    capture_stamp_ns: now_ns.saturating_sub(self.settings.mocap_latency_ns),
+                });
+            }
+            Err(MocapRefusal::Malformed) => self.counters.malformed += 1,
+            Err(MocapRefusal::Frame) => self.counters.mocap_refused += 1,
+        }
+    }
+
+    /// Emits a setpoint once both halves of one system are in within the window.
+    fn pair(&mut self, out: &mut impl FnMut(Inbound)) {
+        let (Some(p), Some(a)) = (self.position, self.attitude) else {
+            return;
+        };
+        if p.system_id != a.system_id
+            || p.time_boot_ms.abs_diff(a.time_boot_ms) > self.settings.pairing_window_ms
+        {
+            return;
+        }
+        self.position = None;
+        self.attitude = None;
+        self.counters.setpoints += 1;
+        out(Inbound::Setpoint(PoseTarget {
+            system_id: p.system_id,
+            time_boot_ms: p.time_boot_ms,
+            position_m: p.value,
+            attitude_q_wxyz: a.value,
+        }));
+    }
+}
+
+enum MocapRefusal {
+    Malformed,
+    Frame,
+}
+
+/// A float32 MAVLink quaternion (w, x, y, z) that is finite and unit within the tolerance,
+/// renormalised in f64.
+fn unit_quaternion(q: &[f32; 4]) -> Option<[f64; 4]> {
+    let q = q.map(f64::from);
+    let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+    if !(norm.is_finite() && (norm - 1.0).abs() <= QUATERNION_NORM_TOLERANCE) {
+        return None;
+    }
+    Some(q.map(|c| c / norm))
+}
+
+fn mocap_pose(position: &[f32; 3], q: &[f32; 4], enu: bool) -> Result<NedPose, MocapRefusal> {
+    let p = Vector3::new(
+        f64::from(position[0]),
+        f64::from(position[1]),
+        f64::from(position[2]),
+    );
+    if !p.iter().all(|v| v.is_finite()) {
+        return Err(MocapRefusal::Malformed);
+    }
+    let q = unit_quaternion(q).ok_or(MocapRefusal::Malformed)?;
+    let attitude = UnitQuaternion::new_unchecked(Quaternion::new(q[0], q[1], q[2], q[3]));
+    let pose = NedPose {
+        position_m: p,
+        attitude,
+    };
+    Ok(if enu { enu_to_ned(&pose) } else { pose })
+}
+
+/// What a COMMAND_LONG asks for, if the bridge implements it.
+///
+/// - MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm, 0 disarm;
+/// - MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_DO_PAUSE_CONTINUE with param1 0: hold;
+/// - MAV_CMD_NAV_LAND: land where it is;
+/// - MAV_CMD_NAV_GUIDED_ENABLE: param1 > 0.5 enters offboard, else leaves it (hold).
+///
+/// Everything else (MAV_CMD_INJECT_FAILURE among them) is not implemented.
+pub fn command_kind(c: &COMMAND_LONG_DATA) -> Option<GcsCommandKind> {
+    match c.command {
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 1.0 => Some(GcsCommandKind::Arm),
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 0.0 => Some(GcsCommandKind::Disarm),
+        MavCmd::MAV_CMD_NAV_LOITER_UNLIM => Some(GcsCommandKind::Hold),
+        MavCmd::MAV_CMD_DO_PAUSE_CONTINUE if c.param1 == 0.0 => Some(GcsCommandKind::Hold),
+        MavCmd::MAV_CMD_NAV_LAND => Some(GcsCommandKind::Land),
+        MavCmd::MAV_CMD_NAV_GUIDED_ENABLE if c.param1 > 0.5 => Some(GcsCommandKind::OffboardStart),
+        MavCmd::MAV_CMD_NAV_GUIDED_ENABLE if c.param1.is_finite() => {
+            Some(GcsCommandKind::OffboardStop)
+        }
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests;

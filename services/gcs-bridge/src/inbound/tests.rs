@@ -1,0 +1,203 @@
+use super::*;
+use mavlink::dialects::common::*;
+use mavlink::{MavHeader, SigningConfig, SigningData};
+
+const KEY: [u8; 32] = [7; 32];
+
+fn settings(signing: bool) -> InboundSettings {
+    InboundSettings {
+        own_system_id: 1,
+        ground_station_system_ids: vec![255],
+        mocap_system_ids: vec![200],
+        mocap_relay: true,
+        mocap_latency_ns: 30_000_000,
+        pairing_window_ms: 20,
+        signing,
+    }
+}
+
+fn side(signing: bool) -> InboundSide {
+    let data = signing.then(|| SigningConfig::new(KEY, 0, true, false));
+    InboundSide::new(settings(signing), data)
+}
+
+fn frame(system_id: u8, message: &MavMessage, signing: Option<&SigningData>) -> Vec<u8> {
+    let header = MavHeader {
+        system_id: system_id.into(),
+        component_id: 190,
+        sequence: 0,
+    };
+    let mut bytes = Vec::new();
+    mavlink::write_v2_msg_signed(&mut bytes, header, message, signing).unwrap();
+    bytes
+}
+
+fn position(t_ms: u32, x: f32) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: t_ms,
+        x,
+        y: 0.0,
+        z: -1.5,
+        target_system: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        type_mask: PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE,
+        ..Default::default()
+    })
+}
+
+fn attitude(t_ms: u32, q: [f32; 4]) -> MavMessage {
+    MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+        time_boot_ms: t_ms,
+        q,
+        target_system: 1,
+        type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE,
+        ..Default::default()
+    })
+}
+
+fn feed(side: &mut InboundSide, now_ns: u64, bytes: &[u8]) -> Vec<Inbound> {
+    let mut out = Vec::new();
+    side.on_datagram(now_ns, bytes, |e| out.push(e));
+    out
+}
+
+#[test]
+fn two_halves_with_the_same_time_boot_ms_make_one_setpoint() {
+    let mut s = side(false);
+    assert!(feed(&mut s, 0, &frame(255, &position(100, 1.0), None)).is_empty());
+    let out = feed(
+        &mut s,
+        1,
+        &frame(255, &attitude(100, [1.0, 0.0, 0.0, 0.0]), None),
+    );
+    let [Inbound::Setpoint(t)] = out.as_slice() else {
+        panic!("{out:?}")
+    };
+    assert_eq!(t.position_m, [1.0, 0.0, -1.5]);
+    assert_eq!(t.attitude_q_wxyz, [1.0, 0.0, 0.0, 0.0]);
+    // Halves too far apart in time_boot_ms stay unpaired, and expire counted.
+    feed(&mut s, 2, &frame(255, &position(200, 1.0), None));
+    assert!(feed(
+        &mut s,
+        3,
+        &frame(255, &attitude(260, [1.0, 0.0, 0.0, 0.0]), None)
+    )
+    .is_empty());
+    s.expire(1_000_000_000);
+    assert_eq!(s.counters().unpaired, 2);
+    assert_eq!(s.counters().setpoints, 1);
+}
+
+#[test]
+fn nan_garbage_foreign_and_unsupported_are_refused_and_counted() {
+    let mut s = side(false);
+    assert!(feed(&mut s, 0, &frame(255, &position(1, f32::NAN), None)).is_empty());
+    assert!(feed(
+        &mut s,
+        0,
+        &frame(255, &attitude(1, [0.5, 0.0, 0.0, 0.0]), None)
+    )
+    .is_empty());
+    assert_eq!(s.counters().malformed, 2);
+    assert!(feed(&mut s, 0, b"\xfd\x09garbage that is no frame at all").is_empty());
+    assert_eq!(s.counters().garbage_datagrams, 1);
+    assert!(feed(&mut s, 0, &frame(42, &position(1, 1.0), None)).is_empty());
+    assert_eq!(s.counters().foreign_system, 1);
+    let MavMessage::SET_POSITION_TARGET_LOCAL_NED(mut p) = position(1, 1.0) else {
+        unreachable!()
+    };
+    p.coordinate_frame = MavFrame::MAV_FRAME_BODY_FRD;
+    let body = MavMessage::SET_POSITION_TARGET_LOCAL_NED(p);
+    assert!(feed(&mut s, 0, &frame(255, &body, None)).is_empty());
+    assert_eq!(s.counters().unsupported_setpoint, 1);
+    assert_eq!(s.counters().setpoints, 0);
+}
+
+#[test]
+fn with_a_key_only_validly_signed_frames_count() {
+    let mut s = side(true);
+    let ours = SigningData::from_config(SigningConfig::new(KEY, 0, true, false));
+    let theirs = SigningData::from_config(SigningConfig::new([8; 32], 0, true, false));
+    feed(&mut s, 0, &frame(255, &position(5, 1.0), None));
+    feed(
+        &mut s,
+        0,
+        &frame(255, &attitude(5, [1.0, 0.0, 0.0, 0.0]), None),
+    );
+    assert_eq!(s.counters().unsigned, 2);
+    feed(&mut s, 0, &frame(255, &position(6, 1.0), Some(&theirs)));
+    assert_eq!(s.counters().bad_signature, 1);
+    feed(&mut s, 0, &frame(255, &position(7, 1.0), Some(&ours)));
+    let out = feed(
+        &mut s,
+        0,
+        &frame(255, &attitude(7, [1.0, 0.0, 0.0, 0.0]), Some(&ours)),
+    );
+    assert!(matches!(out.as_slice(), [Inbound::Setpoint(_)]), "{out:?}");
+    // A replayed frame (the same signature timestamp) is refused.
+    let signed = frame(255, &position(8, 1.0), Some(&ours));
+    feed(&mut s, 0, &signed);
+    feed(&mut s, 0, &signed);
+    assert_eq!(s.counters().bad_signature, 2);
+}
+
+#[test]
+fn commands_map_or_are_unsupported() {
+    let mut s = side(false);
+    let command = |command, param1| {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command,
+            param1,
+            target_system: 1,
+            ..Default::default()
+        })
+    };
+    let kinds: Vec<_> = [
+        command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0),
+        command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0),
+        command(MavCmd::MAV_CMD_NAV_LAND, 0.0),
+        command(MavCmd::MAV_CMD_NAV_GUIDED_ENABLE, 1.0),
+        command(MavCmd::MAV_CMD_INJECT_FAILURE, 0.0),
+    ]
+    .iter()
+    .flat_map(|m| feed(&mut s, 0, &frame(255, m, None)))
+    .map(|e| match e {
+        Inbound::Command(c) => c.kind,
+        other => panic!("{other:?}"),
+    })
+    .collect();
+    assert_eq!(
+        kinds,
+        [
+            Some(GcsCommandKind::Arm),
+            Some(GcsCommandKind::Disarm),
+            Some(GcsCommandKind::Land),
+            Some(GcsCommandKind::OffboardStart),
+            None
+        ]
+    );
+}
+
+#[test]
+fn mocap_is_stamped_at_arrival_minus_the_latency() {
+    let mut s = side(false);
+    let m = MavMessage::ATT_POS_MOCAP(ATT_POS_MOCAP_DATA {
+        q: [1.0, 0.0, 0.0, 0.0],
+        x: 1.0,
+        y: 2.0,
+        z: -3.0,
+        ..Default::default()
+    });
+    let out = feed(&mut s, 1_000_000_000, &frame(200, &m, None));
+    let [Inbound::Mocap {
+        pose,
+        capture_stamp_ns,
+    }] = out.as_slice()
+    else {
+        panic!("{out:?}")
+    };
+    assert_eq!(*capture_stamp_ns, 970_000_000);
+    assert_eq!(pose.position_m, Vector3::new(1.0, 2.0, -3.0));
+    // A ground station is not a relay.
+    assert!(feed(&mut s, 0, &frame(255, &m, None)).is_empty());
+}

@@ -1,0 +1,19 @@
+//! The ground link: MAVLink 2 over UDP to a ground station (telemetry out; pose setpoints and
+//! commands in) and to a motion-capture relay (mocap in), with signing, a system-id filter
+//! and a bounded amount of work per cycle. ARCHITECTURE.md, "The ground link", describes it.
+//!
+//! - [`config`]: `gcs-bridge.toml` and the signing key file;
+//! - [`inbound`]: every received frame checked and counted; setpoints paired, commands
+//!   mapped, mocap converted ([`frames`]);
+//! - [`telemetry`]: the bus as MAVLink messages, at their rates.
+//!
+//! Everything here takes time as an argument; the binary supplies the clock, the socket and
+//! the bus.
+
+pub mod config;
+pub mod frames;
+pub mod inbound;
+pub mod telemetry;
+
+pub use config::{read_signing_key, GcsBridgeConfig, GcsConfigError, KeyError};
+pub use inbound::{CommandRequest, Inbound, InboundCounters, InboundSettings, InboundSide};

@@ -1,0 +1,433 @@
+//! The gcs-bridge process: a receive thread queues the ground link's datagrams (bounded: the
+//! excess is dropped and counted); the paced loop takes a bounded number of them per cycle,
+//! publishes setpoints, commands and mocap on the bus, answers commands once the commander
+//! has, and sends the telemetry at its rates.
+
+use std::collections::VecDeque;
+use std::net::UdpSocket;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::Duration;
+
+use anyhow::Context;
+use mavlink::dialects::common::{MavMessage, MavResult, MavSeverity};
+use mavlink::{SigningConfig, SigningData};
+use voliro_gcs_bridge::inbound::CommandRequest;
+use voliro_gcs_bridge::telemetry::{self, Encoder, Schedule, ServiceHealth, SERVICE_BITS};
+use voliro_gcs_bridge::{
+    read_signing_key, GcsBridgeConfig, Inbound, InboundCounters, InboundSettings, InboundSide,
+};
+use voliro_runtime::prelude::*;
+
+use interfaces::{
+    ActuatorState, CommanderStatus, FlightPhase, GcsCommand, GcsCommandResult, Health, HealthState,
+    MocapPose, OffboardSetpoint, PoseSetpoint, StateEstimate,
+};
+
+/// How long a read may block before the receive thread looks at the stop flag.
+const READ_TIMEOUT: Duration = Duration::from_millis(50);
+/// A service whose health has not been heard for this long is reported not running, s.
+const SILENT_AFTER_NS: u64 = 1_000_000_000;
+/// Refusals are summarised in the log and a STATUSTEXT at most this often.
+const REFUSAL_REPORT_NS: u64 = 1_000_000_000;
+
+#[derive(clap::Parser)]
+struct Args {
+    #[command(flatten)]
+    service: ServiceArgs,
+}
+
+struct PendingCommand {
+    command_id: u64,
+    request: CommandRequest,
+    deadline_ns: u64,
+}
+
+#[derive(Default, Clone, Copy)]
+struct ServiceSeen {
+    heard_ns: u64,
+    state: HealthState,
+}
+
+fn signing(key: Option<[u8; 32]>, link_id: u8) -> Option<SigningConfig> {
+    key.map(|key| SigningConfig::new(key, link_id, true, false))
+}
+
+fn run_service(args: Args) -> anyhow::Result<()> {
+    let dir = &args.service.config_dir;
+    let config: GcsBridgeConfig = load_config(dir, "gcs-bridge.toml", GcsBridgeConfig::validate)?;
+    let key = match config.signing_key_path(dir) {
+        Some(path) => Some(read_signing_key(&path)?),
+        None => None,
+    };
+    let listen = config.listen_address()?;
+    let ground_station = config.ground_station_address()?;
+    let socket = UdpSocket::bind(listen).with_context(|| format!("binding {listen}"))?;
+    socket.set_read_timeout(Some(READ_TIMEOUT))?;
+    let sender = socket.try_clone()?;
+    tracing::info!(
+        %listen,
+        %ground_station,
+        signing = key.is_some(),
+        mocap_relay = config.mocap_relay,
+        "ground link open"
+    );
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let dropped = Arc::new(AtomicU64::new(0));
+    let (queue_tx, queue_rx) = mpsc::sync_channel::<(u64, Vec<u8>)>(config.queue_datagrams);
+    let receiver = std::thread::Builder::new().name("gcs-rx".into()).spawn({
+        let (stop, dropped) = (stop.clone(), dropped.clone());
+        move || receive_loop(socket, &queue_tx, &stop, &dropped)
+    })?;
+
+    let bus = Bus::open("gcs-bridge", &args.service)?;
+    let mut estimates = bus.subscriber(interfaces::STATE_ESTIMATE, 8)?;
+    let mut setpoints = bus.subscriber(interfaces::POSE_SETPOINT, 8)?;
+    let mut healths = bus.subscriber(interfaces::HEALTH, 64)?;
+    let mut actuators = bus.subscriber(interfaces::ACTUATOR_STATE, 8)?;
+    let mut commander_status = bus.subscriber(interfaces::COMMANDER_STATUS, 16)?;
+    let mut offboard_out = bus.publisher(interfaces::OFFBOARD_SETPOINT)?;
+    let mut command_out = bus.publisher(interfaces::GCS_COMMAND)?;
+    let mut mocap_out = if config.mocap_relay {
+        Some(bus.publisher(interfaces::MOCAP)?)
+    } else {
+        None
+    };
+    let instance_id = bus.instance_id();
+
+    let mut inbound = InboundSide::new(
+        InboundSettings {
+            own_system_id: config.system_id,
+            ground_station_system_ids: config.ground_station_system_ids.clone(),
+            mocap_system_ids: config.mocap_system_ids.clone(),
+            mocap_relay: config.mocap_relay,
+            mocap_latency_ns: (config.mocap_latency_s * 1e9).round() as u64,
+            pairing_window_ms: config.pairing_window_ms,
+            signing: key.is_some(),
+        },
+        signing(key, config.signing_link_id),
+    );
+    let mut encoder = Encoder::new(
+        config.system_id,
+        config.component_id,
+        signing(key, config.signing_link_id).map(SigningData::from_config),
+    );
+    let rates = &config.rates;
+    let mut heartbeat_due = Schedule::new(rates.heartbeat_hz);
+    let mut sys_status_due = Schedule::new(rates.sys_status_hz);
+    let mut attitude_due = Schedule::new(rates.attitude_quaternion_hz);
+    let mut position_due = Schedule::new(rates.local_position_ned_hz);
+    let mut odometry_due = Schedule::new(rates.odometry_hz);
+    let mut actuator_due = Schedule::new(rates.actuator_output_status_hz);
+    let mut counters_due = Schedule::new(rates.counters_hz);
+
+    let mut services = [ServiceSeen::default(); SERVICE_BITS.len()];
+    let mut pending: VecDeque<PendingCommand> = VecDeque::new();
+    let mut next_command_id = 1u64;
+    let mut last_phase: Option<(FlightPhase, interfaces::FailsafeCause)> = None;
+    let mut latest_status: Option<CommanderStatus> = None;
+    let mut reported = InboundCounters::default();
+    let mut reported_at_ns = 0u64;
+    let mut dropped_at_report = 0u64;
+    let mut send_failures = 0u64;
+    let mut events = Vec::new();
+    let command_timeout_ns = (config.command_timeout_s * 1e9).round() as u64;
+    let period = Duration::from_secs_f64(1.0 / config.cycle_rate_hz);
+
+    let result = run_paced(&bus, period, || {
+        let now_ns = monotonic_ns();
+        let mut out: Vec<MavMessage> = Vec::new();
+
+        // A bounded amount of the link per cycle: the rest waits, or is dropped by the
+        // receive thread once the queue is full.
+        for _ in 0..config.max_datagrams_per_cycle {
+            let Ok((arrival_ns, datagram)) = queue_rx.try_recv() else {
+                break;
+            };
+            inbound.on_datagram(arrival_ns, &datagram, |e| events.push(e));
+        }
+        inbound.expire(now_ns);
+        inbound.count_flood_drops(dropped.load(Ordering::Relaxed));
+        for event in events.drain(..) {
+            match event {
+                Inbound::Setpoint(target) => {
+                    let setpoint = OffboardSetpoint {
+                        source_time_boot_ms: target.time_boot_ms,
+                        source_system_id: target.system_id.into(),
+                        position_m: target.position_m,
+                        attitude_q_wxyz: target.attitude_q_wxyz,
+                        ..Default::default()
+                    };
+                    offboard_out.publish(setpoint, now_ns, now_ns)?;
+                }
+                Inbound::Command(request) => match request.kind {
+                    None => out.push(telemetry::command_ack(
+                        request.command,
+                        MavResult::MAV_RESULT_UNSUPPORTED,
+                        request.system_id,
+                        request.component_id,
+                    )),
+                    Some(kind) => {
+                        let command_id = next_command_id;
+                        next_command_id += 1;
+                        command_out.publish(
+                            GcsCommand {
+                                command_id,
+                                kind,
+                                source_system_id: request.system_id.into(),
+                                ..Default::default()
+                            },
+                            now_ns,
+                            now_ns,
+                        )?;
+                        tracing::info!(command_id, ?kind, command = ?request.command, "command forwarded to the commander");
+                        pending.push_back(PendingCommand {
+                            command_id,
+                            request,
+                            deadline_ns: now_ns + command_timeout_ns,
+                        });
+                    }
+                },
+                Inbound::Mocap {
+                    pose,
+                    capture_stamp_ns,
+                } => {
+                    if let Some(mocap) = mocap_out.as_mut() {
+                        let q = pose.attitude;
+                        mocap.publish(
+                            MocapPose {
+                                capture_stamp_ns,
+                                position_m: [
+                                    pose.position_m.x,
+                                    pose.position_m.y,
+                                    pose.position_m.z,
+                                ],
+                                attitude_q_wxyz: [q.w, q.i, q.j, q.k],
+                                ..Default::default()
+                            },
+                            now_ns,
+                            capture_stamp_ns,
+                        )?;
+                    }
+                }
+            }
+        }
+
+        // The bus.
+        estimates.receive()?;
+        setpoints.receive()?;
+        actuators.receive()?;
+        healths.receive_each(|h: &Health| {
+            let name = voliro_runtime::text::text(&h.name);
+            let Some(i) = SERVICE_BITS.iter().position(|(n, _)| *n == name) else {
+                return;
+            };
+            let before = services[i];
+            services[i] = ServiceSeen {
+                heard_ns: now_ns,
+                state: h.state,
+            };
+            if before.state != h.state && h.state == HealthState::Degraded {
+                let detail = voliro_runtime::text::text(&h.detail);
+                out.push(telemetry::status_text(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("{name}: {detail}"),
+                ));
+            }
+        })?;
+        commander_status.receive_each(|s: &CommanderStatus| latest_status = Some(*s))?;
+        if let Some(status) = latest_status {
+            pending.retain(|p| {
+                if status.command_instance_id != instance_id || status.command_id != p.command_id {
+                    return true;
+                }
+                let result = match status.command_result {
+                    GcsCommandResult::Accepted => MavResult::MAV_RESULT_ACCEPTED,
+                    _ => MavResult::MAV_RESULT_DENIED,
+                };
+                out.push(telemetry::command_ack(
+                    p.request.command,
+                    result,
+                    p.request.system_id,
+                    p.request.component_id,
+                ));
+                false
+            });
+        }
+        pending.retain(|p| {
+            if now_ns < p.deadline_ns {
+                return true;
+            }
+            tracing::warn!(
+                command_id = p.command_id,
+                "the commander did not answer a command"
+            );
+            out.push(telemetry::command_ack(
+                p.request.command,
+                MavResult::MAV_RESULT_FAILED,
+                p.request.system_id,
+                p.request.component_id,
+            ));
+            false
+        });
+
+        let setpoint: Option<PoseSetpoint> = setpoints.latest().copied();
+        if let Some(s) = setpoint {
+            let now = (s.phase, s.failsafe);
+            if last_phase != Some(now) {
+                last_phase = Some(now);
+                let severity = match s.failsafe {
+                    interfaces::FailsafeCause::None
+                    | interfaces::FailsafeCause::Commanded
+                    | interfaces::FailsafeCause::MissionFinished => MavSeverity::MAV_SEVERITY_INFO,
+                    _ => MavSeverity::MAV_SEVERITY_CRITICAL,
+                };
+                out.push(telemetry::status_text(
+                    severity,
+                    &format!("mode {:?}, cause {:?}", s.phase, s.failsafe),
+                ));
+            }
+        }
+
+        // Telemetry.
+        if heartbeat_due.due(now_ns) {
+            out.push(telemetry::heartbeat(setpoint.as_ref()));
+        }
+        let estimate: Option<StateEstimate> = estimates.latest().copied();
+        if let Some(e) = estimate {
+            if attitude_due.due(now_ns) {
+                out.push(telemetry::attitude_quaternion(&e));
+            }
+            if position_due.due(now_ns) {
+                out.push(telemetry::local_position_ned(&e));
+            }
+            if odometry_due.due(now_ns) {
+                out.push(telemetry::odometry(&e));
+            }
+        }
+        if let Some(a) = actuators.latest().copied() {
+            let a: ActuatorState = a;
+            if actuator_due.due(now_ns) {
+                out.push(telemetry::actuator_output_status(&a));
+            }
+        }
+        let counters = inbound.counters();
+        let decode = inbound.decode_counters();
+        if sys_status_due.due(now_ns) {
+            let health = services.map(|s| {
+                let present = s.heard_ns > 0;
+                let running = present
+                    && now_ns.saturating_sub(s.heard_ns) < SILENT_AFTER_NS
+                    && matches!(s.state, HealthState::Running | HealthState::Degraded);
+                ServiceHealth {
+                    present,
+                    running,
+                    healthy: running && s.state == HealthState::Running,
+                }
+            });
+            let taken = decode.frames + counters.flood_dropped;
+            let dropped_now = counters.flood_dropped - dropped_at_report;
+            dropped_at_report = counters.flood_dropped;
+            let rate = if taken > 0 {
+                (dropped_now * 10_000 / taken.max(1)).min(10_000) as u16
+            } else {
+                0
+            };
+            out.push(telemetry::sys_status(
+                &health,
+                counters.refused(&decode),
+                rate,
+            ));
+        }
+        if counters_due.due(now_ns) {
+            let s = latest_status.unwrap_or_default();
+            for (name, value) in [
+                ("garbage", counters.garbage_datagrams),
+                ("crc_etc", decode.malformed()),
+                ("unsigned", counters.unsigned),
+                ("bad_sig", counters.bad_signature),
+                ("foreign", counters.foreign_system),
+                ("other_tgt", counters.other_target),
+                ("malformed", counters.malformed),
+                ("unsup_sp", counters.unsupported_setpoint),
+                ("unpaired", counters.unpaired),
+                ("mocap_ref", counters.mocap_refused),
+                ("flood", counters.flood_dropped),
+                ("setpoints", counters.setpoints),
+                ("mocap", counters.mocap_poses),
+                ("sp_used", s.offboard_accepted),
+                ("sp_fence", s.offboard_refused_outside_fence),
+                ("sp_malf", s.offboard_refused_malformed),
+            ] {
+                out.push(telemetry::named_value(now_ns, name, value));
+            }
+        }
+        if counters != reported && now_ns.saturating_sub(reported_at_ns) >= REFUSAL_REPORT_NS {
+            let refused_before = reported.refused(&decode);
+            let refused_now = counters.refused(&decode);
+            if refused_now > refused_before {
+                tracing::warn!(?counters, ?decode, "ground link: frames refused");
+                out.push(telemetry::status_text(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("gcs-bridge refused {} frames", refused_now - refused_before),
+                ));
+            }
+            reported = counters;
+            reported_at_ns = now_ns;
+        }
+
+        for message in &out {
+            let frame = encoder.encode(message);
+            if sender.send_to(&frame, ground_station).is_err() {
+                send_failures += 1;
+                if send_failures.is_power_of_two() {
+                    tracing::warn!(send_failures, %ground_station, "sending to the ground station failed");
+                }
+            }
+        }
+        Ok(Flow::Continue)
+    });
+    stop.store(true, Ordering::Relaxed);
+    if receiver.join().is_err() {
+        tracing::error!("the receive thread panicked");
+    }
+    result.context("gcs-bridge loop")?;
+    let counters = inbound.counters();
+    tracing::info!(?counters, decode = ?inbound.decode_counters(), "ground link closed");
+    Ok(())
+}
+
+/// Reads datagrams until `stop` and queues them with their arrival; a full queue drops and
+/// counts. Nothing here parses: the bounded work is the paced loop's.
+fn receive_loop(
+    socket: UdpSocket,
+    queue: &mpsc::SyncSender<(u64, Vec<u8>)>,
+    stop: &AtomicBool,
+    dropped: &AtomicU64,
+) {
+    let mut buf = vec![0u8; 65_536];
+    while !stop.load(Ordering::Relaxed) {
+        match socket.recv_from(&mut buf) {
+            Ok((len, _from)) => {
+                let item = (monotonic_ns(), buf[..len].to_vec());
+                if let Err(mpsc::TrySendError::Full(_)) = queue.try_send(item) {
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => {
+                tracing::warn!(error = %e, "reading the ground link failed");
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        }
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    service_main("gcs-bridge", run_service)
+}

@@ -1,0 +1,365 @@
+//! Telemetry to the ground station: what the bus says, as MAVLink, at the configured rates.
+//!
+//! - HEARTBEAT: MAV_TYPE_HEXAROTOR, MAV_AUTOPILOT_GENERIC; `base_mode` SAFETY_ARMED while armed
+//!   and CUSTOM_MODE_ENABLED; `custom_mode` is the commander's `FlightPhase` (0 disarmed,
+//!   1 mission, 2 hold, 3 land, 4 offboard); `system_status` STANDBY on the ground, ACTIVE armed,
+//!   CRITICAL in a failsafe.
+//! - SYS_STATUS: one sensor bit per service (below): present once heard, enabled while it
+//!   runs, healthy unless it reports Degraded or has fallen silent; `errors_comm` is what the
+//!   bridge refused (saturating), `drop_rate_comm` the share of datagrams the flood guard
+//!   dropped in the last report period, in 0.01 %.
+//! - ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY (LOCAL_NED / BODY_FRD, velocity in the
+//!   body frame, the position and attitude variances on the pose covariance's diagonal): the
+//!   estimator's state.
+//! - ACTUATOR_OUTPUT_STATUS: `actuator[0..6]` the six rotor speeds, rad/s, `actuator[6..12]` the
+//!   six tilts, rad, both measured (`actuators/state`), in the paper's rotor order;
+//!   `active` has bits 0..11 set.
+//! - NAMED_VALUE_INT: the bridge's and the commander's refusal counters (`counters_hz`).
+//! - STATUSTEXT: phase changes, failsafes, services turning degraded or silent, refusals.
+
+use mavlink::dialects::common::*;
+use mavlink::types::CharArray;
+use mavlink::{MavHeader, SigningData};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use voliro_runtime::prelude::interfaces::{
+    ActuatorState, FailsafeCause, FlightPhase, PoseSetpoint, StateEstimate,
+};
+
+/// The services SYS_STATUS reports, each on the sensor bit closest to its job.
+pub const SERVICE_BITS: [(&str, MavSysStatusSensor); 7] = [
+    ("estimator", MavSysStatusSensor::MAV_SYS_STATUS_AHRS),
+    (
+        "position-control",
+        MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL,
+    ),
+    (
+        "attitude-control",
+        MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION,
+    ),
+    (
+        "allocator",
+        MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS,
+    ),
+    (
+        "commander",
+        MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL,
+    ),
+    (
+        "tilt-driver",
+        MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_YAW_POSITION,
+    ),
+    (
+        "esc-bridge",
+        MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO,
+    ),
+];
+
+/// One service as SYS_STATUS sees it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ServiceHealth {
+    pub present: bool,
+    pub running: bool,
+    pub healthy: bool,
+}
+
+/// Encodes frames in one sequence, signed when a key is configured.
+pub struct Encoder {
+    system_id: u8,
+    component_id: u8,
+    sequence: u8,
+    signing: Option<SigningData>,
+}
+
+impl Encoder {
+    pub fn new(system_id: u8, component_id: u8, signing: Option<SigningData>) -> Self {
+        Self {
+            system_id,
+            component_id,
+            sequence: 0,
+            signing,
+        }
+    }
+
+    pub fn encode(&mut self, message: &MavMessage) -> Vec<u8> {
+        let header = MavHeader {
+            system_id: self.system_id.into(),
+            component_id: self.component_id,
+            sequence: self.sequence,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        let mut bytes = Vec::with_capacity(64);
+        // Writing into a Vec cannot fail.
+        let _ = mavlink::write_v2_msg_signed(&mut bytes, header, message, self.signing.as_ref());
+        bytes
+    }
+}
+
+/// A message stream at a fixed rate.
+#[derive(Debug, Clone, Copy)]
+pub struct Schedule {
+    period_ns: Option<u64>,
+    next_ns: u64,
+}
+
+impl Schedule {
+    pub fn new(rate_hz: f64) -> Self {
+        Self {
+            period_ns: (rate_hz > 0.0).then(|| (1e9 / rate_hz).round() as u64),
+            next_ns: 0,
+        }
+    }
+
+    /// Whether it is due at `now_ns`; if so, the next one is one period on (a late one is
+    /// not made up for).
+    pub fn due(&mut self, now_ns: u64) -> bool {
+        let Some(period_ns) = self.period_ns else {
+            return false;
+        };
+        if now_ns < self.next_ns {
+            return false;
+        }
+        self.next_ns = if now_ns - self.next_ns > period_ns {
+            now_ns + period_ns
+        } else {
+            self.next_ns + period_ns
+        };
+        true
+    }
+}
+
+/// MAVLink's `time_boot_ms` from the stack clock.
+pub fn time_boot_ms(stamp_ns: u64) -> u32 {
+    (stamp_ns / 1_000_000) as u32
+}
+
+fn attitude(e: &StateEstimate) -> UnitQuaternion<f64> {
+    let q = e.attitude_q_wxyz;
+    UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]))
+}
+
+pub fn heartbeat(setpoint: Option<&PoseSetpoint>) -> MavMessage {
+    let armed = setpoint.is_some_and(|s| s.armed != 0);
+    let failsafe = setpoint.is_some_and(|s| {
+        !matches!(
+            s.failsafe,
+            FailsafeCause::None | FailsafeCause::Commanded | FailsafeCause::MissionFinished
+        )
+    });
+    let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+    if armed {
+        base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    if setpoint.is_some_and(|s| s.phase == FlightPhase::Offboard) {
+        base_mode |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
+    }
+    let system_status = match (setpoint, armed, failsafe) {
+        (None, _, _) => MavState::MAV_STATE_BOOT,
+        (_, _, true) => MavState::MAV_STATE_CRITICAL,
+        (_, true, _) => MavState::MAV_STATE_ACTIVE,
+        _ => MavState::MAV_STATE_STANDBY,
+    };
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: setpoint.map_or(0, |s| s.phase as u32),
+        mavtype: MavType::MAV_TYPE_HEXAROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        base_mode,
+        system_status,
+        mavlink_version: 3,
+    })
+}
+
+pub fn sys_status(
+    services: &[ServiceHealth; SERVICE_BITS.len()],
+    refused: u64,
+    drop_rate_centi_percent: u16,
+) -> MavMessage {
+    let mut present = MavSysStatusSensor::empty();
+    let mut enabled = MavSysStatusSensor::empty();
+    let mut health = MavSysStatusSensor::empty();
+    for ((_, bit), s) in SERVICE_BITS.iter().zip(services) {
+        if s.present {
+            present |= *bit;
+        }
+        if s.running {
+            enabled |= *bit;
+        }
+        if s.healthy {
+            health |= *bit;
+        }
+    }
+    MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+        onboard_control_sensors_present: present,
+        onboard_control_sensors_enabled: enabled,
+        onboard_control_sensors_health: health,
+        load: 0,
+        voltage_battery: u16::MAX,
+        current_battery: -1,
+        battery_remaining: -1,
+        drop_rate_comm: drop_rate_centi_percent,
+        errors_comm: refused.min(u64::from(u16::MAX)) as u16,
+        ..Default::default()
+    })
+}
+
+pub fn attitude_quaternion(e: &StateEstimate) -> MavMessage {
+    let q = e.attitude_q_wxyz;
+    MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+        time_boot_ms: time_boot_ms(e.header.cycle_stamp_ns),
+        q1: q[0] as f32,
+        q2: q[1] as f32,
+        q3: q[2] as f32,
+        q4: q[3] as f32,
+        rollspeed: e.body_rate_rad_s[0] as f32,
+        pitchspeed: e.body_rate_rad_s[1] as f32,
+        yawspeed: e.body_rate_rad_s[2] as f32,
+        ..Default::default()
+    })
+}
+
+pub fn local_position_ned(e: &StateEstimate) -> MavMessage {
+    MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+        time_boot_ms: time_boot_ms(e.header.cycle_stamp_ns),
+        x: e.position_m[0] as f32,
+        y: e.position_m[1] as f32,
+        z: e.position_m[2] as f32,
+        vx: e.velocity_m_s[0] as f32,
+        vy: e.velocity_m_s[1] as f32,
+        vz: e.velocity_m_s[2] as f32,
+    })
+}
+
+/// Indices of the diagonal of a row-major upper triangle of a 6×6 matrix (21 entries).
+const UPPER_TRIANGLE_DIAGONAL: [usize; 6] = [0, 6, 11, 15, 18, 20];
+
+pub fn odometry(e: &StateEstimate) -> MavMessage {
+    let q = attitude(e);
+    let v_body = q.inverse_transform_vector(&Vector3::from(e.velocity_m_s));
+    let mut pose_covariance = [0.0f32; 21];
+    // δp (world, m²) then δθ (body, rad²): the estimator's diagonal.
+    let variances = [
+        e.covariance_diagonal[0],
+        e.covariance_diagonal[1],
+        e.covariance_diagonal[2],
+        e.covariance_diagonal[6],
+        e.covariance_diagonal[7],
+        e.covariance_diagonal[8],
+    ];
+    for (i, v) in UPPER_TRIANGLE_DIAGONAL.iter().zip(variances) {
+        pose_covariance[*i] = v as f32;
+    }
+    // The estimator's velocity covariance is in the world frame, not the body frame this
+    // message asks for: unknown, as MAVLink spells it.
+    let mut velocity_covariance = [0.0f32; 21];
+    velocity_covariance[0] = f32::NAN;
+    let w = e.attitude_q_wxyz;
+    MavMessage::ODOMETRY(ODOMETRY_DATA {
+        time_usec: e.header.cycle_stamp_ns / 1000,
+        x: e.position_m[0] as f32,
+        y: e.position_m[1] as f32,
+        z: e.position_m[2] as f32,
+        q: [w[0] as f32, w[1] as f32, w[2] as f32, w[3] as f32],
+        vx: v_body.x as f32,
+        vy: v_body.y as f32,
+        vz: v_body.z as f32,
+        rollspeed: e.body_rate_rad_s[0] as f32,
+        pitchspeed: e.body_rate_rad_s[1] as f32,
+        yawspeed: e.body_rate_rad_s[2] as f32,
+        pose_covariance,
+        velocity_covariance,
+        frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+        child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+        estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_VIO,
+        ..Default::default()
+    })
+}
+
+pub fn actuator_output_status(a: &ActuatorState) -> MavMessage {
+    let mut actuator = [0.0f32; 32];
+    for (i, w) in a.rotor_speed_rad_s.iter().enumerate() {
+        actuator[i] = *w as f32;
+    }
+    for (i, t) in a.tilt_rad.iter().enumerate() {
+        actuator[6 + i] = *t as f32;
+    }
+    MavMessage::ACTUATOR_OUTPUT_STATUS(ACTUATOR_OUTPUT_STATUS_DATA {
+        time_usec: a.measured_stamp_ns / 1000,
+        active: 0x0fff,
+        actuator,
+    })
+}
+
+pub fn named_value(stamp_ns: u64, name: &str, value: u64) -> MavMessage {
+    MavMessage::NAMED_VALUE_INT(NAMED_VALUE_INT_DATA {
+        time_boot_ms: time_boot_ms(stamp_ns),
+        value: value.min(i32::MAX as u64) as i32,
+        name: CharArray::from(fixed::<10>(name)),
+    })
+}
+
+pub fn status_text(severity: MavSeverity, text: &str) -> MavMessage {
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: CharArray::from(fixed::<50>(text)),
+        ..Default::default()
+    })
+}
+
+pub fn command_ack(
+    command: MavCmd,
+    result: MavResult,
+    target_system: u8,
+    target_component: u8,
+) -> MavMessage {
+    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command,
+        result,
+        target_system,
+        target_component,
+        ..Default::default()
+    })
+}
+
+/// `text`'s first N bytes, NUL-padded (MAVLink's char arrays; a text of exactly N has no NUL).
+fn fixed<const N: usize>(text: &str) -> [u8; N] {
+    let mut out = [0u8; N];
+    let mut end = text.len().min(N);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    out[..end].copy_from_slice(&text.as_bytes()[..end]);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_schedule_keeps_its_rate_and_does_not_make_up_for_a_late_call() {
+        let mut s = Schedule::new(50.0);
+        let due: usize = (0..1000u64).filter(|t| s.due(t * 1_000_000)).count();
+        assert_eq!(due, 50);
+        let mut off = Schedule::new(0.0);
+        assert!(!(0..1000u64).any(|t| off.due(t * 1_000_000)));
+        let mut late = Schedule::new(10.0);
+        assert!(late.due(0));
+        assert!(late.due(5_000_000_000));
+        assert!(!late.due(5_050_000_000));
+        assert!(late.due(5_100_000_000));
+    }
+
+    #[test]
+    fn odometry_velocity_is_in_the_body_frame() {
+        // Yawed 90° right: north in the world is left (−y) in the body.
+        let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+        let e = StateEstimate {
+            attitude_q_wxyz: [q.w, q.i, q.j, q.k],
+            velocity_m_s: [1.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let MavMessage::ODOMETRY(o) = odometry(&e) else {
+            panic!()
+        };
+        assert!(o.vx.abs() < 1e-6 && (o.vy + 1.0).abs() < 1e-6 && o.vz.abs() < 1e-6);
+    }
+}

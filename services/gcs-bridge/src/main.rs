@@ -87,6 +87,10 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut healths = bus.subscriber(interfaces::HEALTH, 64)?;
     let mut actuators = bus.subscriber(interfaces::ACTUATOR_STATE, 8)?;
     let mut commander_status = bus.subscriber(interfaces::COMMANDER_STATUS, 16)?;
+    // The stack clock: CLOCK_MONOTONIC on the vehicle, simulated time in a simulation. The
+    // bridge reads it off the IMU stream (see StackClock).
+    let mut imu = bus.subscriber(interfaces::IMU, 64)?;
+    let mut clock = StackClock::default();
     let mut offboard_out = bus.publisher(interfaces::OFFBOARD_SETPOINT)?;
     let mut command_out = bus.publisher(interfaces::GCS_COMMAND)?;
     let mut mocap_out = if config.mocap_relay {
@@ -136,7 +140,9 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let period = Duration::from_secs_f64(1.0 / config.cycle_rate_hz);
 
     let result = run_paced(&bus, period, || {
-        let now_ns = monotonic_ns();
+        let monotonic = monotonic_ns();
+        imu.receive_each(|s| clock.observe(s.header.stamp_ns, monotonic))?;
+        let now_ns = clock.stack_time(monotonic);
         let mut out: Vec<MavMessage> = Vec::new();
 
         // A bounded amount of the link per cycle: the rest waits, or is dropped by the
@@ -145,7 +151,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             let Ok((arrival_ns, datagram)) = queue_rx.try_recv() else {
                 break;
             };
-            inbound.on_datagram(arrival_ns, &datagram, |e| events.push(e));
+            inbound.on_datagram(clock.stack_time(arrival_ns), &datagram, |e| events.push(e));
         }
         inbound.expire(now_ns);
         inbound.count_flood_drops(dropped.load(Ordering::Relaxed));
@@ -396,6 +402,31 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let counters = inbound.counters();
     tracing::info!(?counters, decode = ?inbound.decode_counters(), "ground link closed");
     Ok(())
+}
+
+/// The stack clock from the wall clock: the offset of the IMU samples' publication stamps
+/// from CLOCK_MONOTONIC when the bridge reads them. The least delayed sample of each cycle
+/// gives the largest (stamp − now); the bridge reads several per 4 ms cycle, so the offset is
+/// within a few ms (0 on the vehicle, where the stack clock is CLOCK_MONOTONIC).
+#[derive(Debug, Default, Clone, Copy)]
+struct StackClock {
+    offset_ns: i64,
+    cycle_best_ns: Option<i64>,
+}
+
+impl StackClock {
+    fn observe(&mut self, stamp_ns: u64, monotonic_ns: u64) {
+        let offset = stamp_ns as i64 - monotonic_ns as i64;
+        self.cycle_best_ns = Some(self.cycle_best_ns.map_or(offset, |b| b.max(offset)));
+    }
+
+    /// `monotonic_ns` on the stack clock, with the newest cycle's samples taken into account.
+    fn stack_time(&mut self, monotonic_ns: u64) -> u64 {
+        if let Some(best) = self.cycle_best_ns.take() {
+            self.offset_ns = best;
+        }
+        (monotonic_ns as i64 + self.offset_ns).max(0) as u64
+    }
 }
 
 /// Reads datagrams until `stop` and queues them with their arrival; a full queue drops and

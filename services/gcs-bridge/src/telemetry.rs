@@ -115,6 +115,11 @@ impl Schedule {
         let Some(period_ns) = self.period_ns else {
             return false;
         };
+        // The clock stepped back (the stack clock learnt from the IMU after the wall clock
+        // stood in for it): start again from now.
+        if now_ns.saturating_add(period_ns) < self.next_ns {
+            self.next_ns = now_ns;
+        }
         if now_ns < self.next_ns {
             return false;
         }
@@ -346,6 +351,9 @@ mod tests {
         assert!(late.due(5_000_000_000));
         assert!(!late.due(5_050_000_000));
         assert!(late.due(5_100_000_000));
+        // A clock that steps back starts the schedule again.
+        assert!(late.due(1_000_000));
+        assert!(!late.due(2_000_000));
     }
 
     #[test]

@@ -1,0 +1,288 @@
+#!/usr/bin/env python3
+"""A ground station (and a mocap relay) played by pymavlink, an independent MAVLink implementation,
+against a running stack with the gcs-bridge (`voliro sim gcs-offboard --realtime --with gcs-bridge`).
+
+  ground_station.py --listen PORT --bridge PORT --mode offboard|signed|mocap [--key HEX]
+
+It listens for telemetry on udpin:127.0.0.1:<listen>, sends to the bridge at 127.0.0.1:<bridge>,
+runs the mode's script, and prints one JSON object on its last stdout line with what it saw. The
+Rust test (tests/tests/gcs.rs) checks it against the flight's ground_truth.csv. In mode `mocap`
+it also relays the poses the test writes on stdin ("t_ms x y z qw qx qy qz" per line) as
+ATT_POS_MOCAP from system 200.
+"""
+
+import argparse
+import json
+import math
+import os
+import socket
+import sys
+import threading
+import time
+
+os.environ["MAVLINK20"] = "1"
+try:
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import common as mavlink2
+except ImportError as e:
+    print(json.dumps({"error": f"pymavlink is not importable: {e}"}), flush=True)
+    sys.exit(3)
+
+GCS_SYSTEM, GCS_COMPONENT = 255, 190
+RELAY_SYSTEM = 200
+VEHICLE = 1
+PHASES = {0: "Disarmed", 1: "Mission", 2: "Hold", 3: "Land", 4: "Offboard"}
+
+
+class Station:
+    def __init__(self, listen, bridge, key):
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{listen}", source_system=GCS_SYSTEM,
+            source_component=GCS_COMPONENT, dialect="common")
+        self.bridge = ("127.0.0.1", bridge)
+        self.key = key
+        if key is not None:
+            self.conn.setup_signing(key, sign_outgoing=True)
+        self.lock = threading.Lock()
+        self.counts = {}
+        self.first = {}
+        self.samples = []          # (time_boot_ms, x, y, z) from LOCAL_POSITION_NED
+        self.attitudes = []        # (time_boot_ms, q1..q4)
+        self.named = {}
+        self.texts = []
+        self.acks = []
+        self.heartbeat = None
+        self.position = None
+        self.bad_data = 0
+        self.stop = threading.Event()
+        # Raw sends go out on the connection's own socket, so the bridge sees one peer.
+        self.sock = self.conn.port
+        threading.Thread(target=self.receive, daemon=True).start()
+
+    def receive(self):
+        while not self.stop.is_set():
+            m = self.conn.recv_match(blocking=True, timeout=0.1)
+            if m is None:
+                continue
+            t = m.get_type()
+            now = time.monotonic()
+            with self.lock:
+                if t == "BAD_DATA":
+                    self.bad_data += 1
+                    continue
+                self.counts[t] = self.counts.get(t, 0) + 1
+                self.first.setdefault(t, now)
+                if t == "HEARTBEAT":
+                    self.heartbeat = m
+                elif t == "LOCAL_POSITION_NED":
+                    self.position = m
+                    self.samples.append((m.time_boot_ms, m.x, m.y, m.z))
+                elif t == "ATTITUDE_QUATERNION":
+                    self.attitudes.append((m.time_boot_ms, m.q1, m.q2, m.q3, m.q4))
+                elif t == "NAMED_VALUE_INT":
+                    self.named[m.name.rstrip("\x00")] = m.value
+                elif t == "STATUSTEXT":
+                    self.texts.append(m.text)
+                elif t == "COMMAND_ACK":
+                    self.acks.append((m.command, m.result))
+
+    # Sending ---------------------------------------------------------------------------------
+
+    def send(self, message, signed=True):
+        """Encodes with pymavlink (signed when a key is set up, unless signed=False) and sends."""
+        mav = self.conn.mav
+        with self.lock:
+            sign = mav.signing.sign_outgoing
+            mav.signing.sign_outgoing = sign and signed
+            data = message.pack(mav)
+            mav.signing.sign_outgoing = sign
+            mav.seq = (mav.seq + 1) % 256
+        self.sock.sendto(data, self.bridge)
+
+    def send_raw(self, data):
+        self.sock.sendto(data, self.bridge)
+
+    def setpoint(self, t_ms, position, q, signed=True):
+        ignore_velocity_accel_yaw = 0b0000_1101_1111_1000
+        self.send(mavlink2.MAVLink_set_position_target_local_ned_message(
+            t_ms, VEHICLE, 1, mavlink2.MAV_FRAME_LOCAL_NED, ignore_velocity_accel_yaw,
+            position[0], position[1], position[2], 0, 0, 0, 0, 0, 0, 0, 0), signed)
+        ignore_rates_thrust = 0b0100_0111
+        self.send(mavlink2.MAVLink_set_attitude_target_message(
+            t_ms, VEHICLE, 1, ignore_rates_thrust, q, 0, 0, 0, 0), signed)
+
+    def command(self, command, param1=0.0, signed=True, timeout_s=3.0):
+        with self.lock:
+            before = len(self.acks)
+        self.send(mavlink2.MAVLink_command_long_message(
+            VEHICLE, 1, command, 0, param1, 0, 0, 0, 0, 0, 0), signed)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                for c, r in self.acks[before:]:
+                    if c == command:
+                        return r
+            time.sleep(0.02)
+        return None
+
+    # Waiting ---------------------------------------------------------------------------------
+
+    def wait(self, what, timeout_s, check):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                if check():
+                    return
+            time.sleep(0.02)
+        raise TimeoutError(f"{what} within {timeout_s} s")
+
+    def phase(self):
+        return PHASES.get(self.heartbeat.custom_mode) if self.heartbeat else None
+
+    def hovering(self):
+        p = self.position
+        return (self.heartbeat is not None and self.phase() == "Mission" and p is not None
+                and p.z < -1.45 and abs(p.vz) < 0.05 and abs(p.vx) < 0.05)
+
+    def stream(self, position, q, seconds, rate_hz=20.0, signed=True):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            with self.lock:
+                t_ms = self.samples[-1][0] if self.samples else 0
+            self.setpoint(t_ms, position, q, signed)
+            time.sleep(1.0 / rate_hz)
+
+    def rates(self, seconds):
+        with self.lock:
+            before = dict(self.counts)
+        time.sleep(seconds)
+        with self.lock:
+            return {k: (v - before.get(k, 0)) / seconds for k, v in self.counts.items()}
+
+    def last_time_ms(self):
+        with self.lock:
+            return self.samples[-1][0] if self.samples else 0
+
+
+def roll_quaternion(deg):
+    h = math.radians(deg) / 2
+    return [math.cos(h), math.sin(h), 0.0, 0.0]
+
+
+LEVEL = [1.0, 0.0, 0.0, 0.0]
+
+
+def offboard(gs, out):
+    gs.wait("a hover in the mission", 60, gs.hovering)
+    out["rates_hz"] = gs.rates(3.0)
+    with gs.lock:
+        out["telemetry"] = gs.samples[-150:]
+        out["attitude"] = gs.attitudes[-150:]
+        start = (gs.position.x, gs.position.y, gs.position.z)
+    # Refusals: a setpoint outside the fence, a NaN setpoint, a garbage datagram.
+    t = gs.last_time_ms()
+    gs.setpoint(t, (10.0, 0.0, -1.5), LEVEL)
+    gs.setpoint(t + 1, (float("nan"), 0.0, -1.5), LEVEL)
+    gs.send_raw(bytes([0xFD, 0x09, 0x00, 0x00, 0x07]) + b"not a MAVLink frame at all")
+    out["unsupported_ack"] = gs.command(mavlink2.MAV_CMD_INJECT_FAILURE)
+    out["disarm_in_air_ack"] = gs.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+    # Offboard needs a fresh setpoint: stream first, then switch.
+    target = (start[0] + 1.0, start[1], start[2])
+    q = roll_quaternion(30.0)
+    streamer = threading.Thread(target=gs.stream, args=(target, q, 9.0))
+    streamer.start()
+    time.sleep(0.5)
+    out["offboard_ack"] = gs.command(mavlink2.MAV_CMD_NAV_GUIDED_ENABLE, 1.0)
+    out["offboard_from_ms"] = gs.last_time_ms()
+    streamer.join()
+    out["target"] = target
+    out["target_q"] = q
+    out["streamed_until_ms"] = gs.last_time_ms()
+    with gs.lock:
+        out["phase_while_streaming"] = gs.phase()
+    # The stream stops: a hold.
+    gs.wait("a hold after the stream stopped", 3.0, lambda: gs.phase() == "Hold")
+    out["hold_after_ms"] = gs.last_time_ms()
+    out["land_ack"] = gs.command(mavlink2.MAV_CMD_NAV_LAND)
+    time.sleep(1.2)  # one NAMED_VALUE_INT period
+    with gs.lock:
+        out["named"] = dict(gs.named)
+        out["texts"] = list(gs.texts)
+
+
+def signed(gs, out):
+    gs.wait("a hover in the mission", 60, gs.hovering)
+    with gs.lock:
+        start = (gs.position.x, gs.position.y, gs.position.z)
+    out["start"] = start
+    target = (start[0] + 1.0, start[1], start[2])
+    streamer = threading.Thread(target=gs.stream, args=(target, LEVEL, 4.0),
+                                kwargs={"signed": False})
+    out["unsigned_from_ms"] = gs.last_time_ms()
+    streamer.start()
+    time.sleep(0.5)
+    out["unsigned_offboard_ack"] = gs.command(mavlink2.MAV_CMD_NAV_GUIDED_ENABLE, 1.0,
+                                              signed=False, timeout_s=1.5)
+    streamer.join()
+    out["unsigned_until_ms"] = gs.last_time_ms()
+    with gs.lock:
+        out["phase_after_unsigned"] = gs.phase()
+    out["signed_land_ack"] = gs.command(mavlink2.MAV_CMD_NAV_LAND)
+    time.sleep(1.2)
+    with gs.lock:
+        out["named"] = dict(gs.named)
+
+
+def mocap(gs, out):
+    """Relays the poses on stdin as ATT_POS_MOCAP until stdin closes; lands once hovering."""
+    relay = mavutil.mavlink.MAVLink(None, srcSystem=RELAY_SYSTEM, srcComponent=1)
+    sent = 0
+    landed = False
+    for line in sys.stdin:
+        parts = line.split()
+        if len(parts) != 8:
+            continue
+        t_ms, x, y, z, qw, qx, qy, qz = (float(v) for v in parts)
+        msg = mavlink2.MAVLink_att_pos_mocap_message(int(t_ms * 1000), [qw, qx, qy, qz], x, y, z)
+        gs.send_raw(msg.pack(relay))
+        relay.seq = (relay.seq + 1) % 256
+        sent += 1
+        if not landed:
+            with gs.lock:
+                hovering = gs.hovering()
+            if hovering:
+                out["hover_ms"] = gs.last_time_ms()
+                landed = True
+                out["land_ack"] = gs.command(mavlink2.MAV_CMD_NAV_LAND, timeout_s=0.5)
+    out["relayed"] = sent
+    with gs.lock:
+        out["named"] = dict(gs.named)
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--listen", type=int, required=True)
+    parser.add_argument("--bridge", type=int, required=True)
+    parser.add_argument("--mode", choices=["offboard", "signed", "mocap"], required=True)
+    parser.add_argument("--key", default=None)
+    args = parser.parse_args()
+    key = bytes.fromhex(args.key) if args.key else None
+    gs = Station(args.listen, args.bridge, key)
+    # pymavlink's udpin answers the last sender; the test's first datagram tells the bridge
+    # nothing it needs, but a heartbeat is what a ground station sends.
+    gs.send(mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+    out = {"mode": args.mode}
+    try:
+        {"offboard": offboard, "signed": signed, "mocap": mocap}[args.mode](gs, out)
+    except Exception as e:  # reported to the Rust test, which fails with it
+        out["error"] = f"{type(e).__name__}: {e}"
+    gs.stop.set()
+    with gs.lock:
+        out["bad_data"] = gs.bad_data
+        out["counts"] = dict(gs.counts)
+    print(json.dumps(out), flush=True)
+
+
+if __name__ == "__main__":
+    main()

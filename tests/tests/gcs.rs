@@ -1,0 +1,392 @@
+//! The ground link against a simulated flight: pymavlink (services/gcs-bridge/tests/
+//! ground_station.py) plays the ground station and the mocap relay of a real-time stack
+//! (`voliro sim gcs-offboard --realtime --with gcs-bridge`). The checks are behavioural, on the
+//! flight's ground truth: where the vehicle flew, never how fast anything answered.
+
+use std::io::Write;
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+
+use voliro_system_tests::*;
+
+/// One real-time stack at a time: three at once on a loaded 2-core machine would test the
+/// machine, not the link.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("a free UDP port")
+        .port()
+}
+
+struct Run {
+    config: PathBuf,
+    log: PathBuf,
+    namespace: String,
+    bridge_port: u16,
+    station_port: u16,
+}
+
+fn prepare(tag: &str, edit: impl FnOnce(&Path, &mut String)) -> Run {
+    let config = config_copy(&format!("gcs-{tag}"));
+    let log = config.parent().unwrap().join("log");
+    let (bridge_port, station_port) = (free_udp_port(), free_udp_port());
+    let path = config.join("gcs-bridge.toml");
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    text = text
+        .replace(
+            "listen = \"0.0.0.0:14580\"",
+            &format!("listen = \"127.0.0.1:{bridge_port}\""),
+        )
+        .replace(
+            "ground_station = \"127.0.0.1:14550\"",
+            &format!("ground_station = \"127.0.0.1:{station_port}\""),
+        );
+    edit(&config, &mut text);
+    std::fs::write(&path, text).unwrap();
+    Run {
+        config,
+        log,
+        namespace: format!("gcs{tag}{}", std::process::id()),
+        bridge_port,
+        station_port,
+    }
+}
+
+fn start_stack(run: &Run) -> Child {
+    Command::new(bin_dir().join("voliro"))
+        .args([
+            "sim",
+            "gcs-offboard",
+            "--realtime",
+            "--json",
+            "--with",
+            "gcs-bridge",
+        ])
+        .args(["--namespace", &run.namespace])
+        .arg("--log")
+        .arg(&run.log)
+        .arg("--config-dir")
+        .arg(&run.config)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start voliro sim")
+}
+
+fn station(run: &Run, mode: &str, key: Option<&str>, stdin: bool) -> Child {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../services/gcs-bridge/tests/ground_station.py");
+    let mut command = Command::new("python3");
+    command
+        .arg(script)
+        .args(["--listen", &run.station_port.to_string()])
+        .args(["--bridge", &run.bridge_port.to_string()])
+        .args(["--mode", mode]);
+    if let Some(key) = key {
+        command.args(["--key", key]);
+    }
+    command
+        .stdin(if stdin { Stdio::piped() } else { Stdio::null() })
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start python3 ground_station.py (pymavlink: tools/test installs it)")
+}
+
+fn station_result(child: Child) -> serde_json::Value {
+    let out = child.wait_with_output().expect("ground station");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let last = stdout.lines().last().unwrap_or_else(|| {
+        panic!(
+            "the ground station printed nothing ({}): {stderr}",
+            out.status
+        )
+    });
+    let json: serde_json::Value =
+        serde_json::from_str(last).unwrap_or_else(|e| panic!("not JSON ({e}): {last}\n{stderr}"));
+    assert!(
+        json.get("error").is_none(),
+        "ground station: {json}\n{stderr}"
+    );
+    assert_eq!(
+        json["bad_data"], 0,
+        "pymavlink could not decode frames: {json}"
+    );
+    json
+}
+
+fn stack_result(child: Child) -> serde_json::Value {
+    json_of(&child.wait_with_output().expect("voliro sim"))
+}
+
+/// Ground truth, as (t_ms, position, attitude).
+fn truth(log: &Path) -> Vec<(f64, [f64; 3], [f64; 4])> {
+    let t = Table::read(&log.join("ground_truth.csv"));
+    let c = |n: &str| t.column(n);
+    let (ct, cx, cy, cz) = (c("t_s"), c("x_m"), c("y_m"), c("z_m"));
+    let (cw, ci, cj, ck) = (c("qw"), c("qx"), c("qy"), c("qz"));
+    t.rows
+        .iter()
+        .map(|r| {
+            (
+                r[ct] * 1000.0,
+                [r[cx], r[cy], r[cz]],
+                [r[cw], r[ci], r[cj], r[ck]],
+            )
+        })
+        .collect()
+}
+
+fn truth_at(truth: &[(f64, [f64; 3], [f64; 4])], t_ms: f64) -> &(f64, [f64; 3], [f64; 4]) {
+    let i = truth.partition_point(|r| r.0 < t_ms).min(truth.len() - 1);
+    &truth[i]
+}
+
+fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// The angle between two attitudes, rad.
+fn angle(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+    2.0 * dot.abs().min(1.0).acos()
+}
+
+fn numbers(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap_or_else(|| panic!("not an array: {v}"))
+        .iter()
+        .map(|x| x.as_f64().unwrap_or_else(|| panic!("not a number: {x}")))
+        .collect()
+}
+
+fn named(json: &serde_json::Value, name: &str) -> f64 {
+    json["named"][name]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no NAMED_VALUE_INT {name:?} in {}", json["named"]))
+}
+
+const MAV_RESULT_ACCEPTED: u64 = 0;
+const MAV_RESULT_DENIED: u64 = 2;
+const MAV_RESULT_UNSUPPORTED: u64 = 3;
+
+/// Telemetry at its rates and agreeing with the truth; a pose 1 m away at 30° roll flown
+/// there; the stream's end a hold; a setpoint outside the fence, a NaN setpoint and a garbage
+/// datagram each refused and counted; a disarm in the air denied, fault injection unsupported.
+#[test]
+fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let run = prepare("offboard", |_, _| {});
+    let stack = start_stack(&run);
+    let gs = station_result(station(&run, "offboard", None, false));
+    let sim = stack_result(stack);
+    assert_eq!(sim["crashed"], false, "{sim}");
+
+    // Rates: the configured ones, within what a loaded machine's scheduling takes away.
+    let rates = &gs["rates_hz"];
+    for (message, hz) in [
+        ("HEARTBEAT", 1.0),
+        ("SYS_STATUS", 2.0),
+        ("ATTITUDE_QUATERNION", 50.0),
+        ("LOCAL_POSITION_NED", 50.0),
+        ("ODOMETRY", 30.0),
+        ("ACTUATOR_OUTPUT_STATUS", 10.0),
+    ] {
+        let seen = rates[message].as_f64().unwrap_or(0.0);
+        assert!(
+            (seen - hz).abs() <= 0.25 * hz + 0.34,
+            "{message}: {seen} Hz, configured {hz} Hz: {rates}"
+        );
+    }
+
+    // Values: the estimate against the truth at the same stack time, within the estimator's
+    // error in hover (millimetres; 2 cm and 1° leave room for float32 and the nearest row).
+    let truth = truth(&run.log);
+    let telemetry = gs["telemetry"].as_array().unwrap();
+    assert!(telemetry.len() > 50, "{telemetry:?}");
+    for sample in telemetry {
+        let s = numbers(sample);
+        let (_, p, _) = truth_at(&truth, s[0]);
+        let e = distance(&[s[1], s[2], s[3]], p);
+        assert!(
+            e < 0.02,
+            "LOCAL_POSITION_NED {s:?} is {e} m from the truth {p:?}"
+        );
+    }
+    for sample in gs["attitude"].as_array().unwrap() {
+        let s = numbers(sample);
+        let (_, _, q) = truth_at(&truth, s[0]);
+        let e = angle(&[s[1], s[2], s[3], s[4]], q);
+        assert!(
+            e < 1f64.to_radians(),
+            "ATTITUDE_QUATERNION {s:?} is {e} rad from {q:?}"
+        );
+    }
+
+    // Offboard: accepted, flown, and there at the end of the stream.
+    assert_eq!(gs["offboard_ack"], MAV_RESULT_ACCEPTED, "{gs}");
+    assert_eq!(gs["phase_while_streaming"], "Offboard", "{gs}");
+    let target = numbers(&gs["target"]);
+    let target = [target[0], target[1], target[2]];
+    let q = numbers(&gs["target_q"]);
+    let q = [q[0], q[1], q[2], q[3]];
+    let until_ms = gs["streamed_until_ms"].as_f64().unwrap();
+    let (t, p, attitude) = truth_at(&truth, until_ms);
+    let position_error = distance(p, &target);
+    let attitude_error = angle(attitude, &q).to_degrees();
+    println!(
+        "offboard: at {t} ms the truth is {position_error:.4} m and {attitude_error:.3} deg from the setpoint"
+    );
+    assert!(
+        position_error < 0.05,
+        "{position_error} m from {target:?} at {t} ms"
+    );
+    assert!(attitude_error < 2.0, "{attitude_error} deg from {q:?}");
+    // It got there by flying: a metre north of where it hovered when offboard began.
+    let from_ms = gs["offboard_from_ms"].as_f64().unwrap();
+    let (_, before, _) = truth_at(&truth, from_ms);
+    assert!((p[0] - before[0] - 1.0).abs() < 0.05, "{before:?} → {p:?}");
+
+    // Refusals, counted: the fence by the commander, the NaN and the garbage by the bridge.
+    assert_eq!(named(&gs, "sp_fence"), 1.0, "{}", gs["named"]);
+    assert!(named(&gs, "malformed") >= 1.0, "{}", gs["named"]);
+    assert!(named(&gs, "garbage") >= 1.0, "{}", gs["named"]);
+    assert_eq!(gs["unsupported_ack"], MAV_RESULT_UNSUPPORTED, "{gs}");
+    assert_eq!(gs["disarm_in_air_ack"], MAV_RESULT_DENIED, "{gs}");
+    assert_eq!(gs["land_ack"], MAV_RESULT_ACCEPTED, "{gs}");
+    // The fenced setpoint never moved the vehicle towards x = 10: nothing beyond the target.
+    let max_x = truth.iter().map(|r| r.1[0]).fold(f64::MIN, f64::max);
+    assert!(max_x < target[0] + 0.05, "flew to x = {max_x}");
+    assert_eq!(sim["ended_on_ground"], true, "{sim}");
+}
+
+const KEY_HEX: &str = "5f2e0c1b8a9d7e6f41302f1e0d0c0b0a99887766554433221100ffeeddccbbaa";
+
+/// With a key, an unsigned setpoint stream and an unsigned offboard command are refused and
+/// counted, and the vehicle does not move; a signed command is obeyed.
+#[test]
+fn with_signing_unsigned_setpoints_are_refused_and_the_vehicle_stays() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let run = prepare("signed", |config, text| {
+        use std::os::unix::fs::PermissionsExt;
+        let key = config.join("gcs.key");
+        std::fs::write(&key, KEY_HEX).unwrap();
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+        *text = text.replace("signing_key_file = \"\"", "signing_key_file = \"gcs.key\"");
+    });
+    let stack = start_stack(&run);
+    let gs = station_result(station(&run, "signed", Some(KEY_HEX), false));
+    let sim = stack_result(stack);
+    assert_eq!(sim["crashed"], false, "{sim}");
+
+    assert!(gs["unsigned_offboard_ack"].is_null(), "answered: {gs}");
+    assert_eq!(gs["phase_after_unsigned"], "Mission", "{gs}");
+    assert!(named(&gs, "unsigned") >= 40.0, "{}", gs["named"]);
+    assert_eq!(named(&gs, "setpoints"), 0.0, "{}", gs["named"]);
+    assert_eq!(gs["signed_land_ack"], MAV_RESULT_ACCEPTED, "{gs}");
+
+    let truth = truth(&run.log);
+    let (from, until) = (
+        gs["unsigned_from_ms"].as_f64().unwrap(),
+        gs["unsigned_until_ms"].as_f64().unwrap(),
+    );
+    let (_, start, _) = truth_at(&truth, from);
+    let moved = truth
+        .iter()
+        .filter(|r| r.0 >= from && r.0 <= until)
+        .map(|r| distance(&r.1, start))
+        .fold(0.0, f64::max);
+    println!("signed: the vehicle moved {moved:.4} m while unsigned setpoints 1 m away arrived");
+    assert!(moved < 0.02, "moved {moved} m");
+}
+
+/// pymavlink as the mocap relay: the simulator's mocap is off, the relay's poses (the truth,
+/// shifted 0.3 m east) are the only ones, and the vehicle flies on them: it arms, climbs and
+/// hovers 0.3 m west of the setpoint in truth, as the shifted poses say it is at the setpoint.
+#[test]
+fn a_mocap_relay_replaces_the_simulators_mocap() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let run = prepare("mocap", |config, text| {
+        *text = text.replace("mocap_relay = false", "mocap_relay = true");
+        let sim = config.join("simulator.toml");
+        let s = std::fs::read_to_string(&sim).unwrap();
+        std::fs::write(&sim, format!("external_mocap = true\n{s}")).unwrap();
+    });
+    let stack = start_stack(&run);
+    let mut gs = station(&run, "mocap", None, true);
+    let mut relay_in = gs.stdin.take().unwrap();
+    let feeder = std::thread::spawn({
+        let namespace = run.namespace.clone();
+        let config = run.config.clone();
+        move || {
+            use voliro_runtime::prelude::*;
+            let args = ServiceArgs::new(config, namespace);
+            let bus =
+                Bus::open(&format!("gcs-test-relay-{}", std::process::id()), &args).expect("bus");
+            let mut truth = bus
+                .subscriber(interfaces::GROUND_TRUTH, 64)
+                .expect("ground truth");
+            let mut last_ms = 0u64;
+            let mut silent_since = std::time::Instant::now();
+            loop {
+                let mut lines = String::new();
+                truth
+                    .receive_each(|g| {
+                        let t_ms = g.header.cycle_stamp_ns / 1_000_000;
+                        // 50 Hz, as a Vicon relay might send.
+                        if t_ms >= last_ms + 20 {
+                            last_ms = t_ms;
+                            let p = g.position_m;
+                            let q = g.attitude_q_wxyz;
+                            lines.push_str(&format!(
+                                "{t_ms} {} {} {} {} {} {} {}\n",
+                                p[0],
+                                p[1] + 0.3,
+                                p[2],
+                                q[0],
+                                q[1],
+                                q[2],
+                                q[3]
+                            ));
+                        }
+                    })
+                    .expect("receive truth");
+                if lines.is_empty() {
+                    if silent_since.elapsed().as_secs_f64() > 5.0 {
+                        break;
+                    }
+                } else {
+                    silent_since = std::time::Instant::now();
+                    if relay_in.write_all(lines.as_bytes()).is_err() {
+                        break;
+                    }
+                }
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+        }
+    });
+    let sim = stack_result(stack);
+    feeder.join().unwrap();
+    let gs = station_result(gs);
+    assert_eq!(sim["crashed"], false, "{sim}");
+    assert!(gs["hover_ms"].is_number(), "never hovered: {gs}");
+    assert!(named(&gs, "mocap") > 100.0, "{}", gs["named"]);
+
+    let truth = truth(&run.log);
+    let hover_ms = gs["hover_ms"].as_f64().unwrap();
+    let (_, p, _) = truth_at(&truth, hover_ms);
+    println!(
+        "mocap relay: hovering at {p:?} in truth (setpoint 0, 0, -1.5; relay shifted +0.3 m east)"
+    );
+    assert!((p[1] + 0.3).abs() < 0.03, "east {} m, expected -0.3", p[1]);
+    assert!(p[0].abs() < 0.03 && (p[2] + 1.5).abs() < 0.05, "{p:?}");
+}

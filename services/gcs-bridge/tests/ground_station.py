@@ -238,6 +238,7 @@ def mocap(gs, out):
     relay = mavutil.mavlink.MAVLink(None, srcSystem=RELAY_SYSTEM, srcComponent=1)
     sent = 0
     landed = False
+    settled_at = None
     for line in sys.stdin:
         parts = line.split()
         if len(parts) != 8:
@@ -250,7 +251,10 @@ def mocap(gs, out):
         if not landed:
             with gs.lock:
                 hovering = gs.hovering()
-            if hovering:
+            if hovering and settled_at is None:
+                settled_at = time.monotonic()
+            # Hover on the relay's poses for 3 s (past the scenario's scored window), then land.
+            if settled_at is not None and time.monotonic() - settled_at > 3.0:
                 out["hover_ms"] = gs.last_time_ms()
                 landed = True
                 out["land_ack"] = gs.command(mavlink2.MAV_CMD_NAV_LAND, timeout_s=0.5)

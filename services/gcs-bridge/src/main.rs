@@ -134,6 +134,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut reported = InboundCounters::default();
     let mut reported_at_ns = 0u64;
     let mut dropped_at_report = 0u64;
+    let mut frames_at_report = 0u64;
     let mut send_failures = 0u64;
     let mut events = Vec::new();
     let command_timeout_ns = (config.command_timeout_s * 1e9).round() as u64;
@@ -332,14 +333,16 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     healthy: running && s.state == HealthState::Running,
                 }
             });
-            let taken = decode.frames + counters.flood_dropped;
+            // The share of this report period's datagrams that the flood guard dropped.
             let dropped_now = counters.flood_dropped - dropped_at_report;
+            let taken_now = decode.frames - frames_at_report;
             dropped_at_report = counters.flood_dropped;
-            let rate = if taken > 0 {
-                (dropped_now * 10_000 / taken.max(1)).min(10_000) as u16
-            } else {
-                0
-            };
+            frames_at_report = decode.frames;
+            let arrived = dropped_now + taken_now;
+            let rate = (dropped_now * 10_000)
+                .checked_div(arrived)
+                .unwrap_or(0)
+                .min(10_000) as u16;
             out.push(telemetry::sys_status(
                 &health,
                 counters.refused(&decode),

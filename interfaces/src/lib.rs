@@ -14,6 +14,7 @@
 
 pub mod drivers;
 pub mod faults;
+pub mod gcs;
 pub mod handover;
 pub mod messages;
 pub mod services;
@@ -21,6 +22,7 @@ pub mod supervisor;
 
 pub use drivers::*;
 pub use faults::*;
+pub use gcs::*;
 pub use handover::*;
 pub use messages::*;
 pub use services::*;

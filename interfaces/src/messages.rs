@@ -166,6 +166,9 @@ pub enum FlightPhase {
     Hold,
     /// Descending level and slowly to the ground, until touchdown; then disarmed.
     Land,
+    /// Flying the ground station's pose setpoints (`gcs/offboard_setpoint`), checked and
+    /// rate-limited by the commander; a stream that stops is a hold.
+    Offboard,
 }
 
 /// Why the commander left the mission.
@@ -187,6 +190,8 @@ pub enum FailsafeCause {
     ProcessUnhealthy,
     /// An operator's command.
     Commanded,
+    /// Offboard: the ground station's setpoint stream stopped.
+    OffboardLost,
 }
 
 /// The position controller's output: the force the body must produce.

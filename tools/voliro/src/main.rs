@@ -69,6 +69,10 @@ enum Command {
         /// The config directory the swapped-in instances read (default: the same).
         #[arg(long)]
         swap_config_dir: Option<PathBuf>,
+        /// Start an optional process of stack.toml as well (`gcs-bridge`: the ground link;
+        /// real time only). Repeatable.
+        #[arg(long, value_name = "PROCESS")]
+        with: Vec<String>,
         /// SIGKILL `<process>` at simulated time `<t_s>` (lockstep); the supervisor restarts it
         /// per its policy, resuming from its last state. Repeatable.
         #[arg(long, value_name = "PROCESS@T_S")]
@@ -109,6 +113,9 @@ enum Command {
         /// Print what the stack did as one JSON line when it stops.
         #[arg(long)]
         json: bool,
+        /// Start an optional process of stack.toml as well (`gcs-bridge`). Repeatable.
+        #[arg(long, value_name = "PROCESS")]
+        with: Vec<String>,
     },
     /// Each process of a running stack: its state, pid, restarts and active instance.
     Status {
@@ -419,6 +426,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             hang,
             montecarlo,
             run_set,
+            with,
         } => {
             let bin_dir = bin_dir()?;
             if !run_set.merge.is_empty() {
@@ -520,6 +528,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     binary: swap_binary.map(absolute).transpose()?,
                     config_dir: swap_config_dir.map(absolute).transpose()?,
                 },
+                with,
             };
             let result = sim::run(&options)?;
             if let Some(draw) = draw {
@@ -559,6 +568,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             log,
             duration_s,
             json,
+            with,
         } => {
             let bin_dir = bin_dir()?;
             let options = voliro_cli::launch::LaunchOptions {
@@ -569,6 +579,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 namespace,
                 log_dir: log,
                 duration_s,
+                with,
             };
             let summary = voliro_cli::launch::run(&options)?;
             if json {

@@ -301,6 +301,7 @@ mod tests {
             body_rate_rad_s: Vector3::zeros(),
             scored: false,
             finished: false,
+            contact: None,
         }
     }
 

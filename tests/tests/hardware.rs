@@ -183,6 +183,10 @@ fn emulated_hardware_runs_the_real_drivers_in_the_loop() {
         let Some(priority) = process.get("realtime_priority") else {
             continue;
         };
+        // An optional process (the gcs-bridge) runs only when asked for with `--with`.
+        if process.get("optional").and_then(|o| o.as_bool()) == Some(true) {
+            continue;
+        }
         let log = std::fs::read_to_string(dir.join(format!("{name}.log"))).expect("process log");
         let granted = log.contains("SCHED_FIFO") && log.contains(&format!("priority={priority}"));
         assert!(

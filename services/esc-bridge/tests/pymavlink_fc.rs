@@ -212,9 +212,15 @@ fn a_lost_heartbeat_is_reported_and_the_link_recovers() {
     );
     assert_eq!(first.output, [0.0; 6]);
 
+    let armed_from = h.actuator_count();
     let (_, expected_a) = arm_and_command_a(&mut h);
     h.wait_status("link up, armed, following", |s| {
         s.link_alive == 1 && s.armed == 1 && s.failsafe == 0
+    });
+    // The status can report armed before command A reaches the bridge (its frames are then
+    // stopped ones): the link is cut only once A is on the wire.
+    h.wait_frame("command A on the wire", armed_from, |f| {
+        close(&f.controls, &expected_a)
     });
 
     h.fc.heartbeat(true, 0.0);

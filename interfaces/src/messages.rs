@@ -243,6 +243,13 @@ pub struct ActuatorCommand {
     /// Bit i set: tilt i+1 is stuck, faulted or its reading stale, and the allocation treats
     /// it as fixed at its measured angle (the rotor's speed is still used).
     pub fixed_tilt_mask: u32,
+    /// The wrench the actuators produce as they were measured this cycle (the measured rotor
+    /// speeds and tilts through the rotor model, not the command), about the rotor-plane
+    /// centre, in B. What the external-moment observer integrates.
+    pub measured_force_body_n: [f64; 3],
+    pub measured_moment_body_n_m: [f64; 3],
+    /// When the oldest reading it was computed from was taken, ns; 0: no readings.
+    pub measured_wrench_stamp_ns: u64,
 }
 
 /// The actuators' measured state (from the simulator or the drivers).

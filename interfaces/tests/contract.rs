@@ -184,7 +184,10 @@ fn every_payload() -> Vec<(String, String)> {
             saturated_rotor_mask,
             wrench_saturated,
             failed_rotor_mask,
-            fixed_tilt_mask
+            fixed_tilt_mask,
+            measured_force_body_n,
+            measured_moment_body_n_m,
+            measured_wrench_stamp_ns
         }),
         layout!(ActuatorState {
             header,

@@ -117,7 +117,9 @@ message!(
     rotor_speed_rad_s,
     tilt_rad,
     achieved_force_body_n,
-    achieved_moment_body_n_m
+    achieved_moment_body_n_m,
+    measured_force_body_n,
+    measured_moment_body_n_m
 );
 message!(
     ActuatorState,

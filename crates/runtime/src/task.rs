@@ -55,6 +55,13 @@ pub trait Task {
         Ok(Flow::Continue)
     }
 
+    /// The trigger's wait ended with nothing to do (at least every health period). A task whose
+    /// output a restarted peer waits for from the topic's history delivers it here
+    /// ([`crate::ports::Publisher::update_connections`]).
+    fn on_idle(&mut self) -> Result<(), TaskError> {
+        Ok(())
+    }
+
     /// Inputs the task refused on its other ports, for the health report.
     fn rejected_inputs(&self) -> u64 {
         0
@@ -239,6 +246,11 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
             );
         }
         if fresh.is_empty() {
+            match task.on_idle() {
+                Ok(()) => {}
+                Err(TaskError::Fatal(reason)) => break Err(TaskError::Fatal(reason)),
+                Err(e) => tracing::warn!(error = %e, "idle handler failed"),
+            }
             if let Some(last) = last_trigger {
                 let silent_for = last.elapsed();
                 if silent_for > options.deadline && !deadline_reported {

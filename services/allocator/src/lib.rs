@@ -11,6 +11,7 @@ pub mod config;
 pub mod differential;
 pub mod effectiveness;
 pub mod monitor;
+pub mod produced;
 pub mod solver;
 pub mod tilt;
 pub mod tilt_aware;
@@ -23,6 +24,7 @@ pub use config::{
 };
 pub use effectiveness::{DecomposedForces, Effectiveness, Wrench};
 pub use monitor::{DriveReport, Monitor, MonitorState, RotorSpeeds, TiltReadings};
+pub use produced::{produced_wrench, ProducedWrench};
 pub use solver::{Solution, SolveOutcome, Solver, SolverBuildError};
 
 /// The types a service needs.

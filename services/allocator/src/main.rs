@@ -10,12 +10,12 @@ use std::time::Duration;
 
 use anyhow::Context;
 use voliro_allocator::{
-    Allocator, AllocatorConfig, Availability, DriveReport, Monitor, MonitorState, RotorSpeeds,
-    TiltReadings,
+    produced_wrench, Allocator, AllocatorConfig, Availability, DriveReport, Monitor, MonitorState,
+    ProducedWrench, RotorSpeeds, TiltReadings,
 };
 use voliro_runtime::convert::{array, vector};
 use voliro_runtime::prelude::*;
-use voliro_vehicle::VehicleParams;
+use voliro_vehicle::{RotorGeometry, VehicleParams};
 
 use interfaces::{
     ActuatorCommand, ActuatorState, AllocatorState, DriveFault, EscStatus, TiltState, Topic,
@@ -47,6 +47,10 @@ struct AllocatorTask {
     /// Wrenches refused (non-finite results, implausible values).
     refused_wrenches: u64,
     lockstep_timeout: Option<Duration>,
+    /// The rotor model the measured speeds and tilts go through.
+    geometry: RotorGeometry,
+    /// This cycle's measured wrench, published with the command.
+    produced: Option<ProducedWrench>,
 }
 
 impl Task for AllocatorTask {
@@ -101,6 +105,7 @@ impl Task for AllocatorTask {
             }),
             _ => None,
         };
+        self.produced = produced_wrench(&self.geometry, speeds.as_ref(), &tilts);
         let availability =
             self.monitor
                 .observe(cycle, speeds.as_ref(), &tilts, self.last_command.as_ref());
@@ -155,12 +160,19 @@ impl Task for AllocatorTask {
                 wrench_saturated: allocation.wrench_saturated as u32,
                 failed_rotor_mask: allocation.excluded_rotor_mask,
                 fixed_tilt_mask: allocation.fixed_tilt_mask,
-                ..Default::default()
+                ..self.with_produced_wrench()
             },
             wrench.header.stamp_ns,
             cycle,
         )?;
         Ok(Flow::Continue)
+    }
+
+    /// A restarted attitude-control waits in lockstep for the last command (its measured
+    /// wrench): iceoryx2 delivers a topic's history only from inside the publisher.
+    fn on_idle(&mut self) -> Result<(), TaskError> {
+        self.command.update_connections()?;
+        Ok(())
     }
 
     fn rejected_inputs(&self) -> u64 {
@@ -176,6 +188,19 @@ impl Task for AllocatorTask {
 }
 
 impl AllocatorTask {
+    /// A command carrying only this cycle's measured wrench (0 stamp: none).
+    fn with_produced_wrench(&self) -> ActuatorCommand {
+        match &self.produced {
+            Some(p) => ActuatorCommand {
+                measured_force_body_n: array(&p.force_body_n),
+                measured_moment_body_n_m: array(&p.moment_body_n_m),
+                measured_wrench_stamp_ns: p.stamp_ns,
+                ..Default::default()
+            },
+            None => ActuatorCommand::default(),
+        }
+    }
+
     /// A wrench that cannot be allocated (corrupt, absurd) is refused, and the cycle is still
     /// answered: the actuators keep the last command (before any: the rotors stay idle, the
     /// tilts where they are). A command of zero thrust in flight is never the answer to a bad
@@ -217,7 +242,7 @@ impl AllocatorTask {
                 wrench_saturated: 1,
                 failed_rotor_mask: excluded,
                 fixed_tilt_mask: self.allocator.availability().fixed_mask,
-                ..Default::default()
+                ..self.with_produced_wrench()
             },
             wrench.header.stamp_ns,
             cycle,
@@ -349,6 +374,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         last_command: None,
         refused_wrenches: 0,
         lockstep_timeout: args.service.lockstep_wait(),
+        geometry: RotorGeometry::new(&vehicle),
+        produced: None,
     };
     run_swappable(
         &bus,

@@ -16,6 +16,22 @@
 //! residual `M̂ = K (L(t) − L(0) − ∫₀ᵗ (M − ω × J ω + M̂) dτ)` obeys `dM̂/dt = K (M_ext − M̂)`:
 //! first order, time constant `1/K`, from the estimated body rate alone (the gyro less its
 //! bias; no differentiated rate). The rate loop subtracts `M̂`.
+//!
+//! **What `M` is** (`external_moment_source`). The observer is a disturbance observer, and a
+//! disturbance observer takes every difference between the moment it integrates and the one
+//! that acts for an external moment. With `"command"` it integrates the moment commanded, put
+//! through a first-order lag (`external_moment_actuator_lag_s`): the rotors' spin-down (25 ms
+//! against 12.5 ms up), the tilts' lag and 7.85 rad/s rate limit and any saturation are then
+//! model error inside its loop, and the loop `M_cmd = M_pid − F(s) ΔG(s) M_cmd` (`F` the
+//! observer's first-order filter, `ΔG` the actuators' true response less the model) stays
+//! stable only while `F` rolls off below where `ΔG` grows: hence its slow time constant
+//! (0.2 s; at 0.05 s 50° roll under Monte-Carlo plant errors fell into a limit cycle of ±50°).
+//! With `"measured"` it integrates the moment the actuators produce as measured (the
+//! allocator's rotor model of the measured speeds and tilts, `ActuatorCommand::measured_*`):
+//! the actuators then leave the loop (`ΔG = 0`), and what is left is what it is for: the
+//! inertia, CoG, rotor-coefficient and contact errors. A step without a current measurement
+//! is not integrated: the estimate holds (falling back to the command would put the fast
+//! observer back into the loop it is not stable in).
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use serde::Deserialize;
@@ -56,6 +72,42 @@ pub struct AttitudeControlConfig {
     /// the command acts at once).
     #[serde(default)]
     pub external_moment_actuator_lag_s: f64,
+    /// The moment the observer integrates: the command through the lag, or the measured one
+    /// (a step without a current measurement is not integrated: the estimate holds).
+    #[serde(default)]
+    pub external_moment_source: MomentSource,
+    /// A measured wrench older than this (against the estimate it is used with) is not
+    /// current, s.
+    #[serde(default = "default_measured_max_age_s")]
+    pub external_moment_measured_max_age_s: f64,
+}
+
+/// What the external-moment observer takes for the moment that acted (see the crate doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MomentSource {
+    #[default]
+    Command,
+    Measured,
+}
+
+/// The moment about the CoG that acted over an observer step, as far as it is known.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ActedMoment {
+    /// The command through the modelled actuator lag (`record_command`).
+    Commanded,
+    /// Measured at the start of the step, N m.
+    Measured(Vector3<f64>),
+    /// Nothing current: the step is not integrated and the estimate holds (never the command
+    /// instead: the observer's time constant is chosen for a measured moment).
+    Unknown,
+}
+
+/// The wrench the actuators produced as measured, about the rotor-plane centre, in B.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredWrench {
+    pub force_body_n: Vector3<f64>,
+    pub moment_body_n_m: Vector3<f64>,
 }
 
 fn default_moment_time_constant_s() -> f64 {
@@ -66,6 +118,9 @@ fn default_moment_limit_n_m() -> f64 {
 }
 fn default_max_dt_s() -> f64 {
     0.05
+}
+fn default_measured_max_age_s() -> f64 {
+    0.003
 }
 
 /// A config value that makes no sense.
@@ -103,6 +158,10 @@ impl AttitudeControlConfig {
             &[self.external_moment_limit_n_m],
         )?;
         positive("max_dt_s", &[self.max_dt_s])?;
+        positive(
+            "external_moment_measured_max_age_s",
+            &[self.external_moment_measured_max_age_s],
+        )?;
         let lag = self.external_moment_actuator_lag_s;
         if !(lag.is_finite() && lag >= 0.0) {
             return Err(ConfigError {
@@ -215,14 +274,21 @@ impl ExternalMomentObserver {
 
     /// Advances to the estimate stamped `stamp_ns` with body rate `omega`; returns `M̂`. The
     /// first estimate, an older or repeated stamp, or a gap longer than `max_dt_s` starts the
-    /// integral from the present momentum, keeping the estimate.
-    pub fn update(&mut self, stamp_ns: u64, omega: &Vector3<f64>) -> Vector3<f64> {
+    /// integral from the present momentum, keeping the estimate; so does a step over which
+    /// the moment that acted is [`ActedMoment::Unknown`].
+    pub fn update(
+        &mut self,
+        stamp_ns: u64,
+        omega: &Vector3<f64>,
+        acted: ActedMoment,
+    ) -> Vector3<f64> {
         let j = &self.inertia_kg_m2;
         let k = self.gain_per_s;
         let momentum = j * omega;
         let next = match self.state {
             Some(s)
-                if stamp_ns > s.last_stamp_ns
+                if acted != ActedMoment::Unknown
+                    && stamp_ns > s.last_stamp_ns
                     && (stamp_ns - s.last_stamp_ns) as f64 * 1e-9 <= self.max_dt_s =>
             {
                 let dt = (stamp_ns - s.last_stamp_ns) as f64 * 1e-9;
@@ -232,8 +298,11 @@ impl ExternalMomentObserver {
                     1.0
                 };
                 let w = s.last_body_rate_rad_s;
-                let integral = s.integral_n_m_s
-                    + (s.last_moment_n_m - w.cross(&(j * w)) + s.estimate_n_m) * dt;
+                let acted = match acted {
+                    ActedMoment::Measured(m) => m,
+                    _ => s.last_moment_n_m,
+                };
+                let integral = s.integral_n_m_s + (acted - w.cross(&(j * w)) + s.estimate_n_m) * dt;
                 MomentObserverState {
                     integral_n_m_s: integral,
                     estimate_n_m: k * (momentum - integral),
@@ -335,22 +404,35 @@ impl AttitudeController {
         reference: &AttitudeReference,
         force_body_n: &Vector3<f64>,
     ) -> AttitudeOutput {
-        self.update_observed(state, reference, force_body_n, None)
+        self.update_observed(state, reference, force_body_n, None, None)
     }
 
     /// [`Self::update`], with the observer advanced to the estimate stamped `observe` (when
-    /// it is configured and `observe` is given: in the air); `None` resets it.
+    /// it is configured and `observe` is given: in the air); `None` resets it. `measured` is
+    /// the wrench measured at the start of the step to it, used with
+    /// `external_moment_source = "measured"` (without it, the command is).
     pub fn update_observed(
         &mut self,
         state: &AttitudeState,
         reference: &AttitudeReference,
         force_body_n: &Vector3<f64>,
         observe: Option<u64>,
+        measured: Option<&MeasuredWrench>,
     ) -> AttitudeOutput {
+        // About the CoG: the rotors' moment about the rotor-plane centre plus r_off × F.
+        let acted = match (self.config.external_moment_source, measured) {
+            (MomentSource::Command, _) => ActedMoment::Commanded,
+            (MomentSource::Measured, Some(m)) => {
+                ActedMoment::Measured(m.moment_body_n_m + self.com_offset_m.cross(&m.force_body_n))
+            }
+            (MomentSource::Measured, None) => ActedMoment::Unknown,
+        };
         let (external_moment_n_m, observer_limited) =
             match observe.filter(|_| self.config.external_moment_observer) {
                 Some(stamp_ns) => {
-                    let raw = self.observer.update(stamp_ns, &state.body_rate_rad_s);
+                    let raw = self
+                        .observer
+                        .update(stamp_ns, &state.body_rate_rad_s, acted);
                     let limit = self.config.external_moment_limit_n_m;
                     (
                         raw.map(|m| m.clamp(-limit, limit)),
@@ -432,6 +514,8 @@ mod tests {
                 external_moment_limit_n_m: 1.0,
                 max_dt_s: 0.05,
                 external_moment_actuator_lag_s: 0.0,
+                external_moment_source: MomentSource::Command,
+                external_moment_measured_max_age_s: 0.003,
             },
             Matrix3::from_diagonal(&Vector3::new(0.03, 0.04, 0.09)),
             com_offset_m,
@@ -559,7 +643,7 @@ mod tests {
         let external = Vector3::new(0.05, -0.12, 0.03);
         let mut observer = ExternalMomentObserver::new(j, tau, 0.05, 0.0);
         let mut omega = Vector3::new(0.3, -0.2, 0.5);
-        observer.update(0, &omega);
+        observer.update(0, &omega, ActedMoment::Commanded);
         let dt = 1e-3;
         let derivative =
             |w: &Vector3<f64>, m: &Vector3<f64>| j_inv * (m + external - w.cross(&(j * w)));
@@ -575,7 +659,7 @@ mod tests {
                 let k4 = derivative(&(omega + h * k3), &moment);
                 omega += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
             }
-            let estimate = observer.update(k * 1_000_000, &omega);
+            let estimate = observer.update(k * 1_000_000, &omega, ActedMoment::Commanded);
             let expected = external * (1.0 - (-t / tau).exp());
             // The observer holds ω × Jω over each step: an error of the order of its change.
             assert!(
@@ -605,6 +689,8 @@ mod tests {
                     external_moment_limit_n_m: 1.0,
                     max_dt_s: 0.05,
                     external_moment_actuator_lag_s: 0.0,
+                    external_moment_source: MomentSource::Command,
+                    external_moment_measured_max_age_s: 0.003,
                 },
                 Matrix3::from_diagonal(&Vector3::new(0.03, 0.04, 0.09)),
                 Vector3::zeros(),
@@ -626,6 +712,7 @@ mod tests {
                     &target(UnitQuaternion::identity()),
                     &Vector3::zeros(),
                     Some(k * 1_000_000),
+                    None,
                 );
                 let dt = 1e-3;
                 let alpha = j_inv * (applied + disturbance - omega.cross(&(j_true * omega)));
@@ -641,5 +728,103 @@ mod tests {
         let (with, without) = (fly(true), fly(false));
         assert!(without > 0.01, "{without}");
         assert!(with < 0.02 * without, "{with} vs {without}");
+    }
+
+    /// Actuators far from the observer's model: a 25 ms lag (it assumes 13.5 ms), a rate limit
+    /// of 3 N m/s and saturation at ±0.25 N m per axis, integrated here independently of the
+    /// controller, through a 0.6 rad step of the attitude reference. With the measured moment
+    /// the estimate stays on the true external moment all along; with the command it takes the
+    /// actuators' shortfall for an external moment.
+    #[test]
+    fn the_measured_source_sees_only_the_external_moment_through_lags_limits_and_saturation() {
+        let inertia = Matrix3::from_diagonal(&Vector3::new(0.03, 0.04, 0.09));
+        let external = Vector3::new(0.05, -0.08, 0.02);
+        let fly = |source: MomentSource| {
+            let mut c = AttitudeController::new(
+                AttitudeControlConfig {
+                    k_attitude_per_s: [6.0, 6.0, 4.0],
+                    k_rate_per_s: [25.0, 25.0, 15.0],
+                    max_body_rate_rad_s: 3.0,
+                    setpoint_max_age_s: 0.5,
+                    estimate_max_age_s: 0.02,
+                    force_deadline_s: 0.05,
+                    external_moment_observer: true,
+                    external_moment_time_constant_s: 0.05,
+                    external_moment_limit_n_m: 1.0,
+                    max_dt_s: 0.05,
+                    external_moment_actuator_lag_s: 0.0135,
+                    external_moment_source: source,
+                    external_moment_measured_max_age_s: 0.003,
+                },
+                inertia,
+                Vector3::zeros(),
+            );
+            let j_inv = inertia.try_inverse().unwrap();
+            let goal = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.6);
+            let (lag_s, rate_limit, saturation) = (0.025, 3.0, 0.25);
+            let mut attitude = UnitQuaternion::identity();
+            let mut omega = Vector3::zeros();
+            let mut acting = Vector3::zeros();
+            let mut command;
+            let mut worst_error_n_m = 0.0f64;
+            let mut saturated_steps = 0;
+            let dt = 1e-3;
+            let substeps = 10;
+            for k in 0..2000u64 {
+                let measured = MeasuredWrench {
+                    force_body_n: Vector3::zeros(),
+                    moment_body_n_m: acting,
+                };
+                let reference = if k < 300 {
+                    UnitQuaternion::identity()
+                } else {
+                    goal
+                };
+                let out = c.update_observed(
+                    &AttitudeState {
+                        attitude,
+                        body_rate_rad_s: omega,
+                    },
+                    &target(reference),
+                    &Vector3::zeros(),
+                    Some(k * 1_000_000),
+                    Some(&measured),
+                );
+                if k > 250 {
+                    worst_error_n_m =
+                        worst_error_n_m.max((out.external_moment_n_m - external).norm());
+                }
+                command = out.moment_n_m;
+                let h = dt / substeps as f64;
+                for _ in 0..substeps {
+                    let goal_moment = command.map(|m| m.clamp(-saturation, saturation));
+                    let rate =
+                        ((goal_moment - acting) / lag_s).map(|r| r.clamp(-rate_limit, rate_limit));
+                    acting += rate * h;
+                    let alpha = j_inv * (acting + external - omega.cross(&(inertia * omega)));
+                    attitude *= UnitQuaternion::from_scaled_axis((omega + 0.5 * alpha * h) * h);
+                    omega += alpha * h;
+                }
+                if command.iter().any(|m| m.abs() > saturation) {
+                    saturated_steps += 1;
+                }
+            }
+            assert!(
+                saturated_steps > 20,
+                "the step saturates: {saturated_steps}"
+            );
+            (worst_error_n_m, attitude.angle_to(&goal))
+        };
+        let (measured, measured_final_rad) = fly(MomentSource::Measured);
+        let (commanded, commanded_final_rad) = fly(MomentSource::Command);
+        assert!(
+            measured_final_rad < 0.01,
+            "measured: {measured_final_rad} rad off"
+        );
+        assert!(measured < 0.05 * external.norm(), "measured: {measured}");
+        assert!(
+            commanded > 0.5 * external.norm(),
+            "commanded: {commanded} (ends {commanded_final_rad} rad off)"
+        );
     }
 }

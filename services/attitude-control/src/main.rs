@@ -6,15 +6,15 @@ use std::time::Duration;
 use anyhow::Context;
 use voliro_attitude_control::{
     reference_for_age, AttitudeControlConfig, AttitudeController, AttitudeReference, AttitudeState,
-    MomentObserverState,
+    MeasuredWrench, MomentObserverState, MomentSource,
 };
 use voliro_runtime::convert::{array, is_unit_quaternion, quaternion, vector};
 use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
 use interfaces::{
-    AttitudeControlState, EstimatorStatus, ForceSetpoint, PoseSetpoint, StateEstimate, Topic,
-    WrenchSetpoint,
+    ActuatorCommand, AttitudeControlState, EstimatorStatus, ForceSetpoint, PoseSetpoint,
+    StateEstimate, Topic, WrenchSetpoint,
 };
 
 #[derive(clap::Parser)]
@@ -41,6 +41,17 @@ struct AttitudeControl {
     observer_limited: bool,
     estimates: Subscriber<StateEstimate>,
     setpoints: Subscriber<PoseSetpoint>,
+    /// The allocator's commands, for the wrench the actuators were measured to produce (with
+    /// `external_moment_source = "measured"`; else None).
+    commands: Option<Subscriber<ActuatorCommand>>,
+    /// A measured wrench older than this is not current, ns.
+    measured_max_age_ns: u64,
+    /// Whether a step without a current measured wrench has been reported and not yet ended.
+    without_measured: bool,
+    /// Observer steps not integrated for want of a current measured wrench, and the cycle
+    /// that was last reported (for the log).
+    held_observer_steps: u64,
+    held_reported_at_ns: u64,
     wrench: Publisher<WrenchSetpoint>,
     lockstep_timeout: Option<Duration>,
 }
@@ -109,9 +120,17 @@ impl Task for AttitudeControl {
                 // The observer runs in the air only (on the ground the ground's reaction
                 // holds the attitude, and is no moment to push against at lift-off).
                 let observe = (setpoint.in_air != 0).then_some(estimate.header.stamp_ns);
-                let out =
-                    self.controller
-                        .update_observed(&state, &reference, &force_body_n, observe);
+                let measured = match observe {
+                    Some(stamp_ns) => self.measured_wrench(cycle, stamp_ns)?,
+                    None => None,
+                };
+                let out = self.controller.update_observed(
+                    &state,
+                    &reference,
+                    &force_body_n,
+                    observe,
+                    measured.as_ref(),
+                );
                 let limited = out.observer_limited;
                 if limited != std::mem::replace(&mut self.observer_limited, limited) {
                     if limited {
@@ -160,12 +179,72 @@ impl Task for AttitudeControl {
     }
 
     fn rejected_inputs(&self) -> u64 {
-        self.estimates.rejected() + self.setpoints.rejected() + self.refused_cycles
+        self.estimates.rejected()
+            + self.setpoints.rejected()
+            + self.commands.as_ref().map_or(0, |c| c.rejected())
+            + self.refused_cycles
     }
 
     fn degraded(&self) -> Option<String> {
         self.without_estimate
             .then(|| "no usable estimate".to_string())
+    }
+}
+
+impl AttitudeControl {
+    /// The wrench measured at the start of the step that ends with the estimate stamped
+    /// `estimate_stamp_ns`: the last cycle's allocator command carries it. In lockstep that
+    /// command is waited for whenever the observer has a step to integrate (it is there
+    /// already, except just after a restart, when it comes from the topic's history), so that
+    /// a restarted instance computes what the old one would have.
+    fn measured_wrench(
+        &mut self,
+        cycle_ns: u64,
+        estimate_stamp_ns: u64,
+    ) -> Result<Option<MeasuredWrench>, TaskError> {
+        let Some(commands) = self.commands.as_mut() else {
+            return Ok(None);
+        };
+        let command = match self.controller.observer_state() {
+            Some(previous) => {
+                commands.cycle_input(previous.last_stamp_ns, self.lockstep_timeout)?
+            }
+            None => {
+                commands.receive()?;
+                commands.latest().copied()
+            }
+        };
+        let current = command.filter(|c| {
+            c.measured_wrench_stamp_ns != 0
+                && c.measured_wrench_stamp_ns <= estimate_stamp_ns
+                && estimate_stamp_ns - c.measured_wrench_stamp_ns <= self.measured_max_age_ns
+        });
+        // Reported once a second at most: on the vehicle the ESC telemetry's rate may make
+        // the measurement current only every few steps.
+        if current.is_none() {
+            self.held_observer_steps += 1;
+            let quiet = cycle_ns.saturating_sub(self.held_reported_at_ns) >= 1_000_000_000;
+            if !self.without_measured && quiet {
+                tracing::warn!(
+                    cycle_ns,
+                    measured_stamp_ns = command.map(|c| c.measured_wrench_stamp_ns),
+                    held_steps = self.held_observer_steps,
+                    "no current measured wrench: the moment observer holds its estimate"
+                );
+                self.without_measured = true;
+                self.held_reported_at_ns = cycle_ns;
+            }
+        } else if std::mem::replace(&mut self.without_measured, false) {
+            tracing::info!(
+                cycle_ns,
+                held_steps = self.held_observer_steps,
+                "the moment observer integrates the measured wrench again"
+            );
+        }
+        Ok(current.map(|c| MeasuredWrench {
+            force_body_n: vector(&c.measured_force_body_n),
+            moment_body_n_m: vector(&c.measured_moment_body_n_m),
+        }))
     }
 }
 
@@ -216,7 +295,19 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let bus = Bus::open("attitude-control", &args.service)?;
     let deadline = Duration::from_secs_f64(config.force_deadline_s);
     let mut forces = bus.waking_subscriber(interfaces::FORCE_SETPOINT, 4)?;
+    let measured_source =
+        config.external_moment_observer && config.external_moment_source == MomentSource::Measured;
+    let commands = if measured_source {
+        Some(bus.waking_subscriber(interfaces::ACTUATOR_COMMAND, 4)?)
+    } else {
+        None
+    };
     let mut task = AttitudeControl {
+        commands,
+        measured_max_age_ns: (config.external_moment_measured_max_age_s * 1e9).round() as u64,
+        without_measured: false,
+        held_observer_steps: 0,
+        held_reported_at_ns: 0,
         setpoint_max_age_ns: (config.setpoint_max_age_s * 1e9).round() as u64,
         estimate_max_age_ns: (config.estimate_max_age_s * 1e9).round() as u64,
         without_estimate: false,

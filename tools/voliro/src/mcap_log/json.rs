@@ -321,6 +321,9 @@ json_struct!(ifc::ActuatorCommand {
     wrench_saturated,
     failed_rotor_mask,
     fixed_tilt_mask,
+    measured_force_body_n,
+    measured_moment_body_n_m,
+    measured_wrench_stamp_ns,
 });
 json_struct!(ifc::ActuatorState {
     header,

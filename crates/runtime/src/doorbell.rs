@@ -115,20 +115,42 @@ pub enum Woke {
     TimedOut,
 }
 
+/// The bell file's name for a service name (or the prefix of a namespace's).
+fn file_name(service: &str) -> String {
+    let name: String = service
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '.' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("voliro_bell_{name}")
+}
+
+/// Removes every bell of bus namespace `namespace`, once no process of it runs any more: a
+/// process killed cannot remove the bells it was the last to hold. Returns how many went.
+pub fn remove_namespace_bells(namespace: &str) -> usize {
+    let prefix = file_name(&format!(
+        "voliro/v{}/{namespace}/",
+        voliro_interfaces::INTERFACE_VERSION
+    ));
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    entries
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
+}
+
 impl Doorbell {
     /// Opens (or creates) the bell of iceoryx2 service `service`.
     pub fn open(service: &str) -> std::io::Result<Self> {
-        let name: String = service
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() || c == '-' || c == '.' {
-                    c
-                } else {
-                    '_'
-                }
-            })
-            .collect();
-        let path = std::path::PathBuf::from(format!("/dev/shm/voliro_bell_{name}"));
+        let path = std::path::PathBuf::from(format!("/dev/shm/{}", file_name(service)));
         loop {
             use std::os::unix::fs::OpenOptionsExt;
             let file = std::fs::OpenOptions::new()
@@ -280,6 +302,25 @@ mod tests {
 
     fn unique(name: &str) -> String {
         format!("test/{}/{name}/{:?}", std::process::id(), Instant::now())
+    }
+
+    /// A process killed holding a bell leaves its file; the run's end removes its namespace's
+    /// bells, and only those.
+    #[test]
+    fn the_bells_a_killed_process_left_are_removed_with_its_namespace_only() {
+        let version = voliro_interfaces::INTERFACE_VERSION;
+        let namespace = format!("belltest{}", std::process::id());
+        let ours = format!("voliro/v{version}/{namespace}/sensors/imu");
+        let other = format!("voliro/v{version}/{namespace}x/sensors/imu");
+        let killed = Doorbell::open(&ours).unwrap();
+        let path = killed.path.clone();
+        // As a SIGKILL would: nothing runs Drop.
+        std::mem::forget(killed);
+        let alive = Doorbell::open(&other).unwrap();
+        assert!(path.exists());
+        assert_eq!(remove_namespace_bells(&namespace), 1);
+        assert!(!path.exists());
+        assert!(alive.path.exists(), "another namespace's bell stays");
     }
 
     #[test]

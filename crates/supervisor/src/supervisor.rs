@@ -719,6 +719,8 @@ impl Supervisor {
             }
             m.run_state = ProcessRunState::Stopped;
         }
+        let removed = voliro_runtime::doorbell::remove_namespace_bells(self.bus.namespace());
+        tracing::debug!(removed, "doorbells of the stopped run removed");
         endings
     }
 

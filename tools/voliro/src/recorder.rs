@@ -35,10 +35,6 @@ pub struct Recorder {
     last_drain: std::time::Instant,
 }
 
-fn t_s(header: &ifc::Header) -> f64 {
-    header.cycle_stamp_ns as f64 * 1e-9
-}
-
 impl Recorder {
     /// Subscribes to every recorded topic. Call before the stack starts publishing.
     pub fn new(bus: &Bus) -> Result<Self, BusError> {
@@ -72,52 +68,12 @@ impl Recorder {
         let pending = &mut self.pending_state;
         self.truth.receive_each(|m| {
             pending.insert(m.header.cycle_stamp_ns, (m.rotor_speed_rad_s, m.tilt_rad));
-            log.ground_truth.push(GroundTruthRow {
-                t_s: t_s(&m.header),
-                position_m: m.position_m,
-                attitude_q_wxyz: m.attitude_q_wxyz,
-                velocity_m_s: m.velocity_m_s,
-                body_rate_rad_s: m.body_rate_rad_s,
-                on_ground: m.on_ground != 0,
-                crashed: m.crashed != 0,
-                contact_force_w_n: m.contact_force_w_n,
-                in_contact: m.in_contact != 0,
-            })
+            log.ground_truth.push(GroundTruthRow::from(m))
         })?;
-        self.setpoint.receive_each(|m| {
-            log.setpoint.push(SetpointRow {
-                t_s: t_s(&m.header),
-                position_m: m.position_m,
-                attitude_q_wxyz: m.attitude_q_wxyz,
-                scored: m.scored != 0,
-                phase: m.phase as u32,
-                failsafe: m.failsafe as u32,
-                push_direction_w: m.contact_normal_w,
-                push_force_n: m.contact_force_n,
-            })
-        })?;
-        self.estimate.receive_each(|m| {
-            log.estimate.push(EstimateRow {
-                t_s: t_s(&m.header),
-                position_m: m.position_m,
-                attitude_q_wxyz: m.attitude_q_wxyz,
-                velocity_m_s: m.velocity_m_s,
-                gyro_bias_rad_s: m.gyro_bias_rad_s,
-                accel_bias_m_s2: m.accel_bias_m_s2,
-                tracking: m.status == ifc::EstimatorStatus::Tracking,
-                status: m.status as u32,
-                position_var_m2: [
-                    m.covariance_diagonal[0],
-                    m.covariance_diagonal[1],
-                    m.covariance_diagonal[2],
-                ],
-                attitude_var_rad2: [
-                    m.covariance_diagonal[6],
-                    m.covariance_diagonal[7],
-                    m.covariance_diagonal[8],
-                ],
-            })
-        })?;
+        self.setpoint
+            .receive_each(|m| log.setpoint.push(SetpointRow::from(m)))?;
+        self.estimate
+            .receive_each(|m| log.estimate.push(EstimateRow::from(m)))?;
         let drives = &mut self.drives;
         self.tilt_state.receive_each(|m| drives.observe(m))?;
         let commands = &mut self.pending_commands;
@@ -137,16 +93,11 @@ impl Recorder {
                 break;
             };
             self.pending_commands.pop_front();
-            self.log.actuators.push(ActuatorRow {
-                t_s: t_s(&command.header),
-                commanded_rotor_speed_rad_s: command.rotor_speed_rad_s,
-                commanded_tilt_rad: command.tilt_rad,
-                measured_rotor_speed_rad_s: measured_speed,
-                measured_tilt_rad: measured_tilt,
-                saturated_rotor_mask: command.saturated_rotor_mask,
-                failed_rotor_mask: command.failed_rotor_mask,
-                fixed_tilt_mask: command.fixed_tilt_mask,
-            });
+            self.log.actuators.push(ActuatorRow::from_command(
+                &command,
+                measured_speed,
+                measured_tilt,
+            ));
             self.last_command_cycle_ns = Some(cycle);
         }
         self.pending_state

@@ -6,6 +6,7 @@
 //! quaternions are Hamilton (w, x, y, z) q_wb.
 
 mod columns;
+mod from_bus;
 mod read;
 mod write;
 

@@ -90,10 +90,24 @@ fn check_hardware_in_the_loop_of(
         "{counters}"
     );
     assert_eq!(number(counters, "refused_tilt_targets"), 0.0, "{counters}");
-    // The bus IMU is the bridge's: the simulator found its own samples there, on one clock.
+    // The bus IMU is the bridge's: the simulator found its own samples there, stamped through
+    // the bridge's TIMESYNC estimate of the FC's drifting crystal, and measured them against
+    // the true clock. A TIMESYNC sample's error is at most half its round trip, and round trips
+    // above 10 ms are refused (esc-bridge.toml): a residual beyond 10 ms is a broken mapping
+    // (wrong units, no drift estimate: 35 ppm over the flight), whatever the machine's load.
     assert!(number(counters, "clock_confirmed") > 0.0, "{counters}");
-    assert_eq!(number(counters, "clock_contradicted"), 0.0, "{counters}");
     assert!(counters["stack_clock_offset_ns"].is_i64(), "{counters}");
+    assert!(number(counters, "fc_timesync_answered") > 0.0, "{counters}");
+    let residual_us = number(counters, "clock_residual_max_abs_us");
+    assert!(residual_us < 10_000.0, "{counters}");
+    eprintln!(
+        "FC clock ({} ppm): bridge IMU stamps vs the true instants: max |residual| {residual_us:.0} µs, rms {:.0} µs, mean {:+.0} µs; {} within 1 ms, {} beyond",
+        number(counters, "fc_clock_drift_ppm"),
+        number(counters, "clock_residual_rms_us"),
+        number(counters, "clock_residual_mean_us"),
+        number(counters, "clock_confirmed"),
+        number(counters, "clock_contradicted"),
+    );
     // The log is on simulated time again: the scored window starts where the scenario says, on
     // the mission clock, which starts at arming (once the estimate can be flown on: a few
     // hundred ms into the run on emulated hardware).

@@ -76,8 +76,15 @@ impl EventLog {
                     "FAILSAFE: no actuator command within the hold; no more setpoints go to \
                      the flight controller, whose offboard-loss failsafe takes over"
                 ),
+                OutputState::JoinedArmed => tracing::warn!(
+                    "the FC was armed when this bridge first heard it (a restart, perhaps in \
+                     flight): no actuator setpoints until a fresh command arrives"
+                ),
                 OutputState::Following
-                    if matches!(was_state, OutputState::Holding | OutputState::Released) =>
+                    if matches!(
+                        was_state,
+                        OutputState::Holding | OutputState::Released | OutputState::JoinedArmed
+                    ) =>
                 {
                     tracing::info!(after = ?was_state, "fresh commands again: failsafe over")
                 }

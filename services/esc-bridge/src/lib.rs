@@ -40,6 +40,7 @@ pub mod outbound;
 pub mod output;
 pub mod send;
 pub mod telemetry;
+pub mod timesync;
 pub mod transport;
 
 // `esc-bridge.toml` and the throttle curve: shared with the simulator's emulated FC and ESCs.

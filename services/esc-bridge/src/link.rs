@@ -18,6 +18,10 @@ pub struct LinkView {
     pub heartbeat_age_ns: Option<u64>,
     /// Time since the newest valid FC frame of any message, or `None` if none has arrived.
     pub frame_age_ns: Option<u64>,
+    /// Some heartbeat since the bridge started reported the FC disarmed: the bridge saw the
+    /// arming happen (the vehicle is on the ground). False for a bridge that joined an armed FC,
+    /// perhaps in flight (a restart).
+    pub disarmed_seen: bool,
 }
 
 impl LinkView {
@@ -28,6 +32,7 @@ impl LinkView {
             armed,
             heartbeat_age_ns: Some(0),
             frame_age_ns: Some(0),
+            disarmed_seen: true,
         }
     }
 }
@@ -40,6 +45,7 @@ pub struct LinkMonitor {
     last_heartbeat_ns: Option<u64>,
     last_frame_ns: Option<u64>,
     armed: bool,
+    disarmed_seen: bool,
     heartbeats: u64,
 }
 
@@ -51,6 +57,7 @@ impl LinkMonitor {
             last_heartbeat_ns: None,
             last_frame_ns: None,
             armed: false,
+            disarmed_seen: false,
             heartbeats: 0,
         }
     }
@@ -60,6 +67,7 @@ impl LinkMonitor {
         self.last_heartbeat_ns = Some(now_ns);
         self.last_frame_ns = Some(now_ns);
         self.armed = armed;
+        self.disarmed_seen |= !armed;
         self.heartbeats += 1;
     }
 
@@ -87,6 +95,7 @@ impl LinkMonitor {
             armed: self.armed,
             heartbeat_age_ns: age,
             frame_age_ns: frames,
+            disarmed_seen: self.disarmed_seen,
         }
     }
 }
@@ -107,7 +116,8 @@ mod tests {
                 alive: false,
                 armed: false,
                 heartbeat_age_ns: None,
-                frame_age_ns: None
+                frame_age_ns: None,
+                disarmed_seen: false,
             }
         );
     }
@@ -121,10 +131,12 @@ mod tests {
         let lost = m.view(600 * MS + 1);
         assert!(!lost.alive);
         assert!(lost.armed, "the last known arming state is kept");
+        assert!(!lost.disarmed_seen, "joined an armed FC");
         assert_eq!(lost.heartbeat_age_ns, Some(500 * MS + 1));
         m.on_heartbeat(700 * MS, false);
         let back = m.view(701 * MS);
         assert!(back.alive && !back.armed);
+        assert!(back.disarmed_seen, "the disarm was seen");
         assert_eq!(m.heartbeats(), 2);
     }
 

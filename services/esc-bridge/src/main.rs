@@ -1,6 +1,7 @@
 //! The ESC bridge process: a receive thread turns the flight controller's frames into heartbeat
-//! state, `ImuSample`s and the measured rotor speeds; the paced send loop turns the newest `ActuatorCommand` into ESC
-//! outputs, sends the bridge's heartbeat and publishes `EscStatus`.
+//! state, the FC's clock (TIMESYNC), `ImuSample`s and the measured rotor speeds; the paced send
+//! loop turns the newest `ActuatorCommand` into ESC outputs, sends the bridge's TIMESYNC
+//! requests and answers and its heartbeat, and publishes `EscStatus`.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
@@ -8,6 +9,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use voliro_esc_bridge::events::{EventLog, Throttle};
+use voliro_esc_bridge::timesync::{FcClock, TimesyncParams};
 use voliro_esc_bridge::transport::{self, Address, Chunk, LinkReader};
 use voliro_esc_bridge::{
     EscBridgeConfig, EscTelemetry, Inbound, LinkMonitor, ReceiveCounters, ReceiveSide, RotorSpeeds,
@@ -34,8 +36,15 @@ struct Shared {
     counters: ReceiveCounters,
     /// The newest six measured rotor speeds (ESC telemetry), if any.
     rotor_speeds: Option<RotorSpeeds>,
+    /// The FC's TIMESYNC requests (their `ts1`), to be answered by the send loop.
+    timesync_requests: Vec<i64>,
+    /// The clock estimate: (skew ppm, samples in the fit), once synced.
+    clock: Option<(f64, usize)>,
     receiver_running: bool,
 }
+
+/// How often the clock estimate is logged.
+const CLOCK_LOG_PERIOD_NS: u64 = 10_000_000_000;
 
 fn run_service(args: Args) -> anyhow::Result<()> {
     let dir = &args.service.config_dir;
@@ -51,6 +60,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         link: LinkMonitor::new(config.heartbeat_timeout_s, config.fc_silence_timeout_s),
         counters: ReceiveCounters::default(),
         rotor_speeds: None,
+        timesync_requests: Vec::new(),
+        clock: None,
         receiver_running: true,
     }));
     let stop = Arc::new(AtomicBool::new(false));
@@ -59,11 +70,21 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         .name("mavlink-rx".into())
         .spawn({
             let (service, shared, stop) = (args.service.clone(), shared.clone(), stop.clone());
-            let side = ReceiveSide::new(config.fc_system_id, config.fc_component_id, config.imu_id)
-                .with_esc_telemetry(EscTelemetry::new(
-                    config.output_channel,
-                    vehicle.max_rotor_speed_rad_s(),
-                ));
+            let clock = FcClock::new(TimesyncParams {
+                max_rtt_ns: (config.timesync_max_rtt_s * 1e9) as u64,
+                window_ns: (config.timesync_window_s * 1e9) as u64,
+            });
+            let side = ReceiveSide::new(
+                config.fc_system_id,
+                config.fc_component_id,
+                config.own_component_id,
+                config.imu_id,
+                clock,
+            )
+            .with_esc_telemetry(EscTelemetry::new(
+                config.output_channel,
+                vehicle.max_rotor_speed_rad_s(),
+            ));
             move || receive_loop(&service, reader, side, &shared, &stop, started_tx)
         })?;
     started_rx
@@ -76,6 +97,9 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut events = EventLog::default();
     let mut refusals = Throttle::default();
     let mut send_errors = Throttle::default();
+    let mut stale_on_arrival = Throttle::default();
+    let mut next_clock_log_ns = 0u64;
+    let mut was_synced = false;
     let period = Duration::from_secs_f64(1.0 / config.output_rate_hz);
     // New telemetry is published at once (the allocator's rotor-failure check wants it fresh),
     // the rest at the status rate and on every change.
@@ -84,15 +108,26 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         let now_ns = monotonic_ns();
         if commands.receive()? == ReceiveOutcome::New {
             if let Some(command) = commands.latest() {
-                if let Err(e) = send.on_command(now_ns, &command.rotor_speed_rad_s) {
+                let stamp_ns = command.header.stamp_ns;
+                if let Err(e) = send.on_command(now_ns, stamp_ns, &command.rotor_speed_rad_s) {
                     if let Some(held_back) = refusals.allow(now_ns) {
                         tracing::warn!(seq = command.header.seq, error = %e, held_back, "ActuatorCommand refused");
+                    }
+                } else if !send.is_fresh(now_ns, stamp_ns) {
+                    // The bus's history hands a new subscriber the last command ever published.
+                    if let Some(held_back) = stale_on_arrival.allow(now_ns) {
+                        tracing::info!(
+                            seq = command.header.seq,
+                            age_ms = now_ns.saturating_sub(stamp_ns) / 1_000_000,
+                            held_back,
+                            "ActuatorCommand already stale on arrival (judged by its stamp): not followed"
+                        );
                     }
                 }
             }
         }
-        let (link, counters, rotor_speeds) = {
-            let shared = shared
+        let (link, counters, rotor_speeds, timesync_requests, clock) = {
+            let mut shared = shared
                 .lock()
                 .map_err(|_| TaskError::Fatal("the receive thread panicked".into()))?;
             if !shared.receiver_running {
@@ -102,10 +137,23 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 shared.link.view(now_ns),
                 shared.counters,
                 shared.rotor_speeds,
+                std::mem::take(&mut shared.timesync_requests),
+                shared.clock,
             )
         };
         let tick = send.tick(now_ns, link);
-        for frame in tick.actuator_frame.iter().chain(&tick.heartbeat_frame) {
+        // The FC's requests are answered with the time of the answer itself.
+        let answers: Vec<Vec<u8>> = timesync_requests
+            .iter()
+            .map(|&ts1| send.timesync_answer(monotonic_ns(), ts1))
+            .collect();
+        for frame in tick
+            .timesync_frame
+            .iter()
+            .chain(&answers)
+            .chain(&tick.actuator_frame)
+            .chain(&tick.heartbeat_frame)
+        {
             if let Err(e) = writer.send(frame) {
                 if let Some(held_back) = send_errors.allow(now_ns) {
                     tracing::warn!(error = %e, held_back, "sending to the flight controller failed");
@@ -113,6 +161,38 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             }
         }
         events.observe(now_ns, &tick, &counters);
+        match clock {
+            Some((skew_ppm, samples)) if !was_synced || now_ns >= next_clock_log_ns => {
+                if !was_synced {
+                    tracing::info!(
+                        samples,
+                        "FC clock synced (TIMESYNC): IMU samples are published from now on"
+                    );
+                }
+                let t = counters.timesync;
+                tracing::info!(
+                    skew_ppm = format!("{skew_ppm:+.2}"),
+                    samples,
+                    accepted = t.accepted,
+                    high_rtt = t.high_rtt,
+                    deviating = t.deviating,
+                    not_ours = t.not_ours,
+                    resets = t.resets,
+                    unsynced_imu = counters.unsynced_imu,
+                    fc_requests_answered = counters.timesync_requests,
+                    "FC clock estimate"
+                );
+                was_synced = true;
+                next_clock_log_ns = now_ns + CLOCK_LOG_PERIOD_NS;
+            }
+            None if was_synced => {
+                tracing::warn!(
+                    "FC clock lost (an FC reboot): no IMU sample until TIMESYNC answers again"
+                );
+                was_synced = false;
+            }
+            _ => {}
+        }
         let new_speeds = rotor_speeds.is_some_and(|s| s.stamp_ns != published_speeds_ns);
         if tick.status_due || new_speeds {
             let report = StatusReport::new(&tick, counters.dropped_frames());
@@ -189,10 +269,17 @@ fn receive_loop(
                 match event {
                     Inbound::Heartbeat { armed } => shared.link.on_heartbeat(now_ns, *armed),
                     Inbound::RotorSpeeds(speeds) => shared.rotor_speeds = Some(*speeds),
-                    Inbound::Imu(_) => {}
+                    // At most a few per tick even from a runaway FC: the send loop takes them
+                    // all every 2.5 ms.
+                    Inbound::TimesyncRequest { ts1 } if shared.timesync_requests.len() < 16 => {
+                        shared.timesync_requests.push(*ts1)
+                    }
+                    Inbound::TimesyncRequest { .. } | Inbound::Imu(_) => {}
                 }
             }
             shared.counters = side.counters();
+            let clock = side.clock();
+            shared.clock = clock.skew_ppm().map(|skew| (skew, clock.samples()));
         }
         for event in inbound.drain(..) {
             let Inbound::Imu(reading) = event else {

@@ -26,7 +26,8 @@
 //!   one above [`IMPOSSIBLE_SPEED_FACTOR`] × n_max (no motor of this vehicle turns that fast);
 //! - its `time_usec` is not after the previous accepted batch of that index (a duplicate or a
 //!   reordered message) and not a reboot (a step back of more than a second);
-//! - no IMU sample has fixed the FC clock's offset yet, so it has no stack-clock stamp.
+//! - no TIMESYNC answer has given the FC's clock yet ([`crate::timesync`]), so it has no
+//!   stack-clock stamp.
 //!
 //! Voltage and current are not used, so a NaN in them refuses nothing: a broken current
 //! sensor must not blind the rotor-speed check.
@@ -67,7 +68,7 @@ pub enum TelemetryError {
     },
     #[error("time_usec {got} µs is not after the previous {previous} µs of batch {index}")]
     NotNewer { index: u8, got: u64, previous: u64 },
-    #[error("no IMU sample has fixed the FC clock's offset yet")]
+    #[error("the FC's clock is not known yet (no TIMESYNC answer)")]
     Unanchored,
 }
 
@@ -225,23 +226,13 @@ impl EscTelemetry {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::dialects::common::{HighresImuUpdatedFlags, HIGHRES_IMU_DATA};
 
     const N_MAX: f64 = 1000.0;
 
+    /// The FC's `time_usec` reads `time_usec` at stack time `at_ns`.
     fn anchored(at_ns: u64, time_usec: u64) -> ImuMapper {
-        let mut m = ImuMapper::new(0);
-        m.map(
-            at_ns,
-            &HIGHRES_IMU_DATA {
-                time_usec,
-                zacc: -9.8,
-                fields_updated: HighresImuUpdatedFlags::from_bits_retain(0x3F),
-                ..HIGHRES_IMU_DATA::DEFAULT
-            },
-        )
-        .unwrap();
-        m
+        let offset = time_usec as i64 * 1000 - at_ns as i64;
+        ImuMapper::new(0, crate::timesync::FcClock::fixed(offset))
     }
 
     fn batch(index: u8, time_usec: u64, rpm: [i32; 4]) -> ESC_STATUS_DATA {
@@ -326,7 +317,13 @@ mod tests {
     #[test]
     fn bad_index_duplicates_and_an_unknown_clock_are_refused() {
         let mut t = EscTelemetry::new([0, 1, 2, 3, 4, 5], N_MAX);
-        let none = ImuMapper::new(0);
+        let none = ImuMapper::new(
+            0,
+            crate::timesync::FcClock::new(crate::timesync::TimesyncParams {
+                max_rtt_ns: 1,
+                window_ns: 1,
+            }),
+        );
         assert_eq!(
             t.on_status(&batch(0, 10, [1; 4]), &none),
             Err(TelemetryError::Unanchored)

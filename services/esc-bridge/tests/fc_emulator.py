@@ -6,11 +6,14 @@ It listens on udpin:127.0.0.1:<free port> and is driven by the Rust integration 
 
   {"cmd": "wait_bridge", "timeout_s": T}        until the bridge's first frame has arrived
   {"cmd": "heartbeat", "armed": B, "rate_hz": R} stream HEARTBEAT (rate 0 stops it)
-  {"cmd": "imu", "count": N, "period_us": P, "start_usec": S, "seed": K}
-                                                 stream N HIGHRES_IMU samples, answer what was sent
-  {"cmd": "garbage", "seed": K, "marker_usec": U}
-                                                 send malformed and foreign frames, then one valid
+  {"cmd": "clock", "drift_ppm": D}              from now on the FC's crystal runs D ppm fast
+  {"cmd": "imu", "count": N, "period_us": P, "seed": K}
+                                                 stream N HIGHRES_IMU samples stamped on the FC's
+                                                 clock, answer what was sent and when (mono_ns)
+  {"cmd": "garbage", "seed": K}                  send malformed and foreign frames, then one valid
                                                  HIGHRES_IMU, answer how many frames must be dropped
+  {"cmd": "timesync"}                            the TIMESYNC traffic: the bridge's requests as
+                                                 received, and its answers to the FC's requests
   {"cmd": "esc_status", "time_usec": U, "rpm": [8 ints]}
                                                  one ESC_STATUS per four ESCs (index 0 and 4), as
                                                  PX4's streams/ESC_STATUS.hpp sends them
@@ -20,6 +23,14 @@ It listens on udpin:127.0.0.1:<free port> and is driven by the Rust integration 
 
 Everything the bridge sends is decoded by pymavlink: a frame it cannot decode is counted
 in "bad_data" and the Rust test requires that to stay zero.
+
+The FC's clock is PX4's boot clock (hrt_absolute_time, whole µs): it started FC_BOOT_NS before
+this script and runs (1 + drift) times as fast as CLOCK_MONOTONIC, which is the stack clock the
+bridge stamps with (Python's time.monotonic_ns reads the same clock). TIMESYNC is played as
+PX4's mavlink_timesync.cpp does: a request (tc1 == 0) is answered at once with tc1 = the FC's
+clock in ns and ts1 echoed; the FC sends requests of its own at 10 Hz (tc1 = 0, ts1 = its clock
+in ns) and records the bridge's answers with the CLOCK_MONOTONIC instants they were sent and
+received, so that the test can check the answers' tc1 lies between them (ns, the stack clock).
 """
 
 import json
@@ -42,6 +53,7 @@ except ImportError as e:  # the Rust test turns this into a failure with the ins
 FC_SYSTEM, FC_COMPONENT = 1, 1
 STX = 0xFD
 ALL_IMU_FIELDS = 0x3F
+FC_BOOT_NS = 42_000_000_000
 
 
 def f32(x):
@@ -63,8 +75,38 @@ class Fc:
         self.bad_data = 0
         self.other = {}
         self.first_frame = threading.Event()
+        # The crystal: fc = base_fc + (mono - base_mono) * (1 + drift).
+        self.clock_base = (time.monotonic_ns(), FC_BOOT_NS)
+        self.drift = 0.0
+        self.bridge_requests = []  # {"ts1", "tc1", "received_mono_ns", "target"}
+        self.own_requests = {}  # FC ts1 -> CLOCK_MONOTONIC when sent
+        self.bridge_answers = []  # {"tc1", "ts1", "sent_mono_ns", "received_mono_ns", "target"}
         threading.Thread(target=self.receive, daemon=True).start()
         threading.Thread(target=self.beat, daemon=True).start()
+        threading.Thread(target=self.timesync_requests, daemon=True).start()
+
+    def fc_ns(self, mono_ns=None):
+        """The FC's clock, ns, in whole µs as PX4's hrt_absolute_time() * 1000."""
+        mono_ns = time.monotonic_ns() if mono_ns is None else mono_ns
+        base_mono, base_fc = self.clock_base
+        exact = base_fc + (mono_ns - base_mono) * (1.0 + self.drift)
+        return int(exact // 1000) * 1000
+
+    def set_drift(self, drift_ppm):
+        now = time.monotonic_ns()
+        with self.lock:
+            self.clock_base = (now, self.fc_ns(now))
+            self.drift = drift_ppm * 1e-6
+
+    def timesync_requests(self):
+        while not self.stop.is_set():
+            if self.first_frame.is_set():
+                with self.lock:
+                    mono = time.monotonic_ns()
+                    ts1 = self.fc_ns(mono)
+                    self.own_requests[ts1] = mono
+                    self.conn.mav.send(self.conn.mav.timesync_encode(0, ts1))
+            time.sleep(0.1)
 
     def send(self, message):
         with self.lock:
@@ -97,6 +139,28 @@ class Fc:
                             "source": source,
                         }
                     )
+                elif kind == "TIMESYNC":
+                    now = time.monotonic_ns()
+                    # pymavlink 2.4.50 knows no target fields: the extension bytes are not read.
+                    target = [getattr(m, "target_system", None), getattr(m, "target_component", None)]
+                    if m.tc1 == 0:
+                        # PX4: answer at once, tc1 = own clock in ns, ts1 echoed. (pymavlink
+                        # 2.4.50's TIMESYNC has no target fields: the answer is broadcast, as
+                        # PX4 v1.13's was.)
+                        self.conn.mav.send(self.conn.mav.timesync_encode(self.fc_ns(now), m.ts1))
+                        self.bridge_requests.append(
+                            {"ts1": m.ts1, "tc1": m.tc1, "received_mono_ns": now, "target": target}
+                        )
+                    else:
+                        self.bridge_answers.append(
+                            {
+                                "tc1": m.tc1,
+                                "ts1": m.ts1,
+                                "sent_mono_ns": self.own_requests.get(m.ts1),
+                                "received_mono_ns": now,
+                                "target": target,
+                            }
+                        )
                 elif kind == "HEARTBEAT":
                     self.bridge_heartbeats.append(
                         {"type": m.type, "autopilot": m.autopilot, "source": source}
@@ -164,16 +228,29 @@ class Fc:
             with self.lock:
                 self.heartbeat = {"armed": bool(request["armed"]), "rate_hz": float(request["rate_hz"])}
             return {"ok": True}
+        if cmd == "clock":
+            self.set_drift(float(request["drift_ppm"]))
+            return {"ok": True}
+        if cmd == "timesync":
+            with self.lock:
+                return {
+                    "ok": True,
+                    "requests": list(self.bridge_requests),
+                    "answers": list(self.bridge_answers),
+                    "bad_data": self.bad_data,
+                }
         if cmd == "imu":
             rng = random.Random(request.get("seed", 0))
             sent = []
             for k in range(request["count"]):
-                time_usec = request["start_usec"] + k * request["period_us"]
+                mono_ns = time.monotonic_ns()
+                with self.lock:
+                    time_usec = self.fc_ns(mono_ns) // 1000
                 # Level and near rest, body FRD: specific force about (0, 0, -g).
                 acc = [f32(rng.uniform(-0.5, 0.5)), f32(rng.uniform(-0.5, 0.5)), f32(-9.80665 + rng.uniform(-0.2, 0.2))]
                 gyro = [f32(rng.uniform(-0.1, 0.1)) for _ in range(3)]
                 self.send(self.imu_message(time_usec, acc, gyro))
-                sent.append({"time_usec": time_usec, "acc": acc, "gyro": gyro})
+                sent.append({"time_usec": time_usec, "mono_ns": mono_ns, "acc": acc, "gyro": gyro})
                 time.sleep(request["period_us"] * 1e-6)
             return {"ok": True, "sent": sent}
         if cmd == "esc_status":
@@ -182,7 +259,10 @@ class Fc:
                 self.write(self.esc_status_frame(index, request["time_usec"], rpm[index:index + 4]))
             return {"ok": True}
         if cmd == "garbage":
-            return self.garbage(request["seed"], request["marker_usec"])
+            mono_ns = time.monotonic_ns()
+            with self.lock:
+                marker_usec = self.fc_ns(mono_ns) // 1000
+            return self.garbage(request["seed"], marker_usec, mono_ns)
         if cmd == "actuators":
             with self.lock:
                 return {
@@ -198,7 +278,7 @@ class Fc:
             return {"ok": True}
         return {"ok": False, "error": f"unknown command {cmd}"}
 
-    def garbage(self, seed, marker_usec):
+    def garbage(self, seed, marker_usec, marker_mono_ns):
         """Malformed and foreign frames around a valid one. Every piece is built so that a start
         marker 0xFD appears only where a frame candidate is meant to begin: then the bridge
         must drop exactly `expected_dropped` frames, no more, no fewer."""
@@ -247,7 +327,7 @@ class Fc:
             "ok": True,
             # CRC, unknown id, unsupported flag, two foreign senders, the truncated datagram.
             "expected_dropped": 6,
-            "marker": {"time_usec": marker_usec, "acc": marker_acc, "gyro": marker_gyro},
+            "marker": {"time_usec": marker_usec, "mono_ns": marker_mono_ns, "acc": marker_acc, "gyro": marker_gyro},
         }
 
 

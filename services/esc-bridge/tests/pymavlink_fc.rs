@@ -35,7 +35,8 @@ fn outputs_are_zero_while_disarmed_and_follow_the_commanded_speeds_once_armed() 
     h.set_command(Some(a));
     h.wait_status("link up, disarmed", |s| s.link_alive == 1 && s.armed == 0);
 
-    // Disarmed, with fresh commands arriving: every control of every frame is exactly 0.
+    // Disarmed, with fresh commands arriving: every control of every frame is stopped, −1
+    // (PWM_MIN through a pass-through mixer; PX4 itself outputs PWM_DISARMED while disarmed).
     let from = h.actuator_count();
     let frames = h.wait_for("200 frames while disarmed", |h| {
         let (frames, _) = h.actuators(from);
@@ -43,7 +44,7 @@ fn outputs_are_zero_while_disarmed_and_follow_the_commanded_speeds_once_armed() 
     });
     for f in &frames {
         assert_eq!(
-            f.controls, [0.0; 8],
+            f.controls, [STOPPED; 8],
             "disarmed output at {} µs",
             f.time_usec
         );
@@ -75,7 +76,7 @@ fn outputs_are_zero_while_disarmed_and_follow_the_commanded_speeds_once_armed() 
     });
     for f in &frames {
         assert!(
-            f.controls == [0.0; 8] || close(&f.controls, &expected_a),
+            f.controls == [STOPPED; 8] || close(&f.controls, &expected_a),
             "an output that is neither stopped nor commanded: {f:?}"
         );
     }
@@ -104,18 +105,18 @@ fn outputs_are_zero_while_disarmed_and_follow_the_commanded_speeds_once_armed() 
     let from = h.actuator_count();
     h.fc.heartbeat(false, 20.0);
     let frames = h.wait_frame("zero outputs after the disarm", from, |f| {
-        f.controls == [0.0; 8]
+        f.controls == [STOPPED; 8]
     });
     let first_zero = frames
         .iter()
-        .position(|f| f.controls == [0.0; 8])
+        .position(|f| f.controls == [STOPPED; 8])
         .expect("a zero frame");
     let after = h.wait_for("100 frames after the disarm", |h| {
         let (frames, _) = h.actuators(from + first_zero);
         (frames.len() >= 100).then_some(frames)
     });
     assert!(
-        after.iter().all(|f| f.controls == [0.0; 8]),
+        after.iter().all(|f| f.controls == [STOPPED; 8]),
         "the disarm is not a ramp"
     );
     h.wait_status("disarmed", |s| s.armed == 0 && s.output == [0.0; 6]);
@@ -185,7 +186,7 @@ fn stale_and_refused_commands_are_held_unchanged_then_released_to_the_fc_never_r
     for (u, e) in status
         .output
         .iter()
-        .zip(OUTPUT_CHANNEL.map(|c| expected_a[c]))
+        .zip(OUTPUT_CHANNEL.map(|c| (expected_a[c] + 1.0) / 2.0))
     {
         assert!(
             (u - e).abs() < 1e-6,
@@ -263,6 +264,52 @@ fn assert_sample(
     same(&sample.gyro_rad_s, "gyro");
 }
 
+/// The round trips the test config allows give a clock error of at most half of them.
+const CLOCK_TOLERANCE_NS: f64 = 26_000_000.0;
+
+fn sent_first(answer: &serde_json::Value) -> serde_json::Value {
+    answer["sent"][0].clone()
+}
+
+fn time_usec(sent: &serde_json::Value) -> u64 {
+    sent["time_usec"].as_u64().expect("time_usec")
+}
+
+/// A bus stamp against the instant the FC took the sample (CLOCK_MONOTONIC when pymavlink sent
+/// it: the stack clock), within what the round trips allow, and spaced as the FC's stamps.
+fn assert_stamp(
+    sample: &voliro_runtime::prelude::interfaces::ImuSample,
+    sent: &serde_json::Value,
+    first_sent: &serde_json::Value,
+    first: &voliro_runtime::prelude::interfaces::ImuSample,
+) {
+    let truth = sent["mono_ns"].as_u64().expect("mono_ns") as f64;
+    let error = sample.sample_stamp_ns as f64 - truth;
+    assert!(
+        error.abs() <= CLOCK_TOLERANCE_NS,
+        "stamp {} is {error} ns off the instant the FC sent it",
+        sample.sample_stamp_ns
+    );
+    assert_spacing(sample, sent, first_sent, first);
+}
+
+/// Stamps spaced as the FC's `time_usec`, up to the estimated skew (≤ 200 ppm over a short
+/// fit), the µs of the wire and the re-estimates of the offset between the two samples (new
+/// TIMESYNC samples move it by tens of µs in the first seconds).
+fn assert_spacing(
+    sample: &voliro_runtime::prelude::interfaces::ImuSample,
+    sent: &serde_json::Value,
+    first_sent: &serde_json::Value,
+    first: &voliro_runtime::prelude::interfaces::ImuSample,
+) {
+    let fc_ns = (time_usec(sent) - time_usec(first_sent)) as f64 * 1000.0;
+    let bus_ns = sample.sample_stamp_ns as f64 - first.sample_stamp_ns as f64;
+    assert!(
+        (bus_ns - fc_ns).abs() <= 500_000.0 + fc_ns * 200e-6,
+        "bus spacing {bus_ns} ns, FC spacing {fc_ns} ns"
+    );
+}
+
 #[test]
 fn the_imu_stream_is_published_and_garbage_is_counted_and_dropped() {
     let mut h = Harness::new("garbage");
@@ -273,25 +320,23 @@ fn the_imu_stream_is_published_and_garbage_is_counted_and_dropped() {
     let frames_from = h.actuator_count();
     let statuses_from = h.statuses.len();
 
-    // The IMU stream: every sample, in order, values exact, stamps spaced as the FC's.
-    let start_usec = 1_000_000u64;
+    // The IMU stream: every sample, in order, values exact, stamps on the stack clock.
+    h.wait_clock_synced();
     let period_us = 2_500u64;
     let answer = h.fc.request(json!({
-        "cmd": "imu", "count": 40, "period_us": period_us, "start_usec": start_usec, "seed": 1
+        "cmd": "imu", "count": 40, "period_us": period_us, "seed": 1
     }));
     let sent = answer["sent"].as_array().expect("sent").clone();
     let samples = h.wait_for("40 IMU samples", |h| {
         (h.imu_samples.len() >= 40).then(|| h.imu_samples.clone())
     });
     assert_eq!(samples.len(), 40, "no extra samples");
-    let stamp0 = samples[0].sample_stamp_ns;
     for (k, (sample, sent)) in samples.iter().zip(&sent).enumerate() {
         assert_sample(sample, sent);
-        assert_eq!(
-            sample.sample_stamp_ns - stamp0,
-            k as u64 * period_us * 1000,
-            "sample {k}"
-        );
+        assert_stamp(sample, sent, &sent_first(&answer), &samples[0]);
+        if k > 0 {
+            assert!(sample.sample_stamp_ns > samples[k - 1].sample_stamp_ns);
+        }
         assert_eq!(
             sample.header.cycle_stamp_ns, sample.sample_stamp_ns,
             "an IMU sample starts a cycle"
@@ -301,9 +346,8 @@ fn the_imu_stream_is_published_and_garbage_is_counted_and_dropped() {
 
     // Garbage: noise, a bad CRC, an unknown id, an unsupported flag, disarming heartbeats from
     // two foreign senders and a truncated datagram, with one valid sample among them.
-    let marker_usec = start_usec + 50 * period_us;
-    let answer =
-        h.fc.request(json!({"cmd": "garbage", "seed": 7, "marker_usec": marker_usec}));
+    let first_sent = sent[0].clone();
+    let answer = h.fc.request(json!({"cmd": "garbage", "seed": 7}));
     let expected_dropped = answer["expected_dropped"]
         .as_u64()
         .expect("expected_dropped");
@@ -311,17 +355,14 @@ fn the_imu_stream_is_published_and_garbage_is_counted_and_dropped() {
         h.imu_samples.get(40).copied()
     });
     assert_sample(&marker, &answer["marker"]);
-    assert_eq!(
-        marker.sample_stamp_ns - stamp0,
-        (marker_usec - start_usec) * 1000
-    );
+    assert_stamp(&marker, &answer["marker"], &first_sent, &samples[0]);
     h.wait_status("the drops counted", |s| {
         s.dropped_frames >= expected_dropped
     });
 
     // The link keeps working: a further batch arrives, and nothing else was dropped.
     let answer = h.fc.request(json!({
-        "cmd": "imu", "count": 10, "period_us": period_us, "start_usec": marker_usec + period_us, "seed": 2
+        "cmd": "imu", "count": 10, "period_us": period_us, "seed": 2
     }));
     let sent = answer["sent"].as_array().expect("sent").clone();
     let samples = h.wait_for("10 more samples", |h| {
@@ -356,11 +397,12 @@ fn esc_telemetry_reaches_esc_status_on_the_stack_clock_and_impossible_speeds_are
         first.rotor_speed_stamp_ns, 0,
         "no telemetry yet reads as none"
     );
-    // The FC's clock reaches the stack through the IMU stream.
-    let start_usec = 5_000_000u64;
-    h.fc.request(json!({
-        "cmd": "imu", "count": 1, "period_us": 2500, "start_usec": start_usec, "seed": 3
+    // The FC's clock reaches the stack through TIMESYNC; an IMU sample gives a reference.
+    h.wait_clock_synced();
+    let answer = h.fc.request(json!({
+        "cmd": "imu", "count": 1, "period_us": 2500, "seed": 3
     }));
+    let start_usec = time_usec(&sent_first(&answer));
     let stamp0 = h
         .wait_for("the IMU sample", |h| h.imu_samples.first().copied())
         .sample_stamp_ns;
@@ -375,10 +417,16 @@ fn esc_telemetry_reaches_esc_status_on_the_stack_clock_and_impossible_speeds_are
     let measured_usec = start_usec + 12_000;
     h.fc.request(json!({"cmd": "esc_status", "time_usec": measured_usec, "rpm": rpm}));
     let status = h.wait_status("the measured speeds", |s| s.rotor_speed_stamp_ns != 0);
-    assert_eq!(
-        status.rotor_speed_stamp_ns - stamp0,
-        12_000_000,
-        "the FC's time_usec on the IMU's clock"
+    // Both through the one clock estimate; it may move by a few µs between the two (new
+    // TIMESYNC samples), far less than the 20 ms between batches below.
+    let age_of = |s: &voliro_runtime::prelude::interfaces::EscStatus| {
+        s.rotor_speed_stamp_ns as f64 - stamp0 as f64
+    };
+    let near = |age: f64, expected_ms: f64| (age - expected_ms * 1e6).abs() < 1e6;
+    assert!(
+        near(age_of(&status), 12.0),
+        "the FC's time_usec on the IMU's clock: {}",
+        age_of(&status)
     );
     for (n, rpm) in status.rotor_speed_rad_s.iter().zip(rotor_rpm) {
         let expected = rpm as f64 * std::f64::consts::TAU / 60.0;
@@ -400,9 +448,7 @@ fn esc_telemetry_reaches_esc_status_on_the_stack_clock_and_impossible_speeds_are
     let mut later = rpm;
     later[OUTPUT_CHANNEL[5]] = 6100;
     h.fc.request(json!({"cmd": "esc_status", "time_usec": measured_usec + 60_000, "rpm": later}));
-    let status = h.wait_status("the later speeds", |s| {
-        s.rotor_speed_stamp_ns - stamp0 == 72_000_000
-    });
+    let status = h.wait_status("the later speeds", |s| near(age_of(s), 72.0));
     assert!((status.rotor_speed_rad_s[5] - 6100.0 * std::f64::consts::TAU / 60.0).abs() < 1e-9);
     for s in h.statuses.iter().filter(|s| s.rotor_speed_stamp_ns != 0) {
         assert!(
@@ -423,9 +469,9 @@ fn esc_telemetry_reaches_esc_status_on_the_stack_clock_and_impossible_speeds_are
             (rpm_of(s.rotor_speed_rad_s[0]) - 1000.0).abs() < 1e-6,
             "{s:?}"
         );
-        let age = s.rotor_speed_stamp_ns - stamp0;
+        let age = age_of(s);
         assert!(
-            [12_000_000, 32_000_000, 52_000_000, 72_000_000].contains(&age),
+            [12.0, 32.0, 52.0, 72.0].iter().any(|&ms| near(age, ms)),
             "a stamp no batch had: {age}"
         );
     }
@@ -436,4 +482,126 @@ fn esc_telemetry_reaches_esc_status_on_the_stack_clock_and_impossible_speeds_are
         log.contains("refused ESC_STATUS telemetry") && log.contains("impossible_speed"),
         "the refusals were not reported: {log}"
     );
+}
+
+/// TIMESYNC against pymavlink playing PX4 (`mavlink_timesync.cpp`): the bridge's requests carry
+/// `tc1 = 0` and its clock in ns in `ts1`; its answers to the FC's requests echo `ts1` and carry
+/// the stack clock in ns in `tc1`, between the instants the FC sent the request and got the
+/// answer (CLOCK_MONOTONIC, which Python reads too). Then the IMU stamps follow an FC whose
+/// crystal runs 40 ppm fast, on the stack clock.
+#[test]
+fn timesync_is_px4_s_protocol_in_ns_both_ways_and_stamps_follow_a_drifting_fc() {
+    let mut h = Harness::new("timesync");
+    h.fc.request(json!({"cmd": "clock", "drift_ppm": 40.0}));
+    h.fc.request(json!({"cmd": "wait_bridge"}));
+    h.fc.heartbeat(false, 20.0);
+    h.wait_clock_synced();
+    let log = h.wait_for("20 requests of the bridge and 10 answers", |h| {
+        let log = h.fc.request(json!({"cmd": "timesync"}));
+        let enough = log["requests"].as_array().expect("requests").len() >= 20
+            && log["answers"].as_array().expect("answers").len() >= 10;
+        enough.then_some(log)
+    });
+    assert_eq!(
+        log["bad_data"], 0,
+        "pymavlink decodes every TIMESYNC: {log}"
+    );
+    let int =
+        |v: &serde_json::Value, key: &str| v[key].as_i64().unwrap_or_else(|| panic!("{key}: {v}"));
+    for r in log["requests"].as_array().expect("requests") {
+        assert_eq!(int(r, "tc1"), 0, "a request: {r}");
+        // The stack clock in ns: sent before it was received, and less than a second before
+        // (a clock in µs would read 1000 times less).
+        let in_flight = int(r, "received_mono_ns") - int(r, "ts1");
+        assert!((0..1_000_000_000).contains(&in_flight), "{r}");
+    }
+    for a in log["answers"].as_array().expect("answers") {
+        assert!(
+            a["sent_mono_ns"].is_i64(),
+            "ts1 echoes one of the FC's requests: {a}"
+        );
+        let (sent, tc1, received) = (
+            int(a, "sent_mono_ns"),
+            int(a, "tc1"),
+            int(a, "received_mono_ns"),
+        );
+        assert!(
+            sent <= tc1 && tc1 <= received,
+            "the answer's tc1 {tc1} is not between the request {sent} and the answer {received}"
+        );
+    }
+    let answer =
+        h.fc.request(json!({"cmd": "imu", "count": 40, "period_us": 2500, "seed": 9}));
+    let sent = answer["sent"].as_array().expect("sent").clone();
+    let samples = h.wait_for("40 IMU samples", |h| {
+        (h.imu_samples.len() >= 40).then(|| h.imu_samples.clone())
+    });
+    let mut worst = 0.0f64;
+    for (sample, sent_k) in samples.iter().zip(&sent) {
+        assert_stamp(sample, sent_k, &sent[0], &samples[0]);
+        worst = worst.max(
+            (sample.sample_stamp_ns as f64 - sent_k["mono_ns"].as_f64().expect("mono_ns")).abs(),
+        );
+    }
+    eprintln!(
+        "TIMESYNC with pymavlink: {} requests, {} answers checked; IMU stamps within {:.0} µs of the instants the FC sent them (40 ppm crystal)",
+        log["requests"].as_array().map_or(0, Vec::len),
+        log["answers"].as_array().map_or(0, Vec::len),
+        worst / 1e3
+    );
+}
+
+/// A restarted bridge is handed the last command ever published by the bus's history. It is
+/// judged by its stamp, stale, and not followed: the new bridge joined an FC that was armed
+/// all along (perhaps flying), so it sends no actuator setpoints at all until a fresh command
+/// arrives, and then follows that one at once.
+#[test]
+fn a_restarted_bridge_takes_the_last_command_on_the_bus_as_stale_and_sends_nothing_until_a_fresh_one(
+) {
+    let mut h = Harness::new("restart");
+    let (_, expected_a) = arm_and_command_a(&mut h);
+    h.wait_frame("the outputs of command A", 0, |f| {
+        close(&f.controls, &expected_a)
+    });
+    // The allocator falls silent; its last command stays in the bus's history. The old bridge
+    // holds, then releases it: by then A is older than the command timeout.
+    h.set_command(None);
+    h.wait_status("the old bridge released", |s| s.failsafe == 2);
+    h.restart_bridge();
+    let from = h.actuator_count();
+    h.wait_for("the new bridge judging the old command stale", |h| {
+        h.bridge
+            .log()
+            .contains("already stale on arrival")
+            .then_some(())
+    });
+    // The new bridge sees the FC armed, and sends nothing for a while of its statuses.
+    h.wait_for("the new bridge up", |h| {
+        h.bridge.log().contains("ARMED").then_some(())
+    });
+    let statuses = h.statuses.len();
+    let joined = h.wait_for("50 statuses of the new bridge", |h| {
+        (h.statuses.len() >= statuses + 50).then(|| h.statuses[h.statuses.len() - 1])
+    });
+    assert_eq!((joined.armed, joined.failsafe), (1, 2), "{joined:?}");
+    assert_eq!(joined.output, [0.0; 6]);
+    let (frames, _) = h.actuators(from);
+    assert!(
+        frames.is_empty(),
+        "the restarted bridge sent {} actuator frames before any fresh command: {:?}",
+        frames.len(),
+        frames.first()
+    );
+    // A fresh command: followed at once.
+    let b = speeds(&h, THRUSTS_B);
+    let expected_b = h.expected_controls(&b);
+    h.set_command(Some(b));
+    let frames = h.wait_frame("the outputs of command B", from, |f| {
+        close(&f.controls, &expected_b)
+    });
+    assert!(
+        frames.iter().all(|f| close(&f.controls, &expected_b)),
+        "the first frame of the new bridge is the fresh command, nothing else"
+    );
+    h.wait_status("following", |s| s.failsafe == 0 && s.armed == 1);
 }

@@ -5,7 +5,8 @@
 //! Each step: the newest ESC outputs and the drives' targets become the command; the physics
 //! advances 1 ms; the drives' shafts are set and HIGHRES_IMU goes to the bridge; ground truth
 //! (for scoring) and mocap (a separate system on the vehicle too) are published on the bus,
-//! stamped on the stack clock learned from the bridge's IMU. The simulator publishes neither
+//! stamped on the true stack clock (`hardware::clock`), against which the bridge's IMU stamps
+//! (through its TIMESYNC estimate of the FC's drifting clock) are measured. The simulator publishes neither
 //! IMU nor actuator state: the esc-bridge and the tilt-driver do. The fault desk runs before
 //! each step, as in the other modes, with the emulated hardware's own faults (`fc-link`).
 
@@ -20,7 +21,8 @@ use voliro_runtime::convert::{array, wxyz};
 use voliro_runtime::prelude::*;
 use voliro_simulator::fault_desk::VehicleFaultDesk;
 use voliro_simulator::hardware::{
-    EmulatedHardware, EmulatedHardwareConfig, EmulatedVehicle, HardwareReport, HardwareSetup,
+    parse_mixer_file, EmulatedHardware, EmulatedHardwareConfig, EmulatedVehicle, HardwareReport,
+    HardwareSetup,
 };
 use voliro_simulator::{SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
@@ -139,6 +141,12 @@ pub fn run(
         "emulated-hardware.toml",
         EmulatedHardwareConfig::validate,
     )?;
+    let mixer_file = config_dir.join(&emulated.fc_mixer_file);
+    let fc_mixers = std::fs::read_to_string(&mixer_file)
+        .with_context(|| format!("cannot read the FC's mixer file {}", mixer_file.display()))
+        .and_then(|text| {
+            parse_mixer_file(&text).with_context(|| format!("{}", mixer_file.display()))
+        })?;
     let mut hw = EmulatedHardware::start(&HardwareSetup {
         vehicle,
         bridge: &bridge,
@@ -146,6 +154,7 @@ pub fn run(
         emulated: &emulated,
         dir,
         imu_period_ns: config.imu_period_ns(),
+        fc_mixers: &fc_mixers,
     })
     .context("starting the emulated hardware")?;
     write_endpoint(dir, &hw)?;
@@ -176,8 +185,8 @@ pub fn run(
     run_paced(&bus, period, || {
         if first_tick {
             // The first sample goes out on the first paced tick, not before the loop has set
-            // up: the bridge fixes its clock offset on it, and every later sample must follow
-            // it by exactly the simulated spacing in real time too.
+            // up: it fixes the true clock (this simulated instant is now), and every later
+            // sample must follow it by exactly the simulated spacing in real time too.
             first_tick = false;
             hw.after_step(sim.time_ns(), &sim.actuators(), &sim.imu());
             sent.push_back((sim.time_ns(), Instant::now()));
@@ -187,8 +196,14 @@ pub fn run(
             hw.observe_bus_imu(m.sample_stamp_ns, m.gyro_rad_s, m.accel_m_s2);
         })?;
         side.commands.receive_each(|c| {
+            // The bridge's stamp is the true instant up to its clock residual: the nearest
+            // sample within half a period is the cycle's.
             let cycle = hw.clock().to_sim(c.header.cycle_stamp_ns);
-            if let Some((_, at)) = sent.iter().find(|(t, _)| Some(*t) == cycle) {
+            let half_period = config.imu_period_ns() / 2;
+            if let Some((_, at)) = sent
+                .iter()
+                .find(|(t, _)| cycle.is_some_and(|c| c.abs_diff(*t) < half_period))
+            {
                 latencies_us.push(at.elapsed().as_secs_f64() * 1e6);
             }
         })?;

@@ -26,6 +26,12 @@ pub struct EscBridgeConfig {
     pub heartbeat_rate_hz: f64,
     /// Rate of `EscStatus` on the bus when nothing changes, Hz.
     pub status_rate_hz: f64,
+    /// Rate of the bridge's TIMESYNC requests (the FC's clock against the stack's), Hz.
+    pub timesync_rate_hz: f64,
+    /// TIMESYNC round trips longer than this give no clock sample, s.
+    pub timesync_max_rtt_s: f64,
+    /// The clock's offset and drift are fitted over the TIMESYNC samples of this long, s.
+    pub timesync_window_s: f64,
     /// Silence of the flight controller's HEARTBEAT after which the link counts as lost, s.
     pub heartbeat_timeout_s: f64,
     /// Silence of every valid frame of the flight controller after which the link counts as
@@ -91,6 +97,30 @@ impl EscBridgeConfig {
         positive("fc_silence_timeout_s", self.fc_silence_timeout_s)?;
         positive("command_timeout_s", self.command_timeout_s)?;
         positive("command_hold_s", self.command_hold_s)?;
+        positive("timesync_rate_hz", self.timesync_rate_hz)?;
+        positive("timesync_max_rtt_s", self.timesync_max_rtt_s)?;
+        if self.timesync_rate_hz > 50.0 {
+            return Err(invalid(
+                "timesync_rate_hz",
+                self.timesync_rate_hz,
+                "above 50 Hz the requests and answers only load the link",
+            ));
+        }
+        if self.timesync_max_rtt_s > 0.1 {
+            return Err(invalid(
+                "timesync_max_rtt_s",
+                self.timesync_max_rtt_s,
+                "a round trip above 0.1 s bounds the clock's error by no more than 50 ms",
+            ));
+        }
+        if !(self.timesync_window_s.is_finite() && (5.0..=600.0).contains(&self.timesync_window_s))
+        {
+            return Err(invalid(
+                "timesync_window_s",
+                self.timesync_window_s,
+                "must be within [5, 600] s: shorter cannot see a drift through the jitter",
+            ));
+        }
         if self.output_rate_hz > 1000.0 {
             return Err(invalid(
                 "output_rate_hz",
@@ -240,6 +270,9 @@ pub fn test_config() -> EscBridgeConfig {
         output_rate_hz: 400.0,
         heartbeat_rate_hz: 1.0,
         status_rate_hz: 20.0,
+        timesync_rate_hz: 10.0,
+        timesync_max_rtt_s: 0.01,
+        timesync_window_s: 60.0,
         heartbeat_timeout_s: 2.5,
         fc_silence_timeout_s: 0.02,
         command_timeout_s: 0.05,
@@ -289,6 +322,18 @@ mod tests {
         let mut c = test_config();
         c.fc_silence_timeout_s = 3.0;
         assert_eq!(key_of(&c), "fc_silence_timeout_s");
+
+        let mut c = test_config();
+        c.timesync_rate_hz = 0.0;
+        assert_eq!(key_of(&c), "timesync_rate_hz");
+
+        let mut c = test_config();
+        c.timesync_max_rtt_s = 0.5;
+        assert_eq!(key_of(&c), "timesync_max_rtt_s");
+
+        let mut c = test_config();
+        c.timesync_window_s = 1.0;
+        assert_eq!(key_of(&c), "timesync_window_s");
 
         let mut c = test_config();
         c.control_group = 4;

@@ -55,6 +55,9 @@ imu_id = 0
 output_rate_hz = 400.0
 heartbeat_rate_hz = 1.0
 status_rate_hz = 50.0
+timesync_rate_hz = 20.0
+timesync_max_rtt_s = 0.05
+timesync_window_s = 60.0
 heartbeat_timeout_s = {timeout_s}
 fc_silence_timeout_s = {timeout_s}
 command_timeout_s = {command_timeout_s}
@@ -83,6 +86,7 @@ pub struct Harness {
     pub statuses: Vec<EscStatus>,
     pub imu_samples: Vec<ImuSample>,
     dir: PathBuf,
+    namespace: String,
 }
 
 impl Harness {
@@ -123,6 +127,7 @@ impl Harness {
             statuses: Vec::new(),
             imu_samples: Vec::new(),
             dir,
+            namespace,
         }
     }
 
@@ -204,9 +209,10 @@ impl Harness {
     }
 
     /// The controls a command should produce, computed here from the test curve and the
-    /// channel map, independently of the bridge's code.
+    /// channel map, independently of the bridge's code: throttle u goes on the wire as 2u − 1
+    /// (a PX4 pass-through mixer maps [−1, 1] onto [PWM_MIN, PWM_MAX]), unused controls at −1.
     pub fn expected_controls(&self, rotor_speed_rad_s: &[f64; 6]) -> [f64; 8] {
-        let mut controls = [0.0; 8];
+        let mut controls = [STOPPED; 8];
         for (rotor, &n) in rotor_speed_rad_s.iter().enumerate() {
             let thrust = self.vehicle.thrust_coefficient_n_s2_per_rad2 * n * n;
             let u = if thrust <= CURVE_THRUST_N[1] {
@@ -216,9 +222,24 @@ impl Harness {
                     + (CURVE_THROTTLE[2] - CURVE_THROTTLE[1]) * (thrust - CURVE_THRUST_N[1])
                         / (CURVE_THRUST_N[2] - CURVE_THRUST_N[1])
             };
-            controls[OUTPUT_CHANNEL[rotor]] = u;
+            controls[OUTPUT_CHANNEL[rotor]] = 2.0 * u - 1.0;
         }
         controls
+    }
+
+    /// Waits until the bridge has the FC's clock (its first TIMESYNC answer): IMU samples are
+    /// published from then on.
+    pub fn wait_clock_synced(&mut self) {
+        self.wait_for("the FC clock synced", |h| {
+            h.bridge.log().contains("FC clock synced").then_some(())
+        });
+    }
+
+    /// Stops the bridge and starts a new one on the same bus and link (a supervisor's restart).
+    pub fn restart_bridge(&mut self) {
+        let exit = self.bridge.stop();
+        assert!(exit.success(), "{exit:?}");
+        self.bridge = Bridge::spawn(&self.dir, &self.namespace);
     }
 }
 
@@ -227,9 +248,12 @@ pub fn close(a: &[f64; 8], b: &[f64; 8]) -> bool {
     a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-6)
 }
 
-/// The per-rotor throttles of a frame, in rotor order.
+/// Every control of a frame that stops all motors.
+pub const STOPPED: f64 = -1.0;
+
+/// The per-rotor throttles of a frame, in rotor order: u = (c + 1)/2.
 pub fn rotor_throttles(frame: &ActuatorFrame) -> [f64; 6] {
-    OUTPUT_CHANNEL.map(|c| frame.controls[c])
+    OUTPUT_CHANNEL.map(|c| (frame.controls[c] + 1.0) / 2.0)
 }
 
 impl Drop for Harness {

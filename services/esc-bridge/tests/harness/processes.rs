@@ -106,6 +106,13 @@ impl Allocator {
                         publisher
                             .publish(message, now, now)
                             .expect("publishing a command");
+                    } else {
+                        // A silent publisher still hands its history (the last command) to a
+                        // subscriber that connects later, as iceoryx2 does on a publisher's
+                        // next send or connection update: what a restarted bridge is given.
+                        publisher
+                            .update_connections()
+                            .expect("updating the connections");
                     }
                     std::thread::sleep(Duration::from_millis(5));
                 }

@@ -22,6 +22,14 @@ pub struct EmulatedHardwareConfig {
     pub offboard_loss_timeout_s: f64,
     /// From the end of a host frame to the start of an emulated drive's answer, s.
     pub drive_reply_latency_s: f64,
+    /// How much faster the flight controller's crystal runs than the stack clock, ppm.
+    pub fc_clock_drift_ppm: f64,
+    /// The PX4 mixer file the flight controller loads, relative to the config directory.
+    pub fc_mixer_file: String,
+    /// PWM_MIN, PWM_MAX and PWM_DISARMED of the main outputs, µs.
+    pub fc_pwm_min_us: u16,
+    pub fc_pwm_max_us: u16,
+    pub fc_pwm_disarmed_us: u16,
 }
 
 /// A value of `emulated-hardware.toml` that cannot be used.
@@ -83,6 +91,34 @@ impl EmulatedHardwareConfig {
                 "must be within (0, 60] s",
             ));
         }
+        let drift = self.fc_clock_drift_ppm;
+        if !(drift.is_finite() && drift.abs() <= 200.0) {
+            return Err(refuse(
+                "fc_clock_drift_ppm",
+                drift,
+                "must be within ±200 ppm: a crystal beyond that is broken, not drifting",
+            ));
+        }
+        if self.fc_mixer_file.is_empty() {
+            return Err(refuse("fc_mixer_file", &self.fc_mixer_file, "is empty"));
+        }
+        if !(800..=2200).contains(&self.fc_pwm_min_us)
+            || !(800..=2200).contains(&self.fc_pwm_max_us)
+            || self.fc_pwm_min_us >= self.fc_pwm_max_us
+        {
+            return Err(refuse(
+                "fc_pwm_max_us",
+                (self.fc_pwm_min_us, self.fc_pwm_max_us),
+                "PWM_MIN < PWM_MAX, both within PX4's [800, 2200] µs",
+            ));
+        }
+        if self.fc_pwm_disarmed_us > self.fc_pwm_min_us {
+            return Err(refuse(
+                "fc_pwm_disarmed_us",
+                self.fc_pwm_disarmed_us,
+                "must not exceed PWM_MIN: a disarmed ESC must not turn",
+            ));
+        }
         let latency = self.drive_reply_latency_s;
         if !(latency.is_finite() && (0.0..=0.1).contains(&latency)) {
             return Err(refuse(
@@ -111,6 +147,14 @@ impl EmulatedHardwareConfig {
 
     pub fn offboard_loss_timeout(&self) -> Duration {
         Duration::from_secs_f64(self.offboard_loss_timeout_s)
+    }
+
+    pub fn pwm_limits(&self) -> super::px4::PwmLimits {
+        super::px4::PwmLimits {
+            min_us: self.fc_pwm_min_us,
+            max_us: self.fc_pwm_max_us,
+            disarmed_us: self.fc_pwm_disarmed_us,
+        }
     }
 
     pub fn drive_reply_latency(&self) -> Duration {
@@ -168,5 +212,8 @@ mod tests {
             key(|c| c.drive_reply_latency_s = -1e-3),
             "drive_reply_latency_s"
         );
+        assert_eq!(key(|c| c.fc_clock_drift_ppm = 1e4), "fc_clock_drift_ppm");
+        assert_eq!(key(|c| c.fc_pwm_max_us = 900), "fc_pwm_max_us");
+        assert_eq!(key(|c| c.fc_pwm_disarmed_us = 1100), "fc_pwm_disarmed_us");
     }
 }

@@ -4,10 +4,15 @@
 //! - It binds a loopback address (port 0: a free one) and answers the sender of the newest
 //!   valid frame, as PX4's `udpin`-style companion link does.
 //! - In: SET_ACTUATOR_CONTROL_TARGET addressed to this FC in the configured control group
-//!   becomes the newest ESC outputs (the mixer passes controls to the outputs by channel);
-//!   other groups, other targets and other messages are counted and ignored.
-//! - Out: HEARTBEAT (armed: the operator has armed the vehicle before the run) at its rate,
-//!   the first one as soon as the bridge is heard; HIGHRES_IMU whenever [`FcEndpoint::send_imu`]
+//!   becomes the newest actuator controls, which PX4's output path ([`super::px4`]: the mixer
+//!   file's simple mixers, the PWM limits, the ESC's calibration) turns into each ESC's
+//!   throttle; other groups, other targets and other messages are counted and ignored.
+//! - In: TIMESYNC requests (`tc1` = 0) are answered at once as PX4's `mavlink_timesync.cpp`
+//!   does: `tc1` = the FC's clock in ns (whole µs), `ts1` echoed. The FC's clock is a crystal
+//!   with a configurable drift ([`FcCrystal`]).
+//! - Out: HEARTBEAT at its rate, the first one as soon as the bridge is heard: disarmed, the
+//!   next one 0.1 s later armed (the operator arms the vehicle once the companion computer is
+//!   connected) and armed from then on; HIGHRES_IMU whenever [`FcEndpoint::send_imu`]
 //!   is called (the simulator calls it at every IMU sample); ESC_STATUS whenever
 //!   [`FcEndpoint::send_esc_status`] is called (the simulator calls it at the ESC telemetry
 //!   rate, with the simulated rotors' true speeds), in PX4's batches of four ESCs.
@@ -29,14 +34,36 @@ use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{
     HighresImuUpdatedFlags, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
-    ESC_STATUS_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
+    ESC_STATUS_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA, TIMESYNC_DATA,
 };
 use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use voliro_runtime::clock::monotonic_ns;
+
+use super::px4::{Px4Outputs, GROUPS};
 
 /// Controls in one SET_ACTUATOR_CONTROL_TARGET.
 pub const CONTROLS: usize = 8;
+
+/// The FC's clock: PX4's boot clock (`hrt_absolute_time`), driven by its own crystal. It reads
+/// `boot_ns` at stack time `start_ns` and runs `1 + drift_ppm·10⁻⁶` times as fast as the stack
+/// clock, in whole µs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FcCrystal {
+    pub start_ns: u64,
+    pub boot_ns: u64,
+    pub drift_ppm: f64,
+}
+
+impl FcCrystal {
+    /// The FC's clock at stack time `stack_ns`, ns (whole µs).
+    pub fn fc_ns(&self, stack_ns: u64) -> u64 {
+        let elapsed = (i128::from(stack_ns) - i128::from(self.start_ns)) as f64;
+        let exact = self.boot_ns as f64 + elapsed * (1.0 + self.drift_ppm * 1e-6);
+        (exact.max(0.0) / 1000.0).floor() as u64 * 1000
+    }
+}
 
 /// How the flight controller is set up: its ids, the IMU instance it streams, the mixer's
 /// group and channels, and its watchdogs.
@@ -54,6 +81,9 @@ pub struct FcSettings {
     pub heartbeat_period: Duration,
     /// Outputs older than this count as a lost offboard link: the motors stop.
     pub offboard_loss_timeout: Duration,
+    pub crystal: FcCrystal,
+    /// The mixer file and PWM limits.
+    pub outputs: Px4Outputs,
 }
 
 /// What the endpoint has seen and sent.
@@ -72,6 +102,8 @@ pub struct FcCounters {
     /// without a word, so `refused_frames` does not see them.
     pub undecodable_datagrams: u64,
     pub heartbeats_sent: u64,
+    /// TIMESYNC requests of the bridge answered.
+    pub timesync_answered: u64,
     pub imu_sent: u64,
     /// IMU samples not sent because no peer was known yet.
     pub imu_without_peer: u64,
@@ -172,8 +204,10 @@ pub enum Sent {
 #[derive(Debug, Default)]
 struct State {
     peer: Option<SocketAddr>,
-    /// The newest outputs, rotor order, and when they arrived.
-    outputs: Option<([f32; 6], Instant)>,
+    /// The newest controls of the configured group, and when they arrived.
+    controls: Option<([f32; CONTROLS], Instant)>,
+    /// Whether the FC has reported itself armed (its second heartbeat on).
+    armed: bool,
     next_heartbeat: Option<Instant>,
     sequence: u8,
     counters: FcCounters,
@@ -325,13 +359,40 @@ impl FcEndpoint {
         self.shared.state().counters
     }
 
-    /// The ESC outputs in force at `now`, rotor order: the newest frame's controls, or `None`
-    /// when none has arrived within the offboard-loss timeout (the motors stop).
-    pub fn outputs(&self, now: Instant) -> Option<[f64; 6]> {
+    /// Whether the FC reports itself armed.
+    pub fn armed(&self) -> bool {
+        self.shared.state().armed
+    }
+
+    /// The FC's clock at stack time `stack_ns`, ns.
+    pub fn fc_ns(&self, stack_ns: u64) -> u64 {
+        self.shared.settings.crystal.fc_ns(stack_ns)
+    }
+
+    /// The PWM of every main output (MAIN 1.. in mixer order) at `now`, µs: the newest
+    /// controls through the mixer and the output limits, or `None` when none has arrived
+    /// within the offboard-loss timeout.
+    pub fn pwm_us(&self, now: Instant) -> Option<Vec<u16>> {
         let state = self.shared.state();
-        let (controls, at) = state.outputs?;
-        (now.saturating_duration_since(at) <= self.shared.settings.offboard_loss_timeout)
-            .then(|| controls.map(f64::from))
+        let (controls, at) = state.controls?;
+        if now.saturating_duration_since(at) > self.shared.settings.offboard_loss_timeout {
+            return None;
+        }
+        let mut groups = [[0.0f32; CONTROLS]; GROUPS];
+        groups[usize::from(self.shared.settings.control_group) % GROUPS] = controls;
+        Some(self.shared.settings.outputs.pwm_us(state.armed, &groups))
+    }
+
+    /// The ESCs' throttles in force at `now`, rotor order (rotor r's ESC is on MAIN
+    /// `output_channel[r] + 1`), or `None` when no frame arrived within the offboard-loss
+    /// timeout (the motors stop). An ESC on an output no mixer drives does not turn.
+    pub fn outputs(&self, now: Instant) -> Option<[f64; 6]> {
+        let pwm = self.pwm_us(now)?;
+        let limits = self.shared.settings.outputs.pwm;
+        Some(self.shared.settings.output_channel.map(|channel| {
+            pwm.get(usize::from(channel))
+                .map_or(0.0, |&us| limits.esc_throttle(us))
+        }))
     }
 
     /// Starts link fault `id` (another with the same id is replaced); in effect for the next
@@ -464,13 +525,20 @@ fn send(shared: &Shared, socket: &UdpSocket, message: &MavMessage) -> io::Result
     socket.send_to(&frame, peer).map(|_| Sent::Sent)
 }
 
-fn heartbeat() -> MavMessage {
+/// From the first (disarmed) heartbeat to the arming.
+const ARMING_DELAY: Duration = Duration::from_millis(100);
+
+fn heartbeat(armed: bool) -> MavMessage {
+    let armed_flag = if armed {
+        MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+    } else {
+        MavModeFlag::empty()
+    };
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
         custom_mode: 0,
         mavtype: MavType::MAV_TYPE_HEXAROTOR,
         autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-        base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
-            | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        base_mode: armed_flag | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
         system_status: MavState::MAV_STATE_ACTIVE,
         mavlink_version: 3,
     })
@@ -480,7 +548,7 @@ fn receive_loop(shared: &Shared, socket: &UdpSocket) {
     let mut buf = vec![0u8; 65_536];
     while !shared.stop.load(Ordering::Relaxed) {
         match socket.recv_from(&mut buf) {
-            Ok((len, from)) => on_datagram(shared, &buf[..len], from),
+            Ok((len, from)) => on_datagram(shared, socket, &buf[..len], from),
             Err(e)
                 if matches!(
                     e.kind(),
@@ -498,15 +566,24 @@ fn receive_loop(shared: &Shared, socket: &UdpSocket) {
             let now = Instant::now();
             match (state.peer, state.next_heartbeat) {
                 (Some(_), Some(at)) if now >= at => {
-                    state.next_heartbeat = Some(now + shared.settings.heartbeat_period);
-                    true
+                    // The first heartbeat says disarmed; the operator arms 0.1 s later.
+                    let first = !state.armed && state.counters.heartbeats_sent == 0;
+                    state.next_heartbeat = Some(
+                        now + if first {
+                            ARMING_DELAY
+                        } else {
+                            shared.settings.heartbeat_period
+                        },
+                    );
+                    Some(!first)
                 }
-                _ => false,
+                _ => None,
             }
         };
-        if due {
-            let sent = send(shared, socket, &heartbeat());
+        if let Some(armed) = due {
+            let sent = send(shared, socket, &heartbeat(armed));
             let mut state = shared.state();
+            state.armed |= armed;
             match sent {
                 Ok(Sent::Sent) => state.counters.heartbeats_sent += 1,
                 Ok(_) => {}
@@ -516,7 +593,7 @@ fn receive_loop(shared: &Shared, socket: &UdpSocket) {
     }
 }
 
-fn on_datagram(shared: &Shared, datagram: &[u8], from: SocketAddr) {
+fn on_datagram(shared: &Shared, socket: &UdpSocket, datagram: &[u8], from: SocketAddr) {
     let settings = &shared.settings;
     let spoiled;
     let datagram = {
@@ -537,23 +614,32 @@ fn on_datagram(shared: &Shared, datagram: &[u8], from: SocketAddr) {
     };
     let mut reader = MavlinkReader::new(datagram);
     let mut valid = 0u64;
+    let mut timesync_requests = Vec::new();
     // Every message takes at least 12 bytes: the bound only guards against a reader that
     // would report the same error forever.
     for _ in 0..=datagram.len() {
         match reader.read_message::<MavMessage>(MavlinkVersion::V2) {
-            Ok((_, message)) => {
+            Ok((header, message)) => {
                 valid += 1;
                 let mut state = shared.state();
                 match message {
+                    MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
+                        // Answered with the FC's clock at receipt, as PX4 does.
+                        let now_ns = settings.crystal.fc_ns(monotonic_ns());
+                        timesync_requests.push(TIMESYNC_DATA {
+                            tc1: now_ns as i64,
+                            ts1: t.ts1,
+                            target_system: u8::try_from(header.system_id).unwrap_or(0),
+                            target_component: header.component_id,
+                        });
+                        state.counters.other_frames += 1;
+                    }
                     MavMessage::SET_ACTUATOR_CONTROL_TARGET(m)
                         if m.group_mlx == settings.control_group
                             && m.target_system == settings.system_id
                             && m.target_component == settings.component_id =>
                     {
-                        let rotors = settings
-                            .output_channel
-                            .map(|channel| m.controls[usize::from(channel) % CONTROLS]);
-                        state.outputs = Some((rotors, Instant::now()));
+                        state.controls = Some((m.controls, Instant::now()));
                         state.counters.actuator_frames += 1;
                     }
                     MavMessage::SET_ACTUATOR_CONTROL_TARGET(_) => {
@@ -576,6 +662,11 @@ fn on_datagram(shared: &Shared, datagram: &[u8], from: SocketAddr) {
             state.peer = Some(from);
             // The first heartbeat goes out at once: the bridge is waiting for the arming state.
             state.next_heartbeat = Some(Instant::now());
+        }
+    }
+    for answer in timesync_requests {
+        if let Ok(Sent::Sent) = send(shared, socket, &MavMessage::TIMESYNC(answer)) {
+            shared.state().counters.timesync_answered += 1;
         }
     }
 }

@@ -14,7 +14,10 @@ use super::clock::{ClockCounters, ClockMatcher, Observation};
 use super::config::{EmulatedHardwareConfig, HardwareConfigError};
 use super::drives::{DrivesError, EmulatedDrives};
 use super::esc::{EscModel, EscModelError};
-use super::fc::{FcCounters, FcEndpoint, FcError, FcSettings, LinkFault, Sent, CONTROLS};
+use super::fc::{
+    FcCounters, FcCrystal, FcEndpoint, FcError, FcSettings, LinkFault, Sent, CONTROLS,
+};
+use super::px4::{Px4Outputs, SimpleMixer};
 use crate::fault_desk::{DeskFault, FaultTarget};
 use crate::{ActuatorInput, ActuatorReading, ImuReading, Simulator};
 
@@ -28,7 +31,13 @@ pub struct HardwareSetup<'a> {
     pub dir: &'a Path,
     /// The simulator's IMU period, ns: `time_usec` must carry it exactly.
     pub imu_period_ns: u64,
+    /// The flight controller's mixer file, parsed (`fc_mixer_file`).
+    pub fc_mixers: &'a [SimpleMixer],
 }
+
+/// The FC's clock when the simulator starts it: it booted a while before (any value does; a
+/// round one is easy to recognise in logs).
+const FC_UPTIME_AT_START_NS: u64 = 30_000_000_000;
 
 /// Why the emulated hardware could not start.
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +50,9 @@ pub enum HardwareError {
     Fc(#[from] FcError),
     #[error("emulated drives: {0}")]
     Drives(#[from] DrivesError),
+    /// The mixer file does not read the group the bridge sends, or too few outputs.
+    #[error("the FC's mixer file: {0}")]
+    Mixer(String),
     /// HIGHRES_IMU carries whole microseconds.
     #[error("IMU period {0} ns is not a whole number of microseconds")]
     ImuPeriod(u64),
@@ -54,6 +66,10 @@ pub struct HardwareReport {
     pub fc_refused_frames: u64,
     pub fc_undecodable_datagrams: u64,
     pub fc_heartbeats_sent: u64,
+    /// The bridge's TIMESYNC requests the FC answered.
+    pub fc_timesync_answered: u64,
+    /// The FC crystal's drift against the stack clock, ppm (emulated-hardware.toml).
+    pub fc_clock_drift_ppm: f64,
     pub fc_imu_sent: u64,
     pub fc_imu_without_peer: u64,
     pub fc_esc_status_sent: u64,
@@ -74,12 +90,18 @@ pub struct HardwareReport {
     pub drive_errors: u64,
     /// `M` commands the drives received.
     pub drive_moves: u64,
-    /// Stack clock minus simulated time, ns, once learned from the bus IMU.
+    /// Stack clock minus simulated time, ns, from the flight's first step (the true clock).
     pub stack_clock_offset_ns: Option<i64>,
+    /// Bus IMU samples whose stamp is the true instant within 1 ms (the bridge's FC clock
+    /// mapping), and those further off.
     pub clock_confirmed: u64,
     pub clock_contradicted: u64,
     pub clock_unmatched: u64,
     pub clock_ambiguous: u64,
+    /// The bridge's IMU stamps minus the true instants: largest |·|, RMS and mean, µs.
+    pub clock_residual_max_abs_us: Option<f64>,
+    pub clock_residual_rms_us: Option<f64>,
+    pub clock_residual_mean_us: Option<f64>,
 }
 
 /// The emulated flight controller, ESCs and drives around one simulator.
@@ -94,6 +116,7 @@ pub struct EmulatedHardware {
     esc_of_rotor: [usize; 6],
     esc_status_period_ns: u64,
     next_esc_status_ns: u64,
+    drift_ppm: f64,
     report: HardwareReport,
 }
 
@@ -102,6 +125,28 @@ impl EmulatedHardware {
         setup.emulated.validate()?;
         if !setup.imu_period_ns.is_multiple_of(1000) {
             return Err(HardwareError::ImuPeriod(setup.imu_period_ns));
+        }
+        let group = usize::from(setup.bridge.control_group);
+        if let Some((g, i, _)) = setup
+            .fc_mixers
+            .iter()
+            .flat_map(|m| &m.inputs)
+            .find(|(g, _, _)| *g != group)
+        {
+            return Err(HardwareError::Mixer(format!(
+                "it reads control {g}.{i}, but esc-bridge.toml sends group {group}"
+            )));
+        }
+        if let Some(&c) = setup
+            .bridge
+            .output_channel
+            .iter()
+            .find(|&&c| usize::from(c) >= setup.fc_mixers.len())
+        {
+            return Err(HardwareError::Mixer(format!(
+                "{} outputs, but esc-bridge.toml puts a rotor on control {c}",
+                setup.fc_mixers.len()
+            )));
         }
         let esc = EscModel::new(
             setup.vehicle,
@@ -118,6 +163,15 @@ impl EmulatedHardware {
             output_channel: setup.bridge.output_channel,
             heartbeat_period: setup.emulated.heartbeat_period(),
             offboard_loss_timeout: setup.emulated.offboard_loss_timeout(),
+            crystal: FcCrystal {
+                start_ns: voliro_runtime::clock::monotonic_ns(),
+                boot_ns: FC_UPTIME_AT_START_NS,
+                drift_ppm: setup.emulated.fc_clock_drift_ppm,
+            },
+            outputs: Px4Outputs {
+                mixers: setup.fc_mixers.to_vec(),
+                pwm: setup.emulated.pwm_limits(),
+            },
         })?;
         let drives =
             EmulatedDrives::start(setup.tilt, setup.dir, setup.emulated.drive_reply_latency())?;
@@ -131,6 +185,7 @@ impl EmulatedHardware {
             esc_of_rotor: setup.bridge.output_channel.map(usize::from),
             esc_status_period_ns: setup.emulated.esc_status_period().as_nanos() as u64,
             next_esc_status_ns: 0,
+            drift_ppm: setup.emulated.fc_clock_drift_ppm,
             report: HardwareReport::default(),
         })
     }
@@ -206,9 +261,18 @@ impl EmulatedHardware {
             self.report.drive_errors += 1;
             tracing::warn!(error = %e, "setting the emulated drives' positions failed");
         }
+        // The first step fixes the true clock: this instant of simulated time is now.
+        self.clock
+            .start(voliro_runtime::clock::monotonic_ns(), sim_ns);
+        // Stamped by the FC's crystal at the true instant of the sample.
+        let fc_usec = |sim_ns: u64| {
+            let stack_ns = self.clock.to_stack(sim_ns).unwrap_or_default();
+            self.fc.fc_ns(stack_ns) / 1000
+        };
         let gyro = [imu.gyro_rad_s.x, imu.gyro_rad_s.y, imu.gyro_rad_s.z].map(|v| v as f32);
         let accel = [imu.accel_m_s2.x, imu.accel_m_s2.y, imu.accel_m_s2.z].map(|v| v as f32);
-        match self.fc.send_imu(sim_ns / 1000, gyro, accel) {
+        let time_usec = fc_usec(sim_ns);
+        match self.fc.send_imu(time_usec, gyro, accel) {
             Ok(Sent::Sent) => self.clock.record_sent(sim_ns, gyro, accel),
             Ok(Sent::NoPeer | Sent::Suppressed) => {}
             Err(e) => tracing::debug!(error = %e, "sending HIGHRES_IMU failed"),
@@ -216,9 +280,9 @@ impl EmulatedHardware {
         if sim_ns >= self.next_esc_status_ns {
             self.next_esc_status_ns = sim_ns + self.esc_status_period_ns;
             let rpm = esc_rpm(&actuators.rotor_speed_rad_s, &self.esc_of_rotor);
-            // Measured at this step, on the FC's clock (simulated time), as PX4 stamps
-            // `esc_status` when its ESC driver publishes it.
-            if let Err(e) = self.fc.send_esc_status(sim_ns / 1000, rpm) {
+            // Measured at this step, on the FC's clock, as PX4 stamps `esc_status` when its ESC
+            // driver publishes it.
+            if let Err(e) = self.fc.send_esc_status(time_usec, rpm) {
                 tracing::debug!(error = %e, "sending ESC_STATUS failed");
             }
         }
@@ -232,21 +296,20 @@ impl EmulatedHardware {
         accel: [f64; 3],
     ) -> Observation {
         let observation = self.clock.observe(stamp_ns, gyro, accel);
-        match observation {
-            Observation::Learned { offset_ns } => {
+        if let Observation::Matched { residual_ns } = observation {
+            let c = self.clock.counters();
+            if c.matched() == 1 {
                 tracing::info!(
-                    offset_ns,
-                    "stack clock learned from the bridge's IMU stamps"
+                    residual_ns,
+                    "the bridge's first IMU stamp against the true clock"
                 );
             }
-            Observation::Contradicted { offset_ns } => {
+            if residual_ns.abs() > super::clock::CONFIRM_TOLERANCE_NS && c.contradicted <= 5 {
                 tracing::warn!(
-                    offset_ns,
-                    known_ns = self.clock.offset_ns(),
-                    "the bridge's IMU stamps moved; keeping the first offset"
+                    residual_ns,
+                    "a bridge IMU stamp is more than 1 ms off the true instant"
                 );
             }
-            _ => {}
         }
         observation
     }
@@ -255,10 +318,10 @@ impl EmulatedHardware {
         &self.clock
     }
 
-    /// Waits until the bridge has been heard, for at most `timeout`.
+    /// Waits until the bridge has been heard and the FC reports armed, for at most `timeout`.
     pub fn wait_for_bridge(&self, timeout: Duration) -> bool {
         let start = Instant::now();
-        while self.fc.peer().is_none() {
+        while self.fc.peer().is_none() || !self.fc.armed() {
             if start.elapsed() > timeout {
                 return false;
             }
@@ -277,6 +340,8 @@ impl EmulatedHardware {
             fc_refused_frames: fc.refused_frames,
             fc_undecodable_datagrams: fc.undecodable_datagrams,
             fc_heartbeats_sent: fc.heartbeats_sent,
+            fc_timesync_answered: fc.timesync_answered,
+            fc_clock_drift_ppm: self.drift_ppm,
             fc_imu_sent: fc.imu_sent,
             fc_imu_without_peer: fc.imu_without_peer,
             fc_esc_status_sent: fc.esc_status_sent,
@@ -292,6 +357,10 @@ impl EmulatedHardware {
             clock_contradicted: clock.contradicted,
             clock_unmatched: clock.unmatched,
             clock_ambiguous: clock.ambiguous,
+            clock_residual_max_abs_us: (clock.matched() > 0)
+                .then(|| clock.residual_max_abs_ns as f64 / 1e3),
+            clock_residual_rms_us: clock.residual_rms_ns().map(|ns| ns / 1e3),
+            clock_residual_mean_us: clock.residual_mean_ns().map(|ns| ns / 1e3),
             ..self.report
         }
     }

@@ -5,7 +5,10 @@ use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
 use voliro_esc_bridge::outbound::Outbound;
+use voliro_esc_bridge::timesync::FcClock;
 use voliro_esc_bridge::{EscBridgeConfig, EscTelemetry, Inbound, ReceiveSide};
+
+use crate::hardware::px4::{parse_mixer_file, PwmLimits};
 
 use super::*;
 
@@ -24,7 +27,47 @@ fn settings() -> FcSettings {
         output_channel: CHANNELS,
         heartbeat_period: Duration::from_secs(1),
         offboard_loss_timeout: Duration::from_secs(1),
+        crystal: FcCrystal {
+            start_ns: 0,
+            boot_ns: 0,
+            drift_ppm: 0.0,
+        },
+        outputs: Px4Outputs {
+            mixers: eight_outputs_in_group(2),
+            pwm: LIMITS,
+        },
     }
+}
+
+const LIMITS: PwmLimits = PwmLimits {
+    min_us: 1000,
+    max_us: 2000,
+    disarmed_us: 900,
+};
+
+/// The shipped pass-through mixer, reading group `group` instead of 0.
+fn shipped_mixer_in_group(group: u8) -> Vec<crate::hardware::px4::SimpleMixer> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../config/px4/voliro.main.mix"
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    parse_mixer_file(&text.replace("S: 0 ", &format!("S: {group} "))).unwrap()
+}
+
+/// The shipped mixer in group `group`, with MAIN 7 and 8 passed through too (the tests' channel
+/// map uses control 6).
+fn eight_outputs_in_group(group: u8) -> Vec<crate::hardware::px4::SimpleMixer> {
+    let mut mixers = shipped_mixer_in_group(group);
+    let extra = format!(
+        "M: 1\nS: {group} 6 10000 10000 0 -10000 10000\nM: 1\nS: {group} 7 10000 10000 0 -10000 10000\n"
+    );
+    mixers.extend(parse_mixer_file(&extra).unwrap());
+    mixers
+}
+
+fn side() -> ReceiveSide {
+    ReceiveSide::new(1, 1, 191, 0, FcClock::fixed(0))
 }
 
 /// The bridge's config with the test's group and channels.
@@ -89,9 +132,13 @@ fn the_bridges_frames_become_outputs_on_their_channels_and_other_groups_are_igno
         .send_to(&out.actuator_frame(1234, &throttle), fc.local_addr())
         .unwrap();
     wait_until("the frame", || fc.counters().actuator_frames == 1);
+    // Disarmed (its first heartbeat): PWM_DISARMED on every output, the motors stopped.
+    assert_eq!(fc.pwm_us(Instant::now()), Some(vec![900; 8]));
+    wait_until("the FC armed", || fc.armed());
     let got = fc.outputs(Instant::now()).expect("outputs");
+    // Through the mixer to whole µs of PWM: 1 µs is 0.001 of throttle.
     for (g, t) in got.iter().zip(throttle) {
-        assert_eq!(*g, f64::from(t as f32));
+        assert!((g - t).abs() <= 0.0011, "{g} vs {t}");
     }
     // The same controls in group 0 are not for this mixer.
     let mut other = Outbound::new(&bridge_config(0));
@@ -117,11 +164,15 @@ fn the_bridge_hears_an_armed_heartbeat_and_exact_imu_samples() {
     bridge
         .send_to(&out.heartbeat_frame(), fc.local_addr())
         .unwrap();
-    let mut side = ReceiveSide::new(1, 1, 0);
+    let mut side = side();
     let hb = receive_until(&bridge, &mut side, |e| {
         matches!(e, Inbound::Heartbeat { .. })
     });
-    assert_eq!(hb, Inbound::Heartbeat { armed: true });
+    assert_eq!(hb, Inbound::Heartbeat { armed: false }, "first disarmed");
+    let hb = receive_until(&bridge, &mut side, |e| {
+        matches!(e, Inbound::Heartbeat { .. })
+    });
+    assert_eq!(hb, Inbound::Heartbeat { armed: true }, "then armed");
 
     let gyro = [0.0123f32, -0.5, 3.25];
     let accel = [0.25f32, -0.125, -9.80665];
@@ -180,9 +231,10 @@ fn esc_status_goes_out_as_px4_batches_and_the_bridge_reads_the_rotor_speeds() {
     let fc = FcEndpoint::start(settings()).unwrap();
     let bridge = peer();
     let n_max = 1200.0;
-    let mut side = ReceiveSide::new(1, 1, 0).with_esc_telemetry(EscTelemetry::new(CHANNELS, n_max));
+    let mut side = side().with_esc_telemetry(EscTelemetry::new(CHANNELS, n_max));
     heard(&fc, &bridge, &mut side);
-    // The bridge's clock comes from the IMU stream.
+    // The receive side's clock is fixed here (FC clock = stack clock); the IMU sample shows
+    // the stream is up.
     fc.send_imu(1_000, [0.0; 3], [0.0, 0.0, -9.8]).unwrap();
     receive_until(&bridge, &mut side, |e| matches!(e, Inbound::Imu(_)));
     let speeds = [100.0, 200.0, 300.0, 400.0, 500.0, 600.0];
@@ -200,8 +252,8 @@ fn esc_status_goes_out_as_px4_batches_and_the_bridge_reads_the_rotor_speeds() {
             "{g} vs {n}"
         );
     }
-    // 2 ms after the IMU sample on the FC's clock; the receive side stamped that sample 0.
-    assert_eq!(got.stamp_ns, 2_000_000);
+    // 3 ms on the FC's clock is 3 ms on the stack clock here.
+    assert_eq!(got.stamp_ns, 3_000_000);
     assert_eq!(fc.counters().esc_status_sent, 2, "two batches of four");
     let t = side.counters().telemetry;
     assert_eq!((t.batches, t.refused()), (2, 0));
@@ -211,7 +263,7 @@ fn esc_status_goes_out_as_px4_batches_and_the_bridge_reads_the_rotor_speeds() {
 fn a_silent_and_deaf_fc_sends_and_hears_nothing_until_the_fault_ends() {
     let fc = FcEndpoint::start(settings()).unwrap();
     let bridge = peer();
-    let mut side = ReceiveSide::new(1, 1, 0);
+    let mut side = side();
     heard(&fc, &bridge, &mut side);
     let off = LinkFault::Off {
         to_bridge: true,
@@ -256,7 +308,7 @@ fn a_silent_and_deaf_fc_sends_and_hears_nothing_until_the_fault_ends() {
 fn garbage_to_the_bridge_is_dropped_and_counted_by_the_bridges_decoder() {
     let fc = FcEndpoint::start(settings()).unwrap();
     let bridge = peer();
-    let mut side = ReceiveSide::new(1, 1, 0);
+    let mut side = side();
     heard(&fc, &bridge, &mut side);
     fc.start_link_fault(
         3,
@@ -315,6 +367,7 @@ fn garbage_to_the_fc_keeps_the_last_good_outputs() {
         .send_to(&out.actuator_frame(1, &[0.25; 6]), fc.local_addr())
         .unwrap();
     wait_until("the good frame", || fc.counters().actuator_frames == 1);
+    wait_until("the FC armed", || fc.armed());
     fc.start_link_fault(
         4,
         LinkFault::Garbage {
@@ -341,5 +394,62 @@ fn garbage_to_the_fc_keeps_the_last_good_outputs() {
         20,
         "each spoiled frame is counted lost"
     );
-    assert_eq!(fc.outputs(Instant::now()), Some([f64::from(0.25f32); 6]));
+    assert_eq!(fc.outputs(Instant::now()), Some([0.25; 6]));
+}
+
+/// The output range end to end: the bridge's encoder → the emulated FC running PX4's mixer
+/// arithmetic on the shipped mixer file → PWM → the ESC's throttle. Stopped is PWM_MIN, full is
+/// PWM_MAX, disarmed is PWM_DISARMED; and the mapping before this fix (throttle u sent as the
+/// control itself) is shown to put "stopped" at half throttle.
+#[test]
+fn stopped_is_pwm_min_full_is_pwm_max_and_disarmed_is_pwm_disarmed_end_to_end() {
+    let mut s = settings();
+    s.control_group = 0;
+    s.output_channel = [0, 1, 2, 3, 4, 5];
+    s.outputs.mixers = shipped_mixer_in_group(0);
+    let fc = FcEndpoint::start(s).unwrap();
+    let bridge = peer();
+    let mut config = bridge_config(0);
+    config.output_channel = [0, 1, 2, 3, 4, 5];
+    let mut out = Outbound::new(&config);
+    let throttle = [0.0, 1.0, 0.5, 0.25, 0.75, 0.1];
+    bridge
+        .send_to(&out.actuator_frame(1, &throttle), fc.local_addr())
+        .unwrap();
+    wait_until("the frame", || fc.counters().actuator_frames == 1);
+    let disarmed = fc.pwm_us(Instant::now()).unwrap();
+    wait_until("the FC armed", || fc.armed());
+    let armed = fc.pwm_us(Instant::now()).unwrap();
+    assert_eq!(armed.len(), 6, "the shipped file drives MAIN 1-6");
+    let esc = fc.outputs(Instant::now()).unwrap();
+    eprintln!("bridge throttle {throttle:?} -> PWM disarmed {disarmed:?} µs, armed {armed:?} µs -> ESC throttle {esc:?}");
+    assert_eq!(disarmed, vec![900; 6]);
+    // (2u − 1)·500 + 1500 in f32, truncated: 0.1 may land on 1099 or 1100.
+    assert_eq!(armed[..5], [1000, 2000, 1500, 1250, 1750]);
+    assert!((1099..=1100).contains(&armed[5]), "{armed:?}");
+    assert_eq!(esc[..5], [0.0, 1.0, 0.5, 0.25, 0.75]);
+
+    // Today's mapping before this change sent u itself: a pass-through puts it at half
+    // throttle and above.
+    let old = MavMessage::SET_ACTUATOR_CONTROL_TARGET(
+        mavlink::dialects::common::SET_ACTUATOR_CONTROL_TARGET_DATA {
+            time_usec: 2,
+            controls: [0.0, 1.0, 0.5, 0.25, 0.75, 0.1, 0.0, 0.0],
+            group_mlx: 0,
+            target_system: 1,
+            target_component: 1,
+        },
+    );
+    let mut frame = Vec::new();
+    let header = mavlink::MavHeader {
+        system_id: 1,
+        component_id: 191,
+        sequence: 9,
+    };
+    mavlink::write_v2_msg(&mut frame, header, &old).unwrap();
+    bridge.send_to(&frame, fc.local_addr()).unwrap();
+    wait_until("the old-style frame", || fc.counters().actuator_frames == 2);
+    let old_pwm = fc.pwm_us(Instant::now()).unwrap();
+    eprintln!("the former 0..1 controls through the same mixer: PWM {old_pwm:?} µs");
+    assert_eq!(old_pwm[..5], [1500, 2000, 1750, 1625, 1875]);
 }

@@ -22,7 +22,7 @@ use voliro_runtime::prelude::*;
 use voliro_simulator::fault_desk::VehicleFaultDesk;
 use voliro_simulator::hardware::{
     parse_mixer_file, EmulatedHardware, EmulatedHardwareConfig, EmulatedVehicle, HardwareReport,
-    HardwareSetup,
+    HardwareSetup, Observation,
 };
 use voliro_simulator::{SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
@@ -81,6 +81,9 @@ fn write_endpoint(dir: &Path, hw: &EmulatedHardware) -> anyhow::Result<()> {
 struct BusSide {
     mocap: Publisher<MocapPose>,
     truth: Publisher<GroundTruth>,
+    /// Each step's ground truth, until the bridge's stamp of that step's IMU sample is seen:
+    /// truth is published in the chain's cycle (the bridge's stamp), at its true instant.
+    pending_truth: VecDeque<(u64, GroundTruth)>,
     imu: Subscriber<ImuSample>,
     commands: Subscriber<ActuatorCommand>,
     setpoints: Subscriber<PoseSetpoint>,
@@ -112,7 +115,31 @@ impl BusSide {
                 t,
             )?;
         }
-        self.truth.publish(crate::ground_truth(sim), t, t)?;
+        self.pending_truth
+            .push_back((sim.time_ns(), crate::ground_truth(sim)));
+        if self.pending_truth.len() > 512 {
+            self.pending_truth.pop_front();
+        }
+        Ok(())
+    }
+
+    /// The bridge published the IMU sample of simulated time `sim_ns` stamped `cycle_ns`.
+    fn publish_truth(
+        &mut self,
+        sim_ns: u64,
+        cycle_ns: u64,
+        hw: &EmulatedHardware,
+    ) -> Result<(), TaskError> {
+        while self.pending_truth.front().is_some_and(|(t, _)| *t < sim_ns) {
+            self.pending_truth.pop_front();
+        }
+        if let Some((t, truth)) = self.pending_truth.front().copied() {
+            if t == sim_ns {
+                self.pending_truth.pop_front();
+                let stamp = hw.clock().to_stack(t).unwrap_or(cycle_ns);
+                self.truth.publish(truth, stamp, cycle_ns)?;
+            }
+        }
         Ok(())
     }
 }
@@ -164,6 +191,7 @@ pub fn run(
     let mut side = BusSide {
         mocap: bus.publisher(interfaces::MOCAP)?,
         truth: bus.publisher(interfaces::GROUND_TRUTH)?,
+        pending_truth: VecDeque::new(),
         imu: bus.subscriber(interfaces::IMU, 64)?,
         commands: bus.subscriber(interfaces::ACTUATOR_COMMAND, 64)?,
         setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
@@ -192,9 +220,17 @@ pub fn run(
             sent.push_back((sim.time_ns(), Instant::now()));
             return Ok(Flow::Continue);
         }
+        let mut matched = Vec::new();
         side.imu.receive_each(|m| {
-            hw.observe_bus_imu(m.sample_stamp_ns, m.gyro_rad_s, m.accel_m_s2);
+            if let Observation::Matched { sim_ns, .. } =
+                hw.observe_bus_imu(m.sample_stamp_ns, m.gyro_rad_s, m.accel_m_s2)
+            {
+                matched.push((sim_ns, m.sample_stamp_ns));
+            }
         })?;
+        for (sim_ns, cycle_ns) in matched {
+            side.publish_truth(sim_ns, cycle_ns, &hw)?;
+        }
         side.commands.receive_each(|c| {
             // The bridge's stamp is the true instant up to its clock residual: the nearest
             // sample within half a period is the cycle's.

@@ -27,8 +27,9 @@ pub const CONFIRM_TOLERANCE_NS: i64 = 1_000_000;
 /// What one bus sample told the matcher.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Observation {
-    /// Matched: the bridge's stamp minus the true instant, ns.
-    Matched { residual_ns: i64 },
+    /// Matched the sample of simulated time `sim_ns`: the bridge's stamp minus the true
+    /// instant, ns.
+    Matched { sim_ns: u64, residual_ns: i64 },
     /// No remembered sample has these values.
     Unmatched,
     /// Several remembered samples have these values.
@@ -114,13 +115,14 @@ impl ClockMatcher {
                 let truth = i128::from(sim_ns) + i128::from(offset);
                 let residual = i128::from(stamp_ns) - truth;
                 Observation::Matched {
+                    sim_ns,
                     residual_ns: i64::try_from(residual).unwrap_or(i64::MAX),
                 }
             }
         };
         let c = &mut self.counters;
         match observation {
-            Observation::Matched { residual_ns } => {
+            Observation::Matched { residual_ns, .. } => {
                 if residual_ns.abs() <= CONFIRM_TOLERANCE_NS {
                     c.confirmed += 1;
                 } else {
@@ -198,6 +200,7 @@ mod tests {
         assert_eq!(
             m.observe(3_000_000 + offset + 40_000, g, a),
             Observation::Matched {
+                sim_ns: 3_000_000,
                 residual_ns: 40_000
             }
         );
@@ -205,6 +208,7 @@ mod tests {
         assert_eq!(
             m.observe(5_000_000 + offset - 2_000_000, g, a),
             Observation::Matched {
+                sim_ns: 5_000_000,
                 residual_ns: -2_000_000
             }
         );
@@ -248,7 +252,10 @@ mod tests {
         let (g, a) = echoed([1.0; 3], [1.0; 3]);
         assert_eq!(
             m.observe(101, g, a),
-            Observation::Matched { residual_ns: 100 }
+            Observation::Matched {
+                sim_ns: 1,
+                residual_ns: 100
+            }
         );
     }
 }

@@ -296,7 +296,7 @@ impl EmulatedHardware {
         accel: [f64; 3],
     ) -> Observation {
         let observation = self.clock.observe(stamp_ns, gyro, accel);
-        if let Observation::Matched { residual_ns } = observation {
+        if let Observation::Matched { residual_ns, .. } = observation {
             let c = self.clock.counters();
             if c.matched() == 1 {
                 tracing::info!(

@@ -84,6 +84,7 @@ struct BusSide {
     /// Each step's ground truth, until the bridge's stamp of that step's IMU sample is seen:
     /// truth is published in the chain's cycle (the bridge's stamp), at its true instant.
     pending_truth: VecDeque<(u64, GroundTruth)>,
+    truth_published: u64,
     imu: Subscriber<ImuSample>,
     commands: Subscriber<ActuatorCommand>,
     setpoints: Subscriber<PoseSetpoint>,
@@ -138,6 +139,7 @@ impl BusSide {
                 self.pending_truth.pop_front();
                 let stamp = hw.clock().to_stack(t).unwrap_or(cycle_ns);
                 self.truth.publish(truth, stamp, cycle_ns)?;
+                self.truth_published += 1;
             }
         }
         Ok(())
@@ -192,6 +194,7 @@ pub fn run(
         mocap: bus.publisher(interfaces::MOCAP)?,
         truth: bus.publisher(interfaces::GROUND_TRUTH)?,
         pending_truth: VecDeque::new(),
+        truth_published: 0,
         imu: bus.subscriber(interfaces::IMU, 64)?,
         commands: bus.subscriber(interfaces::ACTUATOR_COMMAND, 64)?,
         setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
@@ -275,6 +278,10 @@ pub fn run(
         Ok(Flow::Continue)
     })
     .context("emulated-hardware loop")?;
+    tracing::info!(
+        truth_published = side.truth_published,
+        "ground truth published in the bridge's cycles"
+    );
     let report = hw.report();
     tracing::info!(?report, refused_commands, "emulated hardware: done");
     Ok(HardwareRun {

@@ -16,8 +16,8 @@ use voliro_simulator::{ActuatorInput, SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
 
 use interfaces::{
-    ActuatorCommand, ActuatorState, ForceSetpoint, GroundTruth, ImuSample, LockstepControl,
-    LockstepPhase, MocapPose, PoseSetpoint, StateEstimate, WrenchSetpoint,
+    ActuatorCommand, ActuatorState, GroundTruth, ImuSample, LockstepControl, LockstepPhase,
+    MocapPose, PoseSetpoint,
 };
 
 #[derive(clap::Parser)]
@@ -56,6 +56,42 @@ struct Args {
     /// flight controller's UDP address once it is listening.
     #[arg(long)]
     hardware_dir: Option<std::path::PathBuf>,
+    /// The scenario flown (`<config-dir>/scenarios/<name>.toml`): its `[contact]` table, if
+    /// any, puts a wall in the world (services/simulator/src/contact.rs).
+    #[arg(long)]
+    scenario: Option<String>,
+}
+
+/// The wall of the scenario's `[contact]` table for this seed, if it has an enabled one.
+fn scenario_wall(
+    args: &Args,
+    seed: u64,
+) -> anyhow::Result<Option<voliro_simulator::contact::ContactModel>> {
+    let Some(name) = &args.scenario else {
+        return Ok(None);
+    };
+    let scenarios = args.service.config_dir.join("scenarios");
+    let scenario: voliro_simulator::contact::ScenarioContact = load_config(
+        &scenarios,
+        &format!("{name}.toml"),
+        |s: &voliro_simulator::contact::ScenarioContact| {
+            s.contact.as_ref().map_or(Ok(()), |c| c.validate())
+        },
+    )?;
+    let Some(contact) = scenario.contact else {
+        return Ok(None);
+    };
+    let wall = contact.model(seed);
+    if let Some(w) = &wall {
+        tracing::info!(
+            stiffness_n_m = w.stiffness_n_m,
+            friction_coefficient = w.friction_coefficient,
+            "a wall at {:?}, normal {:?}",
+            w.plane_point_w_m,
+            w.normal_w
+        );
+    }
+    Ok(wall)
 }
 
 /// Who plays the sensors and actuators.
@@ -69,7 +105,8 @@ enum Hardware {
 
 struct Outputs {
     imu: Publisher<ImuSample>,
-    mocap: Publisher<MocapPose>,
+    /// None with `external_mocap`: someone else publishes the mocap.
+    mocap: Option<Publisher<MocapPose>>,
     actuator_state: Publisher<ActuatorState>,
     truth: Publisher<GroundTruth>,
 }
@@ -80,7 +117,10 @@ impl Outputs {
     fn publish(&mut self, sim: &mut Simulator) -> Result<(), TaskError> {
         let t = sim.time_ns();
         while let Some(pose) = sim.take_mocap() {
-            self.mocap.publish(
+            let Some(mocap) = self.mocap.as_mut() else {
+                continue;
+            };
+            mocap.publish(
                 MocapPose {
                     capture_stamp_ns: pose.capture_stamp_ns,
                     position_m: array(&pose.position_m),
@@ -132,6 +172,10 @@ fn ground_truth(sim: &Simulator) -> GroundTruth {
         tilt_rad: actuators.tilt_rad,
         on_ground: truth.on_ground as u32,
         crashed: truth.crashed as u32,
+        contact_force_w_n: sim
+            .contact_force()
+            .map_or([0.0; 3], |c| array(&c.force_w_n)),
+        in_contact: sim.contact_force().is_some() as u32,
         ..Default::default()
     }
 }
@@ -143,32 +187,35 @@ fn command_input(command: &ActuatorCommand) -> ActuatorInput {
     }
 }
 
-/// The chain's outputs, watched only to name the stage that stops answering.
+/// Names the stage that stops answering, from the processes' health reports: each says the
+/// cycle it last ran (`last_cycle_ns`) at least every 100 ms, idle or not. The chain's own
+/// topics are not watched: a subscriber on each, read only when a run stalls, had its queue
+/// overflow on every step.
 struct ChainWatch {
-    estimate: Subscriber<StateEstimate>,
-    setpoint: Subscriber<PoseSetpoint>,
-    force: Subscriber<ForceSetpoint>,
-    wrench: Subscriber<WrenchSetpoint>,
+    health: Subscriber<interfaces::Health>,
+    last_cycle_ns: std::collections::HashMap<String, u64>,
 }
 
 impl ChainWatch {
+    /// The chain's stages in the order a cycle passes them.
+    const STAGES: [&'static str; 5] = [
+        "estimator",
+        "commander",
+        "position-control",
+        "attitude-control",
+        "allocator",
+    ];
+
     fn stalled_stage(&mut self, cycle_ns: u64) -> Result<&'static str, TaskError> {
-        fn behind<T: Message>(s: &mut Subscriber<T>, cycle_ns: u64) -> Result<bool, TaskError> {
-            s.receive()?;
-            Ok(s.latest()
-                .is_none_or(|m| m.header().cycle_stamp_ns < cycle_ns))
-        }
-        Ok(if behind(&mut self.estimate, cycle_ns)? {
-            "estimator"
-        } else if behind(&mut self.setpoint, cycle_ns)? {
-            "commander"
-        } else if behind(&mut self.force, cycle_ns)? {
-            "position-control"
-        } else if behind(&mut self.wrench, cycle_ns)? {
-            "attitude-control"
-        } else {
-            "allocator"
-        })
+        let seen = &mut self.last_cycle_ns;
+        self.health.receive_each(|h| {
+            let cycle = seen.entry(voliro_runtime::text::text(&h.name)).or_insert(0);
+            *cycle = (*cycle).max(h.header.cycle_stamp_ns);
+        })?;
+        Ok(Self::STAGES
+            .into_iter()
+            .find(|stage| seen.get(*stage).is_none_or(|&c| c < cycle_ns))
+            .unwrap_or("allocator"))
     }
 }
 
@@ -339,6 +386,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let config: SimConfig = load_config(dir, "simulator.toml", SimConfig::validate)?;
     let seed = args.seed.unwrap_or(config.seed);
     let mut sim = Simulator::new(&vehicle, &config, seed)?;
+    sim.set_contact(scenario_wall(&args, seed)?);
     let end_ns = args.duration_s.map(|s| (s * 1e9).round() as u64);
     if args.hardware == Hardware::Emulated {
         let run = hardware_loop::run(&args, &vehicle, &config, sim, end_ns)?;
@@ -355,7 +403,12 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let bus = Bus::open("simulator", &args.service)?;
     let mut outputs = Outputs {
         imu: bus.publisher(interfaces::IMU)?,
-        mocap: bus.publisher(interfaces::MOCAP)?,
+        mocap: if config.external_mocap {
+            tracing::info!("external_mocap: the simulator's mocap poses are not published");
+            None
+        } else {
+            Some(bus.publisher(interfaces::MOCAP)?)
+        },
         actuator_state: bus.publisher(interfaces::ACTUATOR_STATE)?,
         truth: bus.publisher(interfaces::GROUND_TRUTH)?,
     };
@@ -376,10 +429,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             },
             outputs,
             watch: ChainWatch {
-                estimate: bus.subscriber(interfaces::STATE_ESTIMATE, 2)?,
-                setpoint: bus.subscriber(interfaces::POSE_SETPOINT, 2)?,
-                force: bus.subscriber(interfaces::FORCE_SETPOINT, 2)?,
-                wrench: bus.subscriber(interfaces::WRENCH_SETPOINT, 2)?,
+                health: bus.subscriber(interfaces::HEALTH, 256)?,
+                last_cycle_ns: Default::default(),
             },
             faults: VehicleFaultDesk::new(&bus, args.vehicle_faults.clone())?,
             pauses: Pauses {
@@ -414,13 +465,23 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         let mut mission_end = MissionEnd {
             setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
         };
-        run_paced(&bus, period, || {
-            commands.receive_each(|command| {
-                let cycle = command.header.cycle_stamp_ns;
-                if let Some((_, at)) = published.iter().find(|(c, _)| *c == cycle) {
-                    latencies_us.push(at.elapsed().as_secs_f64() * 1e6);
-                }
-            })?;
+        // Between ticks the simulator sleeps on the command topic, so that each command's
+        // arrival is stamped when it happens, not at the next tick.
+        run_paced_waking(&bus, period, |phase| {
+            let mut stamp_arrivals = |commands: &mut Subscriber<ActuatorCommand>| {
+                commands.receive_each(|command| {
+                    let cycle = command.header.cycle_stamp_ns;
+                    if let Some((_, at)) = published.iter().find(|(c, _)| *c == cycle) {
+                        latencies_us.push(at.elapsed().as_secs_f64() * 1e6);
+                    }
+                })
+            };
+            if let Paced::Idle(for_at_most) = phase {
+                commands.wait(for_at_most)?;
+                stamp_arrivals(&mut commands)?;
+                return Ok(Flow::Continue);
+            }
+            stamp_arrivals(&mut commands)?;
             if let Some(command) = commands.latest() {
                 if let Err(e) = sim.set_command(&command_input(command)) {
                     tracing::warn!(error = %e, "refused the actuator command; the previous one stays");
@@ -471,7 +532,13 @@ fn report_json(
         "chain_latency_us": {
             "p50": percentile(&sorted, 50.0),
             "p99": percentile(&sorted, 99.0),
+            "p999": percentile(&sorted, 99.9),
             "max": sorted.last().copied().unwrap_or(0.0),
+            "answered": sorted.len(),
+            "later_than_period": sorted
+                .iter()
+                .filter(|&&us| us > config.imu_period_ns() as f64 * 1e-3)
+                .count(),
         },
     })
 }

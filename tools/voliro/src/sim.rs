@@ -41,7 +41,15 @@ pub struct SimulatorReport {
 pub struct LatencySummary {
     pub p50: f64,
     pub p99: f64,
+    #[serde(default)]
+    pub p999: f64,
     pub max: f64,
+    /// Cycles whose actuator command came back.
+    #[serde(default)]
+    pub answered: u64,
+    /// Of those, the ones answered later than one IMU period (a missed deadline).
+    #[serde(default)]
+    pub later_than_period: u64,
 }
 
 /// The JSON object `voliro sim --json` prints.
@@ -109,6 +117,8 @@ pub struct SimOptions {
     pub schedule: Vec<Scheduled>,
     /// What a scheduled swap swaps to.
     pub swap_to: SwapTo,
+    /// Optional processes to start as well (`--with gcs-bridge`).
+    pub with: Vec<String>,
 }
 
 /// The longest a flight of `scenario` may run, on the stack clock, s: the mission from its
@@ -135,7 +145,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         "vehicle.toml",
         voliro_vehicle::VehicleParams::validate,
     )?;
-    let names: Vec<String> = stack_plan::selected(&stack, options.hardware)
+    let names: Vec<String> = stack_plan::selected(&stack, options.hardware, &options.with)
         .iter()
         .map(|p| p.name.clone())
         .collect();
@@ -191,6 +201,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
             pauses: &pauses,
             extra_peers: &["voliro"],
             extra_args: &fault_plan.args,
+            with: &options.with,
         },
     )?;
 
@@ -202,6 +213,10 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     let bus = Bus::open("voliro", &service_args)?;
     // Subscribe before anything publishes, so that the log starts at the first cycle.
     let mut recorder = Recorder::new(&bus)?;
+    // `--log`: the bus topics also go live into DIR/flight.mcap, from queues of their own.
+    let mcap = crate::mcap_log::live::for_sim(&service_args, options, &plan.config_dir)?;
+    let progress =
+        crate::summary::Progress::new(&options.scenario, scenario.flight_end_s(), !emulated);
     let mut health = HealthReporter::new(&bus)?;
     let mut scheduler = Scheduler::new(&bus, actions, options.swap_to.clone())?;
     let mut fault_status = bus.subscriber(voliro_interfaces::FAULT_STATUS, 256)?;
@@ -215,7 +230,10 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         if shutdown_requested() {
             break Err(anyhow::anyhow!("interrupted"));
         }
-        recorder.drain()?;
+        recorder.drain_when_due()?;
+        if let Some(cycle_ns) = recorder.last_command_cycle_ns() {
+            progress.update(cycle_ns as f64 * 1e-9);
+        }
         fault_status.receive_each(|s| statuses.push(*s))?;
         if last_health.elapsed() >= Duration::from_millis(100) {
             health.publish()?;
@@ -240,6 +258,10 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
         std::thread::sleep(Duration::from_millis(2));
     };
     recorder.drain()?;
+    progress.finish();
+    if let Some(mcap) = mcap {
+        mcap.finish()?;
+    }
     fault_status.receive_each(|s| statuses.push(*s))?;
     let processes = supervisor.processes();
     let records = supervisor.records().to_vec();

@@ -6,7 +6,9 @@
 //! advances 1 ms; the drives' shafts are set and HIGHRES_IMU goes to the bridge; ground truth
 //! (for scoring) and mocap (a separate system on the vehicle too) are published on the bus,
 //! stamped on the true stack clock (`hardware::clock`), against which the bridge's IMU stamps
-//! (through its TIMESYNC estimate of the FC's drifting clock) are measured. The simulator publishes neither
+//! (through its TIMESYNC estimate of the FC's drifting clock) are measured. Ground truth goes
+//! out in the chain's cycle, the bridge's stamp of that step's IMU sample (`hardware::truth`),
+//! so that the scorer pairs it with the setpoint of that step. The simulator publishes neither
 //! IMU nor actuator state: the esc-bridge and the tilt-driver do. The fault desk runs before
 //! each step, as in the other modes, with the emulated hardware's own faults (`fc-link`).
 
@@ -22,7 +24,7 @@ use voliro_runtime::prelude::*;
 use voliro_simulator::fault_desk::VehicleFaultDesk;
 use voliro_simulator::hardware::{
     parse_mixer_file, EmulatedHardware, EmulatedHardwareConfig, EmulatedVehicle, HardwareReport,
-    HardwareSetup, Observation,
+    HardwareSetup, Observation, TruthAwaitingCycle,
 };
 use voliro_simulator::{SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
@@ -82,8 +84,9 @@ struct BusSide {
     mocap: Publisher<MocapPose>,
     truth: Publisher<GroundTruth>,
     /// Each step's ground truth, until the bridge's stamp of that step's IMU sample is seen:
-    /// truth is published in the chain's cycle (the bridge's stamp), at its true instant.
-    pending_truth: VecDeque<(u64, GroundTruth)>,
+    /// truth is published in the chain's cycle (the bridge's stamp), at its true instant
+    /// (`hardware::truth`).
+    pending_truth: TruthAwaitingCycle<GroundTruth>,
     truth_published: u64,
     imu: Subscriber<ImuSample>,
     commands: Subscriber<ActuatorCommand>,
@@ -117,30 +120,16 @@ impl BusSide {
             )?;
         }
         self.pending_truth
-            .push_back((sim.time_ns(), crate::ground_truth(sim)));
-        if self.pending_truth.len() > 512 {
-            self.pending_truth.pop_front();
-        }
+            .push(sim.time_ns(), t, crate::ground_truth(sim));
         Ok(())
     }
 
-    /// The bridge published the IMU sample of simulated time `sim_ns` stamped `cycle_ns`.
-    fn publish_truth(
-        &mut self,
-        sim_ns: u64,
-        cycle_ns: u64,
-        hw: &EmulatedHardware,
-    ) -> Result<(), TaskError> {
-        while self.pending_truth.front().is_some_and(|(t, _)| *t < sim_ns) {
-            self.pending_truth.pop_front();
-        }
-        if let Some((t, truth)) = self.pending_truth.front().copied() {
-            if t == sim_ns {
-                self.pending_truth.pop_front();
-                let stamp = hw.clock().to_stack(t).unwrap_or(cycle_ns);
-                self.truth.publish(truth, stamp, cycle_ns)?;
-                self.truth_published += 1;
-            }
+    /// The bridge published the IMU sample of simulated time `sim_ns` stamped `cycle_ns`: that
+    /// step's truth goes out in the cycle the sample starts.
+    fn publish_truth(&mut self, sim_ns: u64, cycle_ns: u64) -> Result<(), TaskError> {
+        if let Some(t) = self.pending_truth.matched(sim_ns, cycle_ns) {
+            self.truth.publish(t.truth, t.stamp_ns, t.cycle_stamp_ns)?;
+            self.truth_published += 1;
         }
         Ok(())
     }
@@ -193,7 +182,7 @@ pub fn run(
     let mut side = BusSide {
         mocap: bus.publisher(interfaces::MOCAP)?,
         truth: bus.publisher(interfaces::GROUND_TRUTH)?,
-        pending_truth: VecDeque::new(),
+        pending_truth: TruthAwaitingCycle::new(),
         truth_published: 0,
         imu: bus.subscriber(interfaces::IMU, 64)?,
         commands: bus.subscriber(interfaces::ACTUATOR_COMMAND, 64)?,
@@ -232,7 +221,7 @@ pub fn run(
             }
         })?;
         for (sim_ns, cycle_ns) in matched {
-            side.publish_truth(sim_ns, cycle_ns, &hw)?;
+            side.publish_truth(sim_ns, cycle_ns)?;
         }
         side.commands.receive_each(|c| {
             // The bridge's stamp is the true instant up to its clock residual: the nearest
@@ -280,7 +269,8 @@ pub fn run(
     .context("emulated-hardware loop")?;
     tracing::info!(
         truth_published = side.truth_published,
-        "ground truth published in the bridge's cycles"
+        truth_without_cycle = side.pending_truth.dropped(),
+        "ground truth published in the bridge's cycles (a step whose IMU sample was not seen on the bus has none)"
     );
     let report = hw.report();
     tracing::info!(?report, refused_commands, "emulated hardware: done");

@@ -12,6 +12,8 @@
 //!   shaft moved by the simulator's tilt dynamics.
 //! - [`clock`]: simulated time ↔ the stack clock, and the residual of the bridge's FC clock
 //!   mapping measured against it.
+//! - [`truth`]: each step's ground truth held until the bridge's stamp of its IMU sample is
+//!   seen, then published in that cycle (what the scorer joins on).
 //! - [`rig`]: the per-step glue the simulator binary calls.
 //! - [`config`]: the settings file `config/emulated-hardware.toml`.
 //!
@@ -26,6 +28,7 @@ pub mod esc;
 pub mod fc;
 pub mod px4;
 pub mod rig;
+pub mod truth;
 
 pub use clock::{ClockMatcher, Observation};
 pub use config::{EmulatedHardwareConfig, HardwareConfigError};
@@ -34,3 +37,4 @@ pub use esc::{EscModel, EscModelError, ThrottleError};
 pub use fc::{FcCounters, FcCrystal, FcEndpoint, FcError, FcSettings, LinkFault, Sent};
 pub use px4::{parse_mixer_file, PwmLimits, Px4Outputs, SimpleMixer};
 pub use rig::{EmulatedHardware, EmulatedVehicle, HardwareError, HardwareReport, HardwareSetup};
+pub use truth::{TruthAwaitingCycle, TruthInCycle};

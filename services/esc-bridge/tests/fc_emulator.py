@@ -9,7 +9,9 @@ It listens on udpin:127.0.0.1:<free port> and is driven by the Rust integration 
   {"cmd": "clock", "drift_ppm": D}              from now on the FC's crystal runs D ppm fast
   {"cmd": "imu", "count": N, "period_us": P, "seed": K}
                                                  stream N HIGHRES_IMU samples stamped on the FC's
-                                                 clock, answer what was sent and when (mono_ns)
+                                                 clock, answer what was sent and when (mono_ns),
+                                                 and how many TIMESYNC answers had gone out before
+                                                 each (timesync_answers_before)
   {"cmd": "garbage", "seed": K}                  send malformed and foreign frames, then one valid
                                                  HIGHRES_IMU, answer how many frames must be dropped
   {"cmd": "timesync"}                            the TIMESYNC traffic: the bridge's requests as
@@ -81,6 +83,10 @@ class Fc:
         self.bridge_requests = []  # {"ts1", "tc1", "received_mono_ns", "target"}
         self.own_requests = {}  # FC ts1 -> CLOCK_MONOTONIC when sent
         self.bridge_answers = []  # {"tc1", "ts1", "sent_mono_ns", "received_mono_ns", "target"}
+        # TIMESYNC answers sent so far, counted under the lock with the send on the one socket:
+        # each IMU sample records it, so that the test knows how many answers reached the bridge
+        # between two samples (its clock estimate changes only with an answer).
+        self.timesync_answers_sent = 0
         threading.Thread(target=self.receive, daemon=True).start()
         threading.Thread(target=self.beat, daemon=True).start()
         threading.Thread(target=self.timesync_requests, daemon=True).start()
@@ -148,6 +154,7 @@ class Fc:
                         # 2.4.50's TIMESYNC has no target fields: the answer is broadcast, as
                         # PX4 v1.13's was.)
                         self.conn.mav.send(self.conn.mav.timesync_encode(self.fc_ns(now), m.ts1))
+                        self.timesync_answers_sent += 1
                         self.bridge_requests.append(
                             {"ts1": m.ts1, "tc1": m.tc1, "received_mono_ns": now, "target": target}
                         )
@@ -244,13 +251,16 @@ class Fc:
             sent = []
             for k in range(request["count"]):
                 mono_ns = time.monotonic_ns()
-                with self.lock:
-                    time_usec = self.fc_ns(mono_ns) // 1000
                 # Level and near rest, body FRD: specific force about (0, 0, -g).
                 acc = [f32(rng.uniform(-0.5, 0.5)), f32(rng.uniform(-0.5, 0.5)), f32(-9.80665 + rng.uniform(-0.2, 0.2))]
                 gyro = [f32(rng.uniform(-0.1, 0.1)) for _ in range(3)]
-                self.send(self.imu_message(time_usec, acc, gyro))
-                sent.append({"time_usec": time_usec, "mono_ns": mono_ns, "acc": acc, "gyro": gyro})
+                with self.lock:
+                    time_usec = self.fc_ns(mono_ns) // 1000
+                    self.conn.mav.send(self.imu_message(time_usec, acc, gyro))
+                    answers = self.timesync_answers_sent
+                sent.append(
+                    {"time_usec": time_usec, "mono_ns": mono_ns, "acc": acc, "gyro": gyro, "timesync_answers_before": answers}
+                )
                 time.sleep(request["period_us"] * 1e-6)
             return {"ok": True, "sent": sent}
         if cmd == "esc_status":
@@ -320,14 +330,22 @@ class Fc:
 
         datagram = noise(300) + crc_broken + noise(17) + unknown + flagged + noise(5) + foreign_system + foreign_component + noise(40) + marker
         assert datagram.count(STX) == 6, datagram.count(STX)
-        self.write(datagram)
+        with self.lock:
+            self.conn.write(datagram)
+            answers = self.timesync_answers_sent
         self.write(truncated)
         self.write(noise(64))
         return {
             "ok": True,
             # CRC, unknown id, unsupported flag, two foreign senders, the truncated datagram.
             "expected_dropped": 6,
-            "marker": {"time_usec": marker_usec, "mono_ns": marker_mono_ns, "acc": marker_acc, "gyro": marker_gyro},
+            "marker": {
+                "time_usec": marker_usec,
+                "mono_ns": marker_mono_ns,
+                "acc": marker_acc,
+                "gyro": marker_gyro,
+                "timesync_answers_before": answers,
+            },
         }
 
 

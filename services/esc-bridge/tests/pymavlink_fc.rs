@@ -282,13 +282,8 @@ fn time_usec(sent: &serde_json::Value) -> u64 {
 }
 
 /// A bus stamp against the instant the FC took the sample (CLOCK_MONOTONIC when pymavlink sent
-/// it: the stack clock), within what the round trips allow, and spaced as the FC's stamps.
-fn assert_stamp(
-    sample: &voliro_runtime::prelude::interfaces::ImuSample,
-    sent: &serde_json::Value,
-    first_sent: &serde_json::Value,
-    first: &voliro_runtime::prelude::interfaces::ImuSample,
-) {
+/// it: the stack clock), within what the round trips allow.
+fn assert_stamp(sample: &voliro_runtime::prelude::interfaces::ImuSample, sent: &serde_json::Value) {
     let truth = sent["mono_ns"].as_u64().expect("mono_ns") as f64;
     let error = sample.sample_stamp_ns as f64 - truth;
     assert!(
@@ -296,24 +291,41 @@ fn assert_stamp(
         "stamp {} is {error} ns off the instant the FC sent it",
         sample.sample_stamp_ns
     );
-    assert_spacing(sample, sent, first_sent, first);
 }
 
-/// Stamps spaced as the FC's `time_usec`, up to the estimated skew (≤ 200 ppm over a short
-/// fit), the µs of the wire and the re-estimates of the offset between the two samples (new
-/// TIMESYNC samples move it by tens of µs in the first seconds).
+/// Consecutive stamps spaced as the FC's `time_usec`. The bridge maps each `time_usec` through
+/// its clock estimate, a pure function that changes only when a TIMESYNC answer comes in. The FC
+/// counts the answers it sent on the socket the samples go out on, and the bridge reads that
+/// link in order: between two samples with no answer sent in between, the spacing is the FC's
+/// exactly, up to the estimated skew (≤ 200 ppm) and the rounding to whole ns. Across an answer
+/// the estimate may move by as much as its error, which [`assert_stamp`] bounds. This holds
+/// whatever the load (a late answer is simply one more re-estimate). Returns how many pairs had
+/// no answer between them, and were checked.
 fn assert_spacing(
-    sample: &voliro_runtime::prelude::interfaces::ImuSample,
-    sent: &serde_json::Value,
-    first_sent: &serde_json::Value,
-    first: &voliro_runtime::prelude::interfaces::ImuSample,
-) {
-    let fc_ns = (time_usec(sent) - time_usec(first_sent)) as f64 * 1000.0;
-    let bus_ns = sample.sample_stamp_ns as f64 - first.sample_stamp_ns as f64;
-    assert!(
-        (bus_ns - fc_ns).abs() <= 500_000.0 + fc_ns * 200e-6,
-        "bus spacing {bus_ns} ns, FC spacing {fc_ns} ns"
-    );
+    samples: &[voliro_runtime::prelude::interfaces::ImuSample],
+    sent: &[serde_json::Value],
+) -> usize {
+    let answers = |s: &serde_json::Value| {
+        s["timesync_answers_before"]
+            .as_u64()
+            .expect("timesync_answers_before")
+    };
+    let mut checked = 0;
+    for k in 1..samples.len().min(sent.len()) {
+        if answers(&sent[k]) != answers(&sent[k - 1]) {
+            continue;
+        }
+        let fc_ns = (time_usec(&sent[k]) - time_usec(&sent[k - 1])) as f64 * 1000.0;
+        let bus_ns = samples[k].sample_stamp_ns as f64 - samples[k - 1].sample_stamp_ns as f64;
+        assert!(
+            (bus_ns - fc_ns).abs() <= fc_ns * 200e-6 + 2.0,
+            "samples {} and {k}: bus spacing {bus_ns} ns, FC spacing {fc_ns} ns, and no TIMESYNC \
+             answer between them",
+            k - 1
+        );
+        checked += 1;
+    }
+    checked
 }
 
 #[test]
@@ -339,7 +351,7 @@ fn the_imu_stream_is_published_and_garbage_is_counted_and_dropped() {
     assert_eq!(samples.len(), 40, "no extra samples");
     for (k, (sample, sent)) in samples.iter().zip(&sent).enumerate() {
         assert_sample(sample, sent);
-        assert_stamp(sample, sent, &sent_first(&answer), &samples[0]);
+        assert_stamp(sample, sent);
         if k > 0 {
             assert!(sample.sample_stamp_ns > samples[k - 1].sample_stamp_ns);
         }
@@ -348,11 +360,16 @@ fn the_imu_stream_is_published_and_garbage_is_counted_and_dropped() {
             "an IMU sample starts a cycle"
         );
     }
+    let spaced = assert_spacing(&samples, &sent);
+    assert!(
+        spaced > 0,
+        "every pair of samples had a TIMESYNC answer between them"
+    );
     assert_eq!(h.statuses.last().expect("a status").dropped_frames, 0);
 
     // Garbage: noise, a bad CRC, an unknown id, an unsupported flag, disarming heartbeats from
     // two foreign senders and a truncated datagram, with one valid sample among them.
-    let first_sent = sent[0].clone();
+    let last_sent = sent[sent.len() - 1].clone();
     let answer = h.fc.request(json!({"cmd": "garbage", "seed": 7}));
     let expected_dropped = answer["expected_dropped"]
         .as_u64()
@@ -361,7 +378,11 @@ fn the_imu_stream_is_published_and_garbage_is_counted_and_dropped() {
         h.imu_samples.get(40).copied()
     });
     assert_sample(&marker, &answer["marker"]);
-    assert_stamp(&marker, &answer["marker"], &first_sent, &samples[0]);
+    assert_stamp(&marker, &answer["marker"]);
+    assert_spacing(
+        &[samples[samples.len() - 1], marker],
+        &[last_sent, answer["marker"].clone()],
+    );
     h.wait_status("the drops counted", |s| {
         s.dropped_frames >= expected_dropped
     });
@@ -543,17 +564,23 @@ fn timesync_is_px4_s_protocol_in_ns_both_ways_and_stamps_follow_a_drifting_fc() 
         (h.imu_samples.len() >= 40).then(|| h.imu_samples.clone())
     });
     let mut worst = 0.0f64;
+    let spaced = assert_spacing(&samples, &sent);
+    assert!(
+        spaced > 0,
+        "every pair of samples had a TIMESYNC answer between them"
+    );
     for (sample, sent_k) in samples.iter().zip(&sent) {
-        assert_stamp(sample, sent_k, &sent[0], &samples[0]);
+        assert_stamp(sample, sent_k);
         worst = worst.max(
             (sample.sample_stamp_ns as f64 - sent_k["mono_ns"].as_f64().expect("mono_ns")).abs(),
         );
     }
     eprintln!(
-        "TIMESYNC with pymavlink: {} requests, {} answers checked; IMU stamps within {:.0} µs of the instants the FC sent them (40 ppm crystal)",
+        "TIMESYNC with pymavlink: {} requests, {} answers checked; IMU stamps within {:.0} µs of the instants the FC sent them (40 ppm crystal); {spaced} of {} spacings exactly the FC's (no TIMESYNC answer between)",
         log["requests"].as_array().map_or(0, Vec::len),
         log["answers"].as_array().map_or(0, Vec::len),
-        worst / 1e3
+        worst / 1e3,
+        samples.len() - 1
     );
 }
 

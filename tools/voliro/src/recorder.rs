@@ -128,7 +128,14 @@ impl Recorder {
         while let Some(command) = self.pending_commands.front().copied() {
             let cycle = command.header.cycle_stamp_ns;
             let Some((measured_speed, measured_tilt)) = self.pending_state.remove(&cycle) else {
-                let newer_truth = self.pending_state.keys().any(|&c| c > cycle);
+                // A range, not a scan: when truth and commands share no cycle (stamps on two
+                // clocks) nothing is ever pruned, and a scan per command made the recorder fall
+                // behind the bus until it overran.
+                let newer_truth = self
+                    .pending_state
+                    .range(cycle.saturating_add(1)..)
+                    .next()
+                    .is_some();
                 if newer_truth {
                     // Its truth will never come (real time skipped it): drop the command.
                     self.pending_commands.pop_front();

@@ -5,7 +5,10 @@
 //! Each step: the newest ESC outputs and the drives' targets become the command; the physics
 //! advances 1 ms; the drives' shafts are set and HIGHRES_IMU goes to the bridge; ground truth
 //! (for scoring) and mocap (a separate system on the vehicle too) are published on the bus,
-//! stamped on the stack clock learned from the bridge's IMU. The simulator publishes neither
+//! stamped on the true stack clock (`hardware::clock`), against which the bridge's IMU stamps
+//! (through its TIMESYNC estimate of the FC's drifting clock) are measured. Ground truth goes
+//! out in the chain's cycle, the bridge's stamp of that step's IMU sample (`hardware::truth`),
+//! so that the scorer pairs it with the setpoint of that step. The simulator publishes neither
 //! IMU nor actuator state: the esc-bridge and the tilt-driver do. The fault desk runs before
 //! each step, as in the other modes, with the emulated hardware's own faults (`fc-link`).
 
@@ -20,7 +23,8 @@ use voliro_runtime::convert::{array, wxyz};
 use voliro_runtime::prelude::*;
 use voliro_simulator::fault_desk::VehicleFaultDesk;
 use voliro_simulator::hardware::{
-    EmulatedHardware, EmulatedHardwareConfig, EmulatedVehicle, HardwareReport, HardwareSetup,
+    parse_mixer_file, EmulatedHardware, EmulatedHardwareConfig, EmulatedVehicle, HardwareReport,
+    HardwareSetup, Observation, TruthAwaitingCycle,
 };
 use voliro_simulator::{SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
@@ -79,6 +83,11 @@ fn write_endpoint(dir: &Path, hw: &EmulatedHardware) -> anyhow::Result<()> {
 struct BusSide {
     mocap: Publisher<MocapPose>,
     truth: Publisher<GroundTruth>,
+    /// Each step's ground truth, until the bridge's stamp of that step's IMU sample is seen:
+    /// truth is published in the chain's cycle (the bridge's stamp), at its true instant
+    /// (`hardware::truth`).
+    pending_truth: TruthAwaitingCycle<GroundTruth>,
+    truth_published: u64,
     imu: Subscriber<ImuSample>,
     commands: Subscriber<ActuatorCommand>,
     setpoints: Subscriber<PoseSetpoint>,
@@ -110,7 +119,18 @@ impl BusSide {
                 t,
             )?;
         }
-        self.truth.publish(crate::ground_truth(sim), t, t)?;
+        self.pending_truth
+            .push(sim.time_ns(), t, crate::ground_truth(sim));
+        Ok(())
+    }
+
+    /// The bridge published the IMU sample of simulated time `sim_ns` stamped `cycle_ns`: that
+    /// step's truth goes out in the cycle the sample starts.
+    fn publish_truth(&mut self, sim_ns: u64, cycle_ns: u64) -> Result<(), TaskError> {
+        if let Some(t) = self.pending_truth.matched(sim_ns, cycle_ns) {
+            self.truth.publish(t.truth, t.stamp_ns, t.cycle_stamp_ns)?;
+            self.truth_published += 1;
+        }
         Ok(())
     }
 }
@@ -139,6 +159,12 @@ pub fn run(
         "emulated-hardware.toml",
         EmulatedHardwareConfig::validate,
     )?;
+    let mixer_file = config_dir.join(&emulated.fc_mixer_file);
+    let fc_mixers = std::fs::read_to_string(&mixer_file)
+        .with_context(|| format!("cannot read the FC's mixer file {}", mixer_file.display()))
+        .and_then(|text| {
+            parse_mixer_file(&text).with_context(|| format!("{}", mixer_file.display()))
+        })?;
     let mut hw = EmulatedHardware::start(&HardwareSetup {
         vehicle,
         bridge: &bridge,
@@ -146,6 +172,7 @@ pub fn run(
         emulated: &emulated,
         dir,
         imu_period_ns: config.imu_period_ns(),
+        fc_mixers: &fc_mixers,
     })
     .context("starting the emulated hardware")?;
     write_endpoint(dir, &hw)?;
@@ -155,6 +182,8 @@ pub fn run(
     let mut side = BusSide {
         mocap: bus.publisher(interfaces::MOCAP)?,
         truth: bus.publisher(interfaces::GROUND_TRUTH)?,
+        pending_truth: TruthAwaitingCycle::new(),
+        truth_published: 0,
         imu: bus.subscriber(interfaces::IMU, 64)?,
         commands: bus.subscriber(interfaces::ACTUATOR_COMMAND, 64)?,
         setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
@@ -176,19 +205,33 @@ pub fn run(
     run_paced(&bus, period, || {
         if first_tick {
             // The first sample goes out on the first paced tick, not before the loop has set
-            // up: the bridge fixes its clock offset on it, and every later sample must follow
-            // it by exactly the simulated spacing in real time too.
+            // up: it fixes the true clock (this simulated instant is now), and every later
+            // sample must follow it by exactly the simulated spacing in real time too.
             first_tick = false;
             hw.after_step(sim.time_ns(), &sim.actuators(), &sim.imu());
             sent.push_back((sim.time_ns(), Instant::now()));
             return Ok(Flow::Continue);
         }
+        let mut matched = Vec::new();
         side.imu.receive_each(|m| {
-            hw.observe_bus_imu(m.sample_stamp_ns, m.gyro_rad_s, m.accel_m_s2);
+            if let Observation::Matched { sim_ns, .. } =
+                hw.observe_bus_imu(m.sample_stamp_ns, m.gyro_rad_s, m.accel_m_s2)
+            {
+                matched.push((sim_ns, m.sample_stamp_ns));
+            }
         })?;
+        for (sim_ns, cycle_ns) in matched {
+            side.publish_truth(sim_ns, cycle_ns)?;
+        }
         side.commands.receive_each(|c| {
+            // The bridge's stamp is the true instant up to its clock residual: the nearest
+            // sample within half a period is the cycle's.
             let cycle = hw.clock().to_sim(c.header.cycle_stamp_ns);
-            if let Some((_, at)) = sent.iter().find(|(t, _)| Some(*t) == cycle) {
+            let half_period = config.imu_period_ns() / 2;
+            if let Some((_, at)) = sent
+                .iter()
+                .find(|(t, _)| cycle.is_some_and(|c| c.abs_diff(*t) < half_period))
+            {
                 latencies_us.push(at.elapsed().as_secs_f64() * 1e6);
             }
         })?;
@@ -224,6 +267,11 @@ pub fn run(
         Ok(Flow::Continue)
     })
     .context("emulated-hardware loop")?;
+    tracing::info!(
+        truth_published = side.truth_published,
+        truth_without_cycle = side.pending_truth.dropped(),
+        "ground truth published in the bridge's cycles (a step whose IMU sample was not seen on the bus has none)"
+    );
     let report = hw.report();
     tracing::info!(?report, refused_commands, "emulated hardware: done");
     Ok(HardwareRun {

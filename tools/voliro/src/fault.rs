@@ -3,21 +3,15 @@
 //! and the stack's description before anything is sent; a fault is reported applied only when
 //! the process that applies it says it is in effect. `voliro fault --list` prints the catalog.
 
-use std::time::{Duration, Instant};
-
 use anyhow::{bail, Context};
 use serde::Serialize;
-use voliro_interfaces::{
-    self as ifc, FaultAction, FaultParam, FaultRequest, FaultState, FaultStatus,
-};
+use voliro_interfaces as ifc;
 use voliro_runtime::faults::catalog::{self, Kind};
+use voliro_runtime::faults::client::{self, FaultAnswer, FaultClient, ANSWER_TIMEOUT};
 use voliro_runtime::faults::spec::{check_params, parse_param};
 use voliro_runtime::prelude::*;
-use voliro_runtime::text::{fits, fixed, text};
+use voliro_runtime::text::{fits, text};
 use voliro_supervisor::StackConfig;
-
-/// How long the applier may take to answer.
-const ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// What was asked.
 pub struct FaultArgs {
@@ -141,69 +135,40 @@ pub fn run(bus: &Bus, stack: &StackConfig, args: &FaultArgs) -> anyhow::Result<F
             args.target
         );
     }
-    let fault_id = args
-        .end
-        .unwrap_or_else(|| (std::process::id() as u64) << 32 | (monotonic_ns() & 0xffff_ffff));
-    let mut request = FaultRequest {
+    let fault_id = args.end.unwrap_or_else(client::new_fault_id);
+    let request = match kind {
+        None => client::end_request(fault_id, &args.target, &args.kind),
+        Some(kind) => client::start_request(
+            fault_id,
+            &args.target,
+            kind,
+            args.for_s.map_or(0, |s| (s * 1e9).round() as u64),
+            &given,
+        ),
+    }
+    .map_err(anyhow::Error::msg)?;
+    let mut faults = FaultClient::new(bus)?;
+    faults.send(request)?;
+    let status = match faults.wait_for(fault_id)? {
+        FaultAnswer::Applied(s) | FaultAnswer::Ended(s) => s,
+        FaultAnswer::Refused(s) => bail!(
+            "fault refused by pid {}: {}",
+            s.applied_by_pid,
+            text(&s.reason)
+        ),
+        FaultAnswer::Silent { .. } => bail!(
+            "no process acknowledged fault {fault_id} within {ANSWER_TIMEOUT:?}: it is not known to be in effect"
+        ),
+    };
+    Ok(FaultOutcome {
         fault_id,
-        action: if args.end.is_some() {
-            FaultAction::End
-        } else {
-            FaultAction::Start
-        },
-        target: fixed(&args.target),
-        kind: fixed(kind.map_or(args.kind.as_str(), |k| k.name)),
-        duration_ns: args.for_s.map_or(0, |s| (s * 1e9).round() as u64),
-        param_count: given.len() as u32,
-        ..Default::default()
-    };
-    for (slot, (key, value)) in request.params.iter_mut().zip(&given) {
-        *slot = FaultParam {
-            key: fixed(key),
-            value: *value,
-        };
-    }
-    let mut answers: Subscriber<FaultStatus> = bus.waking_subscriber(ifc::FAULT_STATUS, 256)?;
-    let mut requests = bus.status_publisher(ifc::FAULT_REQUEST)?;
-    requests.publish(request, monotonic_ns(), 0)?;
-    let wanted = if args.end.is_some() {
-        FaultState::Ended
-    } else {
-        FaultState::Applied
-    };
-    let start = Instant::now();
-    while start.elapsed() < ANSWER_TIMEOUT && !shutdown_requested() {
-        let mut answer = None;
-        answers.receive_each(|s| {
-            let final_answer = s.state == wanted || s.state == FaultState::Refused;
-            if s.fault_id == fault_id && final_answer {
-                answer = Some(*s);
-            }
-        })?;
-        if let Some(s) = answer {
-            let outcome = FaultOutcome {
-                fault_id,
-                target: text(&s.target),
-                kind: text(&s.kind),
-                state: format!("{:?}", s.state),
-                applied_by_pid: s.applied_by_pid,
-                start_cycle_ns: s.start_cycle_ns,
-                reason: text(&s.reason),
-            };
-            if s.state == FaultState::Refused {
-                bail!(
-                    "fault refused by pid {}: {}",
-                    s.applied_by_pid,
-                    outcome.reason
-                );
-            }
-            return Ok(outcome);
-        }
-        answers.wait(Duration::from_millis(50))?;
-    }
-    bail!(
-        "no process acknowledged fault {fault_id} within {ANSWER_TIMEOUT:?}: it is not known to be in effect"
-    )
+        target: text(&status.target),
+        kind: text(&status.kind),
+        state: format!("{:?}", status.state),
+        applied_by_pid: status.applied_by_pid,
+        start_cycle_ns: status.start_cycle_ns,
+        reason: text(&status.reason),
+    })
 }
 
 /// `voliro fault --list`.

@@ -5,6 +5,7 @@
 //!
 //! - [`catalog`]: everything that can be broken, and who applies it.
 //! - [`spec`]: one checked fault (from the command line, a scenario, or a request).
+//! - [`client`]: the requester's side: send a request, wait for the applier's answer.
 //! - [`desk`]: a process's answer to live requests (`voliro fault`) and its reports of when
 //!   each fault takes effect and ends.
 //!
@@ -13,6 +14,7 @@
 //! (the consumer sees its input stop changing). In real time it is simply not delivered.
 
 pub mod catalog;
+pub mod client;
 pub mod desk;
 pub mod spec;
 

@@ -181,7 +181,9 @@ const MAV_RESULT_UNSUPPORTED: u64 = 3;
 
 /// Telemetry at its rates and agreeing with the truth; a pose 1 m away at 30° roll flown
 /// there; the stream's end a hold; a setpoint outside the fence, a NaN setpoint and a garbage
-/// datagram each refused and counted; a disarm in the air denied, fault injection unsupported.
+/// datagram each refused and counted; a flood of 30000 datagrams dropped beyond the bridge's
+/// budget and counted, and commands answered after it; a disarm in the air denied, a fault of a
+/// part the vehicle lacks unsupported.
 #[test]
 fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -260,6 +262,26 @@ fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
     assert_eq!(named(&gs, "sp_fence"), 1.0, "{}", gs["named"]);
     assert!(named(&gs, "malformed") >= 1.0, "{}", gs["named"]);
     assert!(named(&gs, "garbage") >= 1.0, "{}", gs["named"]);
+    // The flood: the excess dropped and counted, reported in SYS_STATUS and a STATUSTEXT, and
+    // the oversized datagram dropped unread; the commands after it (below) still answered.
+    let sent = gs["flood_sent"].as_f64().unwrap();
+    let flood = named(&gs, "flood");
+    println!(
+        "flood: {sent} datagrams in {:.3} s, {flood} dropped by the bridge, max SYS_STATUS drop rate {}",
+        gs["flood_s"], gs["max_drop_rate_comm"]
+    );
+    assert!(flood > 0.0 && flood <= sent, "{}", gs["named"]);
+    assert_eq!(named(&gs, "oversized"), 1.0, "{}", gs["named"]);
+    assert!(gs["max_drop_rate_comm"].as_u64().unwrap() > 0, "{gs}");
+    assert!(
+        gs["texts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|t| t.as_str().unwrap().starts_with("gcs-bridge flood: dropped")),
+        "{}",
+        gs["texts"]
+    );
     assert_eq!(gs["unsupported_ack"], MAV_RESULT_UNSUPPORTED, "{gs}");
     assert_eq!(gs["disarm_in_air_ack"], MAV_RESULT_DENIED, "{gs}");
     assert_eq!(gs["land_ack"], MAV_RESULT_ACCEPTED, "{gs}");
@@ -272,7 +294,11 @@ fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
 const KEY_HEX: &str = "5f2e0c1b8a9d7e6f41302f1e0d0c0b0a99887766554433221100ffeeddccbbaa";
 
 /// With a key, an unsigned setpoint stream and an unsigned offboard command are refused and
-/// counted, and the vehicle does not move; a signed command is obeyed.
+/// counted, and the vehicle does not move; a signed command is obeyed. MAV_CMD_INJECT_FAILURE
+/// (the bridge's `inject_failure = true`): unsigned, refused and counted, and rotor 3 keeps
+/// turning; signed, IN_PROGRESS then ACCEPTED once the simulator applied it, and rotor 3 stops;
+/// FAILURE_TYPE_OK ends it (a second OK has nothing to end: DENIED); a barometer the vehicle
+/// lacks is UNSUPPORTED, a rotor 7 DENIED.
 #[test]
 fn with_signing_unsigned_setpoints_are_refused_and_the_vehicle_stays() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -281,7 +307,9 @@ fn with_signing_unsigned_setpoints_are_refused_and_the_vehicle_stays() {
         let key = config.join("gcs.key");
         std::fs::write(&key, KEY_HEX).unwrap();
         std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
-        *text = text.replace("signing_key_file = \"\"", "signing_key_file = \"gcs.key\"");
+        *text = text
+            .replace("signing_key_file = \"\"", "signing_key_file = \"gcs.key\"")
+            .replace("inject_failure = false", "inject_failure = true");
     });
     let stack = start_stack(&run);
     let gs = station_result(station(&run, "signed", Some(KEY_HEX), false));
@@ -293,6 +321,53 @@ fn with_signing_unsigned_setpoints_are_refused_and_the_vehicle_stays() {
     assert!(named(&gs, "unsigned") >= 40.0, "{}", gs["named"]);
     assert_eq!(named(&gs, "setpoints"), 0.0, "{}", gs["named"]);
     assert_eq!(gs["signed_land_ack"], MAV_RESULT_ACCEPTED, "{gs}");
+
+    // Fault injection from the ground station.
+    assert!(gs["unsigned_inject_ack"].is_null(), "answered: {gs}");
+    assert_eq!(gs["unsigned_inject_counted"], 1, "{gs}");
+    let before = gs["rotor_speed_before_rad_s"].as_f64().unwrap();
+    let lowest = gs["rotor_speed_lowest_rad_s"].as_f64().unwrap();
+    println!("inject: rotor 3 at {before:.1} rad/s before, {lowest:.1} rad/s at its lowest after");
+    assert!(
+        before > 100.0,
+        "rotor 3 at {before} rad/s in the hover: {gs}"
+    );
+    assert_eq!(gs["inject_ack"], MAV_RESULT_ACCEPTED, "{gs}");
+    assert!(gs["inject_in_progress"].as_u64().unwrap() >= 1, "{gs}");
+    assert!(
+        lowest < 0.1 * before,
+        "rotor 3 did not stop: {lowest} rad/s at its lowest, {before} before"
+    );
+    assert!(
+        gs["inject_texts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|t| t == "inject rotor-3 off: in effect"),
+        "{gs}"
+    );
+    // The stack saw it too: the simulator's report of the fault, and the allocator's reaction.
+    let faults = sim["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    let fault = &faults[0];
+    assert_eq!(
+        (&fault["target"], &fault["kind"]),
+        (&"rotor-3".into(), &"off".into()),
+        "{fault}"
+    );
+    assert_eq!(fault["acknowledged"], true, "{fault}");
+    assert!(fault["end_s"].is_number(), "never ended: {fault}");
+    assert!(
+        fault["reaction"]
+            .as_str()
+            .unwrap()
+            .contains("without rotor 3"),
+        "{fault}"
+    );
+    assert_eq!(gs["inject_end_ack"], MAV_RESULT_ACCEPTED, "{gs}");
+    assert_eq!(gs["inject_end_again_ack"], MAV_RESULT_DENIED, "{gs}");
+    assert_eq!(gs["inject_unsupported_ack"], MAV_RESULT_UNSUPPORTED, "{gs}");
+    assert_eq!(gs["inject_denied_ack"], MAV_RESULT_DENIED, "{gs}");
 
     let truth = truth(&run.log);
     let (from, until) = (

@@ -412,7 +412,48 @@ pub enum Paced {
 pub fn run_paced_waking(
     bus: &Bus,
     period: Duration,
+    step: impl FnMut(Paced) -> Result<Flow, TaskError>,
+) -> Result<RunSummary, TaskError> {
+    paced(bus, period, step, || None)
+}
+
+/// What a paced task counts on the inputs it reads itself (a socket, not the bus), for its
+/// health report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InputCounters {
+    /// Inputs read and refused (malformed, unauthenticated, ...): `Health::rejected_inputs`.
+    pub rejected: u64,
+    /// Inputs dropped unread (a full queue): `Health::lost_messages`.
+    pub lost: u64,
+}
+
+/// [`run_paced`] for a task that reads inputs of its own: `counters` is asked before each
+/// health report, and its figures are the report's `rejected_inputs` and `lost_messages`.
+pub fn run_paced_counting(
+    bus: &Bus,
+    period: Duration,
+    mut tick: impl FnMut() -> Result<Flow, TaskError>,
+    mut counters: impl FnMut() -> InputCounters,
+) -> Result<RunSummary, TaskError> {
+    paced(
+        bus,
+        period,
+        |phase| match phase {
+            Paced::Tick => tick(),
+            Paced::Idle(for_at_most) => {
+                std::thread::sleep(for_at_most);
+                Ok(Flow::Continue)
+            }
+        },
+        || Some(counters()),
+    )
+}
+
+fn paced(
+    bus: &Bus,
+    period: Duration,
     mut step: impl FnMut(Paced) -> Result<Flow, TaskError>,
+    mut counters: impl FnMut() -> Option<InputCounters>,
 ) -> Result<RunSummary, TaskError> {
     let mut health = HealthReporter::new(bus)?;
     let mut systemd = SystemdNotifier::from_env();
@@ -465,6 +506,10 @@ pub fn run_paced_waking(
         systemd.progress(health.cycles);
         if last_health.elapsed() >= Duration::from_millis(100) {
             last_health = Instant::now();
+            if let Some(c) = counters() {
+                health.rejected_inputs = c.rejected;
+                health.lost_messages = c.lost;
+            }
             health.publish()?;
         }
     };

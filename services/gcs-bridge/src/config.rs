@@ -44,6 +44,9 @@ pub struct GcsBridgeConfig {
     pub queue_datagrams: usize,
     /// A command the commander has not answered within this is answered FAILED, s.
     pub command_timeout_s: f64,
+    /// Carry out MAV_CMD_INJECT_FAILURE with the fault tool (after PX4's SYS_FAILURE_EN).
+    /// False: every injection the bridge could map is answered DENIED.
+    pub inject_failure: bool,
     pub rates: Rates,
 }
 

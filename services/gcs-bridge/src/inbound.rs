@@ -41,6 +41,9 @@ pub struct InboundCounters {
     pub mocap_refused: u64,
     /// Datagrams the receive thread dropped because the queue was full (set by the binary).
     pub flood_dropped: u64,
+    /// Datagrams longer than the bridge takes (`MAX_DATAGRAM_BYTES`), dropped unread by the
+    /// receive thread (set by the binary): they would make one datagram's work unbounded.
+    pub oversized: u64,
     /// Pose setpoints paired and passed on.
     pub setpoints: u64,
     /// Commands passed on or answered.
@@ -50,6 +53,11 @@ pub struct InboundCounters {
 }
 
 impl InboundCounters {
+    /// Datagrams dropped before they were read: the flood guard's work.
+    pub fn link_dropped(&self) -> u64 {
+        self.flood_dropped + self.oversized
+    }
+
     /// Everything refused, whatever the reason.
     pub fn refused(&self, decode: &DecodeCounters) -> u64 {
         decode.malformed()
@@ -62,6 +70,7 @@ impl InboundCounters {
             + self.unpaired
             + self.mocap_refused
             + self.flood_dropped
+            + self.oversized
     }
 }
 
@@ -79,7 +88,10 @@ pub struct PoseTarget {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CommandRequest {
     pub command: MavCmd,
+    /// None: not the commander's (INJECT_FAILURE, see [`crate::inject`]) or not implemented.
     pub kind: Option<GcsCommandKind>,
+    /// param1..7, as sent.
+    pub params: [f32; 7],
     pub system_id: u8,
     pub component_id: u8,
 }
@@ -157,8 +169,10 @@ impl InboundSide {
         self.decoder.counters()
     }
 
-    pub fn count_flood_drops(&mut self, dropped: u64) {
-        self.counters.flood_dropped = dropped;
+    /// The receive thread's drops so far: a full queue, and oversized datagrams.
+    pub fn count_link_drops(&mut self, queue_full: u64, oversized: u64) {
+        self.counters.flood_dropped = queue_full;
+        self.counters.oversized = oversized;
     }
 
     /// Takes one datagram that arrived at `now_ns`.
@@ -285,6 +299,9 @@ impl InboundSide {
                 out(Inbound::Command(CommandRequest {
                     command: c.command,
                     kind: command_kind(&c),
+                    params: [
+                        c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                    ],
                     system_id: frame.system_id,
                     component_id: frame.component_id,
                 }));
@@ -392,7 +409,8 @@ fn mocap_pose(position: &[f32; 3], q: &[f32; 4], enu: bool) -> Result<NedPose, M
 /// - MAV_CMD_NAV_LAND: land where it is;
 /// - MAV_CMD_NAV_GUIDED_ENABLE: param1 > 0.5 enters offboard, else leaves it (hold).
 ///
-/// Everything else (MAV_CMD_INJECT_FAILURE among them) is not implemented.
+/// MAV_CMD_INJECT_FAILURE is the fault tool's ([`crate::inject`]); everything else is not
+/// implemented.
 pub fn command_kind(c: &COMMAND_LONG_DATA) -> Option<GcsCommandKind> {
     match c.command {
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 1.0 => Some(GcsCommandKind::Arm),

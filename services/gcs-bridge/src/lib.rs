@@ -5,6 +5,7 @@
 //! - [`config`]: `gcs-bridge.toml` and the signing key file;
 //! - [`inbound`]: every received frame checked and counted; setpoints paired, commands
 //!   mapped, mocap converted ([`frames`]);
+//! - [`inject`]: MAV_CMD_INJECT_FAILURE mapped onto the fault tool's catalog;
 //! - [`telemetry`]: the bus as MAVLink messages, at their rates.
 //!
 //! Everything here takes time as an argument; the binary supplies the clock, the socket and
@@ -13,6 +14,7 @@
 pub mod config;
 pub mod frames;
 pub mod inbound;
+pub mod inject;
 pub mod telemetry;
 
 pub use config::{read_signing_key, GcsBridgeConfig, GcsConfigError, KeyError};

@@ -10,13 +10,15 @@ use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
 use anyhow::Context;
-use mavlink::dialects::common::{MavMessage, MavResult, MavSeverity};
+use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, MavSeverity};
 use mavlink::{SigningConfig, SigningData};
 use voliro_gcs_bridge::inbound::CommandRequest;
+use voliro_gcs_bridge::inject::{Decision, Injections, Verdict};
 use voliro_gcs_bridge::telemetry::{self, Encoder, Schedule, ServiceHealth, SERVICE_BITS};
 use voliro_gcs_bridge::{
     read_signing_key, GcsBridgeConfig, Inbound, InboundCounters, InboundSettings, InboundSide,
 };
+use voliro_runtime::faults::client::{new_fault_id, FaultClient};
 use voliro_runtime::prelude::*;
 
 use interfaces::{
@@ -30,6 +32,17 @@ const READ_TIMEOUT: Duration = Duration::from_millis(50);
 const SILENT_AFTER_NS: u64 = 1_000_000_000;
 /// Refusals are summarised in the log and a STATUSTEXT at most this often.
 const REFUSAL_REPORT_NS: u64 = 1_000_000_000;
+/// The longest datagram the bridge reads, bytes: a ground station or a relay sends one frame a
+/// datagram (a MAVLink 2 frame is at most 280 bytes). A longer one is dropped and counted
+/// unread, so that one cycle's work is bounded by `max_datagrams_per_cycle` × this.
+const MAX_DATAGRAM_BYTES: usize = 1024;
+
+/// What the receive thread dropped, for the loop to report.
+#[derive(Default)]
+struct LinkDrops {
+    queue_full: AtomicU64,
+    oversized: AtomicU64,
+}
 
 #[derive(clap::Parser)]
 struct Args {
@@ -74,7 +87,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     );
 
     let stop = Arc::new(AtomicBool::new(false));
-    let dropped = Arc::new(AtomicU64::new(0));
+    let dropped = Arc::new(LinkDrops::default());
     let (queue_tx, queue_rx) = mpsc::sync_channel::<(u64, Vec<u8>)>(config.queue_datagrams);
     let receiver = std::thread::Builder::new().name("gcs-rx".into()).spawn({
         let (stop, dropped) = (stop.clone(), dropped.clone());
@@ -99,6 +112,10 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         None
     };
     let instance_id = bus.instance_id();
+    // MAV_CMD_INJECT_FAILURE through the fault tool's client: sent in the cycle the command
+    // arrives, answered in the cycle the applier's FaultStatus does; the loop never waits.
+    let mut faults = FaultClient::new(&bus)?;
+    let mut injections = Injections::new(config.inject_failure);
 
     let mut inbound = InboundSide::new(
         InboundSettings {
@@ -132,6 +149,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut last_phase: Option<(FlightPhase, interfaces::FailsafeCause)> = None;
     let mut latest_status: Option<CommanderStatus> = None;
     let mut reported = InboundCounters::default();
+    let mut reported_decode = inbound.decode_counters();
     let mut reported_at_ns = 0u64;
     let mut dropped_at_report = 0u64;
     let mut frames_at_report = 0u64;
@@ -140,263 +158,353 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let command_timeout_ns = (config.command_timeout_s * 1e9).round() as u64;
     let period = Duration::from_secs_f64(1.0 / config.cycle_rate_hz);
 
-    let result = run_paced(&bus, period, || {
-        let monotonic = monotonic_ns();
-        imu.receive_each(|s| clock.observe(s.header.stamp_ns, monotonic))?;
-        let now_ns = clock.stack_time(monotonic);
-        let mut out: Vec<MavMessage> = Vec::new();
+    // The link's refusals and drops, for the process's health report (rejected_inputs,
+    // lost_messages).
+    let link_health = std::cell::Cell::new(InputCounters::default());
+    let result = run_paced_counting(
+        &bus,
+        period,
+        || {
+            let monotonic = monotonic_ns();
+            imu.receive_each(|s| clock.observe(s.header.stamp_ns, monotonic))?;
+            let now_ns = clock.stack_time(monotonic);
+            let mut out: Vec<MavMessage> = Vec::new();
 
-        // A bounded amount of the link per cycle: the rest waits, or is dropped by the
-        // receive thread once the queue is full.
-        for _ in 0..config.max_datagrams_per_cycle {
-            let Ok((arrival_ns, datagram)) = queue_rx.try_recv() else {
-                break;
-            };
-            inbound.on_datagram(clock.stack_time(arrival_ns), &datagram, |e| events.push(e));
-        }
-        inbound.expire(now_ns);
-        inbound.count_flood_drops(dropped.load(Ordering::Relaxed));
-        for event in events.drain(..) {
-            match event {
-                Inbound::Setpoint(target) => {
-                    let setpoint = OffboardSetpoint {
-                        source_time_boot_ms: target.time_boot_ms,
-                        source_system_id: target.system_id.into(),
-                        position_m: target.position_m,
-                        attitude_q_wxyz: target.attitude_q_wxyz,
-                        ..Default::default()
-                    };
-                    offboard_out.publish(setpoint, now_ns, now_ns)?;
-                }
-                Inbound::Command(request) => match request.kind {
-                    None => out.push(telemetry::command_ack(
-                        request.command,
-                        MavResult::MAV_RESULT_UNSUPPORTED,
-                        request.system_id,
-                        request.component_id,
-                    )),
-                    Some(kind) => {
-                        let command_id = next_command_id;
-                        next_command_id += 1;
-                        command_out.publish(
-                            GcsCommand {
+            // A bounded amount of the link per cycle: the rest waits, or is dropped by the
+            // receive thread once the queue is full.
+            for _ in 0..config.max_datagrams_per_cycle {
+                let Ok((arrival_ns, datagram)) = queue_rx.try_recv() else {
+                    break;
+                };
+                inbound.on_datagram(clock.stack_time(arrival_ns), &datagram, |e| events.push(e));
+            }
+            inbound.expire(now_ns);
+            inbound.count_link_drops(
+                dropped.queue_full.load(Ordering::Relaxed),
+                dropped.oversized.load(Ordering::Relaxed),
+            );
+            let link = inbound.counters();
+            link_health.set(InputCounters {
+                rejected: link.refused(&inbound.decode_counters()) - link.link_dropped(),
+                lost: link.link_dropped(),
+            });
+            for event in events.drain(..) {
+                match event {
+                    Inbound::Setpoint(target) => {
+                        let setpoint = OffboardSetpoint {
+                            source_time_boot_ms: target.time_boot_ms,
+                            source_system_id: target.system_id.into(),
+                            position_m: target.position_m,
+                            attitude_q_wxyz: target.attitude_q_wxyz,
+                            ..Default::default()
+                        };
+                        offboard_out.publish(setpoint, now_ns, now_ns)?;
+                    }
+                    Inbound::Command(request)
+                        if request.command == MavCmd::MAV_CMD_INJECT_FAILURE =>
+                    {
+                        match injections.on_command(&request, new_fault_id()) {
+                            Decision::Answer { verdict, text } => {
+                                tracing::warn!(%text, ?verdict, "INJECT_FAILURE not carried out");
+                                out.push(injection_ack(&request, verdict));
+                                out.push(telemetry::status_text(
+                                    MavSeverity::MAV_SEVERITY_INFO,
+                                    &format!("inject: {text}"),
+                                ));
+                            }
+                            Decision::Send {
+                                request: fault,
+                                text,
+                            } => {
+                                let verdict = match faults.send(*fault) {
+                                    Ok(()) => {
+                                        tracing::info!(%text, "INJECT_FAILURE");
+                                        Verdict::InProgress
+                                    }
+                                    Err(e) => {
+                                        tracing::warn!(error = %e, %text, "cannot send a fault request");
+                                        Verdict::Failed
+                                    }
+                                };
+                                out.push(injection_ack(&request, verdict));
+                            }
+                            Decision::AlreadyInProgress => {
+                                out.push(injection_ack(&request, Verdict::InProgress));
+                            }
+                        }
+                    }
+                    Inbound::Command(request) => match request.kind {
+                        None => out.push(telemetry::command_ack(
+                            request.command,
+                            MavResult::MAV_RESULT_UNSUPPORTED,
+                            request.system_id,
+                            request.component_id,
+                        )),
+                        Some(kind) => {
+                            let command_id = next_command_id;
+                            next_command_id += 1;
+                            command_out.publish(
+                                GcsCommand {
+                                    command_id,
+                                    kind,
+                                    source_system_id: request.system_id.into(),
+                                    ..Default::default()
+                                },
+                                now_ns,
+                                now_ns,
+                            )?;
+                            tracing::info!(command_id, ?kind, command = ?request.command, "command forwarded to the commander");
+                            pending.push_back(PendingCommand {
                                 command_id,
-                                kind,
-                                source_system_id: request.system_id.into(),
-                                ..Default::default()
-                            },
-                            now_ns,
-                            now_ns,
-                        )?;
-                        tracing::info!(command_id, ?kind, command = ?request.command, "command forwarded to the commander");
-                        pending.push_back(PendingCommand {
-                            command_id,
-                            request,
-                            deadline_ns: now_ns + command_timeout_ns,
-                        });
-                    }
-                },
-                Inbound::Mocap {
-                    pose,
-                    capture_stamp_ns,
-                } => {
-                    if let Some(mocap) = mocap_out.as_mut() {
-                        let q = pose.attitude;
-                        mocap.publish(
-                            MocapPose {
+                                request,
+                                deadline_ns: now_ns + command_timeout_ns,
+                            });
+                        }
+                    },
+                    Inbound::Mocap {
+                        pose,
+                        capture_stamp_ns,
+                    } => {
+                        if let Some(mocap) = mocap_out.as_mut() {
+                            let q = pose.attitude;
+                            mocap.publish(
+                                MocapPose {
+                                    capture_stamp_ns,
+                                    position_m: [
+                                        pose.position_m.x,
+                                        pose.position_m.y,
+                                        pose.position_m.z,
+                                    ],
+                                    attitude_q_wxyz: [q.w, q.i, q.j, q.k],
+                                    ..Default::default()
+                                },
+                                now_ns,
                                 capture_stamp_ns,
-                                position_m: [
-                                    pose.position_m.x,
-                                    pose.position_m.y,
-                                    pose.position_m.z,
-                                ],
-                                attitude_q_wxyz: [q.w, q.i, q.j, q.k],
-                                ..Default::default()
-                            },
-                            now_ns,
-                            capture_stamp_ns,
-                        )?;
+                            )?;
+                        }
                     }
                 }
             }
-        }
 
-        // The bus.
-        estimates.receive()?;
-        setpoints.receive()?;
-        actuators.receive()?;
-        healths.receive_each(|h: &Health| {
-            let name = voliro_runtime::text::text(&h.name);
-            let Some(i) = SERVICE_BITS.iter().position(|(n, _)| *n == name) else {
-                return;
-            };
-            let before = services[i];
-            services[i] = ServiceSeen {
-                heard_ns: now_ns,
-                state: h.state,
-            };
-            if before.state != h.state && h.state == HealthState::Degraded {
-                let detail = voliro_runtime::text::text(&h.detail);
+            // The bus.
+            estimates.receive()?;
+            setpoints.receive()?;
+            actuators.receive()?;
+            healths.receive_each(|h: &Health| {
+                let name = voliro_runtime::text::text(&h.name);
+                let Some(i) = SERVICE_BITS.iter().position(|(n, _)| *n == name) else {
+                    return;
+                };
+                let before = services[i];
+                services[i] = ServiceSeen {
+                    heard_ns: now_ns,
+                    state: h.state,
+                };
+                if before.state != h.state && h.state == HealthState::Degraded {
+                    let detail = voliro_runtime::text::text(&h.detail);
+                    out.push(telemetry::status_text(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("{name}: {detail}"),
+                    ));
+                }
+            })?;
+            commander_status.receive_each(|s: &CommanderStatus| latest_status = Some(*s))?;
+            for answer in faults.poll()? {
+                let Some(outcome) = injections.on_answer(&answer) else {
+                    continue;
+                };
+                tracing::warn!(text = %outcome.text, verdict = ?outcome.verdict, "INJECT_FAILURE answered");
+                out.push(injection_ack(&outcome.reply_to, outcome.verdict));
+                let severity = match outcome.verdict {
+                    Verdict::Accepted | Verdict::Failed => MavSeverity::MAV_SEVERITY_WARNING,
+                    _ => MavSeverity::MAV_SEVERITY_INFO,
+                };
                 out.push(telemetry::status_text(
-                    MavSeverity::MAV_SEVERITY_WARNING,
-                    &format!("{name}: {detail}"),
+                    severity,
+                    &format!("inject {}", outcome.summary),
                 ));
+                if let Some(cancel) = outcome.cancel {
+                    if let Err(e) = faults.send(cancel) {
+                        tracing::warn!(error = %e, "cannot cancel an unconfirmed fault");
+                    }
+                }
             }
-        })?;
-        commander_status.receive_each(|s: &CommanderStatus| latest_status = Some(*s))?;
-        if let Some(status) = latest_status {
+            if let Some(status) = latest_status {
+                pending.retain(|p| {
+                    if status.command_instance_id != instance_id
+                        || status.command_id != p.command_id
+                    {
+                        return true;
+                    }
+                    let result = match status.command_result {
+                        GcsCommandResult::Accepted => MavResult::MAV_RESULT_ACCEPTED,
+                        _ => MavResult::MAV_RESULT_DENIED,
+                    };
+                    out.push(telemetry::command_ack(
+                        p.request.command,
+                        result,
+                        p.request.system_id,
+                        p.request.component_id,
+                    ));
+                    false
+                });
+            }
             pending.retain(|p| {
-                if status.command_instance_id != instance_id || status.command_id != p.command_id {
+                if now_ns < p.deadline_ns {
                     return true;
                 }
-                let result = match status.command_result {
-                    GcsCommandResult::Accepted => MavResult::MAV_RESULT_ACCEPTED,
-                    _ => MavResult::MAV_RESULT_DENIED,
-                };
+                tracing::warn!(
+                    command_id = p.command_id,
+                    "the commander did not answer a command"
+                );
                 out.push(telemetry::command_ack(
                     p.request.command,
-                    result,
+                    MavResult::MAV_RESULT_FAILED,
                     p.request.system_id,
                     p.request.component_id,
                 ));
                 false
             });
-        }
-        pending.retain(|p| {
-            if now_ns < p.deadline_ns {
-                return true;
-            }
-            tracing::warn!(
-                command_id = p.command_id,
-                "the commander did not answer a command"
-            );
-            out.push(telemetry::command_ack(
-                p.request.command,
-                MavResult::MAV_RESULT_FAILED,
-                p.request.system_id,
-                p.request.component_id,
-            ));
-            false
-        });
 
-        let setpoint: Option<PoseSetpoint> = setpoints.latest().copied();
-        if let Some(s) = setpoint {
-            let now = (s.phase, s.failsafe);
-            if last_phase != Some(now) {
-                last_phase = Some(now);
-                let severity = match s.failsafe {
-                    interfaces::FailsafeCause::None
-                    | interfaces::FailsafeCause::Commanded
-                    | interfaces::FailsafeCause::MissionFinished => MavSeverity::MAV_SEVERITY_INFO,
-                    _ => MavSeverity::MAV_SEVERITY_CRITICAL,
-                };
-                out.push(telemetry::status_text(
-                    severity,
-                    &format!("mode {:?}, cause {:?}", s.phase, s.failsafe),
-                ));
-            }
-        }
-
-        // Telemetry.
-        if heartbeat_due.due(now_ns) {
-            out.push(telemetry::heartbeat(setpoint.as_ref()));
-        }
-        let estimate: Option<StateEstimate> = estimates.latest().copied();
-        if let Some(e) = estimate {
-            if attitude_due.due(now_ns) {
-                out.push(telemetry::attitude_quaternion(&e));
-            }
-            if position_due.due(now_ns) {
-                out.push(telemetry::local_position_ned(&e));
-            }
-            if odometry_due.due(now_ns) {
-                out.push(telemetry::odometry(&e));
-            }
-        }
-        if let Some(a) = actuators.latest().copied() {
-            let a: ActuatorState = a;
-            if actuator_due.due(now_ns) {
-                out.push(telemetry::actuator_output_status(&a));
-            }
-        }
-        let counters = inbound.counters();
-        let decode = inbound.decode_counters();
-        if sys_status_due.due(now_ns) {
-            let health = services.map(|s| {
-                let present = s.heard_ns > 0;
-                let running = present
-                    && now_ns.saturating_sub(s.heard_ns) < SILENT_AFTER_NS
-                    && matches!(s.state, HealthState::Running | HealthState::Degraded);
-                ServiceHealth {
-                    present,
-                    running,
-                    healthy: running && s.state == HealthState::Running,
-                }
-            });
-            // The share of this report period's datagrams that the flood guard dropped.
-            let dropped_now = counters.flood_dropped - dropped_at_report;
-            let taken_now = decode.frames - frames_at_report;
-            dropped_at_report = counters.flood_dropped;
-            frames_at_report = decode.frames;
-            let arrived = dropped_now + taken_now;
-            let rate = (dropped_now * 10_000)
-                .checked_div(arrived)
-                .unwrap_or(0)
-                .min(10_000) as u16;
-            out.push(telemetry::sys_status(
-                &health,
-                counters.refused(&decode),
-                rate,
-            ));
-        }
-        if counters_due.due(now_ns) {
-            let s = latest_status.unwrap_or_default();
-            for (name, value) in [
-                ("garbage", counters.garbage_datagrams),
-                ("crc_etc", decode.malformed()),
-                ("unsigned", counters.unsigned),
-                ("bad_sig", counters.bad_signature),
-                ("foreign", counters.foreign_system),
-                ("other_tgt", counters.other_target),
-                ("malformed", counters.malformed),
-                ("unsup_sp", counters.unsupported_setpoint),
-                ("unpaired", counters.unpaired),
-                ("mocap_ref", counters.mocap_refused),
-                ("flood", counters.flood_dropped),
-                ("setpoints", counters.setpoints),
-                ("mocap", counters.mocap_poses),
-                ("sp_used", s.offboard_accepted),
-                ("sp_fence", s.offboard_refused_outside_fence),
-                ("sp_malf", s.offboard_refused_malformed),
-            ] {
-                out.push(telemetry::named_value(now_ns, name, value));
-            }
-        }
-        if counters != reported && now_ns.saturating_sub(reported_at_ns) >= REFUSAL_REPORT_NS {
-            let refused_before = reported.refused(&decode);
-            let refused_now = counters.refused(&decode);
-            if refused_now > refused_before {
-                tracing::warn!(?counters, ?decode, "ground link: frames refused");
-                out.push(telemetry::status_text(
-                    MavSeverity::MAV_SEVERITY_WARNING,
-                    &format!("gcs-bridge refused {} frames", refused_now - refused_before),
-                ));
-            }
-            reported = counters;
-            reported_at_ns = now_ns;
-        }
-
-        for message in &out {
-            let frame = encoder.encode(message);
-            if sender.send_to(&frame, ground_station).is_err() {
-                send_failures += 1;
-                if send_failures.is_power_of_two() {
-                    tracing::warn!(send_failures, %ground_station, "sending to the ground station failed");
+            let setpoint: Option<PoseSetpoint> = setpoints.latest().copied();
+            if let Some(s) = setpoint {
+                let now = (s.phase, s.failsafe);
+                if last_phase != Some(now) {
+                    last_phase = Some(now);
+                    let severity = match s.failsafe {
+                        interfaces::FailsafeCause::None
+                        | interfaces::FailsafeCause::Commanded
+                        | interfaces::FailsafeCause::MissionFinished => {
+                            MavSeverity::MAV_SEVERITY_INFO
+                        }
+                        _ => MavSeverity::MAV_SEVERITY_CRITICAL,
+                    };
+                    out.push(telemetry::status_text(
+                        severity,
+                        &format!("mode {:?}, cause {:?}", s.phase, s.failsafe),
+                    ));
                 }
             }
-        }
-        Ok(Flow::Continue)
-    });
+
+            // Telemetry.
+            if heartbeat_due.due(now_ns) {
+                out.push(telemetry::heartbeat(setpoint.as_ref()));
+            }
+            let estimate: Option<StateEstimate> = estimates.latest().copied();
+            if let Some(e) = estimate {
+                if attitude_due.due(now_ns) {
+                    out.push(telemetry::attitude_quaternion(&e));
+                }
+                if position_due.due(now_ns) {
+                    out.push(telemetry::local_position_ned(&e));
+                }
+                if odometry_due.due(now_ns) {
+                    out.push(telemetry::odometry(&e));
+                }
+            }
+            if let Some(a) = actuators.latest().copied() {
+                let a: ActuatorState = a;
+                if actuator_due.due(now_ns) {
+                    out.push(telemetry::actuator_output_status(&a));
+                }
+            }
+            let counters = inbound.counters();
+            let decode = inbound.decode_counters();
+            if sys_status_due.due(now_ns) {
+                let health = services.map(|s| {
+                    let present = s.heard_ns > 0;
+                    let running = present
+                        && now_ns.saturating_sub(s.heard_ns) < SILENT_AFTER_NS
+                        && matches!(s.state, HealthState::Running | HealthState::Degraded);
+                    ServiceHealth {
+                        present,
+                        running,
+                        healthy: running && s.state == HealthState::Running,
+                    }
+                });
+                // The share of this report period's datagrams that the flood guard dropped.
+                let dropped_now = counters.link_dropped() - dropped_at_report;
+                let taken_now = decode.frames - frames_at_report;
+                dropped_at_report = counters.link_dropped();
+                frames_at_report = decode.frames;
+                let arrived = dropped_now + taken_now;
+                let rate = (dropped_now * 10_000)
+                    .checked_div(arrived)
+                    .unwrap_or(0)
+                    .min(10_000) as u16;
+                out.push(telemetry::sys_status(
+                    &health,
+                    counters.refused(&decode),
+                    rate,
+                ));
+            }
+            if counters_due.due(now_ns) {
+                let s = latest_status.unwrap_or_default();
+                for (name, value) in [
+                    ("garbage", counters.garbage_datagrams),
+                    ("crc_etc", decode.malformed()),
+                    ("unsigned", counters.unsigned),
+                    ("bad_sig", counters.bad_signature),
+                    ("foreign", counters.foreign_system),
+                    ("other_tgt", counters.other_target),
+                    ("malformed", counters.malformed),
+                    ("unsup_sp", counters.unsupported_setpoint),
+                    ("unpaired", counters.unpaired),
+                    ("mocap_ref", counters.mocap_refused),
+                    ("flood", counters.flood_dropped),
+                    ("oversized", counters.oversized),
+                    ("setpoints", counters.setpoints),
+                    ("mocap", counters.mocap_poses),
+                    ("sp_used", s.offboard_accepted),
+                    ("sp_fence", s.offboard_refused_outside_fence),
+                    ("sp_malf", s.offboard_refused_malformed),
+                ] {
+                    out.push(telemetry::named_value(now_ns, name, value));
+                }
+            }
+            if counters != reported && now_ns.saturating_sub(reported_at_ns) >= REFUSAL_REPORT_NS {
+                // Frames read and refused, and datagrams dropped unread (a flood), each summarised
+                // at most once a period.
+                let flooded = counters.link_dropped() - reported.link_dropped();
+                let refused = (counters.refused(&decode) - counters.link_dropped())
+                    .saturating_sub(reported.refused(&reported_decode) - reported.link_dropped());
+                if refused > 0 {
+                    tracing::warn!(refused, ?counters, ?decode, "ground link: frames refused");
+                    out.push(telemetry::status_text(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("gcs-bridge refused {refused} frames"),
+                    ));
+                }
+                if flooded > 0 {
+                    tracing::warn!(
+                        dropped = flooded,
+                        queue_full = counters.flood_dropped,
+                        oversized = counters.oversized,
+                        "ground link flooded: datagrams dropped unread"
+                    );
+                    out.push(telemetry::status_text(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("gcs-bridge flood: dropped {flooded} datagrams"),
+                    ));
+                }
+                reported = counters;
+                reported_decode = decode;
+                reported_at_ns = now_ns;
+            }
+
+            for message in &out {
+                let frame = encoder.encode(message);
+                if sender.send_to(&frame, ground_station).is_err() {
+                    send_failures += 1;
+                    if send_failures.is_power_of_two() {
+                        tracing::warn!(send_failures, %ground_station, "sending to the ground station failed");
+                    }
+                }
+            }
+            Ok(Flow::Continue)
+        },
+        || link_health.get(),
+    );
     stop.store(true, Ordering::Relaxed);
     if receiver.join().is_err() {
         tracing::error!("the receive thread panicked");
@@ -405,6 +513,23 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let counters = inbound.counters();
     tracing::info!(?counters, decode = ?inbound.decode_counters(), "ground link closed");
     Ok(())
+}
+
+/// The COMMAND_ACK of an INJECT_FAILURE.
+fn injection_ack(request: &CommandRequest, verdict: Verdict) -> MavMessage {
+    let result = match verdict {
+        Verdict::Accepted => MavResult::MAV_RESULT_ACCEPTED,
+        Verdict::Denied => MavResult::MAV_RESULT_DENIED,
+        Verdict::Unsupported => MavResult::MAV_RESULT_UNSUPPORTED,
+        Verdict::Failed => MavResult::MAV_RESULT_FAILED,
+        Verdict::InProgress => MavResult::MAV_RESULT_IN_PROGRESS,
+    };
+    telemetry::command_ack(
+        request.command,
+        result,
+        request.system_id,
+        request.component_id,
+    )
 }
 
 /// The stack clock from the wall clock: the offset of the IMU samples' publication stamps
@@ -438,15 +563,18 @@ fn receive_loop(
     socket: UdpSocket,
     queue: &mpsc::SyncSender<(u64, Vec<u8>)>,
     stop: &AtomicBool,
-    dropped: &AtomicU64,
+    dropped: &LinkDrops,
 ) {
     let mut buf = vec![0u8; 65_536];
     while !stop.load(Ordering::Relaxed) {
         match socket.recv_from(&mut buf) {
+            Ok((len, _from)) if len > MAX_DATAGRAM_BYTES => {
+                dropped.oversized.fetch_add(1, Ordering::Relaxed);
+            }
             Ok((len, _from)) => {
                 let item = (monotonic_ns(), buf[..len].to_vec());
                 if let Err(mpsc::TrySendError::Full(_)) = queue.try_send(item) {
-                    dropped.fetch_add(1, Ordering::Relaxed);
+                    dropped.queue_full.fetch_add(1, Ordering::Relaxed);
                 }
             }
             Err(e)

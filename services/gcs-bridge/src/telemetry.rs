@@ -318,6 +318,12 @@ pub fn command_ack(
     MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
         command,
         result,
+        // MAVLink: the percentage while IN_PROGRESS, UINT8_MAX when unknown.
+        progress: if result == MavResult::MAV_RESULT_IN_PROGRESS {
+            u8::MAX
+        } else {
+            0
+        },
         target_system,
         target_component,
         ..Default::default()

@@ -53,6 +53,8 @@ class Station:
         self.acks = []
         self.heartbeat = None
         self.position = None
+        self.actuators = None
+        self.max_drop_rate = 0
         self.bad_data = 0
         self.stop = threading.Event()
         # Raw sends go out on the connection's own socket, so the bridge sees one peer.
@@ -85,6 +87,10 @@ class Station:
                     self.texts.append(m.text)
                 elif t == "COMMAND_ACK":
                     self.acks.append((m.command, m.result))
+                elif t == "SYS_STATUS":
+                    self.max_drop_rate = max(self.max_drop_rate, m.drop_rate_comm)
+                elif t == "ACTUATOR_OUTPUT_STATUS":
+                    self.actuators = list(m.actuator)
 
     # Sending ---------------------------------------------------------------------------------
 
@@ -111,19 +117,42 @@ class Station:
         self.send(mavlink2.MAVLink_set_attitude_target_message(
             t_ms, VEHICLE, 1, ignore_rates_thrust, q, 0, 0, 0, 0), signed)
 
-    def command(self, command, param1=0.0, signed=True, timeout_s=3.0):
+    def command(self, command, param1=0.0, signed=True, timeout_s=3.0, params=(0, 0, 0, 0, 0, 0),
+                progress=None):
+        """The command's final COMMAND_ACK result (None: none within timeout_s). IN_PROGRESS
+        acks are not final: they are counted in progress["in_progress"] if a dict is given."""
         with self.lock:
             before = len(self.acks)
         self.send(mavlink2.MAVLink_command_long_message(
-            VEHICLE, 1, command, 0, param1, 0, 0, 0, 0, 0, 0), signed)
+            VEHICLE, 1, command, 0, param1, *params), signed)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             with self.lock:
-                for c, r in self.acks[before:]:
-                    if c == command:
-                        return r
+                answers = [r for c, r in self.acks[before:] if c == command]
+            final = [r for r in answers if r != mavlink2.MAV_RESULT_IN_PROGRESS]
+            if progress is not None:
+                progress["in_progress"] = len(answers) - len(final)
+            if final:
+                return final[0]
             time.sleep(0.02)
         return None
+
+    def inject(self, unit, failure_type, instance, signed=True, timeout_s=6.0):
+        """MAV_CMD_INJECT_FAILURE: (final result, number of IN_PROGRESS acks before it)."""
+        progress = {}
+        result = self.command(mavlink2.MAV_CMD_INJECT_FAILURE, float(unit), signed, timeout_s,
+                              (float(failure_type), float(instance), 0, 0, 0, 0), progress)
+        return result, progress.get("in_progress", 0)
+
+    def named_after_next_report(self):
+        """The NAMED_VALUE_INT counters of the next report (1 Hz) after now."""
+        time.sleep(1.2)
+        with self.lock:
+            return dict(self.named)
+
+    def rotor_speed(self, rotor):
+        with self.lock:
+            return self.actuators[rotor - 1] if self.actuators else None
 
     # Waiting ---------------------------------------------------------------------------------
 
@@ -170,6 +199,31 @@ def roll_quaternion(deg):
 
 
 LEVEL = [1.0, 0.0, 0.0, 0.0]
+FAILURE_UNIT_SENSOR_BARO, FAILURE_UNIT_SYSTEM_MOTOR = 3, 101
+FAILURE_TYPE_OK, FAILURE_TYPE_OFF = 0, 1
+
+
+def flood(gs, datagrams):
+    """`datagrams` HEARTBEATs of the ground station's system as fast as this process sends them,
+    from a socket of its own, then one datagram longer than the bridge reads; (sent, seconds)."""
+    frame = mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(
+            mavutil.mavlink.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT))
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent = 0
+    start = time.monotonic()
+    for _ in range(datagrams):
+        try:
+            sock.sendto(frame, gs.bridge)
+            sent += 1
+        except BlockingIOError:
+            pass
+    seconds = time.monotonic() - start
+    # Once the queue has drained (64 cycles of 16), an oversized one: dropped unread, counted.
+    time.sleep(0.5)
+    sock.sendto(frame * 60, gs.bridge)
+    sock.close()
+    return sent, seconds
 
 
 def offboard(gs, out):
@@ -184,7 +238,10 @@ def offboard(gs, out):
     gs.setpoint(t, (10.0, 0.0, -1.5), LEVEL)
     gs.setpoint(t + 1, (float("nan"), 0.0, -1.5), LEVEL)
     gs.send_raw(bytes([0xFD, 0x09, 0x00, 0x00, 0x07]) + b"not a MAVLink frame at all")
-    out["unsupported_ack"] = gs.command(mavlink2.MAV_CMD_INJECT_FAILURE)
+    # A flood: dropped beyond the bridge's per-cycle budget and counted; the commands after it
+    # are still answered.
+    out["flood_sent"], out["flood_s"] = flood(gs, 30000)
+    out["unsupported_ack"], _ = gs.inject(FAILURE_UNIT_SENSOR_BARO, FAILURE_TYPE_OFF, 0)
     out["disarm_in_air_ack"] = gs.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
     # Offboard needs a fresh setpoint: stream first, then switch.
     target = (start[0] + 1.0, start[1], start[2])
@@ -208,6 +265,7 @@ def offboard(gs, out):
     with gs.lock:
         out["named"] = dict(gs.named)
         out["texts"] = list(gs.texts)
+        out["max_drop_rate_comm"] = gs.max_drop_rate
 
 
 def signed(gs, out):
@@ -227,10 +285,42 @@ def signed(gs, out):
     out["unsigned_until_ms"] = gs.last_time_ms()
     with gs.lock:
         out["phase_after_unsigned"] = gs.phase()
+    inject_failure(gs, out)
     out["signed_land_ack"] = gs.command(mavlink2.MAV_CMD_NAV_LAND)
     time.sleep(1.2)
     with gs.lock:
         out["named"] = dict(gs.named)
+
+
+def inject_failure(gs, out):
+    """MAV_CMD_INJECT_FAILURE in the hover (the bridge's inject_failure = true): rotor 3 off,
+    unsigned (refused, counted, no effect) then signed (in effect, the rotor stops), then OK; a
+    unit the vehicle lacks (unsupported) and a rotor it lacks (denied)."""
+    rotor = 3
+    before = gs.named_after_next_report()
+    out["unsigned_inject_ack"], _ = gs.inject(FAILURE_UNIT_SYSTEM_MOTOR, FAILURE_TYPE_OFF, rotor,
+                                              signed=False, timeout_s=1.5)
+    after = gs.named_after_next_report()
+    out["unsigned_inject_counted"] = after.get("unsigned", 0) - before.get("unsigned", 0)
+    out["rotor_speed_before_rad_s"] = gs.rotor_speed(rotor)
+    out["inject_ack"], out["inject_in_progress"] = gs.inject(
+        FAILURE_UNIT_SYSTEM_MOTOR, FAILURE_TYPE_OFF, rotor)
+    # Its effect: the rotor's measured speed (ACTUATOR_OUTPUT_STATUS) decays with the motor's
+    # time constant; the lowest seen over 1.5 s.
+    lowest = None
+    end = time.monotonic() + 1.5
+    while time.monotonic() < end:
+        w = gs.rotor_speed(rotor)
+        if w is not None:
+            lowest = w if lowest is None else min(lowest, w)
+        time.sleep(0.05)
+    out["rotor_speed_lowest_rad_s"] = lowest
+    out["inject_end_ack"], _ = gs.inject(FAILURE_UNIT_SYSTEM_MOTOR, FAILURE_TYPE_OK, rotor)
+    out["inject_end_again_ack"], _ = gs.inject(FAILURE_UNIT_SYSTEM_MOTOR, FAILURE_TYPE_OK, rotor)
+    out["inject_unsupported_ack"], _ = gs.inject(FAILURE_UNIT_SENSOR_BARO, FAILURE_TYPE_OFF, 0)
+    out["inject_denied_ack"], _ = gs.inject(FAILURE_UNIT_SYSTEM_MOTOR, FAILURE_TYPE_OFF, 7)
+    with gs.lock:
+        out["inject_texts"] = [t for t in gs.texts if t.startswith("inject")]
 
 
 def mocap(gs, out):

@@ -181,9 +181,9 @@ const MAV_RESULT_UNSUPPORTED: u64 = 3;
 
 /// Telemetry at its rates and agreeing with the truth; a pose 1 m away at 30° roll flown
 /// there; the stream's end a hold; a setpoint outside the fence, a NaN setpoint and a garbage
-/// datagram each refused and counted; a flood of 30000 datagrams dropped beyond the bridge's
-/// budget and counted, and commands answered after it; a disarm in the air denied, a fault of a
-/// part the vehicle lacks unsupported.
+/// datagram each refused and counted; a disarm in the air denied; while it lands, a flood of
+/// 30000 datagrams dropped beyond the bridge's budget and counted, and a command after it
+/// answered (a fault of a part the vehicle lacks: unsupported); the landing unaffected.
 #[test]
 fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -263,7 +263,7 @@ fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
     assert!(named(&gs, "malformed") >= 1.0, "{}", gs["named"]);
     assert!(named(&gs, "garbage") >= 1.0, "{}", gs["named"]);
     // The flood: the excess dropped and counted, reported in SYS_STATUS and a STATUSTEXT, and
-    // the oversized datagram dropped unread; the commands after it (below) still answered.
+    // the oversized datagram dropped unread; the command after it (unsupported) still answered.
     let sent = gs["flood_sent"].as_f64().unwrap();
     let flood = named(&gs, "flood");
     println!(

@@ -238,10 +238,6 @@ def offboard(gs, out):
     gs.setpoint(t, (10.0, 0.0, -1.5), LEVEL)
     gs.setpoint(t + 1, (float("nan"), 0.0, -1.5), LEVEL)
     gs.send_raw(bytes([0xFD, 0x09, 0x00, 0x00, 0x07]) + b"not a MAVLink frame at all")
-    # A flood: dropped beyond the bridge's per-cycle budget and counted; the commands after it
-    # are still answered.
-    out["flood_sent"], out["flood_s"] = flood(gs, 30000)
-    out["unsupported_ack"], _ = gs.inject(FAILURE_UNIT_SENSOR_BARO, FAILURE_TYPE_OFF, 0)
     out["disarm_in_air_ack"] = gs.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
     # Offboard needs a fresh setpoint: stream first, then switch.
     target = (start[0] + 1.0, start[1], start[2])
@@ -261,6 +257,10 @@ def offboard(gs, out):
     gs.wait("a hold after the stream stopped", 3.0, lambda: gs.phase() == "Hold")
     out["hold_after_ms"] = gs.last_time_ms()
     out["land_ack"] = gs.command(mavlink2.MAV_CMD_NAV_LAND)
+    # A flood while it lands: dropped beyond the bridge's per-cycle budget and counted; a command
+    # after it is still answered (a fault of a part the vehicle lacks: UNSUPPORTED).
+    out["flood_sent"], out["flood_s"] = flood(gs, 30000)
+    out["unsupported_ack"], _ = gs.inject(FAILURE_UNIT_SENSOR_BARO, FAILURE_TYPE_OFF, 0)
     time.sleep(1.2)  # one NAMED_VALUE_INT period
     with gs.lock:
         out["named"] = dict(gs.named)

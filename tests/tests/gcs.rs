@@ -264,11 +264,13 @@ fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
     assert!(named(&gs, "garbage") >= 1.0, "{}", gs["named"]);
     // The flood: the excess dropped and counted, reported in SYS_STATUS and a STATUSTEXT, and
     // the oversized datagram dropped unread; the command after it (unsupported) still answered.
+    // Dropped from the bridge's queue (`flood`) or, beyond the receive thread's budget, from the
+    // socket's buffer by the kernel (`sock_drops`): either way counted.
     let sent = gs["flood_sent"].as_f64().unwrap();
-    let flood = named(&gs, "flood");
+    let flood = named(&gs, "flood") + named(&gs, "sock_drops");
     println!(
-        "flood: {sent} datagrams in {:.3} s, {flood} dropped by the bridge, max SYS_STATUS drop rate {}",
-        gs["flood_s"], gs["max_drop_rate_comm"]
+        "flood: {sent} datagrams in {:.3} s, {flood} dropped ({} from the queue), max SYS_STATUS drop rate {}",
+        gs["flood_s"], named(&gs, "flood"), gs["max_drop_rate_comm"]
     );
     assert!(flood > 0.0 && flood <= sent, "{}", gs["named"]);
     assert_eq!(named(&gs, "oversized"), 1.0, "{}", gs["named"]);

@@ -44,6 +44,9 @@ pub struct InboundCounters {
     /// Datagrams longer than the bridge takes (`MAX_DATAGRAM_BYTES`), dropped unread by the
     /// receive thread (set by the binary): they would make one datagram's work unbounded.
     pub oversized: u64,
+    /// Datagrams the kernel dropped because the socket's receive buffer was full (the receive
+    /// thread at its budget; set by the binary from /proc/net/udp).
+    pub socket_drops: u64,
     /// Pose setpoints paired and passed on.
     pub setpoints: u64,
     /// Commands passed on or answered.
@@ -55,7 +58,7 @@ pub struct InboundCounters {
 impl InboundCounters {
     /// Datagrams dropped before they were read: the flood guard's work.
     pub fn link_dropped(&self) -> u64 {
-        self.flood_dropped + self.oversized
+        self.flood_dropped + self.oversized + self.socket_drops
     }
 
     /// Everything refused, whatever the reason.
@@ -71,6 +74,7 @@ impl InboundCounters {
             + self.mocap_refused
             + self.flood_dropped
             + self.oversized
+            + self.socket_drops
     }
 }
 
@@ -167,6 +171,11 @@ impl InboundSide {
 
     pub fn decode_counters(&self) -> DecodeCounters {
         self.decoder.counters()
+    }
+
+    /// The kernel's drops on the socket so far.
+    pub fn count_socket_drops(&mut self, drops: u64) {
+        self.counters.socket_drops = drops;
     }
 
     /// The receive thread's drops so far: a full queue, and oversized datagrams.

@@ -37,6 +37,51 @@ const REFUSAL_REPORT_NS: u64 = 1_000_000_000;
 /// unread, so that one cycle's work is bounded by `max_datagrams_per_cycle` × this.
 const MAX_DATAGRAM_BYTES: usize = 1024;
 
+/// How often the kernel's drops on the socket are read, Hz.
+const SOCKET_DROPS_HZ: f64 = 4.0;
+
+/// The receive thread reads at most this many cycles' worth of datagrams a cycle period and then
+/// sleeps out the period: its work is bounded, so that at its real-time priority a flood cannot
+/// take a core (it would starve the bridge's own loop, at the same priority, and every process
+/// below it). The rest waits in the socket's buffer, and what the kernel drops there is counted
+/// too (`socket_drops`).
+const RECEIVE_BUDGET_CYCLES: usize = 4;
+
+#[derive(Debug, Clone, Copy)]
+struct ReadBudget {
+    datagrams: usize,
+    period: Duration,
+}
+
+/// The socket's inode, to find its line in /proc/net/udp (0: unknown).
+fn socket_inode(socket: &UdpSocket) -> u64 {
+    use std::os::fd::AsRawFd;
+    let mut stat: libc::stat = unsafe { std::mem::zeroed() };
+    // SAFETY: fstat on an open descriptor writes only into `stat`.
+    if unsafe { libc::fstat(socket.as_raw_fd(), &mut stat) } == 0 {
+        stat.st_ino
+    } else {
+        0
+    }
+}
+
+/// Datagrams the kernel dropped on the socket with `inode` (its receive buffer full): the
+/// `drops` column of /proc/net/udp or udp6. None if it cannot be read.
+fn socket_drops(inode: u64) -> Option<u64> {
+    if inode == 0 {
+        return None;
+    }
+    ["/proc/net/udp", "/proc/net/udp6"].iter().find_map(|path| {
+        let table = std::fs::read_to_string(path).ok()?;
+        table.lines().skip(1).find_map(|line| {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            (fields.get(9)?.parse::<u64>().ok()? == inode)
+                .then(|| fields.last()?.parse::<u64>().ok())
+                .flatten()
+        })
+    })
+}
+
 /// What the receive thread dropped, for the loop to report.
 #[derive(Default)]
 struct LinkDrops {
@@ -76,6 +121,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let listen = config.listen_address()?;
     let ground_station = config.ground_station_address()?;
     let socket = UdpSocket::bind(listen).with_context(|| format!("binding {listen}"))?;
+    let socket_inode = socket_inode(&socket);
     socket.set_read_timeout(Some(READ_TIMEOUT))?;
     let sender = socket.try_clone()?;
     tracing::info!(
@@ -91,7 +137,11 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let (queue_tx, queue_rx) = mpsc::sync_channel::<(u64, Vec<u8>)>(config.queue_datagrams);
     let receiver = std::thread::Builder::new().name("gcs-rx".into()).spawn({
         let (stop, dropped) = (stop.clone(), dropped.clone());
-        move || receive_loop(socket, &queue_tx, &stop, &dropped)
+        let budget = ReadBudget {
+            datagrams: RECEIVE_BUDGET_CYCLES * config.max_datagrams_per_cycle,
+            period: Duration::from_secs_f64(1.0 / config.cycle_rate_hz),
+        };
+        move || receive_loop(socket, &queue_tx, &stop, &dropped, budget)
     })?;
 
     let bus = Bus::open("gcs-bridge", &args.service)?;
@@ -142,6 +192,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut odometry_due = Schedule::new(rates.odometry_hz);
     let mut actuator_due = Schedule::new(rates.actuator_output_status_hz);
     let mut counters_due = Schedule::new(rates.counters_hz);
+    let mut socket_drops_due = Schedule::new(SOCKET_DROPS_HZ);
 
     let mut services = [ServiceSeen::default(); SERVICE_BITS.len()];
     let mut pending: VecDeque<PendingCommand> = VecDeque::new();
@@ -183,6 +234,11 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 dropped.queue_full.load(Ordering::Relaxed),
                 dropped.oversized.load(Ordering::Relaxed),
             );
+            if socket_drops_due.due(now_ns) {
+                if let Some(drops) = socket_drops(socket_inode) {
+                    inbound.count_socket_drops(drops);
+                }
+            }
             let link = inbound.counters();
             link_health.set(InputCounters {
                 rejected: link.refused(&inbound.decode_counters()) - link.link_dropped(),
@@ -453,6 +509,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     ("mocap_ref", counters.mocap_refused),
                     ("flood", counters.flood_dropped),
                     ("oversized", counters.oversized),
+                    ("sock_drops", counters.socket_drops),
                     ("setpoints", counters.setpoints),
                     ("mocap", counters.mocap_poses),
                     ("sp_used", s.offboard_accepted),
@@ -480,6 +537,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                         dropped = flooded,
                         queue_full = counters.flood_dropped,
                         oversized = counters.oversized,
+                        socket = counters.socket_drops,
                         "ground link flooded: datagrams dropped unread"
                     );
                     out.push(telemetry::status_text(
@@ -564,10 +622,25 @@ fn receive_loop(
     queue: &mpsc::SyncSender<(u64, Vec<u8>)>,
     stop: &AtomicBool,
     dropped: &LinkDrops,
+    budget: ReadBudget,
 ) {
     let mut buf = vec![0u8; 65_536];
+    let mut period_start = std::time::Instant::now();
+    let mut read_this_period = 0usize;
     while !stop.load(Ordering::Relaxed) {
-        match socket.recv_from(&mut buf) {
+        if read_this_period >= budget.datagrams {
+            let elapsed = period_start.elapsed();
+            if elapsed < budget.period {
+                std::thread::sleep(budget.period - elapsed);
+            }
+            period_start = std::time::Instant::now();
+            read_this_period = 0;
+        }
+        let received = socket.recv_from(&mut buf);
+        if received.is_ok() {
+            read_this_period += 1;
+        }
+        match received {
             Ok((len, _from)) if len > MAX_DATAGRAM_BYTES => {
                 dropped.oversized.fetch_add(1, Ordering::Relaxed);
             }

@@ -13,7 +13,8 @@ use voliro_system_tests::{bin_dir, config_dir, scratch_dir};
 #[test]
 fn the_generated_units_pass_systemd_analyze_verify() {
     let out = scratch_dir("units");
-    for hardware in ["real", "simulated"] {
+    // The vehicle's set with its ground link (an optional process), and the simulated one.
+    for (hardware, with) in [("real", Some("gcs-bridge")), ("simulated", None)] {
         let dir = out.join(hardware);
         let status = Command::new(bin_dir().join("voliro"))
             .args(["systemd", "--out"])
@@ -24,6 +25,7 @@ fn the_generated_units_pass_systemd_analyze_verify() {
             .arg(config_dir().canonicalize().unwrap())
             .args(["--hardware", hardware, "--config-dir"])
             .arg(config_dir())
+            .args(with.map(|w| ["--with", w]).into_iter().flatten())
             .status()
             .unwrap();
         assert!(status.success());
@@ -36,8 +38,9 @@ fn the_generated_units_pass_systemd_analyze_verify() {
                     .is_some_and(|e| e == "service" || e == "target")
             })
             .collect();
-        // Every process of the selection, the keeper and the target.
-        let expected = if hardware == "real" { 9 } else { 8 };
+        // Every process of the selection (with the ground link on the vehicle), the keeper
+        // and the target.
+        let expected = if hardware == "real" { 10 } else { 8 };
         assert_eq!(units.len(), expected, "{units:?}");
         let verify = Command::new("systemd-analyze")
             .arg("verify")

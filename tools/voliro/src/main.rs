@@ -175,6 +175,10 @@ enum Command {
         /// checkout's).
         #[arg(long)]
         config_dir: Option<PathBuf>,
+        /// An optional process of stack.toml to run as a unit too (`gcs-bridge`: the ground
+        /// link). Repeatable
+        #[arg(long = "with", value_name = "PROCESS")]
+        with: Vec<String>,
     },
     /// Inject a fault into a running stack; exits 0 only once the process that applies it says
     /// it is in effect. `--list` prints every target and kind that exists.
@@ -643,6 +647,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             hardware,
             scenario,
             config_dir,
+            with,
         } => {
             let source = sim::find_config_dir(config_dir.as_deref(), &self::bin_dir()?)?;
             let stack: voliro_supervisor::StackConfig = load_config(
@@ -657,6 +662,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 user,
                 hardware: launch_hardware(hardware),
                 scenario,
+                with,
             };
             for path in voliro_cli::systemd_units::write_units(&stack, &source, &options, &out)? {
                 println!("{}", path.display());

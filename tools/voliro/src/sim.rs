@@ -130,7 +130,33 @@ pub fn flight_time_limit_s(scenario: &Scenario, flight: &voliro_commander::Fligh
     scenario.flight_end_s() + holds_s + flight.landing_time_limit_s(scenario.max_height_m())
 }
 
+/// Without `--log`, the processes' logs (and the recording) go to a scratch directory of this
+/// run, which a run that succeeds removes: a Monte-Carlo set would otherwise leave tens of
+/// megabytes per run behind. A failed run keeps it, and says where.
+fn scratch_dir(options: &SimOptions) -> PathBuf {
+    std::env::temp_dir().join(format!("voliro-{}", options.namespace))
+}
+
 pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
+    let result = run_flight(options);
+    if options.log_dir.is_none() {
+        let scratch = scratch_dir(options);
+        match &result {
+            Ok(_) => {
+                if let Err(e) = std::fs::remove_dir_all(&scratch) {
+                    tracing::warn!(dir = %scratch.display(), error = %e, "cannot remove the run's scratch directory");
+                }
+            }
+            Err(_) => tracing::warn!(
+                dir = %scratch.display(),
+                "the run failed: its processes' logs are kept there"
+            ),
+        }
+    }
+    result
+}
+
+fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
     let started = Instant::now();
     let emulated = options.hardware == HardwareMode::Emulated;
     let realtime = options.realtime || emulated;
@@ -178,7 +204,7 @@ pub fn run(options: &SimOptions) -> anyhow::Result<SimResult> {
     // Process logs go to the log directory, or to a scratch directory of this run.
     let work_dir = match &options.log_dir {
         Some(dir) => dir.clone(),
-        None => std::env::temp_dir().join(format!("voliro-{}", options.namespace)),
+        None => scratch_dir(options),
     };
     std::fs::create_dir_all(&work_dir)
         .with_context(|| format!("cannot create {}", work_dir.display()))?;

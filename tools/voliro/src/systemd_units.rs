@@ -40,6 +40,8 @@ pub struct UnitOptions {
     pub hardware: HardwareMode,
     /// The commander's mission.
     pub scenario: String,
+    /// The optional processes of stack.toml that get a unit too (e.g. `gcs-bridge`).
+    pub with: Vec<String>,
 }
 
 /// The directory under /run the units share, and iceoryx2's root inside it.
@@ -56,7 +58,9 @@ const KEEPER: &str = "voliro-keeper.service";
 /// The running processes that produce what `process` triggers on or reads: it wants them,
 /// and starts after them. The graph is a loop, closed by the actuator command: a process that
 /// takes the command (a driver, the simulated world) starts without waiting for the allocator,
-/// so that the ordering has no cycle.
+/// so that the ordering has no cycle. An optional process (the ground link) is nobody's
+/// prerequisite: the stack flies without it, and it both reads the chain and feeds it (mocap,
+/// setpoints), which would close another cycle.
 fn producers<'a>(
     stack: &'a StackConfig,
     process: &ProcessConfig,
@@ -69,7 +73,7 @@ fn producers<'a>(
     let mut names: Vec<&str> = stack
         .processes
         .iter()
-        .filter(|p| p.publishes.iter().any(|t| wanted.contains(&t)))
+        .filter(|p| !p.optional && p.publishes.iter().any(|t| wanted.contains(&t)))
         .map(|p| p.name.as_str())
         .filter(|n| *n != process.name && running.contains(n))
         .collect();
@@ -259,8 +263,17 @@ pub fn write_units(
     if options.namespace.is_empty() || options.namespace.contains(char::is_whitespace) {
         anyhow::bail!("namespace {:?}: must be one word", options.namespace);
     }
+    for name in &options.with {
+        if !stack
+            .processes
+            .iter()
+            .any(|p| p.optional && &p.name == name)
+        {
+            anyhow::bail!("--with {name}: stack.toml has no optional process of that name");
+        }
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let processes = stack_plan::selected(stack, options.hardware, &[]);
+    let processes = stack_plan::selected(stack, options.hardware, &options.with);
     let running: Vec<&str> = processes.iter().map(|p| p.name.as_str()).collect();
     let mut written = Vec::new();
     for p in &processes {
@@ -304,7 +317,33 @@ mod tests {
             user: "voliro".into(),
             hardware,
             scenario: "hold".into(),
+            with: Vec::new(),
         }
+    }
+
+    #[test]
+    fn an_optional_process_gets_a_unit_only_when_asked_for() {
+        let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let out = std::env::temp_dir().join(format!("voliro-units-with-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let without = write_units(&shipped(), &source, &options(HardwareMode::Real), &out).unwrap();
+        assert!(!without
+            .iter()
+            .any(|p| p.ends_with("voliro-gcs-bridge.service")));
+        let mut o = options(HardwareMode::Real);
+        o.with = vec!["gcs-bridge".into()];
+        let with = write_units(&shipped(), &source, &o, &out).unwrap();
+        assert!(with
+            .iter()
+            .any(|p| p.ends_with("voliro-gcs-bridge.service")));
+        let target = std::fs::read_to_string(out.join("voliro.target")).unwrap();
+        assert!(target.contains("voliro-gcs-bridge.service"), "{target}");
+        o.with = vec!["allocator".into()];
+        let e = write_units(&shipped(), &source, &o, &out)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no optional process"), "{e}");
+        let _ = std::fs::remove_dir_all(&out);
     }
 
     #[test]

@@ -186,7 +186,7 @@ fn controllers(
     iterations: usize,
 ) -> anyhow::Result<Vec<ComputeResult>> {
     use voliro_attitude_control::{
-        AttitudeControlConfig, AttitudeController, AttitudeReference, AttitudeState,
+        AttitudeControlConfig, AttitudeController, AttitudeReference, AttitudeState, MeasuredWrench,
     };
     use voliro_position_control::{
         PositionControlConfig, PositionController, PositionReference, PositionState,
@@ -224,7 +224,13 @@ fn controllers(
                 velocity_m_s: Vector3::new(0.0, 0.01, 0.0),
                 attitude: tilted,
             };
-            std::hint::black_box(position.update(&state, &reference, true));
+            // Inputs through black_box too: constant inputs would let the compiler hoist the
+            // work out of the loop.
+            std::hint::black_box(position.update(
+                std::hint::black_box(&state),
+                std::hint::black_box(&reference),
+                true,
+            ));
         },
     )];
     let state = AttitudeState {
@@ -236,12 +242,22 @@ fn controllers(
         body_rate_rad_s: Vector3::zeros(),
     };
     let force = Vector3::new(0.0, 0.0, -vehicle.mass_kg * 9.81);
+    let measured = MeasuredWrench {
+        force_body_n: force,
+        moment_body_n_m: Vector3::new(0.01, -0.02, 0.0),
+    };
     results.push(time(
         "attitude control (one cycle)",
         iterations,
-        String::new(),
-        |_| {
-            std::hint::black_box(attitude.update(&state, &attitude_reference, &force));
+        "with its external-moment observer, as configured".into(),
+        |i| {
+            std::hint::black_box(attitude.update_observed(
+                std::hint::black_box(&state),
+                std::hint::black_box(&attitude_reference),
+                std::hint::black_box(&force),
+                Some(1_000_000 * (i as u64 + 1)),
+                Some(std::hint::black_box(&measured)),
+            ));
         },
     ));
     Ok(results)

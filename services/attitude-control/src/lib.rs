@@ -500,22 +500,30 @@ mod tests {
         assert_eq!(r.body_rate_rad_s, Vector3::zeros());
     }
 
+    /// The tests' gains and limits: the observer off, on the command source without a lag.
+    fn config() -> AttitudeControlConfig {
+        AttitudeControlConfig {
+            k_attitude_per_s: [6.0, 6.0, 4.0],
+            k_rate_per_s: [25.0, 25.0, 15.0],
+            max_body_rate_rad_s: 3.0,
+            setpoint_max_age_s: 0.5,
+            estimate_max_age_s: 0.02,
+            force_deadline_s: 0.05,
+            external_moment_observer: false,
+            external_moment_time_constant_s: 0.05,
+            external_moment_limit_n_m: 1.0,
+            max_dt_s: 0.05,
+            external_moment_actuator_lag_s: 0.0,
+            external_moment_source: MomentSource::Command,
+            external_moment_measured_max_age_s: 0.003,
+        }
+    }
+
     fn controller(com_offset_m: Vector3<f64>) -> AttitudeController {
         AttitudeController::new(
             AttitudeControlConfig {
-                k_attitude_per_s: [6.0, 6.0, 4.0],
                 k_rate_per_s: [20.0, 20.0, 10.0],
-                max_body_rate_rad_s: 3.0,
-                setpoint_max_age_s: 0.5,
-                estimate_max_age_s: 0.02,
-                force_deadline_s: 0.05,
-                external_moment_observer: false,
-                external_moment_time_constant_s: 0.05,
-                external_moment_limit_n_m: 1.0,
-                max_dt_s: 0.05,
-                external_moment_actuator_lag_s: 0.0,
-                external_moment_source: MomentSource::Command,
-                external_moment_measured_max_age_s: 0.003,
+                ..config()
             },
             Matrix3::from_diagonal(&Vector3::new(0.03, 0.04, 0.09)),
             com_offset_m,
@@ -678,19 +686,8 @@ mod tests {
         let fly = |observer: bool| {
             let mut c = AttitudeController::new(
                 AttitudeControlConfig {
-                    k_attitude_per_s: [6.0, 6.0, 4.0],
-                    k_rate_per_s: [25.0, 25.0, 15.0],
-                    max_body_rate_rad_s: 3.0,
-                    setpoint_max_age_s: 0.5,
-                    estimate_max_age_s: 0.02,
-                    force_deadline_s: 0.05,
                     external_moment_observer: observer,
-                    external_moment_time_constant_s: 0.05,
-                    external_moment_limit_n_m: 1.0,
-                    max_dt_s: 0.05,
-                    external_moment_actuator_lag_s: 0.0,
-                    external_moment_source: MomentSource::Command,
-                    external_moment_measured_max_age_s: 0.003,
+                    ..config()
                 },
                 Matrix3::from_diagonal(&Vector3::new(0.03, 0.04, 0.09)),
                 Vector3::zeros(),
@@ -742,19 +739,10 @@ mod tests {
         let fly = |source: MomentSource| {
             let mut c = AttitudeController::new(
                 AttitudeControlConfig {
-                    k_attitude_per_s: [6.0, 6.0, 4.0],
-                    k_rate_per_s: [25.0, 25.0, 15.0],
-                    max_body_rate_rad_s: 3.0,
-                    setpoint_max_age_s: 0.5,
-                    estimate_max_age_s: 0.02,
-                    force_deadline_s: 0.05,
                     external_moment_observer: true,
-                    external_moment_time_constant_s: 0.05,
-                    external_moment_limit_n_m: 1.0,
-                    max_dt_s: 0.05,
                     external_moment_actuator_lag_s: 0.0135,
                     external_moment_source: source,
-                    external_moment_measured_max_age_s: 0.003,
+                    ..config()
                 },
                 inertia,
                 Vector3::zeros(),

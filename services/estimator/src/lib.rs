@@ -36,6 +36,7 @@
 //! data. The mocap timeout is measured on the IMU stamps.
 
 mod buffer;
+pub mod bus;
 pub mod config;
 mod estimator;
 mod handover;

@@ -2,10 +2,7 @@
 //! publish the state.
 
 use anyhow::Context;
-use voliro_estimator::{
-    Estimator, EstimatorConfig, EstimatorStatus, ImuError, ImuInput, MocapInput, MocapOutcome,
-};
-use voliro_runtime::convert::{array, quaternion, vector, wxyz};
+use voliro_estimator::{bus, Estimator, EstimatorConfig, ImuError, MocapOutcome};
 use voliro_runtime::prelude::*;
 
 use interfaces::{EstimatorState, ImuSample, MocapPose, StateEstimate, Topic};
@@ -24,27 +21,11 @@ struct EstimatorTask {
     refused_mocap: u64,
 }
 
-fn status(status: EstimatorStatus) -> interfaces::EstimatorStatus {
-    match status {
-        EstimatorStatus::Initializing => interfaces::EstimatorStatus::Initializing,
-        EstimatorStatus::Tracking => interfaces::EstimatorStatus::Tracking,
-        EstimatorStatus::MocapTimeout => interfaces::EstimatorStatus::MocapTimeout,
-        EstimatorStatus::Fault => interfaces::EstimatorStatus::Fault,
-        EstimatorStatus::ImuDegraded => interfaces::EstimatorStatus::ImuDegraded,
-        EstimatorStatus::ImuLost => interfaces::EstimatorStatus::ImuLost,
-    }
-}
-
 impl Task for EstimatorTask {
     type Trigger = ImuSample;
 
     fn on_trigger(&mut self, imu: &ImuSample) -> Result<Flow, TaskError> {
-        let input = ImuInput {
-            stamp_ns: imu.sample_stamp_ns,
-            gyro_rad_s: vector(&imu.gyro_rad_s),
-            accel_m_s2: vector(&imu.accel_m_s2),
-        };
-        match self.estimator.on_imu(input) {
+        match self.estimator.on_imu(bus::imu_input(imu)) {
             Ok(()) => {}
             // Bridged (the sample was used): a report, not a refusal.
             Err(e @ ImuError::Gap { .. }) => {
@@ -65,12 +46,7 @@ impl Task for EstimatorTask {
         let estimator = &mut self.estimator;
         let refused = &mut self.refused_mocap;
         self.mocap.receive_each(|pose| {
-            let input = MocapInput {
-                capture_stamp_ns: pose.capture_stamp_ns,
-                position_m: vector(&pose.position_m),
-                attitude: quaternion(&pose.attitude_q_wxyz),
-            };
-            match estimator.on_mocap(input) {
+            match estimator.on_mocap(bus::mocap_input(pose)) {
                 Ok(MocapOutcome::Rejected(reason)) => {
                     tracing::warn!(capture_ns = pose.capture_stamp_ns, ?reason, "mocap pose rejected")
                 }
@@ -81,26 +57,8 @@ impl Task for EstimatorTask {
                 }
             }
         })?;
-        let e = self.estimator.estimate();
         self.state.publish(
-            StateEstimate {
-                status: status(e.status),
-                position_m: array(&e.position_m),
-                velocity_m_s: array(&e.velocity_m_s),
-                attitude_q_wxyz: wxyz(&e.attitude),
-                body_rate_rad_s: array(&e.body_rate_rad_s),
-                gyro_bias_rad_s: array(&e.gyro_bias_rad_s),
-                accel_bias_m_s2: array(&e.accel_bias_m_s2),
-                covariance_diagonal: e.covariance_diagonal,
-                mocap_fused_count: e.mocap_fused_count,
-                mocap_rejected_count: e.mocap_rejected_count,
-                imu_refused_count: e.imu_refused_count,
-                mocap_position_std_m: e.mocap_position_std_m,
-                mocap_attitude_std_rad: e.mocap_attitude_std_rad,
-                last_fused_capture_ns: e.last_fused_capture_ns.unwrap_or(0),
-                propagated_stamp_ns: e.stamp_ns,
-                ..Default::default()
-            },
+            bus::state_estimate(&self.estimator.estimate()),
             imu.header.stamp_ns,
             imu.header.cycle_stamp_ns,
         )?;

@@ -28,11 +28,8 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use serde::Serialize;
 use serde_json::Value;
-use voliro_estimator::{
-    Estimator, EstimatorConfig, EstimatorStatus, ImuError, ImuInput, MocapInput,
-};
+use voliro_estimator::{bus, Estimator, EstimatorConfig, ImuError};
 use voliro_interfaces as ifc;
-use voliro_runtime::convert::{array, quaternion, vector, wxyz};
 use voliro_runtime::prelude::*;
 
 use crate::mcap_log::json::JsonField;
@@ -162,17 +159,6 @@ pub fn compare_estimates(
     c
 }
 
-fn status(status: EstimatorStatus) -> ifc::EstimatorStatus {
-    match status {
-        EstimatorStatus::Initializing => ifc::EstimatorStatus::Initializing,
-        EstimatorStatus::Tracking => ifc::EstimatorStatus::Tracking,
-        EstimatorStatus::MocapTimeout => ifc::EstimatorStatus::MocapTimeout,
-        EstimatorStatus::Fault => ifc::EstimatorStatus::Fault,
-        EstimatorStatus::ImuDegraded => ifc::EstimatorStatus::ImuDegraded,
-        EstimatorStatus::ImuLost => ifc::EstimatorStatus::ImuLost,
-    }
-}
-
 /// The estimator library on the recorded IMU and mocap, in the service's order: each IMU
 /// sample, then the poses published up to its cycle (the simulator publishes a cycle's poses
 /// before its IMU sample, and in lockstep the next cycle only after this one's answer).
@@ -186,12 +172,7 @@ pub fn estimator_in_process(
     let mut next_pose = 0;
     let mut out = Vec::with_capacity(imu.len());
     for sample in &imu {
-        let input = ImuInput {
-            stamp_ns: sample.sample_stamp_ns,
-            gyro_rad_s: vector(&sample.gyro_rad_s),
-            accel_m_s2: vector(&sample.accel_m_s2),
-        };
-        match estimator.on_imu(input) {
+        match estimator.on_imu(bus::imu_input(sample)) {
             Ok(()) | Err(ImuError::Gap { .. }) => {}
             Err(e) => {
                 tracing::warn!(stamp_ns = sample.sample_stamp_ns, error = %e, "IMU sample refused")
@@ -202,38 +183,17 @@ pub fn estimator_in_process(
             .filter(|p| p.header.cycle_stamp_ns <= sample.header.cycle_stamp_ns)
         {
             next_pose += 1;
-            let input = MocapInput {
-                capture_stamp_ns: pose.capture_stamp_ns,
-                position_m: vector(&pose.position_m),
-                attitude: quaternion(&pose.attitude_q_wxyz),
-            };
-            if let Err(e) = estimator.on_mocap(input) {
+            if let Err(e) = estimator.on_mocap(bus::mocap_input(pose)) {
                 tracing::warn!(capture_ns = pose.capture_stamp_ns, error = %e, "mocap pose refused");
             }
         }
-        let e = estimator.estimate();
         out.push(ifc::StateEstimate {
             header: ifc::Header {
                 stamp_ns: sample.header.stamp_ns,
                 cycle_stamp_ns: sample.header.cycle_stamp_ns,
                 ..Default::default()
             },
-            status: status(e.status),
-            position_m: array(&e.position_m),
-            velocity_m_s: array(&e.velocity_m_s),
-            attitude_q_wxyz: wxyz(&e.attitude),
-            body_rate_rad_s: array(&e.body_rate_rad_s),
-            gyro_bias_rad_s: array(&e.gyro_bias_rad_s),
-            accel_bias_m_s2: array(&e.accel_bias_m_s2),
-            covariance_diagonal: e.covariance_diagonal,
-            mocap_fused_count: e.mocap_fused_count,
-            mocap_rejected_count: e.mocap_rejected_count,
-            imu_refused_count: e.imu_refused_count,
-            mocap_position_std_m: e.mocap_position_std_m,
-            mocap_attitude_std_rad: e.mocap_attitude_std_rad,
-            last_fused_capture_ns: e.last_fused_capture_ns.unwrap_or(0),
-            propagated_stamp_ns: e.stamp_ns,
-            ..Default::default()
+            ..bus::state_estimate(&estimator.estimate())
         });
     }
     Ok(out)

@@ -19,9 +19,16 @@ fn a_quick_bench_measures_every_part_and_writes_the_report() {
     };
 
     // The baselines: three transports (the stack's with two wake-ups), back to back and at
-    // 1 kHz, each with cycles timed.
+    // 1 kHz, each where the scheduler puts it and on one CPU, each with cycles timed.
     let rings = list("rings");
-    assert_eq!(rings.len(), 8, "{rings:?}");
+    assert_eq!(rings.len(), 16, "{rings:?}");
+    for placement in ["any", "one-cpu"] {
+        assert_eq!(
+            rings.iter().filter(|r| r["placement"] == placement).count(),
+            8,
+            "{rings:?}"
+        );
+    }
     for transport in ["futex", "uds", "stack"] {
         assert!(
             rings.iter().any(|r| r["transport"] == transport),
@@ -34,12 +41,18 @@ fn a_quick_bench_measures_every_part_and_writes_the_report() {
         assert_eq!(ring["stages"], 5);
     }
 
-    // Lockstep with each wake-up mechanism; the counts per step follow the mechanism.
+    // Lockstep with each wake-up mechanism, on one CPU and anywhere; the counts per step
+    // follow the mechanism.
     let lockstep = list("lockstep");
+    assert_eq!(lockstep.len(), 6, "{lockstep:?}");
+    let anywhere = lockstep
+        .iter()
+        .find(|l| l["wakeup"] == "futex" && l["placement"] == "any")
+        .expect("a lockstep run placed anywhere");
     let mechanism = |name: &str| {
         lockstep
             .iter()
-            .find(|l| l["wakeup"] == name)
+            .find(|l| l["wakeup"] == name && l["placement"] == "one-cpu")
             .unwrap_or_else(|| panic!("no lockstep run with {name}"))
             .clone()
     };
@@ -62,6 +75,10 @@ fn a_quick_bench_measures_every_part_and_writes_the_report() {
             "{run}"
         );
     }
+    assert_eq!(
+        anywhere["steps"], futex["steps"],
+        "the same flight, wherever the processes run"
+    );
     let listeners = |run: &serde_json::Value| {
         run["wakeups_per_step"]["listeners_notified"]
             .as_f64()
@@ -78,9 +95,18 @@ fn a_quick_bench_measures_every_part_and_writes_the_report() {
         doorbell["wake_syscalls"].as_f64().unwrap() <= doorbell["notifications"].as_f64().unwrap()
     );
 
-    // Real time: with and without SCHED_FIFO, each with and without the hog.
+    // Real time: with and without SCHED_FIFO, each with and without the hog; with
+    // SCHED_FIFO on one CPU too.
     let realtime = list("realtime");
-    assert_eq!(realtime.len(), 4, "{realtime:?}");
+    assert_eq!(realtime.len(), 6, "{realtime:?}");
+    assert_eq!(
+        realtime
+            .iter()
+            .filter(|r| r["placement"] == "one-cpu")
+            .count(),
+        2,
+        "{realtime:?}"
+    );
     for run in &realtime {
         assert!(run["steps"].as_u64().unwrap() > 0, "{run}");
         assert!(
@@ -121,7 +147,7 @@ fn a_quick_bench_measures_every_part_and_writes_the_report() {
             .iter()
             .map(|s| s["simulations"].as_u64().unwrap())
             .collect::<Vec<_>>(),
-        [1, 2]
+        [1, 2, 1, 2]
     );
     let sizes = list("sizes");
     assert_eq!(

@@ -19,6 +19,8 @@ pub struct ProcessSpec {
     pub log_file: PathBuf,
     /// `SCHED_FIFO` priority in real time; None in lockstep.
     pub realtime_priority: Option<u8>,
+    /// The one CPU it runs on (`crate::placement`); None: any.
+    pub cpu: Option<usize>,
 }
 
 /// The per-instance part of the command line.
@@ -70,6 +72,9 @@ impl ProcessSpec {
                 libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
                 Ok(())
             });
+        }
+        if let Some(cpu) = self.cpu {
+            crate::placement::pin_to_cpu(&mut command, cpu);
         }
         command
             .arg("--config-dir")

@@ -12,6 +12,9 @@ use serde::Deserialize;
 pub struct StackConfig {
     #[serde(rename = "process")]
     pub processes: Vec<ProcessConfig>,
+    /// Which CPUs the processes run on, in lockstep and in real time (`placement`).
+    #[serde(default)]
+    pub placement: crate::placement::PlacementConfig,
 }
 
 /// When a process that has ended is started again.
@@ -222,6 +225,32 @@ mod tests {
 
     const RESTARTS: &str =
         "restart = \"on-failure\"\nrestart_limit = { count = 3, within_s = 10.0 }\n";
+
+    #[test]
+    fn placement_defaults_to_one_cpu_in_lockstep_and_a_wrong_one_is_refused_by_name() {
+        use crate::placement::Placement;
+        let default = stack(RESTARTS).unwrap().placement;
+        assert_eq!(
+            (default.lockstep, default.realtime),
+            (Placement::OneCpu, Placement::Any)
+        );
+        let placed = |table: &str| {
+            let text = format!("{table}\n{ESTIMATOR}{RESTARTS}");
+            toml::from_str::<StackConfig>(&text).map_err(|e| e.to_string())
+        };
+        let given = placed("[placement]\nlockstep = \"any\"\nrealtime = \"one-cpu\"")
+            .unwrap()
+            .placement;
+        assert_eq!(
+            (given.lockstep, given.realtime),
+            (Placement::Any, Placement::OneCpu)
+        );
+        let e = placed("[placement]\nlockstep = \"fast\"").unwrap_err();
+        assert!(
+            e.contains("lockstep = \"fast\"") && e.contains("one-cpu"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn a_realtime_priority_outside_sched_fifo_is_refused_by_name() {

@@ -7,6 +7,7 @@ pub mod child;
 pub mod config;
 pub mod faults;
 pub mod keeper;
+pub mod placement;
 pub mod supervisor;
 pub mod swap;
 
@@ -14,5 +15,6 @@ pub use child::{Ending, ProcessSpec, Start};
 pub use config::{
     ProcessConfig, RestartLimit, RestartPolicy, StackConfig, StackConfigError, WhenMissing,
 };
+pub use placement::{CpuClaim, Placement, PlacementConfig};
 pub use supervisor::{ActionRecord, Ended, Supervisor};
 pub use swap::SwapTo;

@@ -179,6 +179,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
     });
     std::fs::create_dir_all(&work_dir)
         .with_context(|| format!("cannot create {}", work_dir.display()))?;
+    let cpu_claim = stack_plan::claim_cpu(stack.placement.realtime)?;
     let plan = stack_plan::plan(
         &stack,
         &PlanOptions {
@@ -196,6 +197,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
             extra_peers: &[],
             extra_args: &Default::default(),
             with: &options.with,
+            cpu: cpu_claim.as_ref().map(voliro_supervisor::CpuClaim::cpu),
         },
     )?;
     for (spec, _) in &plan.specs {

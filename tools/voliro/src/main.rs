@@ -73,6 +73,11 @@ enum Command {
         /// real time only). Repeatable.
         #[arg(long, value_name = "PROCESS")]
         with: Vec<String>,
+        /// Where the stack's processes run: `one-cpu` (all on the CPU the fewest running
+        /// stacks hold) or `any` (the scheduler's choice). Default: stack.toml's `[placement]`
+        /// (one CPU in lockstep, any in real time). Never changes what a lockstep run computes.
+        #[arg(long, value_parser = voliro_supervisor::Placement::parse)]
+        placement: Option<voliro_supervisor::Placement>,
         /// SIGKILL `<process>` at simulated time `<t_s>` (lockstep); the supervisor restarts it
         /// per its policy, resuming from its last state. Repeatable.
         #[arg(long, value_name = "PROCESS@T_S")]
@@ -431,6 +436,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             montecarlo,
             run_set,
             with,
+            placement,
         } => {
             let bin_dir = bin_dir()?;
             if !run_set.merge.is_empty() {
@@ -456,6 +462,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     ("--swap", !swap.is_empty()),
                     ("--kill", !kill.is_empty()),
                     ("--hang", !hang.is_empty()),
+                    ("--placement", placement.is_some()),
                 ];
                 if let Some((option, _)) = per_run.iter().find(|(_, given)| *given) {
                     anyhow::bail!("--runs flies lockstep runs of their own seeds and namespaces: {option} is not an option of a run set");
@@ -533,6 +540,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     config_dir: swap_config_dir.map(absolute).transpose()?,
                 },
                 with,
+                placement,
             };
             let result = sim::run(&options)?;
             if let Some(draw) = draw {

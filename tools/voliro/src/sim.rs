@@ -18,7 +18,7 @@ use crate::recorder::Recorder;
 use crate::schedule::{self, Scheduled, Scheduler};
 use crate::scheduled_faults;
 use crate::stack_plan::{self, PlanOptions};
-use voliro_supervisor::{ActionRecord, Ended, StackConfig, Supervisor, SwapTo};
+use voliro_supervisor::{ActionRecord, CpuClaim, Ended, StackConfig, Supervisor, SwapTo};
 
 /// What the simulator reports at the end of a lockstep run (written by the simulator as JSON).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -84,6 +84,10 @@ pub struct SimResult {
     pub chain_latency_us: LatencySummary,
     /// The active instance of every process at the end of the flight.
     pub processes: Vec<ProcessInfo>,
+    /// `placement` (stack.toml, `--placement`) of the run: `one-cpu` or `any`.
+    pub placement: voliro_supervisor::Placement,
+    /// The CPU every process ran on (`one-cpu`); None: any.
+    pub cpu: Option<usize>,
     /// `--swap`: each swap, its instant, the instances and the outcome (`done` or why not).
     pub swaps: Vec<ActionRecord>,
     /// `--kill`: each kill, its instant, the dead and the restarted instance, the outcome and
@@ -119,6 +123,8 @@ pub struct SimOptions {
     pub swap_to: SwapTo,
     /// Optional processes to start as well (`--with gcs-bridge`).
     pub with: Vec<String>,
+    /// Where the processes run; None: stack.toml's `[placement]` for the mode.
+    pub placement: Option<voliro_supervisor::Placement>,
 }
 
 /// The longest a flight of `scenario` may run, on the stack clock, s: the mission from its
@@ -211,6 +217,13 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
     let report_path = work_dir.join("simulator-report.json");
     let _ = std::fs::remove_file(&report_path);
     let pauses = schedule::pause_times(&actions);
+    let placement = options.placement.unwrap_or(if realtime {
+        stack.placement.realtime
+    } else {
+        stack.placement.lockstep
+    });
+    // Held until the run ends: other runs then see this CPU taken.
+    let cpu_claim = stack_plan::claim_cpu(placement)?;
     let plan = stack_plan::plan(
         &stack,
         &PlanOptions {
@@ -228,6 +241,7 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
             extra_peers: &["voliro"],
             extra_args: &fault_plan.args,
             with: &options.with,
+            cpu: cpu_claim.as_ref().map(CpuClaim::cpu),
         },
     )?;
 
@@ -358,6 +372,8 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
             .into_iter()
             .map(|(name, pid)| ProcessInfo { name, pid })
             .collect(),
+        placement,
+        cpu: cpu_claim.as_ref().map(CpuClaim::cpu),
         swaps,
         kills,
         faults,

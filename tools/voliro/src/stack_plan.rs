@@ -5,7 +5,9 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use voliro_supervisor::{Ended, ProcessConfig, ProcessSpec, StackConfig, Supervisor};
+use voliro_supervisor::{
+    CpuClaim, Ended, Placement, ProcessConfig, ProcessSpec, StackConfig, Supervisor,
+};
 
 use crate::hardware::{self, HardwareMode, RunDirs};
 
@@ -37,6 +39,8 @@ pub struct PlanOptions<'a> {
     pub extra_args: &'a std::collections::BTreeMap<String, Vec<String>>,
     /// The optional processes to start (`--with`).
     pub with: &'a [String],
+    /// The one CPU every process runs on (`claim_cpu`); None: any.
+    pub cpu: Option<usize>,
 }
 
 /// The processes to run and where their config is.
@@ -153,6 +157,7 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackP
                 // Real time only: in lockstep the machine's load changes the speed, never the
                 // result.
                 realtime_priority: p.realtime_priority.filter(|_| realtime),
+                cpu: options.cpu,
             };
             (spec, p.clone())
         })
@@ -162,6 +167,25 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackP
         run_dirs,
         config_dir,
     })
+}
+
+/// The CPU a run with `placement` holds for its processes, if one (`voliro_supervisor::
+/// placement`). Every slot taken (dozens of runs per CPU): the run goes unplaced, and says so.
+pub fn claim_cpu(placement: Placement) -> anyhow::Result<Option<CpuClaim>> {
+    if placement == Placement::Any {
+        return Ok(None);
+    }
+    let claim = CpuClaim::least_held()
+        .map_err(|e| anyhow::anyhow!("cannot claim a CPU for the stack: {e}"))?;
+    match &claim {
+        Some(claim) => tracing::info!(
+            cpu = claim.cpu(),
+            other_stacks_on_it = claim.others_on_cpu(),
+            "the stack's processes run on one CPU"
+        ),
+        None => tracing::warn!("every CPU slot is claimed: the stack's processes run anywhere"),
+    }
+    Ok(claim)
 }
 
 /// Starts every process of the plan. With emulated hardware the simulator goes first: it owns

@@ -17,6 +17,7 @@ use anyhow::{bail, Context};
 use serde::Serialize;
 
 use ring::{StageReport, Transport};
+use voliro_supervisor::{CpuClaim, Placement};
 
 /// `voliro bench`.
 #[derive(Debug, Clone, clap::Args)]
@@ -75,20 +76,43 @@ pub struct BenchReport {
 }
 
 impl BenchReport {
-    /// The baseline ring `transport` (back to back, 136 B), if measured.
+    /// The baseline ring `transport` (back to back, 136 B) where the scheduler put it, if
+    /// measured: the floor.
     pub fn baseline(&self, transport: Transport, wakeup: &str) -> Option<&RingResult> {
-        self.rings.iter().find(|r| {
-            r.transport == transport
-                && r.rate_hz == 0.0
-                && (transport != Transport::Stack || r.wakeup == wakeup)
-        })
+        self.baseline_on(transport, wakeup, Placement::Any)
     }
 
-    /// The ring `transport` paced at 1 kHz, if measured.
-    pub fn paced(&self, transport: Transport, wakeup: &str) -> Option<&RingResult> {
+    /// The baseline ring `transport` placed so, if measured.
+    pub fn baseline_on(
+        &self,
+        transport: Transport,
+        wakeup: &str,
+        placement: Placement,
+    ) -> Option<&RingResult> {
+        self.ring(transport, wakeup, placement, false)
+    }
+
+    /// The ring `transport` paced at 1 kHz, placed so, if measured.
+    pub fn paced_on(
+        &self,
+        transport: Transport,
+        wakeup: &str,
+        placement: Placement,
+    ) -> Option<&RingResult> {
+        self.ring(transport, wakeup, placement, true)
+    }
+
+    fn ring(
+        &self,
+        transport: Transport,
+        wakeup: &str,
+        placement: Placement,
+        paced: bool,
+    ) -> Option<&RingResult> {
         self.rings.iter().find(|r| {
             r.transport == transport
-                && r.rate_hz > 0.0
+                && (r.rate_hz > 0.0) == paced
+                && r.placement == placement
                 && (transport != Transport::Stack || r.wakeup == wakeup)
         })
     }
@@ -136,6 +160,8 @@ pub struct RingResult {
     pub wakeup: String,
     pub stages: usize,
     pub message_bytes: usize,
+    /// `one-cpu`: every stage on one CPU; `any`: where the scheduler puts them.
+    pub placement: Placement,
     /// 0: back to back.
     pub rate_hz: f64,
     pub cycles: usize,
@@ -184,11 +210,12 @@ pub fn run(args: &BenchArgs, bin_dir: &Path) -> anyhow::Result<BenchReport> {
         scale: Vec::new(),
         sizes: Vec::new(),
     };
-    let ring = |transport, wakeup: &'static str, size, rate_hz, cycles| RingRun {
+    let ring = |transport, wakeup: &'static str, size, rate_hz, cycles, placement| RingRun {
         exe: &exe,
         config_dir: &config_dir,
         transport,
         wakeup,
+        placement,
         stages: 5,
         size,
         rate_hz,
@@ -197,17 +224,27 @@ pub fn run(args: &BenchArgs, bin_dir: &Path) -> anyhow::Result<BenchReport> {
     };
     // The baselines first, so that a failure later still leaves them measured.
     if parts("rings") {
-        for (transport, wakeup) in RING_VARIANTS {
-            progress(&format!("ring {transport:?} {wakeup}, back to back"));
-            report
-                .rings
-                .push(ring(transport, wakeup, 136, 0.0, plan.ring_cycles).run()?);
+        for placement in PLACEMENTS {
+            for (transport, wakeup) in RING_VARIANTS {
+                progress(&format!(
+                    "ring {transport:?} {wakeup}, back to back, {}",
+                    placement.name()
+                ));
+                report
+                    .rings
+                    .push(ring(transport, wakeup, 136, 0.0, plan.ring_cycles, placement).run()?);
+            }
         }
-        for (transport, wakeup) in RING_VARIANTS {
-            progress(&format!("ring {transport:?} {wakeup}, 1 kHz"));
-            report
-                .rings
-                .push(ring(transport, wakeup, 136, 1000.0, plan.paced_cycles).run()?);
+        for placement in PLACEMENTS {
+            for (transport, wakeup) in RING_VARIANTS {
+                progress(&format!(
+                    "ring {transport:?} {wakeup}, 1 kHz, {}",
+                    placement.name()
+                ));
+                report.rings.push(
+                    ring(transport, wakeup, 136, 1000.0, plan.paced_cycles, placement).run()?,
+                );
+            }
         }
     }
     let sims = stack::Sims {
@@ -216,14 +253,17 @@ pub fn run(args: &BenchArgs, bin_dir: &Path) -> anyhow::Result<BenchReport> {
         scratch: &scratch,
     };
     if parts("lockstep") {
-        for wakeup in ["futex", "iceoryx2", "iceoryx2-eager"] {
-            progress(&format!(
-                "lockstep {} with {wakeup}",
-                plan.lockstep_scenario
-            ));
-            report
-                .lockstep
-                .push(sims.lockstep(&plan.lockstep_scenario, wakeup)?);
+        for placement in PLACEMENTS {
+            for wakeup in ["futex", "iceoryx2", "iceoryx2-eager"] {
+                progress(&format!(
+                    "lockstep {} with {wakeup}, {}",
+                    plan.lockstep_scenario,
+                    placement.name()
+                ));
+                report
+                    .lockstep
+                    .push(sims.lockstep(&plan.lockstep_scenario, wakeup, placement)?);
+            }
         }
     }
     if parts("realtime") {
@@ -233,26 +273,46 @@ pub fn run(args: &BenchArgs, bin_dir: &Path) -> anyhow::Result<BenchReport> {
             plan.realtime_s,
             stack::Load::None,
             true,
+            Placement::Any,
         )?);
     }
     if parts("load") {
-        for (label, load, fifo) in [
-            ("no hog, normal priority", stack::Load::None, false),
+        for (label, load, fifo, placement) in [
+            (
+                "no hog, normal priority",
+                stack::Load::None,
+                false,
+                Placement::Any,
+            ),
             (
                 "both cores hogged, SCHED_FIFO",
                 stack::Load::BothCores,
                 true,
+                Placement::Any,
             ),
             (
                 "both cores hogged, normal priority",
                 stack::Load::BothCores,
                 false,
+                Placement::Any,
+            ),
+            (
+                "no hog, SCHED_FIFO, one CPU",
+                stack::Load::None,
+                true,
+                Placement::OneCpu,
+            ),
+            (
+                "both cores hogged, SCHED_FIFO, one CPU",
+                stack::Load::BothCores,
+                true,
+                Placement::OneCpu,
             ),
         ] {
             progress(&format!("real time: {label}, {:.0} s", plan.load_s));
             report
                 .realtime
-                .push(sims.realtime(label, plan.load_s, load, fifo)?);
+                .push(sims.realtime(label, plan.load_s, load, fifo, placement)?);
         }
     }
     if parts("compute") {
@@ -260,19 +320,32 @@ pub fn run(args: &BenchArgs, bin_dir: &Path) -> anyhow::Result<BenchReport> {
         report.compute = compute::run(&config_dir, plan.compute_iterations)?;
     }
     if parts("scale") {
-        for n in plan.scale.iter().copied() {
-            progress(&format!("{n} lockstep simulations at once"));
-            report
-                .scale
-                .push(sims.parallel(&plan.lockstep_scenario, n)?);
+        for placement in PLACEMENTS {
+            for n in plan.scale.iter().copied() {
+                progress(&format!(
+                    "{n} lockstep simulations at once, {}",
+                    placement.name()
+                ));
+                report
+                    .scale
+                    .push(sims.parallel(&plan.lockstep_scenario, n, placement)?);
+            }
         }
     }
     if parts("sizes") {
         for size in plan.sizes.iter().copied() {
             progress(&format!("ring of {size}-byte iceoryx2 slices"));
-            report
-                .sizes
-                .push(ring(Transport::Slice, "futex", size, 0.0, plan.size_cycles).run()?);
+            report.sizes.push(
+                ring(
+                    Transport::Slice,
+                    "futex",
+                    size,
+                    0.0,
+                    plan.size_cycles,
+                    Placement::Any,
+                )
+                .run()?,
+            );
         }
     }
     report.duration_s = started.elapsed().as_secs_f64();
@@ -291,6 +364,10 @@ const RING_VARIANTS: [(Transport, &str); 4] = [
     (Transport::Stack, "futex"),
     (Transport::Stack, "iceoryx2"),
 ];
+
+/// Each baseline and lockstep part runs both ways: the scheduler's placement first (the
+/// issue's floor), then every process on one CPU (the stack's lockstep default).
+const PLACEMENTS: [Placement; 2] = [Placement::Any, Placement::OneCpu];
 
 /// How big each part is.
 struct Plan {
@@ -340,6 +417,7 @@ struct RingRun<'a> {
     config_dir: &'a Path,
     transport: Transport,
     wakeup: &'a str,
+    placement: Placement,
     stages: usize,
     size: usize,
     rate_hz: f64,
@@ -356,6 +434,11 @@ impl RingRun<'_> {
             RINGS.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
         );
         ring::clean_up(&name, self.stages);
+        // Held while the ring runs, as a lockstep stack holds its CPU.
+        let claim = match self.placement {
+            Placement::OneCpu => CpuClaim::least_held()?,
+            Placement::Any => None,
+        };
         let mut children = Vec::new();
         // The followers first, stage 0 last: it probes until the ring is closed anyway.
         for index in (0..self.stages).rev() {
@@ -379,6 +462,9 @@ impl RingRun<'_> {
                 .stderr(Stdio::piped());
             if !matches!(self.wakeup, "futex" | "iceoryx2") {
                 command.env_remove(voliro_runtime::doorbell::MECHANISM_ENV);
+            }
+            if let Some(claim) = &claim {
+                voliro_supervisor::placement::pin_to_cpu(&mut command, claim.cpu());
             }
             children.push(command.spawn().context("cannot start a ring stage")?);
         }
@@ -418,6 +504,7 @@ impl RingRun<'_> {
             wakeup: self.wakeup.to_string(),
             stages: self.stages,
             message_bytes: self.size,
+            placement: self.placement,
             rate_hz: self.rate_hz,
             cycles: lead.cycles_us.len(),
             cycle_us: Percentiles::of(lead.cycles_us.clone()),

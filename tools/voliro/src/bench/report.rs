@@ -2,8 +2,17 @@
 
 use std::fmt::Write;
 
+use voliro_supervisor::Placement;
+
 use super::ring::Transport;
 use super::{BenchReport, RingResult};
+
+fn placed(placement: Placement) -> &'static str {
+    match placement {
+        Placement::Any => "any CPU",
+        Placement::OneCpu => "one CPU",
+    }
+}
 
 fn ratio(value: f64, base: Option<f64>) -> String {
     match base {
@@ -29,8 +38,17 @@ pub fn markdown(report: &BenchReport) -> String {
     let futex_p999 = report
         .baseline(Transport::Futex, "futex")
         .map(|r| r.cycle_us.p999);
-    let futex_paced = report.paced(Transport::Futex, "futex");
-    let uds_paced_cpu = report.paced(Transport::Uds, "uds").map(|r| r.cpu_cores);
+    let futex_on = |placement| {
+        report
+            .baseline_on(Transport::Futex, "futex", placement)
+            .map(|r| r.cycle_us.p50)
+    };
+    let futex_paced_on = |placement| report.paced_on(Transport::Futex, "futex", placement);
+    let uds_paced_cpu_on = |placement| {
+        report
+            .paced_on(Transport::Uds, "uds", placement)
+            .map(|r| r.cpu_cores)
+    };
     let _ = writeln!(md, "# Benchmarks\n");
     let _ = writeln!(
         md,
@@ -66,40 +84,45 @@ pub fn markdown(report: &BenchReport) -> String {
         let _ = writeln!(
             md,
             "Each stage sleeps until its input comes and passes it on (`voliro bench-stage`); \
-             stage 0 times each cycle of the five hops. Back to back:\n"
+             stage 0 times each cycle of the five hops. Each ring runs twice: where the \
+             scheduler puts its stages (any CPU: the floor the targets name), and with every \
+             stage on one CPU (as a lockstep stack runs, `[placement]` in stack.toml), where a \
+             wake-up never has to wake an idle CPU. Back to back:\n"
         );
         let _ = writeln!(
             md,
-            "| transport | cycles/s | cycle p50 | p99 | p99.9 | max | p50 ÷ futex ring |\n|---|---|---|---|---|---|---|"
+            "| transport | placement | cycles/s | cycle p50 | p99 | p99.9 | max | p50 ÷ futex ring, same placement |\n|---|---|---|---|---|---|---|---|"
         );
         for r in report.rings.iter().filter(|r| r.rate_hz == 0.0) {
             let _ = writeln!(
                 md,
-                "| {} | {:.0} | {:.1} µs | {:.1} µs | {:.1} µs | {:.0} µs | {} |",
+                "| {} | {} | {:.0} | {:.1} µs | {:.1} µs | {:.1} µs | {:.0} µs | {} |",
                 ring_name(r),
+                placed(r.placement),
                 r.cycles_per_s,
                 r.cycle_us.p50,
                 r.cycle_us.p99,
                 r.cycle_us.p999,
                 r.cycle_us.max,
-                ratio(r.cycle_us.p50, futex)
+                ratio(r.cycle_us.p50, futex_on(r.placement))
             );
         }
         let _ = writeln!(md, "\nPaced at 1 kHz (each stage idle between cycles):\n");
         let _ = writeln!(
             md,
-            "| transport | cycle p50 | p99 | p99.9 | CPU, whole ring | CPU ÷ Unix-socket ring |\n|---|---|---|---|---|---|"
+            "| transport | placement | cycle p50 | p99 | p99.9 | CPU, whole ring | CPU ÷ Unix-socket ring, same placement |\n|---|---|---|---|---|---|---|"
         );
         for r in report.rings.iter().filter(|r| r.rate_hz > 0.0) {
             let _ = writeln!(
                 md,
-                "| {} | {:.1} µs | {:.1} µs | {:.1} µs | {:.1} % of a core | {} |",
+                "| {} | {} | {:.1} µs | {:.1} µs | {:.1} µs | {:.1} % of a core | {} |",
                 ring_name(r),
+                placed(r.placement),
                 r.cycle_us.p50,
                 r.cycle_us.p99,
                 r.cycle_us.p999,
                 r.cpu_cores * 100.0,
-                ratio(r.cpu_cores, uds_paced_cpu)
+                ratio(r.cpu_cores, uds_paced_cpu_on(r.placement))
             );
         }
         md.push('\n');
@@ -112,22 +135,26 @@ pub fn markdown(report: &BenchReport) -> String {
             "`voliro sim {}` (lockstep, default seed) with each wake-up mechanism \
              (`VOLIRO_WAKEUP`): `futex` is the stack's doorbell (the default), `iceoryx2` its \
              event service with a listener only where a port has waited, `iceoryx2-eager` a \
-             listener on every waking port (the stack before the doorbell). Target: a step ≤ \
-             1.5× the futex ring's cycle p50.\n",
+             listener on every waking port (the stack before the doorbell); each on one CPU \
+             (`--placement one-cpu`, the default) and where the scheduler puts them \
+             (`--placement any`, the stack before). Target: a step ≤ 1.5× the futex ring's \
+             cycle p50.\n",
             report.lockstep[0].scenario
         );
         let _ = writeln!(
             md,
-            "| wake-up | steps | wall per step | ÷ futex ring p50 | real-time factor | chain p50 | chain p99 |\n|---|---|---|---|---|---|---|"
+            "| wake-up | placement | steps | wall per step | ÷ futex ring p50 (any CPU) | ÷ futex ring p50, same placement | real-time factor | chain p50 | chain p99 |\n|---|---|---|---|---|---|---|---|---|"
         );
         for l in &report.lockstep {
             let _ = writeln!(
                 md,
-                "| `{}` | {} | {:.1} µs | {} | {:.2} | {:.1} µs | {:.1} µs |",
+                "| `{}` | {} | {} | {:.1} µs | {} | {} | {:.2} | {:.1} µs | {:.1} µs |",
                 l.wakeup,
+                placed(l.placement),
                 l.steps,
                 l.wall_per_step_us,
                 ratio(l.wall_per_step_us, futex),
+                ratio(l.wall_per_step_us, futex_on(l.placement)),
                 l.real_time_factor,
                 l.chain_latency_us.p50,
                 l.chain_latency_us.p99
@@ -142,14 +169,15 @@ pub fn markdown(report: &BenchReport) -> String {
         );
         let _ = writeln!(
             md,
-            "| wake-up | notifications | listeners reached | wake syscalls | waits | slept | woken | empty wake-ups | timeouts |\n|---|---|---|---|---|---|---|---|---|"
+            "| wake-up | placement | notifications | listeners reached | wake syscalls | waits | slept | woken | empty wake-ups | timeouts |\n|---|---|---|---|---|---|---|---|---|---|"
         );
         for l in &report.lockstep {
             let w = &l.wakeups_per_step;
             let _ = writeln!(
                 md,
-                "| `{}` | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.3} |",
+                "| `{}` | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.3} |",
                 l.wakeup,
+                placed(l.placement),
                 w.notifications,
                 w.listeners_notified,
                 w.wake_syscalls,
@@ -160,12 +188,19 @@ pub fn markdown(report: &BenchReport) -> String {
                 w.timeouts
             );
         }
-        let _ = writeln!(md, "\nPer process (`futex` first, then the others):\n");
+        let _ = writeln!(
+            md,
+            "\nPer process (the runs on one CPU; placement changes no count):\n"
+        );
         let _ = writeln!(
             md,
             "| wake-up | process | notifications | listeners reached | waits | slept | empty wake-ups |\n|---|---|---|---|---|---|---|"
         );
-        for l in &report.lockstep {
+        for l in report
+            .lockstep
+            .iter()
+            .filter(|l| l.placement == Placement::OneCpu)
+        {
             for (process, w) in &l.wakeups_per_step_by_process {
                 let _ = writeln!(
                     md,
@@ -193,15 +228,16 @@ pub fn markdown(report: &BenchReport) -> String {
              arrives (it sleeps on the command topic between ticks). A deadline miss is a cycle \
              answered later than 1 ms, or not at all. CPU from `/proc/<pid>/stat` over the \
              flight. Targets: p50 ≤ 1.5× and p99.9 ≤ 3× the futex ring's cycle (at 1 kHz), the \
-             stack's CPU ≤ the Unix-socket ring's at 1 kHz.\n"
+             stack's CPU ≤ the Unix-socket ring's at 1 kHz; each ratio against the ring of the \
+             same placement.\n"
         );
-        let futex_paced_p50 = futex_paced.map(|r| r.cycle_us.p50);
-        let futex_paced_p999 = futex_paced.map(|r| r.cycle_us.p999);
         let _ = writeln!(
             md,
             "| run | s | chain p50 | p99 | p99.9 | max | p50 ÷ futex ring (1 kHz) | p99.9 ÷ futex ring (1 kHz) | deadline misses | SCHED_FIFO | stack CPU | ÷ Unix-socket ring CPU |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for r in &report.realtime {
+            let futex_paced_p50 = futex_paced_on(r.placement).map(|r| r.cycle_us.p50);
+            let futex_paced_p999 = futex_paced_on(r.placement).map(|r| r.cycle_us.p999);
             let _ = writeln!(
                 md,
                 "| {} | {:.1} | {:.1} µs | {:.1} µs | {:.1} µs | {:.0} µs | {} | {} | {} of {} | {} of {} processes | {:.1} % of a core | {} |",
@@ -218,7 +254,7 @@ pub fn markdown(report: &BenchReport) -> String {
                 r.fifo_processes,
                 r.watched_processes,
                 r.stack_cpu_cores * 100.0,
-                ratio(r.stack_cpu_cores, uds_paced_cpu)
+                ratio(r.stack_cpu_cores, uds_paced_cpu_on(r.placement))
             );
         }
         let _ = writeln!(
@@ -275,18 +311,24 @@ pub fn markdown(report: &BenchReport) -> String {
         let _ = writeln!(md, "## Several simulations at once\n");
         let _ = writeln!(
             md,
-            "N lockstep `voliro sim` runs started together, each its own stack of processes.\n"
+            "N lockstep `voliro sim` runs started together, each its own stack of processes; \
+             on one CPU each (the CPU the fewest running stacks hold), or anywhere.\n"
         );
-        let one = report.scale.first().map(|s| s.steps_per_s);
         let _ = writeln!(
             md,
-            "| simulations | steps/s, all together | ÷ one simulation | wall per step, each | ÷ futex ring p50 |\n|---|---|---|---|---|"
+            "| simulations | placement | steps/s, all together | ÷ one simulation | wall per step, each | ÷ futex ring p50 (any CPU) |\n|---|---|---|---|---|---|"
         );
         for s in &report.scale {
+            let one = report
+                .scale
+                .iter()
+                .find(|o| o.placement == s.placement && o.simulations == 1)
+                .map(|o| o.steps_per_s);
             let _ = writeln!(
                 md,
-                "| {} | {:.0} | {} | {:.1} µs | {} |",
+                "| {} | {} | {:.0} | {} | {:.1} µs | {} |",
                 s.simulations,
+                placed(s.placement),
                 s.steps_per_s,
                 ratio(s.steps_per_s, one),
                 s.wall_per_step_us,

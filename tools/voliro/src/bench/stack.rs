@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use serde::Serialize;
 use voliro_runtime::wakeups::WakeupCounts;
+use voliro_supervisor::Placement;
 
 use super::procstat::{self, ProcessUsage};
 use super::Percentiles;
@@ -60,6 +61,8 @@ pub struct LockstepResult {
     /// `VOLIRO_WAKEUP`: futex (the doorbell), iceoryx2 (its event service, listeners created
     /// at the first wait), iceoryx2-eager (a listener on every waking port: the stack before).
     pub wakeup: String,
+    /// `voliro sim --placement`: one-cpu (the lockstep default) or any.
+    pub placement: Placement,
     pub steps: u64,
     pub wall_time_s: f64,
     pub wall_per_step_us: f64,
@@ -75,6 +78,7 @@ pub struct LockstepResult {
 #[derive(Debug, Clone, Serialize)]
 pub struct RealtimeResult {
     pub label: String,
+    pub placement: Placement,
     pub duration_s: f64,
     pub steps: u64,
     /// IMU publication to the arrival of the answering command, stamped when it arrives, µs.
@@ -95,6 +99,7 @@ pub struct RealtimeResult {
 #[derive(Debug, Clone, Serialize)]
 pub struct ScaleResult {
     pub simulations: usize,
+    pub placement: Placement,
     /// Simulated steps of all of them per second of wall time.
     pub steps_per_s: f64,
     /// Each one's wall time per step, µs (the mean over the simulations).
@@ -215,7 +220,14 @@ impl Sims<'_> {
         Ok(dir)
     }
 
-    fn sim(&self, scenario: &str, config: &Path, wakeup: &str, realtime: bool) -> Command {
+    fn sim(
+        &self,
+        scenario: &str,
+        config: &Path,
+        wakeup: &str,
+        realtime: bool,
+        placement: Placement,
+    ) -> Command {
         let mut command = Command::new(self.exe);
         command
             .arg("sim")
@@ -223,6 +235,7 @@ impl Sims<'_> {
             .arg("--json")
             .arg("--config-dir")
             .arg(config)
+            .args(["--placement", placement.name()])
             .env(voliro_runtime::doorbell::MECHANISM_ENV, wakeup)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -233,12 +246,19 @@ impl Sims<'_> {
         command
     }
 
-    pub fn lockstep(&self, scenario: &str, wakeup: &str) -> anyhow::Result<LockstepResult> {
+    pub fn lockstep(
+        &self,
+        scenario: &str,
+        wakeup: &str,
+        placement: Placement,
+    ) -> anyhow::Result<LockstepResult> {
         let config = self.config_copy(true, None)?;
-        let counts_dir = self.scratch.join(format!("counts-{wakeup}"));
+        let counts_dir = self
+            .scratch
+            .join(format!("counts-{wakeup}-{}", placement.name()));
         let _ = std::fs::remove_dir_all(&counts_dir);
         std::fs::create_dir_all(&counts_dir)?;
-        let mut command = self.sim(scenario, &config, wakeup, false);
+        let mut command = self.sim(scenario, &config, wakeup, false, placement);
         command.env(voliro_runtime::wakeups::COUNTS_DIR_ENV, &counts_dir);
         let result = finish(command.spawn()?, Duration::from_secs(600))?;
         let steps = (result.sim_time_s * 1000.0).round() as u64;
@@ -268,6 +288,7 @@ impl Sims<'_> {
         Ok(LockstepResult {
             scenario: scenario.into(),
             wakeup: wakeup.into(),
+            placement,
             steps,
             wall_time_s: result.wall_time_s,
             wall_per_step_us: result.wall_time_s * 1e6 / steps.max(1) as f64,
@@ -287,11 +308,14 @@ impl Sims<'_> {
         seconds: f64,
         load: Load,
         fifo: bool,
+        placement: Placement,
     ) -> anyhow::Result<RealtimeResult> {
         let config = self.config_copy(fifo, Some(seconds))?;
         let scenario = realtime_scenario(seconds);
         let hog = Hog::start(load);
-        let mut child = self.sim(&scenario, &config, "futex", true).spawn()?;
+        let mut child = self
+            .sim(&scenario, &config, "futex", true, placement)
+            .spawn()?;
         let root = child.id();
         let output = Output::take(&mut child)?;
         let mut watch = procstat::Watch::default();
@@ -327,6 +351,7 @@ impl Sims<'_> {
         let tool = |p: &ProcessUsage| p.name == "voliro";
         Ok(RealtimeResult {
             label: label.into(),
+            placement,
             duration_s: result.sim_time_s,
             steps,
             chain_latency_us: latency.percentiles(),
@@ -351,11 +376,19 @@ impl Sims<'_> {
         })
     }
 
-    pub fn parallel(&self, scenario: &str, n: usize) -> anyhow::Result<ScaleResult> {
+    pub fn parallel(
+        &self,
+        scenario: &str,
+        n: usize,
+        placement: Placement,
+    ) -> anyhow::Result<ScaleResult> {
         let config = self.config_copy(true, None)?;
         let start = Instant::now();
         let children: Vec<_> = (0..n)
-            .map(|_| self.sim(scenario, &config, "futex", false).spawn())
+            .map(|_| {
+                self.sim(scenario, &config, "futex", false, placement)
+                    .spawn()
+            })
             .collect::<Result<_, _>>()?;
         let mut results = Vec::new();
         for child in children {
@@ -365,6 +398,7 @@ impl Sims<'_> {
         let steps: Vec<f64> = results.iter().map(|r| r.sim_time_s * 1000.0).collect();
         Ok(ScaleResult {
             simulations: n,
+            placement,
             steps_per_s: results
                 .iter()
                 .zip(&steps)

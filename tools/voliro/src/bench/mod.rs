@@ -253,18 +253,30 @@ pub fn run(args: &BenchArgs, bin_dir: &Path) -> anyhow::Result<BenchReport> {
         scratch: &scratch,
     };
     if parts("lockstep") {
-        for placement in PLACEMENTS {
-            for wakeup in ["futex", "iceoryx2", "iceoryx2-eager"] {
-                progress(&format!(
-                    "lockstep {} with {wakeup}, {}",
-                    plan.lockstep_scenario,
-                    placement.name()
-                ));
-                report
-                    .lockstep
-                    .push(sims.lockstep(&plan.lockstep_scenario, wakeup, placement)?);
+        // Each variant flies `lockstep_repeats` times, the variants interleaved, so that a
+        // noisy minute of the machine does not land on one variant; the median flight counts.
+        let mut flights: Vec<Vec<stack::LockstepResult>> = Vec::new();
+        for repeat in 0..plan.lockstep_repeats {
+            let mut variant = 0;
+            for placement in PLACEMENTS {
+                for wakeup in ["futex", "iceoryx2", "iceoryx2-eager"] {
+                    progress(&format!(
+                        "lockstep {} with {wakeup}, {} ({} of {})",
+                        plan.lockstep_scenario,
+                        placement.name(),
+                        repeat + 1,
+                        plan.lockstep_repeats
+                    ));
+                    let flight = sims.lockstep(&plan.lockstep_scenario, wakeup, placement)?;
+                    if repeat == 0 {
+                        flights.push(Vec::new());
+                    }
+                    flights[variant].push(flight);
+                    variant += 1;
+                }
             }
         }
+        report.lockstep = flights.into_iter().map(stack::median_flight).collect();
     }
     if parts("realtime") {
         progress(&format!("real time for {:.0} s", plan.realtime_s));
@@ -374,6 +386,7 @@ struct Plan {
     ring_cycles: usize,
     paced_cycles: usize,
     lockstep_scenario: String,
+    lockstep_repeats: usize,
     realtime_s: f64,
     load_s: f64,
     compute_iterations: usize,
@@ -389,6 +402,7 @@ impl Plan {
                 ring_cycles: 200,
                 paced_cycles: 100,
                 lockstep_scenario: stack::SHORT_SCENARIO.into(),
+                lockstep_repeats: 1,
                 realtime_s: 3.0,
                 load_s: 3.0,
                 compute_iterations: 200,
@@ -401,6 +415,7 @@ impl Plan {
             ring_cycles: args.ring_cycles,
             paced_cycles: (args.paced_ring_s * 1000.0).round().max(100.0) as usize,
             lockstep_scenario: "hover".into(),
+            lockstep_repeats: 3,
             realtime_s: if args.soak { 600.0 } else { args.realtime_s },
             load_s: args.load_s,
             compute_iterations: 20_000,

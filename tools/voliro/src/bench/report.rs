@@ -137,18 +137,25 @@ pub fn markdown(report: &BenchReport) -> String {
              event service with a listener only where a port has waited, `iceoryx2-eager` a \
              listener on every waking port (the stack before the doorbell); each on one CPU \
              (`--placement one-cpu`, the default) and where the scheduler puts them \
-             (`--placement any`, the stack before). Target: a step ≤ 1.5× the futex ring's \
-             cycle p50.\n",
-            report.lockstep[0].scenario
+             (`--placement any`, the stack before). Each variant flies {} times, the \
+             variants interleaved; the row is the median flight, the last column every \
+             flight's wall time per step. Target: a step ≤ 1.5× the futex ring's cycle p50.\n",
+            report.lockstep[0].scenario,
+            report.lockstep[0].flights_wall_per_step_us.len()
         );
         let _ = writeln!(
             md,
-            "| wake-up | placement | steps | wall per step | ÷ futex ring p50 (any CPU) | ÷ futex ring p50, same placement | real-time factor | chain p50 | chain p99 |\n|---|---|---|---|---|---|---|---|---|"
+            "| wake-up | placement | steps | wall per step | ÷ futex ring p50 (any CPU) | ÷ futex ring p50, same placement | real-time factor | chain p50 | chain p99 | every flight, per step |\n|---|---|---|---|---|---|---|---|---|---|"
         );
         for l in &report.lockstep {
+            let flights: Vec<String> = l
+                .flights_wall_per_step_us
+                .iter()
+                .map(|us| format!("{us:.1}"))
+                .collect();
             let _ = writeln!(
                 md,
-                "| `{}` | {} | {} | {:.1} µs | {} | {} | {:.2} | {:.1} µs | {:.1} µs |",
+                "| `{}` | {} | {} | {:.1} µs | {} | {} | {:.2} | {:.1} µs | {:.1} µs | {} µs |",
                 l.wakeup,
                 placed(l.placement),
                 l.steps,
@@ -157,7 +164,8 @@ pub fn markdown(report: &BenchReport) -> String {
                 ratio(l.wall_per_step_us, futex_on(l.placement)),
                 l.real_time_factor,
                 l.chain_latency_us.p50,
-                l.chain_latency_us.p99
+                l.chain_latency_us.p99,
+                flights.join(" / ")
             );
         }
         let _ = writeln!(

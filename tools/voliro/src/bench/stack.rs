@@ -73,6 +73,18 @@ pub struct LockstepResult {
     pub wakeups_per_step: PerStep,
     /// Each process's own, per step.
     pub wakeups_per_step_by_process: BTreeMap<String, PerStep>,
+    /// The wall time per step of every flight of this variant, µs, in the order flown; the
+    /// figures above are the median flight's.
+    pub flights_wall_per_step_us: Vec<f64>,
+}
+
+/// The flight of median wall time per step of one variant's flights, with all their times.
+pub fn median_flight(mut flights: Vec<LockstepResult>) -> LockstepResult {
+    let times: Vec<f64> = flights.iter().map(|f| f.wall_per_step_us).collect();
+    flights.sort_by(|a, b| a.wall_per_step_us.total_cmp(&b.wall_per_step_us));
+    let mut median = flights.swap_remove(flights.len() / 2);
+    median.flights_wall_per_step_us = times;
+    median
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -299,6 +311,7 @@ impl Sims<'_> {
                 .iter()
                 .map(|(name, counts)| (name.clone(), PerStep::of(counts, steps as f64)))
                 .collect(),
+            flights_wall_per_step_us: Vec::new(),
         })
     }
 

@@ -76,6 +76,7 @@ pub struct ProcessUsage {
     pub name: String,
     /// CPU time over the span / the span: 1.0 is one core busy.
     pub cpu_fraction: f64,
+    /// The largest resident set read over the span.
     pub rss_kb: u64,
 }
 
@@ -97,8 +98,13 @@ impl Watch {
         }
         let now = std::time::Instant::now();
         for pid in pids {
-            if let Some((name, _, reading)) = read(pid) {
+            if let Some((name, _, mut reading)) = read(pid) {
                 self.first.entry(pid).or_insert((name, reading, now));
+                // The peak resident set: a process that has exited but is not yet reaped
+                // (a zombie) reads as none.
+                if let Some((previous, _)) = self.last.get(&pid) {
+                    reading.rss_kb = reading.rss_kb.max(previous.rss_kb);
+                }
                 self.last.insert(pid, (reading, now));
             }
         }

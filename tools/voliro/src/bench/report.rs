@@ -237,18 +237,20 @@ pub fn markdown(report: &BenchReport) -> String {
              answered later than 1 ms, or not at all. CPU from `/proc/<pid>/stat` over the \
              flight. Targets: p50 ≤ 1.5× and p99.9 ≤ 3× the futex ring's cycle (at 1 kHz), the \
              stack's CPU ≤ the Unix-socket ring's at 1 kHz; each ratio against the ring of the \
-             same placement.\n"
+             same placement. The stack's CPU is given with the simulator and without it (the \
+             simulated vehicle and sensors, which on the vehicle are not a process of the stack: \
+             the drivers are).\n"
         );
         let _ = writeln!(
             md,
-            "| run | s | chain p50 | p99 | p99.9 | max | p50 ÷ futex ring (1 kHz) | p99.9 ÷ futex ring (1 kHz) | deadline misses | SCHED_FIFO | stack CPU | ÷ Unix-socket ring CPU |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "| run | s | chain p50 | p99 | p99.9 | max | p50 ÷ futex ring (1 kHz) | p99.9 ÷ futex ring (1 kHz) | deadline misses | SCHED_FIFO | stack CPU | ÷ Unix-socket ring CPU | without the simulator | ÷ Unix-socket ring CPU |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for r in &report.realtime {
             let futex_paced_p50 = futex_paced_on(r.placement).map(|r| r.cycle_us.p50);
             let futex_paced_p999 = futex_paced_on(r.placement).map(|r| r.cycle_us.p999);
             let _ = writeln!(
                 md,
-                "| {} | {:.1} | {:.1} µs | {:.1} µs | {:.1} µs | {:.0} µs | {} | {} | {} of {} | {} of {} processes | {:.1} % of a core | {} |",
+                "| {} | {:.1} | {:.1} µs | {:.1} µs | {:.1} µs | {:.0} µs | {} | {} | {} of {} | {} of {} processes | {:.1} % of a core | {} | {:.1} % | {} |",
                 r.label,
                 r.duration_s,
                 r.chain_latency_us.p50,
@@ -262,7 +264,12 @@ pub fn markdown(report: &BenchReport) -> String {
                 r.fifo_processes,
                 r.watched_processes,
                 r.stack_cpu_cores * 100.0,
-                ratio(r.stack_cpu_cores, uds_paced_cpu_on(r.placement))
+                ratio(r.stack_cpu_cores, uds_paced_cpu_on(r.placement)),
+                (r.stack_cpu_cores - r.simulator_cpu_cores) * 100.0,
+                ratio(
+                    r.stack_cpu_cores - r.simulator_cpu_cores,
+                    uds_paced_cpu_on(r.placement)
+                )
             );
         }
         let _ = writeln!(
@@ -271,7 +278,10 @@ pub fn markdown(report: &BenchReport) -> String {
             futex.map_or("–".into(), |v| format!("{v:.1} µs")),
             futex_p999.map_or("–".into(), |v| format!("{v:.1} µs"))
         );
-        let _ = writeln!(md, "CPU (% of one core) and resident memory per process:\n");
+        let _ = writeln!(
+            md,
+            "CPU (% of one core) and peak resident memory per process:\n"
+        );
         let _ = writeln!(md, "| run | process | CPU | RSS |\n|---|---|---|---|");
         for r in &report.realtime {
             for p in &r.processes {

@@ -103,6 +103,9 @@ pub struct RealtimeResult {
     pub watched_processes: usize,
     /// The stack's services (simulator included, the voliro tool not), in cores.
     pub stack_cpu_cores: f64,
+    /// Of that, the simulator's: the vehicle and its sensors, which on the vehicle are not
+    /// a process of the stack (the drivers stand in its place).
+    pub simulator_cpu_cores: f64,
     /// The `voliro sim` process itself: the recorder and the supervisor.
     pub tool_cpu_cores: f64,
     pub processes: Vec<ProcessUsage>,
@@ -378,6 +381,11 @@ impl Sims<'_> {
             stack_cpu_cores: processes
                 .iter()
                 .filter(|p| !tool(p))
+                .map(|p| p.cpu_fraction)
+                .sum(),
+            simulator_cpu_cores: processes
+                .iter()
+                .filter(|p| p.name == "simulator")
                 .map(|p| p.cpu_fraction)
                 .sum(),
             tool_cpu_cores: processes

@@ -197,3 +197,16 @@ fn the_world_frame_shows_ned_upright() {
     let expected = Vector3::new(ned.y, ned.x, -ned.z);
     assert!((q * ned - expected).norm() < 1e-15, "{}", q * ned);
 }
+
+/// A disk that is full (`/dev/full` refuses every write with ENOSPC) is an error that says
+/// why, not a panic in the MCAP writer's cleanup. (Mid-flight, a full tmpfs gave the same
+/// error, and `finish` then refused with "attempted another write after a write method
+/// failed"; a test cannot mount one on CI.)
+#[test]
+fn a_full_disk_is_an_error_not_a_panic() {
+    let full = std::path::Path::new("/dev/full");
+    let attachments = vec![("config/estimator.toml".to_string(), vec![b'x'; 100_000])];
+    let created = McapFile::create(full, &attachments, BTreeMap::new());
+    let error = created.err().expect("a full disk refuses the file");
+    assert!(error.to_string().contains("No space"), "{error}");
+}

@@ -21,7 +21,7 @@ pub const FLUSH_PERIOD: Duration = Duration::from_millis(200);
 
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
-    #[error("writing the MCAP file: {0}")]
+    #[error("writing the MCAP file: {}", with_causes(.0))]
     Mcap(#[from] mcap::McapError),
     #[error("encoding a message as JSON: {0}")]
     Json(#[from] serde_json::Error),
@@ -30,6 +30,18 @@ pub enum WriteError {
         path: String,
         source: std::io::Error,
     },
+}
+
+/// An error and what caused it, as one line: the mcap crate's I/O error says only that an
+/// I/O error happened; the operating system's reason (a full disk) is its source.
+fn with_causes(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut cause = error.source();
+    while let Some(c) = cause {
+        text.push_str(&format!(": {c}"));
+        cause = c.source();
+    }
+    text
 }
 
 pub struct McapFile {

@@ -179,7 +179,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
     });
     std::fs::create_dir_all(&work_dir)
         .with_context(|| format!("cannot create {}", work_dir.display()))?;
-    let cpu_claim = stack_plan::claim_cpu(stack.placement.realtime)?;
+    let cpu_claim = stack_plan::claim_cpu(stack.placement.realtime);
     let plan = stack_plan::plan(
         &stack,
         &PlanOptions {

@@ -223,7 +223,7 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
         stack.placement.lockstep
     });
     // Held until the run ends: other runs then see this CPU taken.
-    let cpu_claim = stack_plan::claim_cpu(placement)?;
+    let cpu_claim = stack_plan::claim_cpu(placement);
     let plan = stack_plan::plan(
         &stack,
         &PlanOptions {

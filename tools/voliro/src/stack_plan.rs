@@ -170,22 +170,35 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackP
 }
 
 /// The CPU a run with `placement` holds for its processes, if one (`voliro_supervisor::
-/// placement`). Every slot taken (dozens of runs per CPU): the run goes unplaced, and says so.
-pub fn claim_cpu(placement: Placement) -> anyhow::Result<Option<CpuClaim>> {
+/// placement`). Where no CPU can be claimed (every slot taken by dozens of runs, or the claims'
+/// directory not writable for this user) the run goes unplaced, and says so: where the
+/// processes run changes how fast a run is, never what it computes.
+pub fn claim_cpu(placement: Placement) -> Option<CpuClaim> {
     if placement == Placement::Any {
-        return Ok(None);
+        return None;
     }
-    let claim = CpuClaim::least_held()
-        .map_err(|e| anyhow::anyhow!("cannot claim a CPU for the stack: {e}"))?;
-    match &claim {
-        Some(claim) => tracing::info!(
-            cpu = claim.cpu(),
-            other_stacks_on_it = claim.others_on_cpu(),
-            "the stack's processes run on one CPU"
-        ),
-        None => tracing::warn!("every CPU slot is claimed: the stack's processes run anywhere"),
+    match CpuClaim::least_held() {
+        Ok(Some(claim)) => {
+            tracing::info!(
+                cpu = claim.cpu(),
+                other_stacks_on_it = claim.others_on_cpu(),
+                "the stack's processes run on one CPU"
+            );
+            Some(claim)
+        }
+        Ok(None) => {
+            tracing::warn!("every CPU slot is claimed: the stack's processes run anywhere");
+            None
+        }
+        Err(e) => {
+            tracing::warn!(
+                dir = %voliro_supervisor::placement::claims_dir().display(),
+                error = %e,
+                "cannot claim a CPU: the stack's processes run anywhere"
+            );
+            None
+        }
     }
-    Ok(claim)
 }
 
 /// Starts every process of the plan. With emulated hardware the simulator goes first: it owns

@@ -348,6 +348,15 @@ fn with_signing_unsigned_setpoints_are_refused_and_the_vehicle_stays() {
             .any(|t| t == "inject rotor-3 off: in effect"),
         "{gs}"
     );
+    // A refusal longer than one STATUSTEXT's 50 bytes arrives whole, in chunks that pymavlink
+    // reassembles by MAVLink's id and chunk_seq.
+    assert!(
+        gs["inject_texts"].as_array().unwrap().iter().any(|t| {
+            let t = t.as_str().unwrap();
+            t.len() > 50 && t.contains("instance 7") && t.ends_with("rotor-1..6")
+        }),
+        "{gs}"
+    );
     // The stack saw it too: the simulator's report of the fault, and the allocator's reaction.
     let faults = sim["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 1, "{faults:?}");

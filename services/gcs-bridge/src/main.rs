@@ -263,7 +263,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                             Decision::Answer { verdict, text } => {
                                 tracing::warn!(%text, ?verdict, "INJECT_FAILURE not carried out");
                                 out.push(injection_ack(&request, verdict));
-                                out.push(telemetry::status_text(
+                                out.extend(telemetry::status_text(
                                     MavSeverity::MAV_SEVERITY_INFO,
                                     &format!("inject: {text}"),
                                 ));
@@ -358,7 +358,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 };
                 if before.state != h.state && h.state == HealthState::Degraded {
                     let detail = voliro_runtime::text::text(&h.detail);
-                    out.push(telemetry::status_text(
+                    out.extend(telemetry::status_text(
                         MavSeverity::MAV_SEVERITY_WARNING,
                         &format!("{name}: {detail}"),
                     ));
@@ -375,7 +375,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     Verdict::Accepted | Verdict::Failed => MavSeverity::MAV_SEVERITY_WARNING,
                     _ => MavSeverity::MAV_SEVERITY_INFO,
                 };
-                out.push(telemetry::status_text(
+                out.extend(telemetry::status_text(
                     severity,
                     &format!("inject {}", outcome.summary),
                 ));
@@ -435,7 +435,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                         }
                         _ => MavSeverity::MAV_SEVERITY_CRITICAL,
                     };
-                    out.push(telemetry::status_text(
+                    out.extend(telemetry::status_text(
                         severity,
                         &format!("mode {:?}, cause {:?}", s.phase, s.failsafe),
                     ));
@@ -527,7 +527,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     .saturating_sub(reported.refused(&reported_decode) - reported.link_dropped());
                 if refused > 0 {
                     tracing::warn!(refused, ?counters, ?decode, "ground link: frames refused");
-                    out.push(telemetry::status_text(
+                    out.extend(telemetry::status_text(
                         MavSeverity::MAV_SEVERITY_WARNING,
                         &format!("gcs-bridge refused {refused} frames"),
                     ));
@@ -540,7 +540,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                         socket = counters.socket_drops,
                         "ground link flooded: datagrams dropped unread"
                     );
-                    out.push(telemetry::status_text(
+                    out.extend(telemetry::status_text(
                         MavSeverity::MAV_SEVERITY_WARNING,
                         &format!("gcs-bridge flood: dropped {flooded} datagrams"),
                     ));

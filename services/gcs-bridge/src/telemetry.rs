@@ -301,12 +301,53 @@ pub fn named_value(stamp_ns: u64, name: &str, value: u64) -> MavMessage {
     })
 }
 
-pub fn status_text(severity: MavSeverity, text: &str) -> MavMessage {
-    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-        severity,
-        text: CharArray::from(fixed::<50>(text)),
-        ..Default::default()
-    })
+/// Bytes of text one STATUSTEXT carries.
+const STATUSTEXT_BYTES: usize = 50;
+
+/// `text` as STATUSTEXTs. One that fits goes as one message with `id` 0 (MAVLink: the only
+/// chunk). A longer one is cut at character boundaries into chunks that share a nonzero `id`,
+/// numbered by `chunk_seq` from 0; MAVLink takes a chunk holding a NUL as the last, so a text
+/// that fills its last chunk exactly gets an empty one after it. Ground stations that know
+/// chunks (QGroundControl, MAVSDK) show the whole text; others show each chunk.
+pub fn status_text(severity: MavSeverity, text: &str) -> Vec<MavMessage> {
+    static NEXT_ID: std::sync::atomic::AtomicU16 = std::sync::atomic::AtomicU16::new(1);
+    let message = |chunk: &str, id: u16, chunk_seq: u8| {
+        MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity,
+            text: CharArray::from(fixed::<STATUSTEXT_BYTES>(chunk)),
+            id,
+            chunk_seq,
+        })
+    };
+    if text.len() <= STATUSTEXT_BYTES {
+        return vec![message(text, 0, 0)];
+    }
+    let mut chunks = Vec::new();
+    let mut rest = text;
+    while !rest.is_empty() {
+        let mut end = rest.len().min(STATUSTEXT_BYTES);
+        while !rest.is_char_boundary(end) {
+            end -= 1;
+        }
+        chunks.push(&rest[..end]);
+        rest = &rest[end..];
+    }
+    if chunks.last().is_some_and(|c| c.len() == STATUSTEXT_BYTES) {
+        chunks.push("");
+    }
+    // chunk_seq is a u8: beyond 256 chunks (12 kB) the text is cut, and it never gets that long.
+    chunks.truncate(usize::from(u8::MAX) + 1);
+    let id = loop {
+        let id = NEXT_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        if id != 0 {
+            break id;
+        }
+    };
+    chunks
+        .iter()
+        .enumerate()
+        .map(|(seq, chunk)| message(chunk, id, seq as u8))
+        .collect()
 }
 
 pub fn command_ack(
@@ -344,6 +385,68 @@ fn fixed<const N: usize>(text: &str) -> [u8; N] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The chunks of `messages` as MAVLink's reassembly reads them: (id, seq, text).
+    fn chunks(messages: &[MavMessage]) -> Vec<(u16, u8, String)> {
+        messages
+            .iter()
+            .map(|m| match m {
+                MavMessage::STATUSTEXT(d) => {
+                    let bytes: [u8; STATUSTEXT_BYTES] = d.text.into();
+                    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+                    (
+                        d.id,
+                        d.chunk_seq,
+                        String::from_utf8(bytes[..end].to_vec()).unwrap(),
+                    )
+                }
+                other => panic!("not a STATUSTEXT: {other:?}"),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_long_status_text_goes_in_chunks_that_reassemble_to_it() {
+        let short = chunks(&status_text(
+            MavSeverity::MAV_SEVERITY_INFO,
+            "hold: mocap lost",
+        ));
+        assert_eq!(short, vec![(0, 0, "hold: mocap lost".to_string())]);
+
+        let long = "inject: SYSTEM_MOTOR instance 7: no rotor-7; the vehicle's are rotor-1..6 (°)";
+        let parts = chunks(&status_text(MavSeverity::MAV_SEVERITY_INFO, long));
+        assert_eq!(parts.len(), 2, "{parts:?}");
+        assert!(parts.iter().all(|(id, _, _)| *id != 0 && *id == parts[0].0));
+        assert_eq!(
+            parts.iter().map(|(_, seq, _)| *seq).collect::<Vec<_>>(),
+            [0, 1]
+        );
+        let joined: String = parts.iter().map(|(_, _, t)| t.as_str()).collect();
+        assert_eq!(joined, long);
+        // The last chunk holds a NUL: it is known to be the last.
+        assert!(parts.last().unwrap().2.len() < STATUSTEXT_BYTES);
+
+        // A text that fills its chunks exactly ends with an empty one; a character that
+        // would straddle a chunk boundary starts the next chunk instead.
+        let exact = "x".repeat(2 * STATUSTEXT_BYTES);
+        let parts = chunks(&status_text(MavSeverity::MAV_SEVERITY_INFO, &exact));
+        assert_eq!(parts.len(), 3, "{parts:?}");
+        assert_eq!(parts[2].2, "");
+        let straddling = format!("{}°{}", "x".repeat(STATUSTEXT_BYTES - 1), "y".repeat(10));
+        let parts = chunks(&status_text(MavSeverity::MAV_SEVERITY_INFO, &straddling));
+        assert_eq!(parts[0].2.len(), STATUSTEXT_BYTES - 1);
+        assert!(parts[1].2.starts_with('°'));
+        assert_eq!(
+            parts.iter().map(|(_, _, t)| t.as_str()).collect::<String>(),
+            straddling
+        );
+        // Each long text has an id of its own.
+        let again = chunks(&status_text(MavSeverity::MAV_SEVERITY_INFO, long));
+        assert_ne!(
+            again[0].0,
+            chunks(&status_text(MavSeverity::MAV_SEVERITY_INFO, long))[0].0
+        );
+    }
 
     #[test]
     fn a_schedule_keeps_its_rate_and_does_not_make_up_for_a_late_call() {

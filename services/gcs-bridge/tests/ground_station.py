@@ -50,6 +50,7 @@ class Station:
         self.attitudes = []        # (time_boot_ms, q1..q4)
         self.named = {}
         self.texts = []
+        self.chunks = {}
         self.acks = []
         self.heartbeat = None
         self.position = None
@@ -84,13 +85,27 @@ class Station:
                 elif t == "NAMED_VALUE_INT":
                     self.named[m.name.rstrip("\x00")] = m.value
                 elif t == "STATUSTEXT":
-                    self.texts.append(m.text)
+                    self.status_text(m)
                 elif t == "COMMAND_ACK":
                     self.acks.append((m.command, m.result))
                 elif t == "SYS_STATUS":
                     self.max_drop_rate = max(self.max_drop_rate, m.drop_rate_comm)
                 elif t == "ACTUATOR_OUTPUT_STATUS":
                     self.actuators = list(m.actuator)
+
+    def status_text(self, m):
+        """MAVLink's long STATUSTEXT, reassembled as its spec says: id 0 is a whole text; chunks
+        of one nonzero id come in chunk_seq order, and the one shorter than 50 bytes (it held a
+        NUL) is the last. A missing chunk shows as "..."."""
+        if m.id == 0:
+            self.texts.append(m.text)
+            return
+        parts = self.chunks.setdefault(m.id, {})
+        parts[m.chunk_seq] = m.text
+        if len(m.text.encode()) < 50:
+            del self.chunks[m.id]
+            self.texts.append(
+                "".join(parts.get(i, "...") for i in range(max(parts) + 1)))
 
     # Sending ---------------------------------------------------------------------------------
 

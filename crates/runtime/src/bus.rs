@@ -55,6 +55,8 @@ pub struct Bus {
     ports: Rc<RefCell<Vec<(String, PortSide)>>>,
     /// Lockstep: a sample a port does not deliver is replaced by the last one that passed.
     lockstep: bool,
+    /// Lockstep: how long a stage waits for an input of its cycle (`ServiceArgs::lockstep_wait`).
+    lockstep_wait: Option<std::time::Duration>,
 }
 
 /// Which side of a topic a port is on.
@@ -108,7 +110,13 @@ impl Bus {
             faults: Rc::new(FaultTable::new(args.faults.clone())),
             ports: Rc::default(),
             lockstep: args.lockstep,
+            lockstep_wait: args.lockstep_wait(),
         })
+    }
+
+    /// Lockstep: how long a stage waits for an input of its cycle; None in real time.
+    pub fn lockstep_wait(&self) -> Option<std::time::Duration> {
+        self.lockstep_wait
     }
 
     /// The gate of every output publisher of this process (see [`OutputGate`]).

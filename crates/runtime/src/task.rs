@@ -220,6 +220,16 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
     systemd.ready();
 
     let mut summary = RunSummary::default();
+    // In lockstep a trigger is silent whenever another stage, the machine's load or the
+    // supervisor's pause (a swap, a kill) holds the chain: that says nothing about this
+    // process, and reporting it would make health, and what the supervisor decides from it,
+    // depend on the load. Only as long a silence as the lockstep timeout is a missed deadline.
+    let options = RunOptions {
+        deadline: bus
+            .lockstep_wait()
+            .map_or(options.deadline, |wait| options.deadline.max(wait)),
+        ..options
+    };
     let mut last_trigger = options.deadline_from_start.then(Instant::now);
     let mut deadline_reported = false;
     let mut last_health = Instant::now();

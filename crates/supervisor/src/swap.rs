@@ -76,8 +76,9 @@ impl Supervisor {
             .is_some_and(|h| h.state.runs() && h.role == InstanceRole::Active);
         if !running || member.run_state != ProcessRunState::Running {
             return Err(format!(
-                "{name} is not running steadily (it is {:?})",
-                member.run_state
+                "{name} is not running steadily (it is {:?}; its health says {:?})",
+                member.run_state,
+                active.health().map(|h| (h.state, h.role))
             ));
         }
         let mut spec = member.spec.clone();

@@ -255,25 +255,21 @@ pub fn run(args: &BenchArgs, bin_dir: &Path) -> anyhow::Result<BenchReport> {
     if parts("lockstep") {
         // Each variant flies `lockstep_repeats` times, the variants interleaved, so that a
         // noisy minute of the machine does not land on one variant; the median flight counts.
-        let mut flights: Vec<Vec<stack::LockstepResult>> = Vec::new();
+        let variants: Vec<(Placement, &str)> = PLACEMENTS
+            .into_iter()
+            .flat_map(|p| ["futex", "iceoryx2", "iceoryx2-eager"].map(|w| (p, w)))
+            .collect();
+        let mut flights: Vec<Vec<stack::LockstepResult>> = vec![Vec::new(); variants.len()];
         for repeat in 0..plan.lockstep_repeats {
-            let mut variant = 0;
-            for placement in PLACEMENTS {
-                for wakeup in ["futex", "iceoryx2", "iceoryx2-eager"] {
-                    progress(&format!(
-                        "lockstep {} with {wakeup}, {} ({} of {})",
-                        plan.lockstep_scenario,
-                        placement.name(),
-                        repeat + 1,
-                        plan.lockstep_repeats
-                    ));
-                    let flight = sims.lockstep(&plan.lockstep_scenario, wakeup, placement)?;
-                    if repeat == 0 {
-                        flights.push(Vec::new());
-                    }
-                    flights[variant].push(flight);
-                    variant += 1;
-                }
+            for ((placement, wakeup), flown) in variants.iter().zip(&mut flights) {
+                progress(&format!(
+                    "lockstep {} with {wakeup}, {} ({} of {})",
+                    plan.lockstep_scenario,
+                    placement.name(),
+                    repeat + 1,
+                    plan.lockstep_repeats
+                ));
+                flown.push(sims.lockstep(&plan.lockstep_scenario, wakeup, *placement)?);
             }
         }
         report.lockstep = flights.into_iter().map(stack::median_flight).collect();

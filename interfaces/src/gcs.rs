@@ -3,7 +3,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::messages::Header;
+use crate::messages::{FlightPhase, Header};
 
 /// A full pose setpoint from the ground station: SET_POSITION_TARGET_LOCAL_NED and
 /// SET_ATTITUDE_TARGET paired by the bridge. The commander checks it (finite, a unit
@@ -11,7 +11,7 @@ use crate::messages::Header;
 /// rate limiter.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::OffboardSetpoint::v4")]
+#[type_name("voliro::OffboardSetpoint::v5")]
 pub struct OffboardSetpoint {
     pub header: Header,
     /// The ground station's `time_boot_ms` of the position half, ms.
@@ -24,15 +24,16 @@ pub struct OffboardSetpoint {
     pub attitude_q_wxyz: [f64; 4],
 }
 
-/// What the ground station asks the commander to do.
+/// What an operator asks the commander to do: the ground station through the gcs-bridge, or the
+/// command line (`voliro arm`, ...). Both take the commander's one path for operator commands.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::GcsCommandKind::v4")]
+#[type_name("voliro::GcsCommandKind::v5")]
 pub enum GcsCommandKind {
     /// Nothing (never sent).
     #[default]
     None,
-    /// Arm and start the mission (on the ground, with a usable estimate).
+    /// Arm and start the mission: only on the ground, once every pre-arm check passes.
     Arm,
     /// Disarm: only on the ground; in the air it is refused (it would drop the vehicle).
     Disarm,
@@ -44,25 +45,36 @@ pub enum GcsCommandKind {
     OffboardStart,
     /// Leave offboard: hold.
     OffboardStop,
+    /// Arm if disarmed (the pre-arm checks apply) and climb to `altitude_m` above where the
+    /// vehicle armed, then hold there.
+    Takeoff,
+    /// The emergency stop: the rotors stop. On the ground it is a disarm; in the air only with
+    /// `force` = 1, and then the vehicle falls.
+    Kill,
 }
 
 /// A command from the ground station (COMMAND_LONG), forwarded by the gcs-bridge.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::GcsCommand::v4")]
+#[type_name("voliro::GcsCommand::v5")]
 pub struct GcsCommand {
     pub header: Header,
     /// Increasing per bridge instance; the commander answers it in `CommanderStatus`.
     pub command_id: u64,
     pub kind: GcsCommandKind,
-    /// The MAVLink system id that sent it.
+    /// The MAVLink system id that sent it (0: the command line).
     pub source_system_id: u32,
+    /// `Takeoff`: the height to climb to above where the vehicle armed, m.
+    pub altitude_m: f64,
+    /// `Kill`: 1 to stop the rotors in the air too.
+    pub force: u32,
+    pub reserved: u32,
 }
 
 /// The commander's answer to a [`GcsCommand`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::GcsCommandResult::v4")]
+#[type_name("voliro::GcsCommandResult::v5")]
 pub enum GcsCommandResult {
     /// No command answered yet.
     #[default]
@@ -73,11 +85,11 @@ pub enum GcsCommandResult {
     Denied,
 }
 
-/// The commander's view of the ground link, published at 10 Hz and whenever it answers a
-/// command. Read by the gcs-bridge (COMMAND_ACK, STATUSTEXT) and by tests.
+/// The commander's view for operators, published at 10 Hz and whenever it answers a command.
+/// Read by the gcs-bridge (COMMAND_ACK, STATUSTEXT, SYS_STATUS), the command line and tests.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CommanderStatus::v4")]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("voliro::CommanderStatus::v5")]
 pub struct CommanderStatus {
     pub header: Header,
     /// The last command answered, and how.
@@ -92,4 +104,35 @@ pub struct CommanderStatus {
     pub offboard_refused_malformed: u64,
     /// Offboard setpoints refused: outside the geofence box.
     pub offboard_refused_outside_fence: u64,
+    /// Why the last command was answered as it was: the failing pre-arm check of a refused
+    /// arm, the phase that forbids a command, or what was done. UTF-8, NUL-padded.
+    pub command_reason: [u8; 96],
+    /// 1 while every pre-arm check passes (an arm would be accepted).
+    pub prearm_ok: u32,
+    /// 1 while armed, 1 while in the air.
+    pub armed: u32,
+    pub in_air: u32,
+    pub phase: FlightPhase,
+    /// The first pre-arm check that fails, while one does. UTF-8, NUL-padded.
+    pub prearm_failure: [u8; 96],
+}
+
+impl Default for CommanderStatus {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            command_id: 0,
+            command_result: GcsCommandResult::default(),
+            command_instance_id: 0,
+            offboard_accepted: 0,
+            offboard_refused_malformed: 0,
+            offboard_refused_outside_fence: 0,
+            command_reason: [0; 96],
+            prearm_ok: 0,
+            armed: 0,
+            in_air: 0,
+            phase: FlightPhase::default(),
+            prearm_failure: [0; 96],
+        }
+    }
 }

@@ -28,7 +28,7 @@ use crate::ROTOR_COUNT;
 /// What one handover message says.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::HandoverKind::v4")]
+#[type_name("voliro::HandoverKind::v5")]
 pub enum HandoverKind {
     /// A new instance has restored the state of `cycle_stamp_ns` and runs in shadow.
     #[default]
@@ -56,7 +56,7 @@ pub enum HandoverKind {
 /// One step of the handover protocol, on [`HANDOVER`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::HandoverMessage::v4")]
+#[type_name("voliro::HandoverMessage::v5")]
 pub struct HandoverMessage {
     pub header: Header,
     /// The process both instances are of, NUL-padded ASCII.
@@ -91,7 +91,7 @@ impl Default for HandoverMessage {
 /// last attitude it knew.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::PositionControlState::v4")]
+#[type_name("voliro::PositionControlState::v5")]
 pub struct PositionControlState {
     /// `cycle_stamp_ns`: the cycle this state follows (0: never written).
     pub header: Header,
@@ -121,7 +121,7 @@ pub struct PositionControlState {
 /// detector), so that a successor neither restarts the mission nor forgets a failsafe.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CommanderState::v4")]
+#[type_name("voliro::CommanderState::v5")]
 pub struct CommanderState {
     pub header: Header,
     /// Stack time of the first cycle, ns; valid if `has_stack_start`.
@@ -146,14 +146,18 @@ pub struct CommanderState {
     pub finished: u32,
     pub has_stack_start: u32,
     pub has_touchdown_since: u32,
-    pub reserved: u32,
+    /// 1 once the vehicle has left the ground since it armed: only such a flight can be
+    /// `finished`.
+    pub flown: u32,
+    /// `Takeoff`: the height the climb ends at, W (NED) z, m.
+    pub takeoff_target_z_m: f64,
 }
 
 /// The state of a stage that keeps nothing between cycles (attitude control): only the cycle
 /// it last answered, so that a successor neither answers it again nor skips the next.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CycleOnlyState::v4")]
+#[type_name("voliro::CycleOnlyState::v5")]
 pub struct CycleOnlyState {
     pub header: Header,
 }
@@ -162,7 +166,7 @@ pub struct CycleOnlyState {
 /// that a successor estimates on from where it left off. All in B.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::AttitudeControlState::v4")]
+#[type_name("voliro::AttitudeControlState::v5")]
 pub struct AttitudeControlState {
     pub header: Header,
     /// The observer's angular-momentum integral, N m s.
@@ -190,7 +194,7 @@ pub const ALLOCATOR_FLOOR_HISTORY: usize = 64;
 /// have. Stamps are on the stack clock, ns; `u64::MAX` means "none".
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::AllocatorState::v4")]
+#[type_name("voliro::AllocatorState::v5")]
 pub struct AllocatorState {
     pub header: Header,
     /// 0: no command sent yet.
@@ -265,7 +269,7 @@ impl Default for AllocatorState {
 /// One IMU reading inside the estimator's state.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ImuReadingState::v4")]
+#[type_name("voliro::ImuReadingState::v5")]
 pub struct ImuReadingState {
     pub stamp_ns: u64,
     pub gyro_rad_s: [f64; 3],
@@ -281,7 +285,7 @@ pub struct ImuReadingState {
 /// state, so a pose captured before it is fused at that state instead.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::EstimatorState::v4")]
+#[type_name("voliro::EstimatorState::v5")]
 pub struct EstimatorState {
     pub header: Header,
     /// 0 initializing, 1 running, 2 fault, 3 acquiring (a candidate filter, gated

@@ -7,7 +7,7 @@ use crate::ROTOR_COUNT;
 /// Common header of every message.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Header::v4")]
+#[type_name("voliro::Header::v5")]
 pub struct Header {
     /// When this message was published, on the stack clock.
     pub stamp_ns: u64,
@@ -26,7 +26,7 @@ pub struct Header {
 /// One IMU sample, in the body frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ImuSample::v4")]
+#[type_name("voliro::ImuSample::v5")]
 pub struct ImuSample {
     pub header: Header,
     /// When the sensor sampled.
@@ -42,7 +42,7 @@ pub struct ImuSample {
 /// cameras saw it, `header.stamp_ns` when it was published.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::MocapPose::v4")]
+#[type_name("voliro::MocapPose::v5")]
 pub struct MocapPose {
     pub header: Header,
     pub capture_stamp_ns: u64,
@@ -55,7 +55,7 @@ pub struct MocapPose {
 /// Health of an estimate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::EstimatorStatus::v4")]
+#[type_name("voliro::EstimatorStatus::v5")]
 pub enum EstimatorStatus {
     /// No mocap fix yet: the state is not usable for control.
     #[default]
@@ -78,7 +78,7 @@ pub enum EstimatorStatus {
 /// The estimator's state, published once per IMU sample.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::StateEstimate::v4")]
+#[type_name("voliro::StateEstimate::v5")]
 pub struct StateEstimate {
     pub header: Header,
     pub status: EstimatorStatus,
@@ -117,7 +117,7 @@ pub struct StateEstimate {
 /// The pose the commander wants, with its derivatives as feed-forward.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::PoseSetpoint::v4")]
+#[type_name("voliro::PoseSetpoint::v5")]
 pub struct PoseSetpoint {
     pub header: Header,
     /// In W (NED), m, m/s, m/s².
@@ -154,7 +154,7 @@ pub struct PoseSetpoint {
 /// The commander's flight state machine (after PX4's commander and navigator).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::FlightPhase::v4")]
+#[type_name("voliro::FlightPhase::v5")]
 pub enum FlightPhase {
     /// The rotors are stopped. Zero force is commanded, and only here: before lift-off or
     /// after a touchdown.
@@ -169,12 +169,15 @@ pub enum FlightPhase {
     /// Flying the ground station's pose setpoints (`gcs/offboard_setpoint`), checked and
     /// rate-limited by the commander; a stream that stops is a hold.
     Offboard,
+    /// The operator's take-off: a smooth climb, level, to the commanded height above where the
+    /// vehicle armed; then a hold there.
+    Takeoff,
 }
 
 /// Why the commander left the mission.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::FailsafeCause::v4")]
+#[type_name("voliro::FailsafeCause::v5")]
 pub enum FailsafeCause {
     #[default]
     None,
@@ -192,12 +195,21 @@ pub enum FailsafeCause {
     Commanded,
     /// Offboard: the ground station's setpoint stream stopped.
     OffboardLost,
+    /// The newest estimate is older than `estimate_max_age_s` (the estimator or the machine
+    /// stalled): hold until it is fresh again, land blind only once it is `estimate_lost_s` old.
+    EstimateStale,
+    /// The commander started in the air without a state it could resume from (none kept, or
+    /// one too old): it holds where the vehicle is, then lands.
+    StateLost,
+    /// The operator's emergency stop (`voliro kill`, MAV_CMD_COMPONENT_ARM_DISARM with the
+    /// force code): the rotors stop, in the air too. The only zero thrust in the air.
+    Killed,
 }
 
 /// The position controller's output: the force the body must produce.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ForceSetpoint::v4")]
+#[type_name("voliro::ForceSetpoint::v5")]
 pub struct ForceSetpoint {
     pub header: Header,
     /// Total force on the body, in B, N (gravity compensation included).
@@ -210,7 +222,7 @@ pub struct ForceSetpoint {
 /// `r_off × F` term).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::WrenchSetpoint::v4")]
+#[type_name("voliro::WrenchSetpoint::v5")]
 pub struct WrenchSetpoint {
     pub header: Header,
     /// In B, N.
@@ -222,7 +234,7 @@ pub struct WrenchSetpoint {
 /// The allocator's output: what the twelve actuators must do.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorCommand::v4")]
+#[type_name("voliro::ActuatorCommand::v5")]
 pub struct ActuatorCommand {
     pub header: Header,
     /// Rotor speeds, rad/s, in the paper's rotor order 1..6, within [0, n_max].
@@ -255,7 +267,7 @@ pub struct ActuatorCommand {
 /// The actuators' measured state (from the simulator or the drivers).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorState::v4")]
+#[type_name("voliro::ActuatorState::v5")]
 pub struct ActuatorState {
     pub header: Header,
     /// When the actuators were read.
@@ -268,7 +280,7 @@ pub struct ActuatorState {
 /// The simulator's true state, for scoring and logging only. No controller may read it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::GroundTruth::v4")]
+#[type_name("voliro::GroundTruth::v5")]
 pub struct GroundTruth {
     pub header: Header,
     /// Position of the centre of gravity in W (NED), m.
@@ -297,7 +309,7 @@ pub struct GroundTruth {
 /// `header.instance_id` tells two instances of one process apart (a hot-swap runs two).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Health::v4")]
+#[type_name("voliro::Health::v5")]
 pub struct Health {
     pub header: Header,
     /// Process name, NUL-padded ASCII.
@@ -332,7 +344,7 @@ pub struct Health {
 /// An instance's part in its process's output.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::InstanceRole::v4")]
+#[type_name("voliro::InstanceRole::v5")]
 pub enum InstanceRole {
     /// It publishes: the process's outputs are its outputs.
     #[default]
@@ -347,7 +359,7 @@ pub enum InstanceRole {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::HealthState::v4")]
+#[type_name("voliro::HealthState::v5")]
 pub enum HealthState {
     #[default]
     Starting,

@@ -97,7 +97,10 @@ fn every_payload() -> Vec<(String, String)> {
             header,
             command_id,
             kind,
-            source_system_id
+            source_system_id,
+            altitude_m,
+            force,
+            reserved
         }),
         layout!(GcsCommandResult),
         layout!(CommanderStatus {
@@ -107,7 +110,13 @@ fn every_payload() -> Vec<(String, String)> {
             command_instance_id,
             offboard_accepted,
             offboard_refused_malformed,
-            offboard_refused_outside_fence
+            offboard_refused_outside_fence,
+            command_reason,
+            prearm_ok,
+            armed,
+            in_air,
+            phase,
+            prearm_failure
         }),
         layout!(Header {
             stamp_ns,
@@ -292,7 +301,8 @@ fn every_payload() -> Vec<(String, String)> {
             finished,
             has_stack_start,
             has_touchdown_since,
-            reserved
+            flown,
+            takeoff_target_z_m
         }),
         layout!(CycleOnlyState { header }),
         layout!(AttitudeControlState {

@@ -109,17 +109,19 @@ fn check_hardware_in_the_loop_of(
         number(counters, "clock_contradicted"),
     );
     // The log is on simulated time again: the scored window starts where the scenario says, on
-    // the mission clock, which starts at arming (once the estimate can be flown on: a few
-    // hundred ms into the run on emulated hardware).
+    // the mission clock, which starts at arming (once the pre-arm checks pass: when depends on
+    // the machine's load) and stops while the vehicle holds. So it starts `scored_from_s` after
+    // the arm, or later; never earlier.
     let start = number(json, "scored_start_s");
     let scenario = toml_in(
         config,
         &format!("scenarios/{}.toml", json["scenario"].as_str().unwrap()),
     );
     let from = scenario["scored_from_s"].as_float().expect("scored_from_s");
+    let armed_at = first_mission_row_s(dir).expect("the vehicle armed");
     assert!(
-        (from..from + 1.0).contains(&start),
-        "scored from {start} s, not {from} s"
+        start >= armed_at + from - 0.002,
+        "scored from {start} s, before the arm at {armed_at} s + {from} s"
     );
     // The run's config differs from the vehicle's in the ports only.
     let run_tilt: toml::Table = toml::from_str(
@@ -153,6 +155,22 @@ fn check_hardware_in_the_loop_of(
         "{drives}"
     );
     assert_eq!(number(drives, "refused_commands"), 0.0, "{drives}");
+}
+
+/// When the mission clock started: the first row of `setpoint.csv` in the Mission phase, s.
+fn first_mission_row_s(dir: &std::path::Path) -> Option<f64> {
+    let text = std::fs::read_to_string(dir.join("setpoint.csv")).expect("setpoint.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next()?.split(',').collect();
+    let (t, phase) = (
+        header.iter().position(|c| *c == "t_s")?,
+        header.iter().position(|c| *c == "phase")?,
+    );
+    lines.find_map(|l| {
+        let cells: Vec<&str> = l.split(',').collect();
+        // FlightPhase::Mission.
+        (cells[phase] == "1").then(|| cells[t].parse().expect("t_s"))
+    })
 }
 
 /// The largest `total=` the esc-bridge logged for its dropped frames (its log is what the bridge

@@ -93,6 +93,68 @@ impl Launched {
         }
     }
 
+    /// `voliro <args> --namespace <this stack>`: its exit status and printed answer.
+    fn operate(&self, args: &[&str]) -> (bool, String) {
+        let mut all = args.to_vec();
+        all.extend(["--namespace", &self.namespace]);
+        let output = voliro(&all);
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&output.stdout),
+            stderr_of(&output)
+        );
+        (output.status.success(), text)
+    }
+
+    /// Arms once the pre-arm checks pass (the estimate must track for a while first): the
+    /// refusals before that, each with its reason.
+    fn arm(&self) -> Vec<String> {
+        let start = Instant::now();
+        let mut refusals = Vec::new();
+        loop {
+            let (accepted, text) = self.operate(&["arm"]);
+            if accepted {
+                return refusals;
+            }
+            refusals.push(text);
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "never armed: {refusals:?}"
+            );
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+
+    /// The newest pose setpoint, as `voliro listener` prints it.
+    fn setpoint(&self) -> String {
+        let output = voliro(&[
+            "listener",
+            "control/pose_setpoint",
+            "--namespace",
+            &self.namespace,
+            "-n",
+            "1",
+        ]);
+        assert!(output.status.success(), "{}", stderr_of(&output));
+        String::from_utf8_lossy(&output.stdout).into_owned()
+    }
+
+    /// Waits until the newest pose setpoint shows `wanted` (e.g. "phase: Hold").
+    fn wait_for_setpoint(&self, wanted: &[&str]) -> String {
+        let start = Instant::now();
+        loop {
+            let sp = self.setpoint();
+            if wanted.iter().all(|w| sp.contains(w)) {
+                return sp;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(120),
+                "never {wanted:?}: {sp}"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
     fn pid_of(status: &serde_json::Value, process: &str) -> u64 {
         status
             .as_array()
@@ -131,6 +193,7 @@ impl Drop for Launched {
 fn a_launched_stack_survives_a_swap_and_a_kill_and_answers_no_cycle_twice() {
     let stack = Launched::start("launch", &config_dir());
     let before = stack.running();
+    stack.arm();
     let ns = stack.namespace.clone();
     let swap = voliro(&["swap", "attitude-control", "--namespace", &ns, "--json"]);
     assert!(swap.status.success(), "swap failed: {}", stderr_of(&swap));
@@ -291,6 +354,74 @@ fn bad_input_to_launch_and_swap_is_refused_and_changes_nothing_that_runs() {
 }
 
 /// The simulator's cycle count in a status: the simulated time it has flown, ms.
+/// Boot: every process runs, the vehicle stays disarmed for as long as nobody arms it.
+#[test]
+fn a_launched_stack_boots_disarmed_and_stays_there_until_an_operator_arms() {
+    let stack = Launched::start("boot", &config_dir());
+    stack.running();
+    // Long past the old self-arm (0.23 s) and the mission's take-off (2 s).
+    wait_until_simulated(&stack, 8_000);
+    let sp = stack.setpoint();
+    assert!(
+        sp.contains("phase: Disarmed") && sp.contains("armed: 0"),
+        "{sp}"
+    );
+    let summary = stack.stop();
+    assert_eq!(summary["crashed"], false, "{summary}");
+    let z = summary["final_position_m"][2].as_f64().unwrap();
+    assert!(z > -0.2, "it left the ground: {summary}");
+}
+
+/// The operator's commands end to end on the command line: a refused arm with its reason,
+/// take-off, hold, land, disarm, and the refusals that keep a flying vehicle up.
+#[test]
+fn arm_take_off_hold_land_and_disarm_from_the_command_line() {
+    let stack = Launched::start("operator", &config_dir());
+    stack.running();
+    // At once: the estimate has not tracked long enough (or at all) yet.
+    let (accepted, text) = stack.operate(&["arm"]);
+    if !accepted {
+        assert!(text.contains("arm refused: "), "{text}");
+        let (_, disarm) = stack.operate(&["disarm"]);
+        assert!(disarm.contains("already disarmed"), "{disarm}");
+    } else {
+        // A slow start let the dwell pass already: disarm again, on the ground.
+        let (ok, text) = stack.operate(&["disarm"]);
+        assert!(ok, "{text}");
+    }
+    let (ok, text) = stack.operate(&["takeoff", "--altitude-m", "99"]);
+    assert!(!ok && text.contains("take-off refused"), "{text}");
+    let start = Instant::now();
+    loop {
+        let (ok, text) = stack.operate(&["takeoff", "--altitude-m", "1.0"]);
+        if ok {
+            assert!(text.contains("taking off to 1 m"), "{text}");
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "{text}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    // 1 m above where it armed (z = -0.15 on the gear).
+    let sp = stack.wait_for_setpoint(&["phase: Hold", "in_air: 1"]);
+    assert!(sp.contains("-1.15"), "{sp}");
+    for (args, refused) in [
+        (&["disarm"][..], "disarm refused: in the air"),
+        (&["kill"][..], "kill refused: in the air"),
+    ] {
+        let (ok, text) = stack.operate(args);
+        assert!(!ok && text.contains(refused), "{args:?}: {text}");
+    }
+    let (ok, text) = stack.operate(&["hold"]);
+    assert!(ok && text.contains("already holding"), "{text}");
+    let (ok, text) = stack.operate(&["land"]);
+    assert!(ok && text.contains("landing"), "{text}");
+    stack.wait_for_setpoint(&["phase: Disarmed", "armed: 0", "in_air: 0"]);
+    let (ok, text) = stack.operate(&["disarm"]);
+    assert!(ok && text.contains("already disarmed"), "{text}");
+    let summary = stack.stop();
+    assert_eq!(summary["crashed"], false, "{summary}");
+}
+
 fn simulated_ms(status: &serde_json::Value) -> u64 {
     status
         .as_array()
@@ -329,8 +460,9 @@ fn without_its_commander_the_vehicle_holds_its_last_setpoint() {
     std::fs::write(&path, format!("{head}{tail}")).unwrap();
     let stack = Launched::start("orphan", &config);
     let status = stack.running();
-    // Up at 1.5 m (the climb ends at 5 s), then the commander dies.
-    wait_until_simulated(&stack, 7_000);
+    stack.arm();
+    // Up at 1.5 m (the climb ends 5 s after the arm), then the commander dies.
+    stack.wait_for_setpoint(&["phase: Mission", "position_m: [0.0, 0.0, -1.5]"]);
     let commander = Launched::pid_of(&status, "commander");
     unsafe { libc::kill(commander as i32, libc::SIGKILL) };
     wait_until_simulated(&stack, 11_000);
@@ -354,6 +486,7 @@ fn without_its_commander_the_vehicle_holds_its_last_setpoint() {
 fn sixty_seconds_of_hover_with_a_swap_and_a_kill() {
     let stack = Launched::start("sixty", &config_dir());
     stack.running();
+    stack.arm();
     let start = Instant::now();
     let at = |s: u64| {
         while start.elapsed() < Duration::from_secs(s) {

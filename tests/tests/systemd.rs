@@ -71,7 +71,7 @@ fn next_notification(socket: &UnixDatagram) -> Option<String> {
 }
 
 #[test]
-fn a_service_says_ready_and_pings_the_watchdog_only_while_it_cycles() {
+fn a_service_says_ready_and_pings_the_watchdog_while_its_loop_runs_inputs_or_not() {
     let dir = scratch_dir("notify");
     let socket_path = dir.join("notify.sock");
     let socket = UnixDatagram::bind(&socket_path).unwrap();
@@ -79,7 +79,7 @@ fn a_service_says_ready_and_pings_the_watchdog_only_while_it_cycles() {
         .set_read_timeout(Some(Duration::from_millis(20)))
         .unwrap();
     let namespace = format!("notify{}", std::process::id());
-    // A 200 ms watchdog: the runtime pings at most every 100 ms, and only after a cycle.
+    // A 200 ms watchdog: the runtime pings at most every 100 ms, on every turn of its loop.
     let mut service = Command::new(bin_dir().join("commander"))
         .args([
             "--scenario",
@@ -95,8 +95,6 @@ fn a_service_says_ready_and_pings_the_watchdog_only_while_it_cycles() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let bus = Bus::open("notify-test", &ServiceArgs::new(config_dir(), namespace)).unwrap();
-    let mut imu = bus.publisher(interfaces::IMU).unwrap();
     let mut received: Vec<String> = Vec::new();
     let start = Instant::now();
     while !received.iter().any(|m| m.contains("READY=1")) {
@@ -106,32 +104,23 @@ fn a_service_says_ready_and_pings_the_watchdog_only_while_it_cycles() {
         );
         received.extend(next_notification(&socket));
     }
-    assert!(
-        !received.iter().any(|m| m.contains("WATCHDOG=1")),
-        "a ping before any cycle ran: {received:?}"
-    );
-    // The trigger comes: cycles run, the watchdog is pinged.
+    // No IMU sample ever comes (a producer stalled at boot, as the ESC bridge waiting for the
+    // FC link): the loop still runs, so the watchdog is pinged and systemd kills nothing.
     let mut pings = 0;
-    let mut stamp_ns = 1_000_000u64;
     let start = Instant::now();
     while pings < 3 {
         assert!(
             start.elapsed() < Duration::from_secs(30),
-            "too few pings: {pings}"
+            "too few pings without input: {pings}"
         );
-        let sample = interfaces::ImuSample {
-            sample_stamp_ns: stamp_ns,
-            accel_m_s2: [0.0, 0.0, -9.81],
-            ..Default::default()
-        };
-        imu.publish(sample, stamp_ns, stamp_ns).unwrap();
-        stamp_ns += 1_000_000;
         if let Some(m) = next_notification(&socket) {
             pings += m.matches("WATCHDOG=1").count();
         }
     }
-    // The trigger stops: at most the one ping owed for the cycles just run, then none. Ten
-    // watchdog periods leave room for any scheduling delay of that one.
+    // The loop itself stops (SIGSTOP, as a hung process): no more pings, so systemd's
+    // watchdog would fire. At most the one already in the socket's queue is read.
+    unsafe { libc::kill(service.id() as i32, libc::SIGSTOP) };
+    while next_notification(&socket).is_some() {}
     let mut after = 0;
     let quiet_from = Instant::now();
     while quiet_from.elapsed() < Duration::from_secs(2) {
@@ -139,7 +128,8 @@ fn a_service_says_ready_and_pings_the_watchdog_only_while_it_cycles() {
             after += m.matches("WATCHDOG=1").count();
         }
     }
-    assert!(after <= 1, "{after} pings after the trigger stopped");
+    assert_eq!(after, 0, "pings from a stopped loop");
+    unsafe { libc::kill(service.id() as i32, libc::SIGCONT) };
     unsafe { libc::kill(service.id() as i32, libc::SIGTERM) };
     let status = service.wait().unwrap();
     assert!(status.success(), "{status}");

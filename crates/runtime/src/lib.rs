@@ -18,6 +18,7 @@ pub mod faults;
 pub mod handover;
 pub mod logging;
 pub mod message;
+pub mod operator;
 pub mod peers;
 pub mod ports;
 pub mod realtime;

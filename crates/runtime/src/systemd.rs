@@ -1,7 +1,10 @@
 //! systemd's service notification (`Type=notify`): READY=1 once the process's ports exist and
-//! its loop runs, and WATCHDOG=1 only while its cycles progress, so that systemd restarts a
-//! process whose loop hangs or whose trigger has stopped. Outside systemd (no `NOTIFY_SOCKET`)
-//! every call does nothing.
+//! its loop runs, and WATCHDOG=1 while that loop goes round, whether or not inputs came, so that
+//! systemd restarts a process whose own loop hangs. A trigger that stops is not this process's
+//! fault: pinging only on cycles once made systemd SIGABRT every healthy consumer of a stalled
+//! producer (the ESC bridge waiting for the FC link at boot). Stale inputs are a matter for
+//! health and the commander's failsafe. Outside systemd (no `NOTIFY_SOCKET`) every call does
+//! nothing.
 
 use std::time::{Duration, Instant};
 
@@ -10,7 +13,6 @@ pub struct SystemdNotifier {
     /// Half the watchdog period systemd asked for, if it asked.
     ping_every: Option<Duration>,
     last_ping: Instant,
-    cycles_at_last_ping: u64,
 }
 
 impl SystemdNotifier {
@@ -19,13 +21,12 @@ impl SystemdNotifier {
         if let Some(period) = watchdog {
             tracing::info!(
                 watchdog_s = period.as_secs_f64(),
-                "systemd watchdog: pinging while cycles progress"
+                "systemd watchdog: pinging while the loop runs"
             );
         }
         Self {
             ping_every: watchdog.map(|p| p / 2),
             last_ping: Instant::now(),
-            cycles_at_last_ping: 0,
         }
     }
 
@@ -34,17 +35,16 @@ impl SystemdNotifier {
         send(&[sd_notify::NotifyState::Ready], "READY=1");
     }
 
-    /// Called after cycles (or on idle wake-ups) with the cycle count so far: pings the
-    /// watchdog at most every half period, and only if a cycle has run since the last ping.
-    pub fn progress(&mut self, cycles: u64) {
+    /// Called on every turn of the loop (after cycles and on idle wake-ups alike): pings the
+    /// watchdog at most every half period.
+    pub fn alive(&mut self) {
         let Some(every) = self.ping_every else {
             return;
         };
-        if self.last_ping.elapsed() < every || cycles == self.cycles_at_last_ping {
+        if self.last_ping.elapsed() < every {
             return;
         }
         self.last_ping = Instant::now();
-        self.cycles_at_last_ping = cycles;
         send(&[sd_notify::NotifyState::Watchdog], "WATCHDOG=1");
     }
 

@@ -351,7 +351,7 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
                 break 'run Ok(());
             }
         }
-        systemd.progress(health.cycles);
+        systemd.alive();
         if last_health.elapsed() >= options.health_period {
             last_health = Instant::now();
             health.rejected_inputs = trigger.rejected() + task.rejected_inputs() + hook.rejected();
@@ -525,7 +525,7 @@ fn paced(
             }
         }
         health.record_cycle(started.elapsed());
-        systemd.progress(health.cycles);
+        systemd.alive();
         if last_health.elapsed() >= Duration::from_millis(100) {
             last_health = Instant::now();
             if let Some(c) = counters() {

@@ -1,24 +1,42 @@
-//! The flight state machine and its failsafe policy (after PX4's commander, navigator and land
-//! detector): disarmed → mission → land → disarmed, with a hold between, and the reasons to
-//! leave the mission.
+//! The flight state machine (after PX4's commander, navigator and land detector): disarmed →
+//! mission or take-off → land → disarmed, with a hold between. Its parts each have a file:
+//! - here: the state, the phases and the step that runs them each cycle;
+//! - [`failsafe`]: the policy, what the vehicle does about each thing that goes wrong;
+//! - [`operator`]: the operator's commands (the ground station's and the command line's);
+//! - [`prearm`]: the checks an arm must pass, each with its reason;
+//! - [`profiles`]: the landing's and the take-off's setpoint profiles.
 //!
 //! The machine sees the world only through an [`Observation`] per cycle: the newest state
 //! estimate (in lockstep, the previous cycle's), whether the allocation has given up an
-//! actuator, and whether a process it depends on is unhealthy. From it and the mission it
-//! produces the cycle's pose setpoint, phase and flags. It never commands zero force in the
-//! air: only `Disarmed` means idle rotors, and it is entered only on the ground (after a
-//! touchdown, or before lift-off).
+//! actuator, whether a process it depends on is unhealthy, and what the pre-arm checks need.
+//! From it and the mission it produces the cycle's pose setpoint, phase and flags. It never
+//! commands zero force in the air: only `Disarmed` means idle rotors, and it is entered only on
+//! the ground (after a touchdown, or before lift-off), or in the air by the operator's
+//! emergency stop (`kill --force`).
+//!
+//! Who arms: an operator's command ([`Arming::Operator`], the default: `voliro launch`, the
+//! systemd units), or the scenario at its `arm_at_s` ([`Arming::Scenario`]: `voliro sim`, whose
+//! simulated operator arms at the scenario's time). Either arm goes through the same checks.
 //!
 //! Times: the scenario's keyframes and scored window are on the mission clock, which starts
 //! at arming and stops while the vehicle holds; `arm_at_s` and faults are on the stack clock,
 //! from the first cycle.
+
+mod failsafe;
+mod operator;
+pub mod prearm;
+pub mod profiles;
+#[cfg(test)]
+mod tests;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::Deserialize;
 
 use crate::offboard::Offboard;
 use crate::trajectory::{PoseSample, Trajectory};
-use voliro_runtime::prelude::interfaces::{GcsCommandKind, GcsCommandResult};
+pub use operator::{Answer, OperatorCommand};
+pub use prearm::{ArmSource, PrearmConfig, StackFacts};
+pub use profiles::{climb_sample, descent_profile, landing_sample, level_attitude};
 
 /// The failsafe policy's numbers: `config/commander.toml`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -49,8 +67,17 @@ pub struct FlightConfig {
     pub actuator_failure_hold_s: f64,
     /// An unhealthy process is waited for this long before landing, s.
     pub unhealthy_hold_s: f64,
-    /// An estimate older than this is not used: it is treated as unusable, s.
+    /// An estimate older than this is stale: the vehicle holds until a fresh one comes, s.
     pub estimate_max_age_s: f64,
+    /// An estimate older than this is lost: it is treated as unusable, s.
+    pub estimate_lost_s: f64,
+    /// A commander that starts in the air without a state to resume holds this long, s, then
+    /// lands.
+    pub state_lost_hold_s: f64,
+    /// The operator's take-off: the climb's peak speed, m/s.
+    pub takeoff_speed_m_s: f64,
+    /// The operator's take-off: the highest it climbs to above where the vehicle armed, m.
+    pub takeoff_max_altitude_m: f64,
 }
 
 /// A key of `commander.toml` whose value cannot be.
@@ -75,11 +102,15 @@ impl FlightConfig {
             ("touchdown_s", self.touchdown_s),
             ("liftoff_height_m", self.liftoff_height_m),
             ("estimate_max_age_s", self.estimate_max_age_s),
+            ("estimate_lost_s", self.estimate_lost_s),
+            ("takeoff_speed_m_s", self.takeoff_speed_m_s),
+            ("takeoff_max_altitude_m", self.takeoff_max_altitude_m),
         ];
         let non_negative = [
             ("mocap_loss_hold_s", self.mocap_loss_hold_s),
             ("actuator_failure_hold_s", self.actuator_failure_hold_s),
             ("unhealthy_hold_s", self.unhealthy_hold_s),
+            ("state_lost_hold_s", self.state_lost_hold_s),
         ];
         for (key, value) in positive {
             if !(value.is_finite() && value > 0.0) {
@@ -98,6 +129,13 @@ impl FlightConfig {
                     expected: "must be finite and >= 0",
                 });
             }
+        }
+        if self.estimate_lost_s < self.estimate_max_age_s {
+            return Err(FlightConfigError {
+                key: "estimate_lost_s",
+                value: self.estimate_lost_s,
+                expected: "must be >= estimate_max_age_s",
+            });
         }
         Ok(())
     }
@@ -121,7 +159,10 @@ pub enum EstimateQuality {
     Usable,
     /// On the IMU alone: fly on it for a while.
     DeadReckoning,
-    /// Not propagated, not fused, or faulted: do not fly on it.
+    /// The newest is older than `estimate_max_age_s`: the estimator (or the machine) stalled.
+    /// Nothing new is known; hold until it is fresh again.
+    Stale,
+    /// Not propagated, not fused, faulted, or older than `estimate_lost_s`: do not fly on it.
     Unusable,
 }
 
@@ -131,8 +172,11 @@ pub struct EstimateView {
     /// The cycle it belongs to, ns.
     pub cycle_stamp_ns: u64,
     pub quality: EstimateQuality,
+    /// The estimator says Tracking (mocap fused, no IMU stand-in): what an arm needs.
+    pub tracking: bool,
     pub position_m: Vector3<f64>,
     pub velocity_m_s: Vector3<f64>,
+    pub attitude: UnitQuaternion<f64>,
 }
 
 /// One cycle's view of the world.
@@ -144,6 +188,10 @@ pub struct Observation {
     pub actuator_failed: Option<String>,
     /// A process the commander depends on is unhealthy: which, and why.
     pub unhealthy: Option<String>,
+    /// What the pre-arm checks need of the rest of the stack.
+    pub stack: StackFacts,
+    /// The newest actuator command has a rotor turning: the vehicle may be flying.
+    pub rotors_turning: bool,
 }
 
 /// The commander's phase.
@@ -156,6 +204,8 @@ pub enum Phase {
     Land,
     /// Flying the ground station's setpoints (`offboard`).
     Offboard,
+    /// The operator's take-off: climbing to a height, then a hold.
+    Takeoff,
 }
 
 /// Why the mission was left, most urgent last (a landing for one cause takes a more urgent
@@ -169,10 +219,26 @@ pub enum Cause {
     /// Offboard: the setpoint stream stopped.
     OffboardLost,
     MissionFinished,
+    /// The newest estimate is stale: the estimator or the machine stalled.
+    EstimateStale,
     ProcessUnhealthy,
+    /// Started in the air with no state to resume.
+    StateLost,
     ActuatorFailed,
     MocapLost,
     EstimateUnusable,
+    /// The operator's emergency stop.
+    Killed,
+}
+
+/// How the vehicle gets armed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Arming {
+    /// Only by an operator's command.
+    #[default]
+    Operator,
+    /// Also by the scenario, at its `arm_at_s` (the simulated operator of `voliro sim`).
+    Scenario,
 }
 
 /// A pose held at rest, or where a landing began.
@@ -189,7 +255,10 @@ pub struct FlightState {
     pub cause: Cause,
     pub armed: bool,
     pub in_air: bool,
-    /// The flight has ended: landed and disarmed after a mission.
+    /// The vehicle has left the ground since it armed.
+    pub flown: bool,
+    /// The flight has ended: landed and disarmed after a mission that left the ground. The
+    /// scenario does not arm again; an operator may.
     pub finished: bool,
     /// Stack time of the first cycle, ns.
     pub stack_start_ns: Option<u64>,
@@ -199,12 +268,14 @@ pub struct FlightState {
     pub held_mission_s: f64,
     /// When the current phase began, ns.
     pub phase_start_ns: u64,
-    /// The pose held (Hold, Disarmed) or the landing's start (Land).
+    /// The pose held (Hold, Disarmed), the landing's start (Land) or the take-off's (Takeoff).
     pub pose: Pose,
     /// Where the vehicle armed, for lift-off.
     pub armed_position_m: Vector3<f64>,
     /// Since when the touchdown conditions have held, ns.
     pub touchdown_since_ns: Option<u64>,
+    /// Takeoff: the W (NED) z the climb ends at, m.
+    pub takeoff_target_z_m: f64,
 }
 
 impl FlightState {
@@ -214,6 +285,7 @@ impl FlightState {
             cause: Cause::None,
             armed: false,
             in_air: false,
+            flown: false,
             finished: false,
             stack_start_ns: None,
             mission_origin_ns: 0,
@@ -222,6 +294,7 @@ impl FlightState {
             pose,
             armed_position_m: pose.position_m,
             touchdown_since_ns: None,
+            takeoff_target_z_m: pose.position_m.z,
         }
     }
 }
@@ -250,15 +323,24 @@ pub struct Transition {
 #[derive(Debug, Clone)]
 pub struct Flight {
     config: FlightConfig,
+    prearm: PrearmConfig,
     trajectory: Trajectory,
-    /// Stack time after the first cycle at which to arm, ns.
+    arming: Arming,
+    /// Stack time after the first cycle at which the scenario arms, ns.
     arm_after_ns: u64,
     state: FlightState,
+    /// The state came from another instance (a restart or a swap), not from the start.
+    restored: bool,
+    /// Since when the estimate has been Tracking without a break, ns.
+    tracking_since_ns: Option<u64>,
+    /// The first pre-arm check that failed at the last look, for the status and the log.
+    prearm_failure: Option<String>,
     /// The ground station's setpoints; None: offboard is not configured.
     offboard: Option<Offboard>,
-    /// Offboard has been flown this flight: a failsafe hold that clears goes on holding rather
-    /// than jump back to the mission.
-    offboard_flown: bool,
+    /// The operator has flown the vehicle this flight (offboard, a take-off), or it started in
+    /// the air: a failsafe hold that clears goes on holding rather than jump back to the
+    /// mission.
+    operator_flown: bool,
 }
 
 fn seconds(ns: u64) -> f64 {
@@ -267,19 +349,29 @@ fn seconds(ns: u64) -> f64 {
 
 impl Flight {
     /// Both must have been validated.
-    pub fn new(config: FlightConfig, trajectory: Trajectory) -> Self {
+    pub fn new(
+        config: FlightConfig,
+        prearm: PrearmConfig,
+        trajectory: Trajectory,
+        arming: Arming,
+    ) -> Self {
         let first = trajectory.sample(0.0);
         let arm_after_ns = (trajectory.scenario().arm_at_s * 1e9).round() as u64;
         Self {
             config,
+            prearm,
             trajectory,
+            arming,
             arm_after_ns,
             state: FlightState::initial(Pose {
                 position_m: first.position_m,
                 attitude: first.attitude,
             }),
+            restored: false,
+            tracking_since_ns: None,
+            prearm_failure: Some("no cycle has run yet".into()),
             offboard: None,
-            offboard_flown: false,
+            operator_flown: false,
         }
     }
 
@@ -301,15 +393,22 @@ impl Flight {
         &self.state
     }
 
+    /// The first pre-arm check that failed at the last cycle; None while an arm would pass.
+    pub fn prearm_failure(&self) -> Option<&str> {
+        self.prearm_failure.as_deref()
+    }
+
     /// Continues from another instance's state (a hot-swap, a restart). The offboard
     /// reference is not handed over: a successor of an instance in offboard holds there.
     pub fn restore(&mut self, mut state: FlightState) {
         if state.phase == Phase::Offboard {
             state.phase = Phase::Hold;
             state.cause = Cause::Commanded;
-            self.offboard_flown = true;
         }
+        self.operator_flown |=
+            matches!(state.phase, Phase::Hold | Phase::Takeoff) && state.cause == Cause::Commanded;
         self.state = state;
+        self.restored = true;
     }
 
     fn mission_time_s(&self, now_ns: u64) -> f64 {
@@ -371,42 +470,90 @@ impl Flight {
         self.enter(now_ns, Phase::Land, cause, why)
     }
 
-    fn disarm(&mut self, now_ns: u64, why: String) -> Transition {
+    /// Stops the rotors. Only on the ground, or for the operator's emergency stop (`cause`
+    /// Killed). A flight that never left the ground is not finished: it can arm again.
+    fn disarm(&mut self, now_ns: u64, cause: Cause, why: String) -> Transition {
         self.state.pose = self.current_pose(now_ns);
+        let after_flight = self.state.phase != Phase::Disarmed && self.state.flown;
         self.state.armed = false;
         self.state.in_air = false;
-        let cause = self.state.cause;
-        let after_flight = self.state.phase != Phase::Disarmed;
+        self.state.flown = false;
+        self.leave_offboard();
         let transition = self.enter(now_ns, Phase::Disarmed, cause, why);
-        self.state.finished |= after_flight;
+        self.state.finished |= after_flight || cause == Cause::Killed;
         transition
+    }
+
+    /// Arms into `phase` at the estimate's position (the pre-arm checks have passed).
+    fn arm(&mut self, now_ns: u64, at: &EstimateView, phase: Phase, why: String) -> Transition {
+        self.state.armed = true;
+        self.state.in_air = false;
+        self.state.flown = false;
+        self.state.finished = false;
+        self.state.armed_position_m = at.position_m;
+        self.state.mission_origin_ns = now_ns;
+        self.state.held_mission_s = 0.0;
+        self.operator_flown = false;
+        self.enter(now_ns, phase, Cause::None, why)
+    }
+
+    /// The newest estimate at `now_ns`, if it is not older than `estimate_max_age_s`, and
+    /// what it is good for (Stale, then Unusable, as it ages).
+    fn judge_estimate(
+        &self,
+        now_ns: u64,
+        estimate: Option<&EstimateView>,
+    ) -> (Option<EstimateView>, EstimateQuality) {
+        let Some(e) = estimate else {
+            return (None, EstimateQuality::Unusable);
+        };
+        let age_s = seconds(now_ns.saturating_sub(e.cycle_stamp_ns));
+        if age_s > self.config.estimate_lost_s {
+            (None, EstimateQuality::Unusable)
+        } else if age_s > self.config.estimate_max_age_s {
+            (None, EstimateQuality::Stale)
+        } else {
+            (Some(*e), e.quality)
+        }
     }
 
     /// Advances the machine to cycle `now_ns` and gives its output, with the transitions it
     /// made (at most a few, for the log).
     pub fn step(&mut self, now_ns: u64, seen: &Observation) -> (FlightOutput, Vec<Transition>) {
         let mut transitions = Vec::new();
+        let first_cycle = self.state.stack_start_ns.is_none();
         let start_ns = *self.state.stack_start_ns.get_or_insert(now_ns);
-        let config = self.config.clone();
-        let estimate = seen.estimate.filter(|e| {
-            seconds(now_ns.saturating_sub(e.cycle_stamp_ns)) <= config.estimate_max_age_s
-        });
-        let quality = estimate.map_or(EstimateQuality::Unusable, |e| e.quality);
+        let (estimate, quality) = self.judge_estimate(now_ns, seen.estimate.as_ref());
+        self.tracking_since_ns = match estimate.filter(|e| e.tracking) {
+            Some(_) => Some(self.tracking_since_ns.unwrap_or(now_ns)),
+            None => None,
+        };
 
-        // Arming: at its time, once the estimate can be flown on (a pre-arm check), and never
-        // again after a flight.
-        if self.state.phase == Phase::Disarmed
+        if first_cycle && !self.restored {
+            if let Some(t) = self.start_in_the_air(now_ns, seen) {
+                transitions.push(t);
+            }
+        }
+
+        // The scenario's arm: the simulated operator presses at `arm_at_s` and goes on
+        // pressing until the checks pass; never again after a flight.
+        let e = estimate.as_ref();
+        self.prearm_failure = self
+            .prearm_check(ArmSource::Operator, now_ns, e, quality, seen)
+            .err();
+        if self.arming == Arming::Scenario
+            && self.state.phase == Phase::Disarmed
             && !self.state.finished
             && now_ns.saturating_sub(start_ns) >= self.arm_after_ns
+            && self
+                .prearm_check(ArmSource::Scenario, now_ns, e, quality, seen)
+                .is_ok()
         {
-            if let (Some(e), EstimateQuality::Usable) = (estimate, quality) {
-                self.state.armed = true;
-                self.state.armed_position_m = e.position_m;
-                self.state.mission_origin_ns = now_ns;
-                transitions.push(self.enter(
+            if let Some(e) = estimate {
+                transitions.push(self.arm(
                     now_ns,
+                    &e,
                     Phase::Mission,
-                    Cause::None,
                     "armed: the mission clock starts".into(),
                 ));
             }
@@ -416,14 +563,16 @@ impl Flight {
         if self.state.armed && !self.state.in_air {
             if let Some(e) = estimate.filter(|_| quality != EstimateQuality::Unusable) {
                 let climbed_m = self.state.armed_position_m.z - e.position_m.z;
-                if climbed_m > config.liftoff_height_m {
+                if climbed_m > self.config.liftoff_height_m {
                     self.state.in_air = true;
+                    self.state.flown = true;
                 }
             }
         }
 
         if self.state.armed {
             self.fly_offboard(now_ns, &mut transitions);
+            self.fly_takeoff(now_ns, &mut transitions);
             self.failsafe(now_ns, quality, seen, &mut transitions);
         }
         if self.state.phase == Phase::Land {
@@ -431,7 +580,9 @@ impl Flight {
         }
 
         let mut sample = self.sample(now_ns);
-        sample.finished = self.state.finished;
+        // The run ends with the scenario's flight (`voliro sim`); an operated vehicle that
+        // landed stays up, disarmed, for the next arm.
+        sample.finished = self.state.finished && self.arming == Arming::Scenario;
         let output = FlightOutput {
             sample,
             phase: self.state.phase,
@@ -440,6 +591,46 @@ impl Flight {
             in_air: self.state.in_air,
         };
         (output, transitions)
+    }
+
+    /// A fresh instance's first cycle (no state was handed to it) while the vehicle may be
+    /// flying: the rotors turn, or the estimate is off the ground. Then it must neither stop
+    /// the rotors nor arm into the mission from its first keyframe: it holds where the
+    /// vehicle is, and the failsafe policy goes on from there.
+    fn start_in_the_air(&mut self, now_ns: u64, seen: &Observation) -> Option<Transition> {
+        let ground_z_m = self.trajectory.sample(0.0).position_m.z;
+        let e = seen.estimate.as_ref();
+        let off_the_ground = e.is_some_and(|e| {
+            e.quality != EstimateQuality::Unusable
+                && ground_z_m - e.position_m.z > self.config.liftoff_height_m
+        });
+        if !(seen.rotors_turning || off_the_ground) {
+            return None;
+        }
+        let pose = match e {
+            Some(e) => Pose {
+                position_m: e.position_m,
+                attitude: e.attitude,
+            },
+            None => self.state.pose,
+        };
+        self.state.armed = true;
+        self.state.in_air = true;
+        self.state.flown = true;
+        self.state.armed_position_m =
+            Vector3::new(pose.position_m.x, pose.position_m.y, ground_z_m);
+        self.state.pose = pose;
+        self.operator_flown = true;
+        Some(self.enter(
+            now_ns,
+            Phase::Hold,
+            Cause::StateLost,
+            format!(
+                "started in the air without a state to resume (rotors turning: {}, {:.2} m above the ground): holding where the vehicle is",
+                seen.rotors_turning,
+                e.map_or(f64::NAN, |e| ground_z_m - e.position_m.z)
+            ),
+        ))
     }
 
     /// Offboard: the reference moves on while the stream is fresh; a stream that stopped is a
@@ -481,264 +672,25 @@ impl Flight {
         }
     }
 
-    /// The ground station's command, at `now_ns`: whether it was carried out, and the
-    /// transitions. Nothing here may drop the vehicle: a disarm is refused in the air.
-    pub fn command(
-        &mut self,
-        now_ns: u64,
-        kind: GcsCommandKind,
-        estimate: Option<&EstimateView>,
-    ) -> (GcsCommandResult, Vec<Transition>) {
-        let max_age_s = self.config.estimate_max_age_s;
-        let usable = estimate.filter(|e| {
-            e.quality == EstimateQuality::Usable
-                && seconds(now_ns.saturating_sub(e.cycle_stamp_ns)) <= max_age_s
-        });
-        let estimate_usable = usable.is_some();
-        let phase = self.state.phase;
-        let in_air = self.state.in_air;
-        let mut transitions = Vec::new();
-        let accepted = match kind {
-            GcsCommandKind::Arm => {
-                if let (Phase::Disarmed, false, Some(e)) = (phase, self.state.finished, usable) {
-                    self.state.armed = true;
-                    self.state.armed_position_m = e.position_m;
-                    self.state.mission_origin_ns = now_ns;
-                    transitions.push(self.enter(
-                        now_ns,
-                        Phase::Mission,
-                        Cause::None,
-                        "armed by the ground station: the mission clock starts".into(),
-                    ));
-                    true
-                } else {
-                    self.state.armed
-                }
-            }
-            GcsCommandKind::Disarm => {
-                if !in_air && phase != Phase::Disarmed {
-                    transitions.push(self.disarm(now_ns, "disarmed by the ground station".into()));
-                }
-                !in_air
-            }
-            GcsCommandKind::Hold | GcsCommandKind::OffboardStop => match phase {
-                Phase::Mission | Phase::Offboard => {
-                    transitions.push(self.hold(
-                        now_ns,
-                        Cause::Commanded,
-                        format!("{kind:?} from the ground station"),
-                    ));
-                    true
-                }
-                Phase::Hold => true,
-                _ => false,
-            },
-            GcsCommandKind::Land => match phase {
-                Phase::Mission | Phase::Hold | Phase::Offboard if in_air => {
-                    transitions.push(self.land(
-                        now_ns,
-                        Cause::Commanded,
-                        "landing on the ground station's command".into(),
-                    ));
-                    true
-                }
-                Phase::Land => true,
-                _ => false,
-            },
-            GcsCommandKind::OffboardStart => {
-                let can = in_air
-                    && estimate_usable
-                    && matches!(phase, Phase::Mission | Phase::Hold | Phase::Offboard)
-                    && self.offboard.as_ref().is_some_and(|o| o.fresh(now_ns));
-                if can && phase != Phase::Offboard {
-                    let from = self.sample(now_ns);
-                    if phase == Phase::Mission {
-                        self.state.held_mission_s = self.mission_time_s(now_ns);
-                    }
-                    if let Some(o) = self.offboard.as_mut() {
-                        o.start(now_ns, &from);
-                    }
-                    self.offboard_flown = true;
-                    transitions.push(self.enter(
-                        now_ns,
-                        Phase::Offboard,
-                        Cause::None,
-                        "offboard: flying the ground station's setpoints".into(),
-                    ));
-                }
-                can
-            }
-            GcsCommandKind::None => false,
-        };
-        let result = if accepted {
-            GcsCommandResult::Accepted
-        } else {
-            GcsCommandResult::Denied
-        };
-        (result, transitions)
-    }
-
-    /// The failsafe policy: what to do about the estimate, the actuators, the processes and
-    /// the mission's end. ARCHITECTURE.md has it as a table.
-    fn failsafe(
-        &mut self,
-        now_ns: u64,
-        quality: EstimateQuality,
-        seen: &Observation,
-        transitions: &mut Vec<Transition>,
-    ) {
-        let config = &self.config;
-        let phase = self.state.phase;
-        let cause = self.state.cause;
-        let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
-
-        // Nothing to fly on.
-        if quality == EstimateQuality::Unusable {
-            if !self.state.in_air {
-                transitions.push(self.disarm(
-                    now_ns,
-                    "the estimate is not usable and the vehicle is on the ground: disarmed".into(),
-                ));
-            } else if cause < Cause::EstimateUnusable || phase != Phase::Land {
-                transitions.push(self.land(
-                    now_ns,
-                    Cause::EstimateUnusable,
-                    "the estimate is not usable: blind landing".into(),
-                ));
-            }
+    /// The take-off's end: a hold at the height reached.
+    fn fly_takeoff(&mut self, now_ns: u64, transitions: &mut Vec<Transition>) {
+        if self.state.phase != Phase::Takeoff {
             return;
         }
-
-        // Dead reckoning: hold, then land; mocap back during the hold resumes the mission.
-        if quality == EstimateQuality::DeadReckoning {
-            match phase {
-                Phase::Mission | Phase::Offboard => transitions.push(self.hold(
-                    now_ns,
-                    Cause::MocapLost,
-                    "mocap lost: holding on dead reckoning".into(),
-                )),
-                Phase::Hold
-                    if cause <= Cause::MocapLost && in_phase_s >= config.mocap_loss_hold_s =>
-                {
-                    transitions.push(self.land(
-                        now_ns,
-                        Cause::MocapLost,
-                        format!("mocap lost for {in_phase_s:.2} s: landing"),
-                    ))
-                }
-                _ => {}
-            }
-        } else if phase == Phase::Hold && cause == Cause::MocapLost {
-            transitions.push(self.resume(now_ns, "mocap is back: the mission resumes".into()));
-        }
-
-        if let Some(what) = &seen.actuator_failed {
-            let phase = self.state.phase;
-            let cause = self.state.cause;
-            let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
-            match phase {
-                Phase::Mission | Phase::Offboard => transitions.push(self.hold(
-                    now_ns,
-                    Cause::ActuatorFailed,
-                    format!("{what}: holding"),
-                )),
-                Phase::Hold
-                    if cause <= Cause::ActuatorFailed
-                        && in_phase_s >= self.config.actuator_failure_hold_s =>
-                {
-                    transitions.push(self.land(
-                        now_ns,
-                        Cause::ActuatorFailed,
-                        format!("{what}: landing"),
-                    ))
-                }
-                _ => {}
-            }
-        }
-
-        let phase = self.state.phase;
-        let cause = self.state.cause;
-        let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
-        match &seen.unhealthy {
-            Some(what) => match phase {
-                Phase::Mission | Phase::Offboard => transitions.push(self.hold(
-                    now_ns,
-                    Cause::ProcessUnhealthy,
-                    format!("{what}: holding"),
-                )),
-                Phase::Hold
-                    if cause == Cause::ProcessUnhealthy
-                        && in_phase_s >= self.config.unhealthy_hold_s =>
-                {
-                    transitions.push(self.land(
-                        now_ns,
-                        Cause::ProcessUnhealthy,
-                        format!("{what} for {in_phase_s:.2} s: landing"),
-                    ))
-                }
-                _ => {}
-            },
-            None if phase == Phase::Hold && cause == Cause::ProcessUnhealthy => {
-                transitions.push(self.resume(now_ns, "healthy again: the mission resumes".into()))
-            }
-            None => {}
-        }
-
-        // The mission's end.
-        let scenario = self.trajectory.scenario();
-        if self.state.phase == Phase::Mission
-            && !scenario.endless
-            && self.mission_time_s(now_ns) >= scenario.duration_s()
-        {
-            transitions.push(self.land(
+        let t_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
+        let (_, done) = climb_sample(
+            self.state.pose,
+            self.state.takeoff_target_z_m,
+            self.config.takeoff_speed_m_s,
+            t_s,
+        );
+        if done {
+            let height_m = self.state.armed_position_m.z - self.state.takeoff_target_z_m;
+            transitions.push(self.hold(
                 now_ns,
-                Cause::MissionFinished,
-                "the mission's last keyframe is flown: landing".into(),
-            ));
-        }
-    }
-
-    fn resume(&mut self, now_ns: u64, why: String) -> Transition {
-        if self.offboard_flown {
-            // The mission was left for offboard: jumping back to it is nobody's wish.
-            return self.enter(
-                now_ns,
-                Phase::Hold,
                 Cause::Commanded,
-                format!("{why}; after offboard: holding"),
-            );
-        }
-        let held_ns = (self.state.held_mission_s * 1e9).round() as u64;
-        self.state.mission_origin_ns = now_ns.saturating_sub(held_ns);
-        self.enter(now_ns, Phase::Mission, Cause::None, why)
-    }
-
-    /// Touchdown (PX4's land detector, in two conditions): the setpoint has descended past the
-    /// estimate, which no longer falls. Blind, it cannot be seen, and the commander does not
-    /// guess: a disarm in the air would drop the vehicle. The blind descent goes on until the
-    /// estimate is usable again or the operator (or the flight controller's own land detector)
-    /// disarms.
-    fn watch_touchdown(
-        &mut self,
-        now_ns: u64,
-        estimate: Option<EstimateView>,
-        quality: EstimateQuality,
-        transitions: &mut Vec<Transition>,
-    ) {
-        if quality == EstimateQuality::Unusable {
-            return;
-        }
-        let Some(e) = estimate else { return };
-        let setpoint_z_m = self.sample(now_ns).position_m.z;
-        let stopped = setpoint_z_m - e.position_m.z > self.config.touchdown_gap_m
-            && e.velocity_m_s.z.abs() < self.config.touchdown_speed_m_s;
-        if !stopped {
-            self.state.touchdown_since_ns = None;
-            return;
-        }
-        let since_ns = *self.state.touchdown_since_ns.get_or_insert(now_ns);
-        if seconds(now_ns - since_ns) >= self.config.touchdown_s {
-            transitions.push(self.disarm(now_ns, "touchdown: disarmed".into()));
+                format!("take-off done: holding {height_m:.2} m above where it armed"),
+            ));
         }
     }
 
@@ -755,12 +707,16 @@ impl Flight {
             // A hold or a landing flies position only: whatever pushed stops pushing.
             contact: None,
         };
+        let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
         match self.state.phase {
             Phase::Disarmed => at_rest(self.state.pose, false),
             Phase::Mission => self.trajectory.sample(self.mission_time_s(now_ns)),
             Phase::Hold => {
                 let scored = self.trajectory.sample(self.state.held_mission_s).scored;
-                at_rest(self.state.pose, scored)
+                at_rest(
+                    self.state.pose,
+                    scored && self.state.cause != Cause::StateLost,
+                )
             }
             Phase::Offboard => self
                 .offboard
@@ -771,373 +727,17 @@ impl Flight {
                 &self.config,
                 self.state.pose,
                 self.state.armed_position_m.z,
-                seconds(now_ns.saturating_sub(self.state.phase_start_ns)),
+                in_phase_s,
             ),
-        }
-    }
-}
-
-/// The level attitude with the same heading: for the paper's zxy angles, the yaw is read off
-/// the body y axis, which no pitch moves; at 90° roll, off the body x axis.
-pub fn level_attitude(attitude: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
-    let y_w = attitude * Vector3::y();
-    let yaw_rad = if y_w.xy().norm() > 1e-3 {
-        (-y_w.x).atan2(y_w.y)
-    } else {
-        let x_w = attitude * Vector3::x();
-        x_w.y.atan2(x_w.x)
-    };
-    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad)
-}
-
-/// A landing `t_s` after it began from `start`: first the attitude levels on a minimum-jerk
-/// slerp at the mean rate `level_rate_rad_s`, holding the position; then the setpoint descends,
-/// its speed rising to `land_speed_m_s` on a smoothstep ramp (so the acceleration feed-forward
-/// starts at zero), and on for as long as the landing lasts.
-///
-/// The descent is fast down to `land_slow_height_m` above `ground_z_m` (where the vehicle
-/// armed) and slow from there, as PX4's MPC_LAND_ALT: the touchdown at `land_slow_speed_m_s`
-/// is an impulse the IMU must see within its range (0.1 m/s in a 1 ms sample is 100 m/s², the
-/// accelerometer reads up to 157).
-pub fn landing_sample(config: &FlightConfig, start: Pose, ground_z_m: f64, t_s: f64) -> PoseSample {
-    let level = level_attitude(&start.attitude);
-    let delta = start.attitude.inverse() * level;
-    let angle_rad = delta.angle();
-    let level_s = angle_rad / config.level_rate_rad_s;
-    let (attitude, body_rate_rad_s) = if t_s < level_s {
-        let tau = t_s / level_s;
-        let s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
-        let ds = 30.0 * tau * tau * (1.0 - 2.0 * tau + tau * tau) / level_s;
-        let axis = delta.axis().unwrap_or(Vector3::z_axis());
-        // The slerp turns about one body axis: its body rate is that axis times the angle's
-        // rate.
-        (
-            start.attitude * UnitQuaternion::from_axis_angle(&axis, s * angle_rad),
-            axis.into_inner() * angle_rad * ds,
-        )
-    } else {
-        (level, Vector3::zeros())
-    };
-    let descent_s = (t_s - level_s).max(0.0);
-    // NED: the slow-down height above the ground the vehicle armed on.
-    let fast_m = ((ground_z_m - config.land_slow_height_m) - start.position_m.z).max(0.0);
-    let (down_m, speed_m_s, accel_m_s2) = descent_profile(config, fast_m, descent_s);
-    PoseSample {
-        position_m: start.position_m + Vector3::new(0.0, 0.0, down_m),
-        velocity_m_s: Vector3::new(0.0, 0.0, speed_m_s),
-        acceleration_m_s2: Vector3::new(0.0, 0.0, accel_m_s2),
-        attitude,
-        body_rate_rad_s,
-        scored: false,
-        finished: false,
-        contact: None,
-    }
-}
-
-/// A smoothstep change of speed from `from` to `to` over `ramp_s`, then `to` on: `t_s` into
-/// it, the distance covered, the speed and the acceleration.
-fn speed_ramp(from: f64, to: f64, ramp_s: f64, t_s: f64) -> (f64, f64, f64) {
-    let x = (t_s / ramp_s).clamp(0.0, 1.0);
-    let dv = to - from;
-    // ∫₀ˣ (3u² − 2u³) du = x³ − x⁴/2.
-    let distance = from * t_s.min(ramp_s)
-        + dv * ramp_s * (x * x * x - 0.5 * x * x * x * x)
-        + to * (t_s - ramp_s).max(0.0);
-    (
-        distance,
-        from + dv * x * x * (3.0 - 2.0 * x),
-        dv * 6.0 * x * (1.0 - x) / ramp_s,
-    )
-}
-
-/// The descent `t_s` after it began: the distance down, the speed and the acceleration. The
-/// speed ramps up to `land_speed_m_s`, cruises, and ramps down to `land_slow_speed_m_s` so
-/// that the slow part begins after `fast_m`; a descent too short for the fast speed ramps to
-/// a lower one.
-pub fn descent_profile(config: &FlightConfig, fast_m: f64, t_s: f64) -> (f64, f64, f64) {
-    let (slow, ramp_s) = (config.land_slow_speed_m_s, config.land_ramp_s);
-    // Ramping up to v and down to the slow speed covers v r / 2 + (v + slow) r / 2.
-    let peak = config
-        .land_speed_m_s
-        .min(fast_m / ramp_s - 0.5 * slow)
-        .max(slow);
-    let ramps_m = 0.5 * peak * ramp_s + 0.5 * (peak + slow) * ramp_s;
-    let cruise_s = ((fast_m - ramps_m) / peak).max(0.0);
-    if peak <= slow {
-        return speed_ramp(0.0, slow, ramp_s, t_s);
-    }
-    if t_s < ramp_s {
-        return speed_ramp(0.0, peak, ramp_s, t_s);
-    }
-    let up_m = 0.5 * peak * ramp_s;
-    if t_s < ramp_s + cruise_s {
-        return (up_m + peak * (t_s - ramp_s), peak, 0.0);
-    }
-    let (d, v, a) = speed_ramp(peak, slow, ramp_s, t_s - ramp_s - cruise_s);
-    (up_m + peak * cruise_s + d, v, a)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::scenario::{Keyframe, Scenario};
-    use crate::trajectory::euler_zxy_to_quaternion;
-
-    const MS: u64 = 1_000_000;
-
-    fn config() -> FlightConfig {
-        toml::from_str::<crate::CommanderConfig>(include_str!("../../../config/commander.toml"))
-            .expect("the shipped commander.toml parses")
-            .flight
-    }
-
-    /// Ground at z = −0.15, climb to −1.5 by 5 s, hold to 10 s.
-    fn flight(arm_at_s: f64) -> Flight {
-        let k = |t_s, z| Keyframe {
-            t_s,
-            position_m: [0.0, 0.0, z],
-            yaw_roll_pitch_deg: [0.0, 0.0, 0.0],
-            push_direction_w: None,
-            push_force_n: 0.0,
-        };
-        let scenario = Scenario {
-            description: String::new(),
-            scored_from_s: 6.0,
-            scored_until_s: 10.0,
-            keyframes: vec![k(0.0, -0.15), k(2.0, -0.15), k(5.0, -1.5), k(10.0, -1.5)],
-            endless: false,
-            arm_at_s,
-            faults: vec![],
-            contact: None,
-        };
-        scenario.validate().unwrap();
-        Flight::new(config(), Trajectory::new(scenario))
-    }
-
-    /// An estimate exactly on the setpoint of the previous cycle, at rest.
-    fn on_track(at: Vector3<f64>, cycle_ns: u64, quality: EstimateQuality) -> Observation {
-        Observation {
-            estimate: Some(EstimateView {
-                cycle_stamp_ns: cycle_ns,
-                quality,
-                position_m: at,
-                velocity_m_s: Vector3::zeros(),
-            }),
-            ..Default::default()
-        }
-    }
-
-    /// Flies from `from_ns` to `to_ns` in 1 ms cycles with an estimate that follows the
-    /// setpoint (stopping at the ground, z = −0.15), returning the last output.
-    fn fly(
-        f: &mut Flight,
-        from_ns: u64,
-        to_ns: u64,
-        quality: impl Fn(u64) -> EstimateQuality,
-    ) -> FlightOutput {
-        let mut at = f.sample(from_ns).position_m;
-        let mut last = None;
-        let mut now = from_ns;
-        while now <= to_ns {
-            let seen = on_track(at, now.saturating_sub(MS), quality(now));
-            let (out, _) = f.step(now, &seen);
-            at = out.sample.position_m;
-            at.z = at.z.min(-0.15);
-            last = Some(out);
-            now += MS;
-        }
-        last.unwrap()
-    }
-
-    #[test]
-    fn it_waits_disarmed_and_the_mission_clock_starts_at_arming() {
-        let mut f = flight(3.0);
-        let out = fly(&mut f, 0, 2_999 * MS, |_| EstimateQuality::Usable);
-        assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
-        fly(&mut f, 3_000 * MS, 3_000 * MS, |_| EstimateQuality::Usable);
-        assert_eq!(f.state().phase, Phase::Mission);
-        // 4 s of mission time later the setpoint is the trajectory's at 4 s, not at 7 s.
-        let out = fly(&mut f, 3_001 * MS, 7_000 * MS, |_| EstimateQuality::Usable);
-        let expected = Trajectory::new(f.trajectory.scenario().clone()).sample(4.0);
-        assert!((out.sample.position_m - expected.position_m).norm() < 1e-9);
-        assert!(out.in_air, "it lifted off during the climb");
-    }
-
-    #[test]
-    fn it_does_not_arm_on_an_estimate_it_cannot_fly_on() {
-        let mut f = flight(0.0);
-        let out = fly(&mut f, 0, 1_000 * MS, |_| EstimateQuality::Unusable);
-        assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
-        let out = fly(&mut f, 1_001 * MS, 1_001 * MS, |_| EstimateQuality::Usable);
-        assert_eq!((out.phase, out.armed), (Phase::Mission, true));
-    }
-
-    #[test]
-    fn the_end_of_the_mission_lands_and_disarms_on_the_ground_and_only_there() {
-        let mut f = flight(0.0);
-        let out = fly(&mut f, 0, 10_000 * MS, |_| EstimateQuality::Usable);
-        assert_eq!(
-            (out.phase, out.cause),
-            (Phase::Land, Cause::MissionFinished)
-        );
-        let mut now = 10_001 * MS;
-        let mut at = out.sample.position_m;
-        let mut previous_z = at.z;
-        loop {
-            let (out, _) = f.step(now, &on_track(at, now - MS, EstimateQuality::Usable));
-            if out.phase == Phase::Disarmed {
-                assert!(out.sample.finished && !out.armed && !out.in_air);
-                // Disarmed only once the setpoint has gone past the ground.
-                assert!(at.z >= -0.15 - 1e-9 && out.sample.position_m.z > -0.15);
-                break;
+            Phase::Takeoff => {
+                climb_sample(
+                    self.state.pose,
+                    self.state.takeoff_target_z_m,
+                    self.config.takeoff_speed_m_s,
+                    in_phase_s,
+                )
+                .0
             }
-            assert!(out.armed, "armed in the air");
-            assert!(
-                out.sample.position_m.z >= previous_z - 1e-12,
-                "it only descends"
-            );
-            previous_z = out.sample.position_m.z;
-            at = out.sample.position_m;
-            at.z = at.z.min(-0.15);
-            now += MS;
-            assert!(now < 30_000 * MS, "no touchdown");
-        }
-        // 1.35 m: 1.05 m fast (0.4 m/s with its ramps) and 0.3 m slow at 0.1 m/s, then the
-        // touchdown's 0.1 m gap at 0.1 m/s plus 0.5 s.
-        let landing_s = (now - 10_000 * MS) as f64 * 1e-9;
-        assert!((6.0..8.5).contains(&landing_s), "{landing_s} s");
-    }
-
-    #[test]
-    fn mocap_lost_holds_then_lands_and_mocap_back_in_time_resumes_where_it_held() {
-        let mut f = flight(0.0);
-        fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
-        let held = f.sample(6_000 * MS).position_m;
-        let out = fly(&mut f, 6_001 * MS, 8_000 * MS, |_| {
-            EstimateQuality::DeadReckoning
-        });
-        assert_eq!((out.phase, out.cause), (Phase::Hold, Cause::MocapLost));
-        assert!((out.sample.position_m - held).norm() < 1e-12);
-        // Back after 2 s (< 3 s): the mission goes on from 6 s of mission time.
-        let out = fly(&mut f, 8_001 * MS, 8_001 * MS, |_| EstimateQuality::Usable);
-        assert_eq!(out.phase, Phase::Mission);
-        let out = fly(&mut f, 8_002 * MS, 11_990 * MS, |_| EstimateQuality::Usable);
-        assert_eq!(
-            out.phase,
-            Phase::Mission,
-            "about 4 s after resuming at 6 s: not yet 10 s of mission"
-        );
-        let out = fly(&mut f, 11_991 * MS, 12_010 * MS, |_| {
-            EstimateQuality::Usable
-        });
-        assert_eq!(
-            (out.phase, out.cause),
-            (Phase::Land, Cause::MissionFinished)
-        );
-
-        let mut f = flight(0.0);
-        fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
-        let out = fly(&mut f, 6_001 * MS, 9_002 * MS, |_| {
-            EstimateQuality::DeadReckoning
-        });
-        assert_eq!((out.phase, out.cause), (Phase::Land, Cause::MocapLost));
-        let out = fly(&mut f, 9_003 * MS, 9_100 * MS, |_| EstimateQuality::Usable);
-        assert_eq!(out.phase, Phase::Land, "a landing is not taken back");
-    }
-
-    #[test]
-    fn an_unusable_estimate_lands_blind_in_the_air_and_disarms_on_the_ground() {
-        let mut f = flight(0.0);
-        fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
-        let out = fly(&mut f, 6_001 * MS, 6_001 * MS, |_| {
-            EstimateQuality::Unusable
-        });
-        assert_eq!(
-            (out.phase, out.cause, out.armed),
-            (Phase::Land, Cause::EstimateUnusable, true)
-        );
-        // Blind, the touchdown cannot be seen: it never disarms on a guess.
-        let out = fly(&mut f, 6_002 * MS, 66_000 * MS, |_| {
-            EstimateQuality::Unusable
-        });
-        assert!(out.armed && out.phase == Phase::Land);
-        // The estimate back: the landing goes on to a touchdown it can see.
-        let out = fly(&mut f, 66_001 * MS, 90_000 * MS, |_| {
-            EstimateQuality::Usable
-        });
-        assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
-
-        // Before lift-off an unusable estimate just disarms.
-        let mut f = flight(0.0);
-        fly(&mut f, 0, 500 * MS, |_| EstimateQuality::Usable);
-        let out = fly(&mut f, 501 * MS, 501 * MS, |_| EstimateQuality::Unusable);
-        assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
-    }
-
-    #[test]
-    fn an_estimate_too_old_is_unusable() {
-        let mut f = flight(0.0);
-        fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
-        let stale = on_track(
-            Vector3::new(0.0, 0.0, -1.5),
-            6_000 * MS,
-            EstimateQuality::Usable,
-        );
-        let (out, _) = f.step(6_000 * MS + 51 * MS, &stale);
-        assert_eq!(out.cause, Cause::EstimateUnusable);
-    }
-
-    #[test]
-    fn an_actuator_failure_holds_then_lands() {
-        let mut f = flight(0.0);
-        fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
-        let mut seen = on_track(
-            f.sample(6_000 * MS).position_m,
-            6_000 * MS,
-            EstimateQuality::Usable,
-        );
-        seen.actuator_failed = Some("allocator: rotor 1 failed".into());
-        let (out, _) = f.step(6_001 * MS, &seen);
-        assert_eq!((out.phase, out.cause), (Phase::Hold, Cause::ActuatorFailed));
-        seen.estimate.as_mut().unwrap().cycle_stamp_ns = 11_000 * MS;
-        let (out, _) = f.step(11_001 * MS, &seen);
-        assert_eq!((out.phase, out.cause), (Phase::Land, Cause::ActuatorFailed));
-    }
-
-    #[test]
-    fn the_descent_is_smooth_and_slows_where_it_should() {
-        let c = config();
-        let fast_m = 1.05;
-        let dt = 1e-4;
-        let mut slow_from_m = None;
-        let mut previous = descent_profile(&c, fast_m, 0.0);
-        assert_eq!(previous, (0.0, 0.0, 0.0));
-        for k in 1..200_000 {
-            let t = k as f64 * dt;
-            let now = descent_profile(&c, fast_m, t);
-            // Speed is the distance's derivative, acceleration the speed's.
-            assert!(((now.0 - previous.0) / dt - 0.5 * (now.1 + previous.1)).abs() < 1e-6);
-            assert!(((now.1 - previous.1) / dt - 0.5 * (now.2 + previous.2)).abs() < 1e-3);
-            assert!(now.1 <= c.land_speed_m_s + 1e-12);
-            if slow_from_m.is_none() && (now.1 - c.land_slow_speed_m_s).abs() < 1e-12 && t > 1.5 {
-                slow_from_m = Some(now.0);
-            }
-            previous = now;
-        }
-        let slow_from_m = slow_from_m.expect("it reaches the slow speed");
-        assert!((slow_from_m - fast_m).abs() < 1e-3, "{slow_from_m}");
-        // A descent shorter than the ramps: never faster than it can slow from.
-        let short = descent_profile(&c, 0.05, 10.0);
-        assert!((short.1 - c.land_slow_speed_m_s).abs() < 1e-12);
-    }
-
-    #[test]
-    fn levelling_keeps_the_heading() {
-        for (yaw, roll, pitch) in [(0.7, 0.4, 1.2), (-2.0, -0.3, 3.0), (1.0, 0.0, -1.5)] {
-            let q = euler_zxy_to_quaternion(yaw, roll, pitch);
-            let level = level_attitude(&q);
-            let expected = euler_zxy_to_quaternion(yaw, 0.0, 0.0);
-            assert!(level.angle_to(&expected) < 1e-9, "{yaw} {roll} {pitch}");
         }
     }
 }

@@ -42,6 +42,8 @@ pub struct Report {
     pub active: bool,
     /// The reason while the process is `Degraded`.
     pub degraded: Option<String>,
+    /// What it reports itself as (`Running`, `Starting`, ...), for the pre-arm checks.
+    pub state: String,
     /// The cycle the report is as of, ns.
     pub cycle_stamp_ns: u64,
 }
@@ -51,6 +53,8 @@ struct Watched {
     /// Reports not yet applied (lockstep: too recent), in arrival order.
     pending: VecDeque<Report>,
     degraded: Option<String>,
+    /// The state of the newest report applied.
+    state: Option<String>,
     /// Stack time the commander last heard it, ns.
     heard_at_ns: Option<u64>,
 }
@@ -99,6 +103,7 @@ impl HealthWatch {
                     break;
                 }
                 entry.degraded = report.degraded.clone();
+                entry.state = Some(report.state.clone());
                 entry.pending.pop_front();
             }
             if name == ESTIMATOR {
@@ -125,6 +130,27 @@ impl HealthWatch {
         }
         verdict
     }
+
+    /// The pre-arm check of `required` (as of the last [`Self::verdict`]): the first that has
+    /// not reported, or whose newest report is not `Running`. The estimator is judged by its
+    /// estimate's status instead, as in the verdict.
+    pub fn not_running(&self, required: &[String]) -> Option<String> {
+        required
+            .iter()
+            .filter(|n| *n != ESTIMATOR)
+            .find_map(
+                |name| match self.processes.get(name).and_then(|e| e.state.as_deref()) {
+                    None => Some(format!("{name} has not reported its health")),
+                    Some("Running") => None,
+                    Some(state) => Some(format!("{name} is {state}")),
+                },
+            )
+    }
+
+    /// Whether `name` is among the processes the watch acts on.
+    pub fn watches(&self, name: &str) -> bool {
+        self.config.watched.iter().any(|w| w == name)
+    }
 }
 
 #[cfg(test)]
@@ -147,6 +173,12 @@ mod tests {
             process: process.into(),
             active: true,
             degraded: degraded.map(str::to_string),
+            state: if degraded.is_some() {
+                "Degraded"
+            } else {
+                "Running"
+            }
+            .into(),
             cycle_stamp_ns: cycle_ms * 1_000_000,
         }
     }
@@ -207,5 +239,38 @@ mod tests {
             Some("attitude-control: no health for 0.6 s")
         );
         assert_eq!(w.verdict(600 * MS, Some(500 * MS)), Verdict::default());
+    }
+
+    #[test]
+    fn an_arm_needs_every_required_process_running_as_of_the_applied_reports() {
+        let mut w = watch();
+        let required: Vec<String> = ["estimator", "allocator", "attitude-control"]
+            .map(String::from)
+            .to_vec();
+        assert_eq!(
+            w.not_running(&required).as_deref(),
+            Some("allocator has not reported its health")
+        );
+        let mut starting = report("allocator", None, 1);
+        starting.state = "Starting".into();
+        w.hear(starting, MS);
+        w.hear(report("attitude-control", None, 1), MS);
+        w.verdict(3 * MS, Some(MS));
+        assert_eq!(
+            w.not_running(&required).as_deref(),
+            Some("allocator is Starting")
+        );
+        w.hear(report("allocator", None, 2), 2 * MS);
+        w.verdict(3 * MS, Some(MS));
+        assert!(
+            w.not_running(&required).is_some(),
+            "cycle 2 is not applied yet"
+        );
+        w.verdict(4 * MS, Some(2 * MS));
+        assert_eq!(
+            w.not_running(&required),
+            None,
+            "the estimator is not judged here"
+        );
     }
 }

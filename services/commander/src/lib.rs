@@ -1,6 +1,7 @@
 //! The commander: flies a mission, described in `config/scenarios/<name>.toml`, as a stream of
 //! pose setpoints with their derivatives as feed-forward, inside a flight state machine that
-//! arms, lands, disarms and reacts to faults (`flight`, `health`; the policy's numbers are in
+//! arms on an operator's command (or, in simulation, the scenario's), takes off, lands,
+//! disarms and reacts to faults (`flight`, `health`; the policy's numbers are in
 //! `config/commander.toml`).
 //!
 //! A scenario is a list of keyframes: a time, a position (NED) and an attitude given as the
@@ -10,6 +11,7 @@
 //! slerping lets a keyframe pair describe a rotation of 180° or more about one axis (the flip)
 //! without ambiguity.
 
+pub mod facts;
 pub mod flight;
 pub mod health;
 pub mod offboard;
@@ -17,8 +19,9 @@ pub mod scenario;
 pub mod trajectory;
 
 pub use flight::{
-    Cause, EstimateQuality, EstimateView, Flight, FlightConfig, FlightOutput, FlightState,
-    Observation, Phase, Pose, Transition,
+    Answer, ArmSource, Arming, Cause, EstimateQuality, EstimateView, Flight, FlightConfig,
+    FlightOutput, FlightState, Observation, OperatorCommand, Phase, Pose, PrearmConfig, StackFacts,
+    Transition,
 };
 pub use health::{HealthWatch, HealthWatchConfig, Report, Verdict};
 pub use offboard::{Offboard, OffboardConfig, OffboardCounters, Refusal};
@@ -30,6 +33,7 @@ pub use trajectory::{euler_zxy_to_quaternion, PoseSample, Trajectory};
 #[serde(deny_unknown_fields)]
 pub struct CommanderConfig {
     pub flight: FlightConfig,
+    pub prearm: PrearmConfig,
     pub health: HealthWatchConfig,
     pub offboard: OffboardConfig,
 }
@@ -37,6 +41,7 @@ pub struct CommanderConfig {
 impl CommanderConfig {
     pub fn validate(&self) -> Result<(), flight::FlightConfigError> {
         self.flight.validate()?;
+        self.prearm.validate()?;
         self.offboard.validate()?;
         let silent_after_s = self.health.silent_after_s;
         if !(silent_after_s.is_finite() && silent_after_s > 0.0) {

@@ -7,20 +7,24 @@ use std::time::Duration;
 
 use anyhow::Context;
 use voliro_commander::{
-    Cause, CommanderConfig, EstimateQuality, EstimateView, Flight, FlightState, HealthWatch,
-    Observation, Offboard, Phase, Pose, Report, Scenario, Trajectory,
+    facts, Arming, Cause, CommanderConfig, EstimateQuality, EstimateView, Flight, FlightState,
+    HealthWatch, Observation, Offboard, OperatorCommand, Phase, Pose, Report, Scenario, StackFacts,
+    Trajectory,
 };
 use voliro_runtime::convert::{array, is_unit_quaternion, quaternion, vector, wxyz};
 use voliro_runtime::prelude::*;
 
 use interfaces::{
-    CommanderState, CommanderStatus, EstimatorStatus, FailsafeCause, FlightPhase, GcsCommand,
-    Health, HealthState, ImuSample, InstanceRole, OffboardSetpoint, PoseSetpoint, StateEstimate,
-    Topic,
+    ActuatorCommand, CommanderState, CommanderStatus, EscStatus, EstimatorStatus, FailsafeCause,
+    FlightPhase, GcsCommand, GcsCommandResult, Health, HealthState, ImuSample, InstanceRole,
+    OffboardSetpoint, PoseSetpoint, StateEstimate, TiltState, Topic,
 };
 
 /// CommanderStatus goes out at this period of stack time, and at once after a command, ns.
 const STATUS_PERIOD_NS: u64 = 100_000_000;
+
+/// An operator's command older than this on arrival is not carried out, ns.
+const COMMAND_MAX_AGE_NS: u64 = 1_000_000_000;
 
 #[derive(clap::Parser)]
 struct Args {
@@ -29,6 +33,19 @@ struct Args {
     /// Scenario name: `<config-dir>/scenarios/<name>.toml`.
     #[arg(long)]
     scenario: String,
+    /// The scenario arms the vehicle at its `arm_at_s` (`voliro sim`: its simulated operator).
+    /// Without it only an operator's command arms (`voliro launch`, the systemd units).
+    #[arg(long)]
+    scenario_arms: bool,
+    /// The processes an arm needs Running (comma-separated), each one of `[health] watched`;
+    /// the tilt-driver and the esc-bridge among them also make the drives and the FC link
+    /// pre-arm checks.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "estimator,position-control,attitude-control,allocator"
+    )]
+    require: Vec<String>,
 }
 
 struct Commander {
@@ -50,6 +67,11 @@ struct Commander {
     lockstep_timeout: Option<Duration>,
     /// The ground link (gcs-bridge): its setpoints and commands, and the answers.
     gcs: GcsPorts,
+    /// What the pre-arm checks need of the rest of the stack.
+    required: Vec<String>,
+    commands_out: Subscriber<ActuatorCommand>,
+    tilt_state: Option<Subscriber<TiltState>>,
+    esc_status: Option<Subscriber<EscStatus>>,
 }
 
 struct GcsPorts {
@@ -58,6 +80,12 @@ struct GcsPorts {
     status: Publisher<CommanderStatus>,
     last: CommanderStatus,
     last_published_ns: Option<u64>,
+    /// The commands have been looked at once.
+    looked: bool,
+}
+
+fn flight_state_name(state: HealthState) -> String {
+    format!("{state:?}")
 }
 
 fn quality(status: EstimatorStatus) -> EstimateQuality {
@@ -77,6 +105,7 @@ fn flight_phase(phase: Phase) -> FlightPhase {
         Phase::Hold => FlightPhase::Hold,
         Phase::Land => FlightPhase::Land,
         Phase::Offboard => FlightPhase::Offboard,
+        Phase::Takeoff => FlightPhase::Takeoff,
     }
 }
 
@@ -87,6 +116,7 @@ fn phase_of(phase: FlightPhase) -> Phase {
         FlightPhase::Hold => Phase::Hold,
         FlightPhase::Land => Phase::Land,
         FlightPhase::Offboard => Phase::Offboard,
+        FlightPhase::Takeoff => Phase::Takeoff,
     }
 }
 
@@ -100,6 +130,9 @@ fn failsafe_cause(cause: Cause) -> FailsafeCause {
         Cause::ActuatorFailed => FailsafeCause::ActuatorFailed,
         Cause::MocapLost => FailsafeCause::MocapLost,
         Cause::EstimateUnusable => FailsafeCause::EstimateUnusable,
+        Cause::EstimateStale => FailsafeCause::EstimateStale,
+        Cause::StateLost => FailsafeCause::StateLost,
+        Cause::Killed => FailsafeCause::Killed,
     }
 }
 
@@ -113,6 +146,9 @@ fn cause_of(cause: FailsafeCause) -> Cause {
         FailsafeCause::ActuatorFailed => Cause::ActuatorFailed,
         FailsafeCause::MocapLost => Cause::MocapLost,
         FailsafeCause::EstimateUnusable => Cause::EstimateUnusable,
+        FailsafeCause::EstimateStale => Cause::EstimateStale,
+        FailsafeCause::StateLost => Cause::StateLost,
+        FailsafeCause::Killed => Cause::Killed,
     }
 }
 
@@ -172,13 +208,14 @@ impl Commander {
 }
 
 impl Commander {
-    /// The ground station's setpoints (checked into the offboard target) and commands
-    /// (answered in `CommanderStatus`). Without a gcs-bridge nothing arrives and nothing
-    /// changes: lockstep flights stay what they were.
-    fn take_gcs(
+    /// The ground station's setpoints (checked into the offboard target) and the operators'
+    /// commands (each answered at once in `CommanderStatus`, with its reason). Without a
+    /// ground link or an operator nothing arrives and nothing changes: lockstep flights stay
+    /// what they were.
+    fn take_operators(
         &mut self,
         now_ns: u64,
-        estimate: Option<&EstimateView>,
+        seen: &Observation,
     ) -> Result<Vec<voliro_commander::Transition>, TaskError> {
         let flight = &mut self.flight;
         self.gcs.setpoints.receive_each(|s| {
@@ -195,17 +232,45 @@ impl Commander {
             }
         })?;
         let mut commands = Vec::new();
-        self.gcs.commands.receive_each(|c| commands.push(*c))?;
+        // The first look at the commands is before this instance has answered anything:
+        // what waits there was sent to an instance before it (iceoryx2's history hands a new
+        // subscriber its senders' last sample), and is not carried out again.
+        let first_look = !std::mem::replace(&mut self.gcs.looked, true);
+        self.gcs.commands.receive_each(|c| {
+            if first_look {
+                tracing::warn!(command_id = c.command_id, kind = ?c.kind, "operator command sent before this instance started: not carried out");
+                return;
+            }
+            // A command that old waited somewhere (a stalled machine): the operator's intent
+            // may have changed since. In simulation the stack clock runs behind the sender's,
+            // so nothing is too old there.
+            let age_ns = now_ns.saturating_sub(c.header.stamp_ns);
+            if age_ns > COMMAND_MAX_AGE_NS {
+                tracing::warn!(command_id = c.command_id, kind = ?c.kind, age_s = age_ns as f64 * 1e-9, "operator command too old: not carried out");
+                return;
+            }
+            commands.push(*c)
+        })?;
         let mut transitions = Vec::new();
-        let mut answered = false;
         for c in commands {
-            let (result, t) = self.flight.command(now_ns, c.kind, estimate);
-            tracing::info!(command_id = c.command_id, kind = ?c.kind, ?result, "ground station command");
+            let command = OperatorCommand {
+                kind: c.kind,
+                altitude_m: c.altitude_m,
+                force: c.force != 0,
+            };
+            let (answer, t) = self.flight.command(now_ns, &command, seen);
+            if answer.result == GcsCommandResult::Accepted {
+                tracing::info!(command_id = c.command_id, kind = ?c.kind, source_system_id = c.source_system_id, reason = %answer.reason, "operator command accepted");
+            } else {
+                tracing::warn!(command_id = c.command_id, kind = ?c.kind, source_system_id = c.source_system_id, reason = %answer.reason, "operator command refused");
+            }
             transitions.extend(t);
             self.gcs.last.command_id = c.command_id;
-            self.gcs.last.command_result = result;
+            self.gcs.last.command_result = answer.result;
             self.gcs.last.command_instance_id = c.header.instance_id;
-            answered = true;
+            self.gcs.last.command_reason = voliro_runtime::text::fixed(&answer.reason);
+            // Every command gets its own answer, even several in one cycle.
+            self.publish_status(now_ns)?;
         }
         if let Some(o) = self.flight.offboard() {
             let c = o.counters();
@@ -213,15 +278,45 @@ impl Commander {
             self.gcs.last.offboard_refused_malformed = c.refused_malformed;
             self.gcs.last.offboard_refused_outside_fence = c.refused_outside_fence;
         }
-        let due = self
-            .gcs
-            .last_published_ns
-            .is_none_or(|t| now_ns.saturating_sub(t) >= STATUS_PERIOD_NS);
-        if answered || due {
-            self.gcs.status.publish(self.gcs.last, now_ns, now_ns)?;
-            self.gcs.last_published_ns = Some(now_ns);
-        }
         Ok(transitions)
+    }
+
+    /// `CommanderStatus` now: the last answer, the phase and the pre-arm verdict.
+    fn publish_status(&mut self, now_ns: u64) -> Result<(), TaskError> {
+        let state = self.flight.state();
+        let status = &mut self.gcs.last;
+        status.phase = flight_phase(state.phase);
+        status.armed = state.armed as u32;
+        status.in_air = state.in_air as u32;
+        let failure = self.flight.prearm_failure();
+        status.prearm_ok = failure.is_none() as u32;
+        status.prearm_failure = voliro_runtime::text::fixed(failure.unwrap_or(""));
+        self.gcs.status.publish(self.gcs.last, now_ns, now_ns)?;
+        self.gcs.last_published_ns = Some(now_ns);
+        Ok(())
+    }
+
+    /// The pre-arm checks' view of the rest of the stack at `now_ns`.
+    fn stack_facts(&mut self, now_ns: u64) -> Result<StackFacts, TaskError> {
+        let drives_not_ready = match self.tilt_state.as_mut() {
+            Some(s) => {
+                s.receive()?;
+                facts::drives_not_ready(s.latest(), now_ns)
+            }
+            None => None,
+        };
+        let fc_link_down = match self.esc_status.as_mut() {
+            Some(s) => {
+                s.receive()?;
+                facts::fc_link_down(s.latest(), now_ns)
+            }
+            None => None,
+        };
+        Ok(StackFacts {
+            process_not_running: self.health.not_running(&self.required),
+            drives_not_ready,
+            fc_link_down,
+        })
     }
 }
 
@@ -233,8 +328,10 @@ impl Task for Commander {
         let estimate = self.previous_estimate()?.map(|e| EstimateView {
             cycle_stamp_ns: e.header.cycle_stamp_ns,
             quality: quality(e.status),
+            tracking: e.status == EstimatorStatus::Tracking,
             position_m: vector(&e.position_m),
             velocity_m_s: vector(&e.velocity_m_s),
+            attitude: quaternion(&e.attitude_q_wxyz),
         });
         let health = &mut self.health;
         self.healths.receive_each(|h| {
@@ -244,6 +341,7 @@ impl Task for Commander {
                     active: h.role == InstanceRole::Active,
                     degraded: (h.state == HealthState::Degraded)
                         .then(|| voliro_runtime::text::text(&h.detail)),
+                    state: flight_state_name(h.state),
                     cycle_stamp_ns: h.header.cycle_stamp_ns,
                 },
                 now_ns,
@@ -254,14 +352,24 @@ impl Task for Commander {
             None => None,
         };
         let verdict = self.health.verdict(now_ns, applied_up_to_ns);
+        self.commands_out.receive()?;
         let seen = Observation {
             estimate,
             actuator_failed: verdict.actuator_failed,
             unhealthy: verdict.unhealthy,
+            stack: self.stack_facts(now_ns)?,
+            rotors_turning: facts::rotors_turning(self.commands_out.latest(), now_ns),
         };
-        let mut transitions = self.take_gcs(now_ns, estimate.as_ref())?;
+        let mut transitions = self.take_operators(now_ns, &seen)?;
         let (output, stepped) = self.flight.step(now_ns, &seen);
         transitions.extend(stepped);
+        let due = self
+            .gcs
+            .last_published_ns
+            .is_none_or(|t| now_ns.saturating_sub(t) >= STATUS_PERIOD_NS);
+        if due {
+            self.publish_status(now_ns)?;
+        }
         for t in &transitions {
             tracing::warn!(
                 t_s = now_ns as f64 * 1e-9,
@@ -338,6 +446,8 @@ impl Swappable for Commander {
             armed: s.armed as u32,
             in_air: s.in_air as u32,
             finished: s.finished as u32,
+            flown: s.flown as u32,
+            takeoff_target_z_m: s.takeoff_target_z_m,
             ..Default::default()
         }
     }
@@ -354,6 +464,7 @@ impl Swappable for Commander {
             cause: cause_of(state.failsafe),
             armed: state.armed != 0,
             in_air: state.in_air != 0,
+            flown: state.flown != 0,
             finished: state.finished != 0,
             stack_start_ns: (state.has_stack_start != 0).then_some(state.stack_start_ns),
             mission_origin_ns: state.mission_origin_ns,
@@ -366,6 +477,7 @@ impl Swappable for Commander {
             armed_position_m: vector(&state.armed_position_m),
             touchdown_since_ns: (state.has_touchdown_since != 0)
                 .then_some(state.touchdown_since_ns),
+            takeoff_target_z_m: state.takeoff_target_z_m,
         });
         // The state follows the cycle in its header: the next estimate to read is that one's.
         self.previous_cycles_ns = [Some(state.header.cycle_stamp_ns), None];
@@ -378,18 +490,39 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let file = format!("scenarios/{}.toml", args.scenario);
     let scenario: Scenario = load_config(dir, &file, Scenario::validate)?;
     let config: CommanderConfig = load_config(dir, "commander.toml", CommanderConfig::validate)?;
+    for name in &args.require {
+        if !config.health.watched.contains(name) {
+            anyhow::bail!(
+                "--require {name}: not among commander.toml's [health] watched {:?}, so its health would never be heard",
+                config.health.watched
+            );
+        }
+    }
+    let arming = if args.scenario_arms {
+        Arming::Scenario
+    } else {
+        Arming::Operator
+    };
     tracing::info!(
         scenario = %args.scenario,
         duration_s = scenario.duration_s(),
-        arm_at_s = scenario.arm_at_s,
-        "{}",
-        scenario.description
+        arm_at_s = args.scenario_arms.then_some(scenario.arm_at_s),
+        required = ?args.require,
+        "{}{}",
+        scenario.description,
+        if args.scenario_arms { "" } else { " Disarmed until an operator arms." }
     );
+    let requires = |name: &str| args.require.iter().any(|r| r == name);
     let bus = Bus::open("commander", &args.service)?;
     let mut imu = bus.waking_subscriber(interfaces::IMU, 4)?;
     let mut task = Commander {
-        flight: Flight::new(config.flight, Trajectory::new(scenario))
-            .with_offboard(Offboard::new(config.offboard)),
+        flight: Flight::new(
+            config.flight,
+            config.prearm,
+            Trajectory::new(scenario),
+            arming,
+        )
+        .with_offboard(Offboard::new(config.offboard)),
         health: HealthWatch::new(config.health),
         estimates: bus.waking_subscriber(interfaces::STATE_ESTIMATE, 8)?,
         recent_estimates: VecDeque::new(),
@@ -405,7 +538,18 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             status: bus.publisher(interfaces::COMMANDER_STATUS)?,
             last: CommanderStatus::default(),
             last_published_ns: None,
+            looked: false,
         },
+        commands_out: bus.subscriber(interfaces::ACTUATOR_COMMAND, 4)?,
+        tilt_state: match requires("tilt-driver") {
+            true => Some(bus.subscriber(interfaces::TILT_STATE, 4)?),
+            false => None,
+        },
+        esc_status: match requires("esc-bridge") {
+            true => Some(bus.subscriber(interfaces::ESC_STATUS, 4)?),
+            false => None,
+        },
+        required: args.require.clone(),
     };
     run_swappable(
         &bus,

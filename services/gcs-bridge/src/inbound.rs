@@ -420,10 +420,28 @@ fn mocap_pose(position: &[f32; 3], q: &[f32; 4], enu: bool) -> Result<NedPose, M
 ///
 /// MAV_CMD_INJECT_FAILURE is the fault tool's ([`crate::inject`]); everything else is not
 /// implemented.
+/// MAV_CMD_COMPONENT_ARM_DISARM's param2 that forces a disarm in the air.
+pub const FORCE_DISARM: f32 = 21196.0;
+
+/// The command's arguments for the commander: `Takeoff`'s height (param7, m above where the
+/// vehicle armed: the vehicle flies in a local frame, there is no AMSL) and `Kill`'s force.
+pub fn command_args(kind: GcsCommandKind, params: &[f32; 7]) -> (f64, u32) {
+    match kind {
+        GcsCommandKind::Takeoff => (params[6] as f64, 0),
+        GcsCommandKind::Kill => (0.0, 1),
+        _ => (0.0, 0),
+    }
+}
+
 pub fn command_kind(c: &COMMAND_LONG_DATA) -> Option<GcsCommandKind> {
     match c.command {
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 1.0 => Some(GcsCommandKind::Arm),
+        // param2 = 21196 forces the disarm in flight: MAVLink's emergency stop.
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 0.0 && c.param2 == FORCE_DISARM => {
+            Some(GcsCommandKind::Kill)
+        }
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 0.0 => Some(GcsCommandKind::Disarm),
+        MavCmd::MAV_CMD_NAV_TAKEOFF => Some(GcsCommandKind::Takeoff),
         MavCmd::MAV_CMD_NAV_LOITER_UNLIM => Some(GcsCommandKind::Hold),
         MavCmd::MAV_CMD_DO_PAUSE_CONTINUE if c.param1 == 0.0 => Some(GcsCommandKind::Hold),
         MavCmd::MAV_CMD_NAV_LAND => Some(GcsCommandKind::Land),

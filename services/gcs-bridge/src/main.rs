@@ -299,11 +299,15 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                         Some(kind) => {
                             let command_id = next_command_id;
                             next_command_id += 1;
+                            let (altitude_m, force) =
+                                voliro_gcs_bridge::inbound::command_args(kind, &request.params);
                             command_out.publish(
                                 GcsCommand {
                                     command_id,
                                     kind,
                                     source_system_id: request.system_id.into(),
+                                    altitude_m,
+                                    force,
                                     ..Default::default()
                                 },
                                 now_ns,
@@ -392,10 +396,21 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     {
                         return true;
                     }
-                    let result = match status.command_result {
-                        GcsCommandResult::Accepted => MavResult::MAV_RESULT_ACCEPTED,
-                        _ => MavResult::MAV_RESULT_DENIED,
+                    let (result, severity) = match status.command_result {
+                        GcsCommandResult::Accepted => (
+                            MavResult::MAV_RESULT_ACCEPTED,
+                            MavSeverity::MAV_SEVERITY_INFO,
+                        ),
+                        _ => (
+                            MavResult::MAV_RESULT_DENIED,
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                        ),
                     };
+                    // The reason goes with the answer: a refused arm names the failing check.
+                    let reason = voliro_runtime::text::text(&status.command_reason);
+                    if !reason.is_empty() {
+                        out.extend(telemetry::status_text(severity, &reason));
+                    }
                     out.push(telemetry::command_ack(
                         p.request.command,
                         result,

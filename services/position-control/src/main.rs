@@ -14,7 +14,8 @@ use voliro_runtime::prelude::*;
 use voliro_vehicle::VehicleParams;
 
 use interfaces::{
-    EstimatorStatus, ForceSetpoint, PoseSetpoint, PositionControlState, StateEstimate, Topic,
+    EstimatorStatus, FailsafeCause, ForceSetpoint, PoseSetpoint, PositionControlState,
+    StateEstimate, Topic,
 };
 
 #[derive(clap::Parser)]
@@ -102,6 +103,11 @@ impl PositionControl {
     }
 }
 
+/// Zero force, on purpose: disarmed on the ground, or killed.
+fn stops_the_rotors(sp: &PoseSetpoint) -> bool {
+    sp.armed == 0 && (sp.in_air == 0 || sp.failsafe == FailsafeCause::Killed)
+}
+
 impl Task for PositionControl {
     type Trigger = StateEstimate;
 
@@ -144,13 +150,15 @@ impl Task for PositionControl {
             self.known_attitude = Some(quaternion(&estimate.attitude_q_wxyz));
         }
         let force_body_n = match (setpoint, usable) {
-            // Disarmed (or no commander yet): the rotors stop. The commander disarms only on
-            // the ground.
+            // No commander yet (at boot, on the ground): the rotors stay stopped.
             (None, _) => {
                 self.controller.reset();
                 [0.0; 3]
             }
-            (Some(sp), _) if sp.armed == 0 => {
+            // Disarmed on the ground, or the operator's emergency stop: the rotors stop. A
+            // setpoint that says disarmed but in the air is no reason to drop the vehicle: it
+            // is flown as any other (the commander never sends one; garbage might).
+            (Some(sp), _) if stops_the_rotors(&sp) => {
                 self.controller.reset();
                 [0.0; 3]
             }

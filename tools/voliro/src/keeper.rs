@@ -45,7 +45,6 @@ pub fn run(bus: &Bus) -> anyhow::Result<()> {
     );
     let mut kept: HashMap<&str, Kept> = HashMap::new();
     let mut last_health = Instant::now();
-    let mut rounds = 0u64;
     while !shutdown_requested() {
         for &name in &names {
             let Some(cycle_ns) = keeper.capture(name)? else {
@@ -74,10 +73,9 @@ pub fn run(bus: &Bus) -> anyhow::Result<()> {
             }
         }
         keeper.deliver()?;
-        rounds += 1;
-        // The watchdog counts rounds: a keeper that stops taking states out is restarted.
+        // Pinged once a round: a keeper that stops taking states out is restarted.
         health.record_cycle(Duration::ZERO);
-        systemd.progress(rounds);
+        systemd.alive();
         if last_health.elapsed() >= Duration::from_millis(100) {
             health.publish()?;
             last_health = Instant::now();

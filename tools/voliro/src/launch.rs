@@ -198,6 +198,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
             extra_args: &Default::default(),
             with: &options.with,
             cpu: cpu_claim.as_ref().map(voliro_supervisor::CpuClaim::cpu),
+            scenario_arms: false,
         },
     )?;
     for (spec, _) in &plan.specs {

@@ -16,6 +16,7 @@ pub mod mcap_log;
 pub mod metrics;
 pub mod montecarlo;
 pub mod offline;
+pub mod operator_cli;
 pub mod ops;
 pub mod plots;
 pub mod recorder;

@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 use voliro_cli::hardware::HardwareMode;
 use voliro_cli::schedule::{self, ActionKind};
 use voliro_cli::sim::{self, SimOptions};
+use voliro_interfaces::GcsCommandKind;
 use voliro_runtime::prelude::*;
 use voliro_supervisor::SwapTo;
 
@@ -121,6 +122,45 @@ enum Command {
         /// Start an optional process of stack.toml as well (`gcs-bridge`). Repeatable.
         #[arg(long, value_name = "PROCESS")]
         with: Vec<String>,
+    },
+    /// Arm a running stack (`voliro launch`, the systemd units) and start its mission, once
+    /// every pre-arm check passes; refused with the failing check otherwise.
+    Arm {
+        #[command(flatten)]
+        target: voliro_cli::operator_cli::OperatorTarget,
+    },
+    /// Arm if disarmed (the pre-arm checks apply) and climb to a height above where the
+    /// vehicle armed, then hold there.
+    Takeoff {
+        /// The height, m.
+        #[arg(long, default_value_t = 1.0)]
+        altitude_m: f64,
+        #[command(flatten)]
+        target: voliro_cli::operator_cli::OperatorTarget,
+    },
+    /// Hold the present setpoint at rest.
+    Hold {
+        #[command(flatten)]
+        target: voliro_cli::operator_cli::OperatorTarget,
+    },
+    /// Land where the vehicle is; it disarms at the touchdown.
+    Land {
+        #[command(flatten)]
+        target: voliro_cli::operator_cli::OperatorTarget,
+    },
+    /// Disarm: on the ground only (refused in the air).
+    Disarm {
+        #[command(flatten)]
+        target: voliro_cli::operator_cli::OperatorTarget,
+    },
+    /// The emergency stop: the rotors stop. On the ground a disarm; in the air only with
+    /// --force, and then the vehicle falls.
+    Kill {
+        /// Stop the rotors in the air too.
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        target: voliro_cli::operator_cli::OperatorTarget,
     },
     /// Each process of a running stack: its state, pid, restarts and active instance.
     Status {
@@ -345,6 +385,19 @@ fn bin_dir() -> anyhow::Result<PathBuf> {
         .parent()
         .context("the voliro binary has no directory")?
         .to_path_buf())
+}
+
+/// One operator command to the stack of `target`: prints the commander's answer.
+fn operate(
+    kind: GcsCommandKind,
+    altitude_m: f64,
+    force: bool,
+    target: &voliro_cli::operator_cli::OperatorTarget,
+) -> anyhow::Result<()> {
+    let bus = inspector_bus(target.config_dir.as_deref(), &target.namespace)?;
+    let done = voliro_cli::operator_cli::send(&bus, kind, altitude_m, force, target.timeout_s)?;
+    println!("{done}");
+    Ok(())
 }
 
 /// A node of its own for an inspecting tool, on the stack's namespace.
@@ -601,6 +654,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Arm { target } => operate(GcsCommandKind::Arm, 0.0, false, &target),
+        Command::Takeoff { altitude_m, target } => {
+            operate(GcsCommandKind::Takeoff, altitude_m, false, &target)
+        }
+        Command::Hold { target } => operate(GcsCommandKind::Hold, 0.0, false, &target),
+        Command::Land { target } => operate(GcsCommandKind::Land, 0.0, false, &target),
+        Command::Disarm { target } => operate(GcsCommandKind::Disarm, 0.0, false, &target),
+        Command::Kill { force, target } => operate(GcsCommandKind::Kill, 0.0, force, &target),
         Command::Status {
             namespace,
             json,

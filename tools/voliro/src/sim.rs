@@ -242,6 +242,7 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
             extra_args: &fault_plan.args,
             with: &options.with,
             cpu: cpu_claim.as_ref().map(CpuClaim::cpu),
+            scenario_arms: true,
         },
     )?;
 

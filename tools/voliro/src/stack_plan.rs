@@ -41,6 +41,9 @@ pub struct PlanOptions<'a> {
     pub with: &'a [String],
     /// The one CPU every process runs on (`claim_cpu`); None: any.
     pub cpu: Option<usize>,
+    /// The scenario arms the vehicle at its `arm_at_s` (`voliro sim`, whose simulated
+    /// operator that is); otherwise only an operator's command does (`voliro launch`).
+    pub scenario_arms: bool,
 }
 
 /// The processes to run and where their config is.
@@ -77,6 +80,17 @@ pub fn selected<'s>(
         .collect()
 }
 
+/// The processes an arm needs Running (the commander's `--require`): every one that runs
+/// besides the simulated world, the commander itself and the optional ones (the ground link),
+/// so with hardware the drivers too.
+pub fn required_for_arming(processes: &[&ProcessConfig]) -> Vec<String> {
+    processes
+        .iter()
+        .filter(|p| !p.optional && p.name != "simulator" && p.name != "commander")
+        .map(|p| p.name.clone())
+        .collect()
+}
+
 pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackPlan> {
     for name in options.with {
         if !stack
@@ -109,11 +123,18 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackP
         .filter(|n| *n != "simulator")
         .chain(options.extra_peers.iter().copied())
         .collect();
+    let required = required_for_arming(&processes);
     let args_of = |name: &str| {
         let mut args = common.clone();
         args.extend(options.extra_args.get(name).into_iter().flatten().cloned());
         match name {
-            "commander" => args.extend(["--scenario".into(), options.scenario.to_string()]),
+            "commander" => {
+                args.extend(["--scenario".into(), options.scenario.to_string()]);
+                args.extend(["--require".into(), required.join(",")]);
+                if options.scenario_arms {
+                    args.push("--scenario-arms".into());
+                }
+            }
             "simulator" => {
                 args.extend(["--wait-for".into(), peers.join(",")]);
                 // The scenario's `[contact]` table (a wall) is the simulator's to read.

@@ -122,7 +122,19 @@ fn service(stack: &StackConfig, p: &ProcessConfig, running: &[&str], o: &UnitOpt
         o.namespace
     );
     if p.name == "commander" {
-        let _ = write!(exec, " --scenario {}", o.scenario);
+        // No --scenario-arms: on the vehicle only an operator's command arms.
+        let selected: Vec<&ProcessConfig> = stack
+            .processes
+            .iter()
+            .filter(|q| running.contains(&q.name.as_str()))
+            .collect();
+        let required = stack_plan::required_for_arming(&selected);
+        let _ = write!(
+            exec,
+            " --scenario {} --require {}",
+            o.scenario,
+            required.join(",")
+        );
     }
     if swappable {
         // A restart resumes from the state the keeper kept; on a first start there is none,

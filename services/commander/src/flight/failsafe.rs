@@ -1,0 +1,234 @@
+//! The failsafe policy: what the armed vehicle does about its estimate, its actuators, the
+//! processes it depends on, a lost state and the mission's end; and the touchdown that ends a
+//! landing. ARCHITECTURE.md ("Failing safe") has it as a table.
+//!
+//! Every reaction is a hold or a landing: none stops the rotors in the air. The one disarm
+//! here is on the ground, where the vehicle rests.
+
+use super::{
+    seconds, Cause, EstimateQuality, EstimateView, Flight, Observation, Phase, Transition,
+};
+
+/// The phases in which the vehicle follows a reference that a failsafe interrupts with a hold.
+fn flying_a_reference(phase: Phase) -> bool {
+    matches!(phase, Phase::Mission | Phase::Offboard | Phase::Takeoff)
+}
+
+impl Flight {
+    pub(super) fn failsafe(
+        &mut self,
+        now_ns: u64,
+        quality: EstimateQuality,
+        seen: &Observation,
+        transitions: &mut Vec<Transition>,
+    ) {
+        let phase = self.state.phase;
+        let cause = self.state.cause;
+        let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
+
+        // Nothing to fly on.
+        if quality == EstimateQuality::Unusable {
+            if !self.state.in_air {
+                let why = "the estimate is not usable and the vehicle is on the ground: disarmed";
+                transitions.push(self.disarm(now_ns, cause, why.into()));
+            } else if cause < Cause::EstimateUnusable || phase != Phase::Land {
+                transitions.push(self.land(
+                    now_ns,
+                    Cause::EstimateUnusable,
+                    "the estimate is not usable: blind landing".into(),
+                ));
+            }
+            return;
+        }
+
+        // A stall (the estimator's, or the machine's): nothing new is known, so nothing else
+        // can be judged. Hold what is flown until a fresh estimate comes; if none comes
+        // within `estimate_lost_s` the estimate is unusable (above).
+        if quality == EstimateQuality::Stale {
+            if flying_a_reference(phase) {
+                let max_age_s = self.config.estimate_max_age_s;
+                transitions.push(self.hold(
+                    now_ns,
+                    Cause::EstimateStale,
+                    format!("no estimate newer than {max_age_s} s: holding"),
+                ));
+            }
+            return;
+        }
+        if phase == Phase::Hold && cause == Cause::EstimateStale {
+            transitions.push(self.resume(now_ns, "the estimate is fresh again".into()));
+        }
+
+        // Started in the air with no state: hold where it is, then land.
+        if self.state.phase == Phase::Hold
+            && self.state.cause == Cause::StateLost
+            && in_phase_s >= self.config.state_lost_hold_s
+        {
+            transitions.push(self.land(
+                now_ns,
+                Cause::StateLost,
+                format!("no state to resume for {in_phase_s:.2} s: landing"),
+            ));
+        }
+
+        self.react_to_dead_reckoning(now_ns, quality, transitions);
+        self.react_to_actuators(now_ns, seen, transitions);
+        self.react_to_processes(now_ns, seen, transitions);
+
+        // The mission's end.
+        let scenario = self.trajectory.scenario();
+        if self.state.phase == Phase::Mission
+            && !scenario.endless
+            && self.mission_time_s(now_ns) >= scenario.duration_s()
+        {
+            transitions.push(self.land(
+                now_ns,
+                Cause::MissionFinished,
+                "the mission's last keyframe is flown: landing".into(),
+            ));
+        }
+    }
+
+    /// Dead reckoning: hold, then land; mocap back during the hold resumes the mission.
+    fn react_to_dead_reckoning(
+        &mut self,
+        now_ns: u64,
+        quality: EstimateQuality,
+        transitions: &mut Vec<Transition>,
+    ) {
+        let (phase, cause) = (self.state.phase, self.state.cause);
+        let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
+        if quality == EstimateQuality::DeadReckoning {
+            match phase {
+                p if flying_a_reference(p) => transitions.push(self.hold(
+                    now_ns,
+                    Cause::MocapLost,
+                    "mocap lost: holding on dead reckoning".into(),
+                )),
+                Phase::Hold
+                    if cause <= Cause::MocapLost && in_phase_s >= self.config.mocap_loss_hold_s =>
+                {
+                    transitions.push(self.land(
+                        now_ns,
+                        Cause::MocapLost,
+                        format!("mocap lost for {in_phase_s:.2} s: landing"),
+                    ))
+                }
+                _ => {}
+            }
+        } else if phase == Phase::Hold && cause == Cause::MocapLost {
+            transitions.push(self.resume(now_ns, "mocap is back: the mission resumes".into()));
+        }
+    }
+
+    fn react_to_actuators(
+        &mut self,
+        now_ns: u64,
+        seen: &Observation,
+        transitions: &mut Vec<Transition>,
+    ) {
+        let Some(what) = &seen.actuator_failed else {
+            return;
+        };
+        let (phase, cause) = (self.state.phase, self.state.cause);
+        let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
+        match phase {
+            p if flying_a_reference(p) => transitions.push(self.hold(
+                now_ns,
+                Cause::ActuatorFailed,
+                format!("{what}: holding"),
+            )),
+            Phase::Hold
+                if cause <= Cause::ActuatorFailed
+                    && in_phase_s >= self.config.actuator_failure_hold_s =>
+            {
+                transitions.push(self.land(
+                    now_ns,
+                    Cause::ActuatorFailed,
+                    format!("{what}: landing"),
+                ))
+            }
+            _ => {}
+        }
+    }
+
+    fn react_to_processes(
+        &mut self,
+        now_ns: u64,
+        seen: &Observation,
+        transitions: &mut Vec<Transition>,
+    ) {
+        let (phase, cause) = (self.state.phase, self.state.cause);
+        let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
+        match &seen.unhealthy {
+            Some(what) => match phase {
+                p if flying_a_reference(p) => transitions.push(self.hold(
+                    now_ns,
+                    Cause::ProcessUnhealthy,
+                    format!("{what}: holding"),
+                )),
+                Phase::Hold
+                    if cause == Cause::ProcessUnhealthy
+                        && in_phase_s >= self.config.unhealthy_hold_s =>
+                {
+                    transitions.push(self.land(
+                        now_ns,
+                        Cause::ProcessUnhealthy,
+                        format!("{what} for {in_phase_s:.2} s: landing"),
+                    ))
+                }
+                _ => {}
+            },
+            None if phase == Phase::Hold && cause == Cause::ProcessUnhealthy => {
+                transitions.push(self.resume(now_ns, "healthy again: the mission resumes".into()))
+            }
+            None => {}
+        }
+    }
+
+    /// A failsafe hold that cleared: back to the mission where it held, unless the mission
+    /// was left for the operator's flying (offboard, a take-off): then it goes on holding.
+    pub(super) fn resume(&mut self, now_ns: u64, why: String) -> Transition {
+        if self.operator_flown {
+            return self.enter(
+                now_ns,
+                Phase::Hold,
+                Cause::Commanded,
+                format!("{why}; after the operator's flying: holding"),
+            );
+        }
+        let held_ns = (self.state.held_mission_s * 1e9).round() as u64;
+        self.state.mission_origin_ns = now_ns.saturating_sub(held_ns);
+        self.enter(now_ns, Phase::Mission, Cause::None, why)
+    }
+
+    /// Touchdown (PX4's land detector, in two conditions): the setpoint has descended past the
+    /// estimate, which no longer falls. Blind, it cannot be seen, and the commander does not
+    /// guess: a disarm in the air would drop the vehicle. The blind descent goes on until the
+    /// estimate is usable again or the operator (or the flight controller's own land detector)
+    /// disarms.
+    pub(super) fn watch_touchdown(
+        &mut self,
+        now_ns: u64,
+        estimate: Option<EstimateView>,
+        quality: EstimateQuality,
+        transitions: &mut Vec<Transition>,
+    ) {
+        if matches!(quality, EstimateQuality::Unusable | EstimateQuality::Stale) {
+            return;
+        }
+        let Some(e) = estimate else { return };
+        let setpoint_z_m = self.sample(now_ns).position_m.z;
+        let stopped = setpoint_z_m - e.position_m.z > self.config.touchdown_gap_m
+            && e.velocity_m_s.z.abs() < self.config.touchdown_speed_m_s;
+        if !stopped {
+            self.state.touchdown_since_ns = None;
+            return;
+        }
+        let since_ns = *self.state.touchdown_since_ns.get_or_insert(now_ns);
+        if seconds(now_ns - since_ns) >= self.config.touchdown_s {
+            let cause = self.state.cause;
+            transitions.push(self.disarm(now_ns, cause, "touchdown: disarmed".into()));
+        }
+    }
+}

@@ -1,0 +1,444 @@
+use super::*;
+use crate::scenario::{Keyframe, Scenario};
+use voliro_runtime::prelude::interfaces::{GcsCommandKind, GcsCommandResult};
+
+const MS: u64 = 1_000_000;
+
+fn shipped() -> crate::CommanderConfig {
+    toml::from_str::<crate::CommanderConfig>(include_str!("../../../../config/commander.toml"))
+        .expect("the shipped commander.toml parses")
+}
+
+fn config() -> FlightConfig {
+    shipped().flight
+}
+
+/// Ground at z = −0.15, climb to −1.5 by 5 s, hold to 10 s.
+fn flight(arm_at_s: f64) -> Flight {
+    let k = |t_s, z| Keyframe {
+        t_s,
+        position_m: [0.0, 0.0, z],
+        yaw_roll_pitch_deg: [0.0, 0.0, 0.0],
+        push_direction_w: None,
+        push_force_n: 0.0,
+    };
+    let scenario = Scenario {
+        description: String::new(),
+        scored_from_s: 6.0,
+        scored_until_s: 10.0,
+        keyframes: vec![k(0.0, -0.15), k(2.0, -0.15), k(5.0, -1.5), k(10.0, -1.5)],
+        endless: false,
+        arm_at_s,
+        faults: vec![],
+        contact: None,
+    };
+    scenario.validate().unwrap();
+    Flight::new(
+        config(),
+        shipped().prearm,
+        Trajectory::new(scenario),
+        Arming::Scenario,
+    )
+}
+
+/// The same mission, armed only by an operator's command.
+fn operated() -> Flight {
+    let mut f = flight(0.0);
+    f.arming = Arming::Operator;
+    f
+}
+
+/// An estimate exactly on the setpoint of the previous cycle, at rest.
+fn on_track(at: Vector3<f64>, cycle_ns: u64, quality: EstimateQuality) -> Observation {
+    Observation {
+        estimate: Some(EstimateView {
+            cycle_stamp_ns: cycle_ns,
+            quality,
+            tracking: quality == EstimateQuality::Usable,
+            position_m: at,
+            velocity_m_s: Vector3::zeros(),
+            attitude: UnitQuaternion::identity(),
+        }),
+        ..Default::default()
+    }
+}
+
+/// Flies from `from_ns` to `to_ns` in 1 ms cycles with an estimate that follows the
+/// setpoint (stopping at the ground, z = −0.15), returning the last output.
+fn fly(
+    f: &mut Flight,
+    from_ns: u64,
+    to_ns: u64,
+    quality: impl Fn(u64) -> EstimateQuality,
+) -> FlightOutput {
+    let mut at = f.sample(from_ns).position_m;
+    let mut last = None;
+    let mut now = from_ns;
+    while now <= to_ns {
+        let seen = on_track(at, now.saturating_sub(MS), quality(now));
+        let (out, _) = f.step(now, &seen);
+        at = out.sample.position_m;
+        at.z = at.z.min(-0.15);
+        last = Some(out);
+        now += MS;
+    }
+    last.unwrap()
+}
+
+#[test]
+fn it_waits_disarmed_and_the_mission_clock_starts_at_arming() {
+    let mut f = flight(3.0);
+    let out = fly(&mut f, 0, 2_999 * MS, |_| EstimateQuality::Usable);
+    assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
+    fly(&mut f, 3_000 * MS, 3_000 * MS, |_| EstimateQuality::Usable);
+    assert_eq!(f.state().phase, Phase::Mission);
+    // 4 s of mission time later the setpoint is the trajectory's at 4 s, not at 7 s.
+    let out = fly(&mut f, 3_001 * MS, 7_000 * MS, |_| EstimateQuality::Usable);
+    let expected = Trajectory::new(f.trajectory.scenario().clone()).sample(4.0);
+    assert!((out.sample.position_m - expected.position_m).norm() < 1e-9);
+    assert!(out.in_air, "it lifted off during the climb");
+}
+
+#[test]
+fn it_does_not_arm_on_an_estimate_it_cannot_fly_on() {
+    let mut f = flight(0.0);
+    let out = fly(&mut f, 0, 1_000 * MS, |_| EstimateQuality::Unusable);
+    assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
+    let out = fly(&mut f, 1_001 * MS, 1_001 * MS, |_| EstimateQuality::Usable);
+    assert_eq!((out.phase, out.armed), (Phase::Mission, true));
+}
+
+#[test]
+fn the_end_of_the_mission_lands_and_disarms_on_the_ground_and_only_there() {
+    let mut f = flight(0.0);
+    let out = fly(&mut f, 0, 10_000 * MS, |_| EstimateQuality::Usable);
+    assert_eq!(
+        (out.phase, out.cause),
+        (Phase::Land, Cause::MissionFinished)
+    );
+    let mut now = 10_001 * MS;
+    let mut at = out.sample.position_m;
+    let mut previous_z = at.z;
+    loop {
+        let (out, _) = f.step(now, &on_track(at, now - MS, EstimateQuality::Usable));
+        if out.phase == Phase::Disarmed {
+            assert!(out.sample.finished && !out.armed && !out.in_air);
+            // Disarmed only once the setpoint has gone past the ground.
+            assert!(at.z >= -0.15 - 1e-9 && out.sample.position_m.z > -0.15);
+            break;
+        }
+        assert!(out.armed, "armed in the air");
+        assert!(
+            out.sample.position_m.z >= previous_z - 1e-12,
+            "it only descends"
+        );
+        previous_z = out.sample.position_m.z;
+        at = out.sample.position_m;
+        at.z = at.z.min(-0.15);
+        now += MS;
+        assert!(now < 30_000 * MS, "no touchdown");
+    }
+    // 1.35 m: 1.05 m fast (0.4 m/s with its ramps) and 0.3 m slow at 0.1 m/s, then the
+    // touchdown's 0.1 m gap at 0.1 m/s plus 0.5 s.
+    let landing_s = (now - 10_000 * MS) as f64 * 1e-9;
+    assert!((6.0..8.5).contains(&landing_s), "{landing_s} s");
+}
+
+#[test]
+fn mocap_lost_holds_then_lands_and_mocap_back_in_time_resumes_where_it_held() {
+    let mut f = flight(0.0);
+    fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
+    let held = f.sample(6_000 * MS).position_m;
+    let out = fly(&mut f, 6_001 * MS, 8_000 * MS, |_| {
+        EstimateQuality::DeadReckoning
+    });
+    assert_eq!((out.phase, out.cause), (Phase::Hold, Cause::MocapLost));
+    assert!((out.sample.position_m - held).norm() < 1e-12);
+    // Back after 2 s (< 3 s): the mission goes on from 6 s of mission time.
+    let out = fly(&mut f, 8_001 * MS, 8_001 * MS, |_| EstimateQuality::Usable);
+    assert_eq!(out.phase, Phase::Mission);
+    let out = fly(&mut f, 8_002 * MS, 11_990 * MS, |_| EstimateQuality::Usable);
+    assert_eq!(
+        out.phase,
+        Phase::Mission,
+        "about 4 s after resuming at 6 s: not yet 10 s of mission"
+    );
+    let out = fly(&mut f, 11_991 * MS, 12_010 * MS, |_| {
+        EstimateQuality::Usable
+    });
+    assert_eq!(
+        (out.phase, out.cause),
+        (Phase::Land, Cause::MissionFinished)
+    );
+
+    let mut f = flight(0.0);
+    fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
+    let out = fly(&mut f, 6_001 * MS, 9_002 * MS, |_| {
+        EstimateQuality::DeadReckoning
+    });
+    assert_eq!((out.phase, out.cause), (Phase::Land, Cause::MocapLost));
+    let out = fly(&mut f, 9_003 * MS, 9_100 * MS, |_| EstimateQuality::Usable);
+    assert_eq!(out.phase, Phase::Land, "a landing is not taken back");
+}
+
+#[test]
+fn an_unusable_estimate_lands_blind_in_the_air_and_disarms_on_the_ground() {
+    let mut f = flight(0.0);
+    fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
+    let out = fly(&mut f, 6_001 * MS, 6_001 * MS, |_| {
+        EstimateQuality::Unusable
+    });
+    assert_eq!(
+        (out.phase, out.cause, out.armed),
+        (Phase::Land, Cause::EstimateUnusable, true)
+    );
+    // Blind, the touchdown cannot be seen: it never disarms on a guess.
+    let out = fly(&mut f, 6_002 * MS, 66_000 * MS, |_| {
+        EstimateQuality::Unusable
+    });
+    assert!(out.armed && out.phase == Phase::Land);
+    // The estimate back: the landing goes on to a touchdown it can see.
+    let out = fly(&mut f, 66_001 * MS, 90_000 * MS, |_| {
+        EstimateQuality::Usable
+    });
+    assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
+
+    // Before lift-off an unusable estimate just disarms; the flight is not over, and the
+    // scenario arms again once the estimate can be flown on (a stall at start costs time,
+    // not the flight).
+    let mut f = flight(0.0);
+    fly(&mut f, 0, 500 * MS, |_| EstimateQuality::Usable);
+    let out = fly(&mut f, 501 * MS, 501 * MS, |_| EstimateQuality::Unusable);
+    assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
+    assert!(!out.sample.finished && !f.state().finished);
+    let out = fly(&mut f, 502 * MS, 502 * MS, |_| EstimateQuality::Usable);
+    assert_eq!((out.phase, out.armed), (Phase::Mission, true));
+}
+
+#[test]
+fn a_stale_estimate_holds_and_a_lost_one_lands_blind() {
+    let mut f = flight(0.0);
+    fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
+    let held = f.sample(6_000 * MS).position_m;
+    let at = Vector3::new(0.0, 0.0, -1.5);
+    // 51 ms without a new estimate (a stall): hold what was flown.
+    let stale = on_track(at, 6_000 * MS, EstimateQuality::Usable);
+    let (out, _) = f.step(6_000 * MS + 51 * MS, &stale);
+    assert_eq!((out.phase, out.cause), (Phase::Hold, Cause::EstimateStale));
+    assert!((out.sample.position_m - held).norm() < 1e-12 && out.armed);
+    // Fresh again after 100 ms: the mission goes on.
+    let (out, _) = f.step(
+        6_101 * MS,
+        &on_track(at, 6_100 * MS, EstimateQuality::Usable),
+    );
+    assert_eq!(out.phase, Phase::Mission);
+    // Nothing new for longer than estimate_lost_s: the estimate is lost, a blind landing.
+    let lost_ns = (config().estimate_lost_s * 1e9) as u64;
+    let (out, _) = f.step(6_101 * MS + lost_ns + MS, &stale);
+    assert_eq!(
+        (out.phase, out.cause),
+        (Phase::Land, Cause::EstimateUnusable)
+    );
+    assert!(out.armed);
+}
+
+#[test]
+fn an_actuator_failure_holds_then_lands() {
+    let mut f = flight(0.0);
+    fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
+    let mut seen = on_track(
+        f.sample(6_000 * MS).position_m,
+        6_000 * MS,
+        EstimateQuality::Usable,
+    );
+    seen.actuator_failed = Some("allocator: rotor 1 failed".into());
+    let (out, _) = f.step(6_001 * MS, &seen);
+    assert_eq!((out.phase, out.cause), (Phase::Hold, Cause::ActuatorFailed));
+    seen.estimate.as_mut().unwrap().cycle_stamp_ns = 11_000 * MS;
+    let (out, _) = f.step(11_001 * MS, &seen);
+    assert_eq!((out.phase, out.cause), (Phase::Land, Cause::ActuatorFailed));
+}
+
+fn command(f: &mut Flight, now_ns: u64, kind: GcsCommandKind, at: Vector3<f64>) -> Answer {
+    command_with(f, now_ns, OperatorCommand::new(kind), at)
+}
+
+fn command_with(f: &mut Flight, now_ns: u64, c: OperatorCommand, at: Vector3<f64>) -> Answer {
+    let seen = on_track(at, now_ns.saturating_sub(MS), EstimateQuality::Usable);
+    f.command(now_ns, &c, &seen).0
+}
+
+#[test]
+fn an_operated_vehicle_never_arms_by_itself_and_an_early_arm_is_refused_with_its_reason() {
+    let mut f = operated();
+    let out = fly(&mut f, 0, 60_000 * MS, |_| EstimateQuality::Usable);
+    assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
+    // Tracking for 60 s: an arm is accepted and the mission starts.
+    let at = Vector3::new(0.0, 0.0, -0.15);
+    let answer = command(&mut f, 60_001 * MS, GcsCommandKind::Arm, at);
+    assert_eq!(answer.result, GcsCommandResult::Accepted, "{answer:?}");
+    assert_eq!(f.state().phase, Phase::Mission);
+
+    // Tracking for less than the dwell: refused, saying so.
+    let mut f = operated();
+    fly(&mut f, 0, 100 * MS, |_| EstimateQuality::Usable);
+    let answer = command(&mut f, 101 * MS, GcsCommandKind::Arm, at);
+    assert_eq!(answer.result, GcsCommandResult::Denied);
+    assert!(answer.reason.contains("tracking for"), "{}", answer.reason);
+    // Not tracking: refused, saying why.
+    let mut f = operated();
+    fly(&mut f, 0, 5_000 * MS, |_| EstimateQuality::DeadReckoning);
+    let seen = on_track(at, 5_000 * MS, EstimateQuality::DeadReckoning);
+    let (answer, _) = f.command(
+        5_001 * MS,
+        &OperatorCommand::new(GcsCommandKind::Arm),
+        &seen,
+    );
+    assert_eq!(answer.result, GcsCommandResult::Denied);
+    assert!(
+        answer.reason.contains("mocap is not fresh"),
+        "{}",
+        answer.reason
+    );
+    // A process not running, a failsafe: each refuses with its own reason.
+    let mut f = operated();
+    fly(&mut f, 0, 5_000 * MS, |_| EstimateQuality::Usable);
+    let mut seen = on_track(at, 5_000 * MS, EstimateQuality::Usable);
+    seen.stack.process_not_running = Some("allocator is Starting".into());
+    let (answer, _) = f.command(
+        5_001 * MS,
+        &OperatorCommand::new(GcsCommandKind::Arm),
+        &seen,
+    );
+    assert_eq!(
+        (answer.result, answer.reason.as_str()),
+        (
+            GcsCommandResult::Denied,
+            "arm refused: allocator is Starting"
+        )
+    );
+    seen.stack.process_not_running = None;
+    seen.actuator_failed = Some("rotor 2 failed".into());
+    let (answer, _) = f.command(
+        5_001 * MS,
+        &OperatorCommand::new(GcsCommandKind::Arm),
+        &seen,
+    );
+    assert!(
+        answer.reason.contains("failsafe active: rotor 2"),
+        "{}",
+        answer.reason
+    );
+    assert_eq!(f.state().phase, Phase::Disarmed);
+}
+
+#[test]
+fn take_off_hold_land_and_disarm_on_the_operators_commands() {
+    let mut f = operated();
+    fly(&mut f, 0, 2_000 * MS, |_| EstimateQuality::Usable);
+    let ground = Vector3::new(0.0, 0.0, -0.15);
+    // Out of range: refused before anything moves.
+    for bad in [f64::NAN, 0.01, 50.0] {
+        let c = OperatorCommand {
+            altitude_m: bad,
+            ..OperatorCommand::new(GcsCommandKind::Takeoff)
+        };
+        let answer = command_with(&mut f, 2_001 * MS, c, ground);
+        assert_eq!(answer.result, GcsCommandResult::Denied, "{bad}");
+        assert!(!f.state().armed);
+    }
+    let c = OperatorCommand {
+        altitude_m: 1.0,
+        ..OperatorCommand::new(GcsCommandKind::Takeoff)
+    };
+    let answer = command_with(&mut f, 2_001 * MS, c, ground);
+    assert_eq!(answer.result, GcsCommandResult::Accepted, "{answer:?}");
+    assert_eq!((f.state().phase, f.state().armed), (Phase::Takeoff, true));
+    let out = fly(&mut f, 2_002 * MS, 10_000 * MS, |_| EstimateQuality::Usable);
+    assert_eq!((out.phase, out.cause), (Phase::Hold, Cause::Commanded));
+    assert!((out.sample.position_m.z + 1.15).abs() < 1e-9 && out.in_air);
+    let up = out.sample.position_m;
+    // In the air a disarm, and an unforced kill, are refused.
+    let answer = command(&mut f, 10_001 * MS, GcsCommandKind::Disarm, up);
+    assert_eq!(answer.result, GcsCommandResult::Denied);
+    let answer = command(&mut f, 10_001 * MS, GcsCommandKind::Kill, up);
+    assert_eq!(answer.result, GcsCommandResult::Denied);
+    assert!(f.state().armed);
+    // Land: touchdown, then disarmed; the operator may arm again after the flight.
+    let answer = command(&mut f, 10_001 * MS, GcsCommandKind::Land, up);
+    assert_eq!(answer.result, GcsCommandResult::Accepted);
+    let out = fly(&mut f, 10_002 * MS, 30_000 * MS, |_| {
+        EstimateQuality::Usable
+    });
+    assert_eq!(
+        (out.phase, out.armed, out.in_air),
+        (Phase::Disarmed, false, false)
+    );
+    assert!(f.state().finished);
+    let answer = command(&mut f, 30_001 * MS, GcsCommandKind::Arm, ground);
+    assert_eq!(answer.result, GcsCommandResult::Accepted, "{answer:?}");
+    let answer = command(&mut f, 30_002 * MS, GcsCommandKind::Disarm, ground);
+    assert_eq!(answer.result, GcsCommandResult::Accepted, "on the ground");
+}
+
+#[test]
+fn a_forced_kill_stops_the_rotors_in_the_air_and_nothing_else_does() {
+    let mut f = operated();
+    fly(&mut f, 0, 2_000 * MS, |_| EstimateQuality::Usable);
+    let c = OperatorCommand {
+        altitude_m: 1.0,
+        ..OperatorCommand::new(GcsCommandKind::Takeoff)
+    };
+    command_with(&mut f, 2_001 * MS, c, Vector3::new(0.0, 0.0, -0.15));
+    let out = fly(&mut f, 2_002 * MS, 6_000 * MS, |_| EstimateQuality::Usable);
+    assert!(out.in_air && out.armed);
+    let c = OperatorCommand {
+        force: true,
+        ..OperatorCommand::new(GcsCommandKind::Kill)
+    };
+    let answer = command_with(&mut f, 6_001 * MS, c, out.sample.position_m);
+    assert_eq!(answer.result, GcsCommandResult::Accepted);
+    assert_eq!(
+        (f.state().phase, f.state().cause, f.state().armed),
+        (Phase::Disarmed, Cause::Killed, false)
+    );
+}
+
+#[test]
+fn a_fresh_commander_in_the_air_holds_where_the_vehicle_is_then_lands() {
+    let mut f = operated();
+    let at = Vector3::new(0.4, -0.2, -1.2);
+    let mut seen = on_track(at, 0, EstimateQuality::Usable);
+    seen.rotors_turning = true;
+    let (out, transitions) = f.step(MS, &seen);
+    assert_eq!(
+        (out.phase, out.cause, out.armed, out.in_air),
+        (Phase::Hold, Cause::StateLost, true, true),
+        "{transitions:?}"
+    );
+    assert!(
+        (out.sample.position_m - at).norm() < 1e-12,
+        "not the mission's first keyframe"
+    );
+    let hold_s = config().state_lost_hold_s;
+    let end_ns = MS + (hold_s * 1e9) as u64;
+    let mut now = 2 * MS;
+    let mut last = out;
+    while now <= end_ns + MS {
+        let (out, _) = f.step(now, &on_track(at, now - MS, EstimateQuality::Usable));
+        assert!(out.armed, "never disarmed in the air");
+        last = out;
+        now += MS;
+    }
+    assert_eq!((last.phase, last.cause), (Phase::Land, Cause::StateLost));
+
+    // Off the ground with the rotors said idle is airborne too; on the ground with idle
+    // rotors it is a boot: disarmed.
+    let mut f = operated();
+    let (out, _) = f.step(MS, &on_track(at, 0, EstimateQuality::Usable));
+    assert_eq!((out.phase, out.armed), (Phase::Hold, true));
+    let mut f = operated();
+    let ground = Vector3::new(0.0, 0.0, -0.15);
+    let (out, _) = f.step(MS, &on_track(ground, 0, EstimateQuality::Usable));
+    assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
+}

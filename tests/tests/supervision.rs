@@ -264,6 +264,45 @@ fn a_killed_estimator_resumes_from_its_newest_state() {
     );
 }
 
+/// Two deaths in one instant: each dead member's state is taken before either's cleanup, so
+/// both resume where they stopped (the finding: the second's state was cleaned up with the
+/// first's restart, and a fresh commander flew from the ground keyframe).
+#[test]
+fn two_processes_killed_at_once_both_resume_from_their_own_state() {
+    for pair in [["estimator", "commander"], ["commander", "allocator"]] {
+        let schedule: Vec<String> = pair.iter().map(|p| format!("{p}@10")).collect();
+        let (json, log) = fly(
+            "hover",
+            &format!("kill-{}-{}", pair[0], pair[1]),
+            &["--kill", &schedule[0], "--kill", &schedule[1]],
+        );
+        let kills = json["kills"].as_array().expect("kills");
+        assert_eq!(kills.len(), 2, "{json}");
+        assert!(kills.iter().all(|k| k["outcome"] == "done"), "{json}");
+        assert_eq!(json["zero_thrust_cycles_in_air"], 0, "{json}");
+        for process in pair {
+            let restarted = std::fs::read_dir(&log)
+                .unwrap()
+                .filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .find(|n| n.starts_with(&format!("{process}-")) && n.ends_with(".log"))
+                .unwrap_or_else(|| panic!("no restarted {process} log in {}", log.display()));
+            let text = std::fs::read_to_string(log.join(&restarted)).unwrap();
+            assert!(
+                text.contains("resumed from the previous instance's state")
+                    && text.contains("resumed_after_cycle_ns=10000000000"),
+                "{process} did not resume from cycle 10 s: {restarted}"
+            );
+        }
+        // The estimator's latency buffer is not handed over (1e-13 m); nothing else moves.
+        let divergence = max_truth_divergence_m(baseline("hover"), &log);
+        assert!(
+            divergence < 1e-6,
+            "{pair:?} moved the vehicle by {divergence} m"
+        );
+    }
+}
+
 #[test]
 fn a_schedule_that_makes_no_sense_is_refused_before_anything_starts() {
     let log = scratch_dir("bad-schedule");

@@ -104,6 +104,16 @@ impl StateKeeper {
         }
     }
 
+    /// Takes every process's newest state: done every round and before any dead-node cleanup,
+    /// so that no death (two at once, one during another's restart) loses its last state to
+    /// the cleanup of the other's.
+    pub fn capture_all(&mut self) -> Result<(), BusError> {
+        for (_, slot) in &mut self.slots {
+            slot.capture()?;
+        }
+        Ok(())
+    }
+
     /// Offers the captured state to the next instance; false if there is none to offer.
     pub fn offer(&mut self, process: &str) -> Result<bool, BusError> {
         match self.slot(process) {

@@ -368,6 +368,7 @@ impl Supervisor {
     /// One round: health, handover messages, exits, hangs, restarts, swaps, requests, status.
     /// Returns the processes that ended and stay ended.
     pub fn poll(&mut self) -> anyhow::Result<Vec<Ended>> {
+        self.keeper.capture_all()?;
         self.receive_health()?;
         self.poll_swaps()?;
         let ended = self.reap()?;
@@ -502,7 +503,9 @@ impl Supervisor {
             return Ok(Some(self.ended(index, &dead, ending, true)));
         }
         // The dead node's ports (its publishers' memory included) go only now, after the
-        // state was taken out of them.
+        // state was taken out of them: this one's and any other dead one's, whose death may
+        // not be reaped yet (two SIGKILLs at once), since the cleanup takes every dead node.
+        self.keeper.capture_all()?;
         self.bus.clean_up_dead_nodes();
         let resume = self.keeper.keeps(&name) && self.keeper.offer(&name)?;
         let instance_id = self.new_instance_id();

@@ -198,12 +198,15 @@ impl Commander {
             self.estimates.wait(Duration::from_millis(20))?;
             self.take_estimates()?;
         }
-        Ok(self
+        // None of the previous cycle or before: the estimator restarted too (a double death)
+        // and the estimates before its restart went with the dead instance's history. Its
+        // first one, of this cycle, is the cycle's view: the chain cannot have gone further.
+        let previous = self
             .recent_estimates
             .iter()
             .rev()
-            .find(|e| e.header.cycle_stamp_ns <= previous_ns)
-            .copied())
+            .find(|e| e.header.cycle_stamp_ns <= previous_ns);
+        Ok(previous.or(self.recent_estimates.front()).copied())
     }
 }
 

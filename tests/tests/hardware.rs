@@ -1,11 +1,12 @@
 //! Emulated hardware (`voliro sim --hardware emulated`): the real esc-bridge and tilt-driver in
 //! the loop, the simulator behind an emulated flight controller and emulated MCBL drives.
 //!
-//! The mode runs on the wall clock, so what a flight computes depends on the machine. The test in
-//! the suite asserts only what load cannot change: the drivers ran in the loop, frames and moves
-//! went over MAVLink and the serial lines, the stack's clock was the bridge's, the config differs
-//! in the ports only. How well it flies (the simulation issue's bars, drive faults) is checked
-//! by the opt-in tests. Nothing here is timed.
+//! The mode runs on the wall clock, so what a flight computes depends on the machine. The first
+//! tests assert only what load cannot change: the drivers ran in the loop, frames and moves went
+//! over MAVLink and the serial lines, the stack's clock was the bridge's, the config differs in
+//! the ports only. The others check how well it flies (the simulation's bars, the FC link's
+//! failsafe) with the stack at its real-time priority, as on the vehicle, where a loaded machine
+//! must not change the outcome. Nothing here is timed.
 
 use std::sync::Mutex;
 
@@ -261,13 +262,12 @@ fn the_allocator_never_commands_a_tilt_a_drive_refuses() {
     assert!(files >= 2, "found only {files} tilt-driver configs");
 }
 
-/// Opt-in (`tools/test -- --ignored on_emulated_hardware`): how well a real-time flight goes
-/// depends on the machine. With the stack at its `realtime_priority` (stack.toml) it met the bars
-/// in every run on the 2-core development machine, idle, with both cores saturated by busy loops,
-/// and with a second emulated stack beside it; at normal priority with both cores saturated it
-/// crashed. Such a test does not belong in the deterministic suite.
+/// How well a real-time flight goes on emulated hardware. The stack runs at its
+/// `realtime_priority` (stack.toml, as on the vehicle), so other work on the machine cannot
+/// starve it; a stall it does suffer (a page fault, the kernel) costs a hold, not the flight
+/// (the commander's stale-estimate hold), and a slow start costs time before the arm, never the
+/// flight. So it holds on CI's loaded 2-core machine as on the vehicle's companion computer.
 #[test]
-#[ignore = "real time: run it on a quiet machine"]
 fn hover_on_emulated_hardware_meets_the_simulation_bars() {
     let (json, dir) = fly_emulated("hover");
     check_hardware_in_the_loop(&json, &dir);
@@ -284,7 +284,6 @@ fn hover_on_emulated_hardware_meets_the_simulation_bars() {
 /// Opt-in, like the hover above: a real-time closed loop whose margin shrinks with the
 /// machine's load.
 #[test]
-#[ignore = "real time: run it on a quiet machine"]
 fn flip_on_emulated_hardware_goes_upside_down_and_back() {
     let (json, dir) = fly_emulated("flip");
     check_hardware_in_the_loop(&json, &dir);
@@ -390,13 +389,12 @@ fn logged_at_s(log: &str, what: &str) -> Option<f64> {
     Some(h * 3600.0 + m * 60.0 + s)
 }
 
-/// Opt-in (real time): the FC silent and deaf for 0.5 s in hover. The bridge finds the silent
+/// Real time: the FC silent and deaf for 0.5 s in hover. The bridge finds the silent
 /// link, holds the last command, releases it (no setpoints) once the hold is over, and follows
 /// again when the link and with it the IMU come back; the FC holds its last outputs meanwhile
 /// (its offboard-loss timeout, 1 s, is longer than the fault). Nothing may cut the thrust. How
-/// far the vehicle drifts in 0.5 s of open loop depends on the machine, so this is opt-in.
+/// far the vehicle drifts in 0.5 s of open loop depends on the machine: the bound has margin.
 #[test]
-#[ignore = "real time: run it on a quiet machine"]
 fn fc_link_off_for_half_a_second_is_held_released_and_survived() {
     let config = config_copy("fc-off");
     let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).expect("hover");

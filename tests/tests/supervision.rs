@@ -223,6 +223,24 @@ fn a_swap_to_a_build_that_publishes_nan_is_refused_in_shadow_and_changes_nothing
     refused_swap_changes_nothing("swap-nan", &nan, "non-finite");
 }
 
+#[test]
+fn a_swap_to_a_replacement_that_never_answers_is_refused_at_its_ready_timeout() {
+    // What a hung build, or one of another interface version (its messages go to services
+    // of another name), looks like to the supervisor: silence.
+    let hung = script("never-answers", "exec sleep 1000");
+    refused_swap_changes_nothing("swap-hung", &hung, "did not stand by within 5 s");
+}
+
+#[test]
+fn a_swap_to_another_process_binary_is_refused_by_name() {
+    let other = bin_dir().join("attitude-control");
+    refused_swap_changes_nothing(
+        "swap-other",
+        &other,
+        "names itself \"attitude-control\", not \"position-control\"",
+    );
+}
+
 /// Kills `process` in hover at 10 s; returns the JSON and the log directory.
 fn kill(process: &str) -> (serde_json::Value, PathBuf) {
     let schedule = format!("{process}@10");

@@ -15,6 +15,21 @@ pub struct StackConfig {
     /// Which CPUs the processes run on, in lockstep and in real time (`placement`).
     #[serde(default)]
     pub placement: crate::placement::PlacementConfig,
+    /// How long a hot-swap's replacement may take (`swap`).
+    pub swap: SwapLimits,
+}
+
+/// How long a hot-swap's replacement may take before it is refused and stopped, wall clock.
+/// The running instance keeps control meanwhile, and after.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwapLimits {
+    /// From its start to its first handover message (standing by), s: a replacement that
+    /// hangs, names itself as another process, or was built for another interface version
+    /// (whose messages go to other services) never gets there.
+    pub ready_timeout_s: f64,
+    /// From the request to the takeover, s: the shadow cycles and the handover.
+    pub takeover_timeout_s: f64,
 }
 
 /// When a process that has ended is started again.
@@ -121,6 +136,23 @@ impl StackConfig {
 
     pub fn validate(&self) -> Result<(), StackConfigError> {
         let fail = |s: String| Err(StackConfigError(s));
+        let SwapLimits {
+            ready_timeout_s,
+            takeover_timeout_s,
+        } = self.swap;
+        if !(ready_timeout_s.is_finite() && ready_timeout_s > 0.0 && ready_timeout_s <= 60.0) {
+            return fail(format!(
+                "`swap.ready_timeout_s` = {ready_timeout_s}: must be in (0, 60] s"
+            ));
+        }
+        if !(takeover_timeout_s.is_finite()
+            && takeover_timeout_s >= ready_timeout_s
+            && takeover_timeout_s <= MAX_PERIOD_S)
+        {
+            return fail(format!(
+                "`swap.takeover_timeout_s` = {takeover_timeout_s}: must be >= ready_timeout_s and at most {MAX_PERIOD_S} s"
+            ));
+        }
         if self.processes.is_empty() {
             return fail("`process`: the stack has no processes".into());
         }

@@ -13,7 +13,8 @@ pub mod swap;
 
 pub use child::{Ending, ProcessSpec, Start};
 pub use config::{
-    ProcessConfig, RestartLimit, RestartPolicy, StackConfig, StackConfigError, WhenMissing,
+    ProcessConfig, RestartLimit, RestartPolicy, StackConfig, StackConfigError, SwapLimits,
+    WhenMissing,
 };
 pub use placement::{CpuClaim, Placement, PlacementConfig};
 pub use supervisor::{ActionRecord, Ended, Supervisor};

@@ -148,6 +148,7 @@ pub struct Ended {
 
 pub struct Supervisor {
     bus: Bus,
+    pub(crate) swap_limits: crate::config::SwapLimits,
     pub(crate) members: Vec<Member>,
     pub(crate) keeper: StateKeeper,
     health_in: Subscriber<Health>,
@@ -178,6 +179,7 @@ impl Supervisor {
     pub fn new(
         args: &ServiceArgs,
         specs: Vec<(ProcessSpec, ProcessConfig)>,
+        swap_limits: crate::config::SwapLimits,
     ) -> anyhow::Result<Self> {
         let bus = Bus::open("supervisor", args)?;
         let names: Vec<&str> = specs.iter().map(|(s, _)| s.name.as_str()).collect();
@@ -210,6 +212,7 @@ impl Supervisor {
             hangs: Vec::new(),
             keeper,
             bus,
+            swap_limits,
             members,
             next_instance_id: 1,
             lockstep: args.lockstep,

@@ -6,6 +6,8 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use voliro_interfaces::INTERFACE_VERSION;
+
 use voliro_interfaces::{
     HandoverKind, InstanceRole, ProcessRunState, SupervisorEvent, SupervisorEventKind,
     SupervisorRequestKind,
@@ -15,9 +17,6 @@ use voliro_runtime::text::text;
 use crate::child::{check_binary, signal, Start};
 use crate::supervisor::Runs;
 use crate::supervisor::{last_error_line, ActionRecord, Instance, Supervisor};
-
-/// Longest a swap may take from the request to the takeover, wall clock.
-const SWAP_TIMEOUT: Duration = Duration::from_secs(60);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum SwapPhase {
@@ -180,6 +179,22 @@ impl Supervisor {
         self.handover_in.receive_each(|m| messages.push(*m))?;
         for m in &messages {
             let process = text(&m.process);
+            // A replacement that speaks under another process's name is not the one started.
+            let impostor = self.members.iter().position(|member| {
+                member.spec.name != process
+                    && member
+                        .swap
+                        .as_ref()
+                        .is_some_and(|s| s.instance.instance_id == m.header.instance_id)
+            });
+            if let Some(index) = impostor {
+                let reason = format!(
+                    "the replacement names itself {process:?}, not {:?}",
+                    self.members[index].spec.name
+                );
+                self.refuse_swap(index, &reason);
+                continue;
+            }
             let Some(index) = self.member_index(&process) else {
                 continue;
             };
@@ -204,6 +219,8 @@ impl Supervisor {
                 _ => {}
             }
         }
+        let ready = Duration::from_secs_f64(self.swap_limits.ready_timeout_s);
+        let takeover = Duration::from_secs_f64(self.swap_limits.takeover_timeout_s);
         for index in 0..self.members.len() {
             let Some(swap) = self.members[index].swap.as_mut() else {
                 continue;
@@ -216,8 +233,19 @@ impl Supervisor {
                     ending.describe()
                 );
                 self.refuse_swap(index, &reason);
-            } else if swap.requested_at.elapsed() > SWAP_TIMEOUT {
-                self.refuse_swap(index, "the replacement did not take over within 60 s");
+            } else if swap.phase == SwapPhase::Starting && swap.requested_at.elapsed() > ready {
+                let reason = format!(
+                    "the replacement did not stand by within {} s (no handover message from instance {}: it hangs, or speaks another interface version than v{INTERFACE_VERSION})",
+                    ready.as_secs_f64(),
+                    swap.instance.instance_id
+                );
+                self.refuse_swap(index, &reason);
+            } else if swap.requested_at.elapsed() > takeover {
+                let reason = format!(
+                    "the replacement did not take over within {} s",
+                    takeover.as_secs_f64()
+                );
+                self.refuse_swap(index, &reason);
             }
         }
         // Old instances that handed over exit by themselves; reap them.

@@ -218,7 +218,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
     let mut setpoint_at: std::collections::BTreeMap<u64, [f64; 3]> = Default::default();
     let mut errors: Vec<(u64, f64)> = Vec::new();
     let mut marks: Vec<(String, String, u64, String)> = Vec::new();
-    let mut supervisor = Supervisor::new(&service_args, plan.specs.clone())?;
+    let mut supervisor = Supervisor::new(&service_args, plan.specs.clone(), stack.swap)?;
     stack_plan::start(&plan, &mut supervisor, ended_error)?;
     tracing::info!(
         namespace = %options.namespace,

@@ -119,8 +119,10 @@ pub struct Scheduler {
     resume: Publisher<LockstepControl>,
 }
 
-/// How long one action may take at a pause (a process start, wall clock).
-const ACTION_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long one action may take at a pause (a process start, wall clock), beyond what the
+/// supervisor allows the action itself: a swap's replacement is refused at its ready timeout
+/// (stack.toml's `[swap]`), well before this, and the flight goes on without it.
+const ACTION_TIMEOUT: Duration = Duration::from_secs(90);
 
 impl Scheduler {
     pub fn new(bus: &Bus, actions: Vec<Scheduled>, swap_to: SwapTo) -> Result<Self, BusError> {

@@ -262,7 +262,7 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
     let mut scheduler = Scheduler::new(&bus, actions, options.swap_to.clone())?;
     let mut fault_status = bus.subscriber(voliro_interfaces::FAULT_STATUS, 256)?;
     let mut statuses: Vec<voliro_interfaces::FaultStatus> = Vec::new();
-    let mut supervisor = Supervisor::new(&service_args, plan.specs.clone())?;
+    let mut supervisor = Supervisor::new(&service_args, plan.specs.clone(), stack.swap)?;
     stack_plan::start(&plan, &mut supervisor, |e| process_failure(e, "exited"))?;
     health.state = voliro_interfaces::HealthState::Running;
 

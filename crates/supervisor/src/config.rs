@@ -17,6 +17,17 @@ pub struct StackConfig {
     pub placement: crate::placement::PlacementConfig,
     /// How long a hot-swap's replacement may take (`swap`).
     pub swap: SwapLimits,
+    /// The state keeper of the systemd units (`keeper`).
+    pub keeper: KeeperConfig,
+}
+
+/// `voliro keeper`, the units' state keeper: a real-time process like the ones whose state it
+/// keeps, so that a loaded machine does not delay taking a dead process's state out.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KeeperConfig {
+    /// `SCHED_FIFO` priority (1–99) of its unit.
+    pub realtime_priority: u8,
 }
 
 /// How long a hot-swap's replacement may take before it is refused and stopped, wall clock.
@@ -136,6 +147,12 @@ impl StackConfig {
 
     pub fn validate(&self) -> Result<(), StackConfigError> {
         let fail = |s: String| Err(StackConfigError(s));
+        if !(1..=99).contains(&self.keeper.realtime_priority) {
+            return fail(format!(
+                "`keeper.realtime_priority` = {}: must be a SCHED_FIFO priority, 1 to 99",
+                self.keeper.realtime_priority
+            ));
+        }
         let SwapLimits {
             ready_timeout_s,
             takeover_timeout_s,
@@ -249,8 +266,11 @@ mod tests {
     const ESTIMATOR: &str = "[[process]]\nname = \"estimator\"\ntrigger = \"sensors/imu\"\n\
         publishes = []\nhang_timeout_s = 1.0\nwhen_missing = { hold_s = 0.05, then = \"land\" }\n";
 
+    const SWAP: &str = "[swap]\nready_timeout_s = 5.0\ntakeover_timeout_s = 30.0\n\
+        [keeper]\nrealtime_priority = 45\n";
+
     fn stack(extra: &str) -> Result<StackConfig, String> {
-        let text = format!("{ESTIMATOR}{extra}");
+        let text = format!("{SWAP}{ESTIMATOR}{extra}");
         let config: StackConfig = toml::from_str(&text).map_err(|e| e.to_string())?;
         config.validate().map(|()| config).map_err(|e| e.0)
     }
@@ -267,7 +287,7 @@ mod tests {
             (Placement::OneCpu, Placement::Any)
         );
         let placed = |table: &str| {
-            let text = format!("{table}\n{ESTIMATOR}{RESTARTS}");
+            let text = format!("{SWAP}{table}\n{ESTIMATOR}{RESTARTS}");
             toml::from_str::<StackConfig>(&text).map_err(|e| e.to_string())
         };
         let given = placed("[placement]\nlockstep = \"any\"\nrealtime = \"one-cpu\"")
@@ -282,6 +302,27 @@ mod tests {
             e.contains("lockstep = \"fast\"") && e.contains("one-cpu"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn swap_limits_that_make_no_sense_are_refused_by_name() {
+        let limits = |ready: &str, takeover: &str| {
+            let text = format!(
+                "[swap]\nready_timeout_s = {ready}\ntakeover_timeout_s = {takeover}\n[keeper]\nrealtime_priority = 45\n{ESTIMATOR}{RESTARTS}"
+            );
+            let config: StackConfig = toml::from_str(&text).map_err(|e| e.to_string())?;
+            config.validate().map_err(|e| e.0)
+        };
+        assert!(limits("5.0", "30.0").is_ok());
+        for (ready, takeover, key) in [
+            ("0.0", "30.0", "swap.ready_timeout_s"),
+            ("nan", "30.0", "swap.ready_timeout_s"),
+            ("90.0", "120.0", "swap.ready_timeout_s"),
+            ("5.0", "2.0", "swap.takeover_timeout_s"),
+        ] {
+            let e = limits(ready, takeover).unwrap_err();
+            assert!(e.contains(key), "{ready}/{takeover}: {e}");
+        }
     }
 
     #[test]
@@ -338,7 +379,7 @@ mod tests {
         assert!(stack(&format!("{RESTARTS}hot_swap = true")).is_ok());
         let text = ESTIMATOR.replace("\"estimator\"", "\"simulator\"");
         let config: StackConfig =
-            toml::from_str(&format!("{text}restart = \"never\"\nhot_swap = true")).unwrap();
+            toml::from_str(&format!("{SWAP}{text}restart = \"never\"\nhot_swap = true")).unwrap();
         let e = config.validate().unwrap_err().0;
         assert!(
             e.contains("process[0].hot_swap") && e.contains("simulator"),

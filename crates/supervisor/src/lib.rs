@@ -13,8 +13,8 @@ pub mod swap;
 
 pub use child::{Ending, ProcessSpec, Start};
 pub use config::{
-    ProcessConfig, RestartLimit, RestartPolicy, StackConfig, StackConfigError, SwapLimits,
-    WhenMissing,
+    KeeperConfig, ProcessConfig, RestartLimit, RestartPolicy, StackConfig, StackConfigError,
+    SwapLimits, WhenMissing,
 };
 pub use placement::{CpuClaim, Placement, PlacementConfig};
 pub use supervisor::{ActionRecord, Ended, Supervisor};

@@ -183,7 +183,7 @@ fn seconds(s: f64) -> String {
     format!("{}ms", (s * 1e3).round() as u64)
 }
 
-fn keeper(o: &UnitOptions) -> String {
+fn keeper(o: &UnitOptions, realtime_priority: u8) -> String {
     format!(
         "# Made by `voliro systemd` from stack.toml; edit stack.toml, not this file.\n\
          [Unit]\n\
@@ -203,6 +203,8 @@ fn keeper(o: &UnitOptions) -> String {
          RuntimeDirectory={RUNTIME_DIRECTORY}\n\
          RuntimeDirectoryPreserve=yes\n\
          RuntimeDirectoryMode=0700\n\
+         CPUSchedulingPolicy=fifo\n\
+         CPUSchedulingPriority={realtime_priority}\n\
          StandardOutput=journal\n\
          StandardError=journal\n\
          SyslogIdentifier=voliro-keeper\n\
@@ -295,7 +297,7 @@ pub fn write_units(
         written.push(path);
     }
     let path = out.join(KEEPER);
-    std::fs::write(&path, keeper(options))
+    std::fs::write(&path, keeper(options, stack.keeper.realtime_priority))
         .with_context(|| format!("cannot write {}", path.display()))?;
     written.push(path);
     let path = out.join("voliro.target");
@@ -412,6 +414,27 @@ mod tests {
             "{driver}"
         );
         assert!(!unit.contains("User=root"));
+        // On the vehicle only an operator arms: the commander never gets --scenario-arms, and
+        // an arm needs every process the units run, the drivers included.
+        let c = service(
+            &stack,
+            stack.process("commander").unwrap(),
+            &running,
+            &options(HardwareMode::Real),
+        );
+        assert!(!c.contains("--scenario-arms"), "{c}");
+        assert!(
+            c.contains(
+                "--require estimator,position-control,attitude-control,allocator,tilt-driver,esc-bridge"
+            ),
+            "{c}"
+        );
+        // The keeper is real-time too, below the controllers.
+        let k = keeper(&options(HardwareMode::Real), stack.keeper.realtime_priority);
+        assert!(
+            k.contains("CPUSchedulingPolicy=fifo") && k.contains("CPUSchedulingPriority=45"),
+            "{k}"
+        );
     }
 
     #[test]

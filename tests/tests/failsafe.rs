@@ -210,6 +210,44 @@ fn garbage_and_nan_on_every_control_topic_never_reach_the_actuators() {
     }
 }
 
+/// Finite garbage on position-control's force for 1 s and for 5 s, on three seeds: refused by
+/// physics (attitude-control's force guard), held over for 0.5 s, then the weight is carried and
+/// the commander holds, then lands; the landing waits for the vehicle. Before, one second of it
+/// dropped the vehicle from 1.5 m and then ran the rotors on the ground.
+#[test]
+fn garbage_force_setpoints_for_one_and_five_seconds_crash_nothing() {
+    let config = config_copy("garbage-long");
+    let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).unwrap();
+    for for_s in [1.0, 5.0] {
+        let name = format!("hover-garbage-force-{for_s}s");
+        std::fs::write(
+            config.join(format!("scenarios/{name}.toml")),
+            format!(
+                "{hover}\n[[fault]]\nat_s = 10.0\nfor_s = {for_s}\ntarget = \"position-control:control/force_setpoint\"\nkind = \"garbage\"\n"
+            ),
+        )
+        .unwrap();
+        for seed in [2018, 7, 11] {
+            let dir = scratch_dir(&format!("{name}-{seed}"));
+            let json = fly_with(&config, &name, seed, &dir);
+            check_safe(&name, &json);
+            assert_eq!(json["ended_on_ground"], true, "{name} seed {seed}: {json}");
+            // The vehicle drifts while the weight is carried without position control: at
+            // most centimetres for 1 s, decimetres for 5 s (0.27-0.32 m on these seeds).
+            let bound_m = if for_s < 2.0 { 0.05 } else { 0.5 };
+            let error_m = number(&json, "in_air_max_position_error_m");
+            assert!(error_m < bound_m, "{name} seed {seed}: {error_m} m: {json}");
+            let log = std::fs::read_to_string(dir.join("attitude-control.log")).unwrap();
+            assert!(log.contains("force setpoint refused by physics"), "{name}");
+            let reaction = json["faults"][0]["reaction"].as_str().unwrap_or("");
+            assert!(
+                reaction.contains("Hold (process unhealthy)"),
+                "{name}: {reaction}"
+            );
+        }
+    }
+}
+
 /// Issue 8's first row: the closed loop with a motion capture noisier than the estimator's
 /// config says (2 mm / 0.5° instead of 1 mm / 0.115°). It crashed (5.4 m error) before the
 /// estimator measured the noise itself.

@@ -36,6 +36,9 @@
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 
+pub mod force_guard;
+pub use force_guard::{ForceGuard, ForceLimits, Guarded};
+
 /// Gains, from `config/attitude-control.toml`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -54,6 +57,13 @@ pub struct AttitudeControlConfig {
     /// An estimate older than this (against the force's cycle) is not flown on: no moment is
     /// commanded from a state that is not current, s.
     pub estimate_max_age_s: f64,
+    /// A force setpoint refused by physics ([`force_guard`]) is replaced by the last good one
+    /// for this long, then by the weight, s.
+    pub refused_force_hold_s: f64,
+    /// In the air a force flown is at least this fraction of the weight.
+    pub min_force_weight_fraction: f64,
+    /// A force beyond this multiple of the actuators' reach is refused.
+    pub max_force_reach_factor: f64,
     /// Whether the external-moment observer runs and its estimate is subtracted from the
     /// moment (false: today's cascade alone, memoryless).
     #[serde(default)]
@@ -149,6 +159,20 @@ impl AttitudeControlConfig {
         positive("force_deadline_s", &[self.force_deadline_s])?;
         positive("setpoint_max_age_s", &[self.setpoint_max_age_s])?;
         positive("estimate_max_age_s", &[self.estimate_max_age_s])?;
+        positive("refused_force_hold_s", &[self.refused_force_hold_s])?;
+        if !(self.max_force_reach_factor.is_finite() && self.max_force_reach_factor >= 1.0) {
+            return Err(ConfigError {
+                key: "max_force_reach_factor",
+                reason: "must be finite and >= 1",
+            });
+        }
+        let fraction = self.min_force_weight_fraction;
+        if !(fraction.is_finite() && (0.0..1.0).contains(&fraction)) {
+            return Err(ConfigError {
+                key: "min_force_weight_fraction",
+                reason: "must be in [0, 1)",
+            });
+        }
         positive(
             "external_moment_time_constant_s",
             &[self.external_moment_time_constant_s],
@@ -508,6 +532,9 @@ mod tests {
             max_body_rate_rad_s: 3.0,
             setpoint_max_age_s: 0.5,
             estimate_max_age_s: 0.02,
+            refused_force_hold_s: 0.5,
+            min_force_weight_fraction: 0.05,
+            max_force_reach_factor: 2.0,
             force_deadline_s: 0.05,
             external_moment_observer: false,
             external_moment_time_constant_s: 0.05,

@@ -5,8 +5,9 @@ use std::time::Duration;
 
 use anyhow::Context;
 use voliro_attitude_control::{
-    reference_for_age, AttitudeControlConfig, AttitudeController, AttitudeReference, AttitudeState,
-    MeasuredWrench, MomentObserverState, MomentSource,
+    force_guard, reference_for_age, AttitudeControlConfig, AttitudeController, AttitudeReference,
+    AttitudeState, ForceGuard, ForceLimits, Guarded, MeasuredWrench, MomentObserverState,
+    MomentSource,
 };
 use voliro_runtime::convert::{array, is_unit_quaternion, quaternion, vector};
 use voliro_runtime::prelude::*;
@@ -25,6 +26,9 @@ struct Args {
 
 struct AttitudeControl {
     controller: AttitudeController,
+    /// Force setpoints judged by physics before they are flown.
+    force_guard: ForceGuard,
+    force_limits: ForceLimits,
     /// Oldest setpoint flown, ns (older: hold).
     setpoint_max_age_ns: u64,
     /// Whether the last cycle held (for the log only).
@@ -63,7 +67,6 @@ impl Task for AttitudeControl {
         let cycle = force.header.cycle_stamp_ns;
         let estimate = self.estimates.cycle_input(cycle, self.lockstep_timeout)?;
         let setpoint = self.setpoints.cycle_input(cycle, self.lockstep_timeout)?;
-        let force_body_n = vector(&force.force_body_n);
         // Only a current, usable estimate is flown on: without one the moment is zero (the
         // position loop then descends blind, level in the last attitude known).
         let estimate = estimate.filter(|e| {
@@ -76,6 +79,7 @@ impl Task for AttitudeControl {
             let age_ns = cycle.saturating_sub(e.header.cycle_stamp_ns);
             usable && age_ns <= self.estimate_max_age_ns
         });
+        let force_body_n = self.guard_force(cycle, force, estimate.as_ref(), setpoint.as_ref());
         // Only a missing estimate in flight matters: disarmed, no moment is wanted anyway.
         let without = estimate.is_none() && force_body_n.norm() > 0.0;
         if without != std::mem::replace(&mut self.without_estimate, without) {
@@ -168,7 +172,7 @@ impl Task for AttitudeControl {
         };
         self.wrench.publish(
             WrenchSetpoint {
-                force_body_n: force.force_body_n,
+                force_body_n: array(&force_body_n),
                 moment_body_n_m,
                 ..Default::default()
             },
@@ -183,15 +187,59 @@ impl Task for AttitudeControl {
             + self.setpoints.rejected()
             + self.commands.as_ref().map_or(0, |c| c.rejected())
             + self.refused_cycles
+            + self.force_guard.refused
     }
 
     fn degraded(&self) -> Option<String> {
-        self.without_estimate
-            .then(|| "no usable estimate".to_string())
+        self.force_guard.degraded().map(str::to_string).or_else(|| {
+            self.without_estimate
+                .then(|| "no usable estimate".to_string())
+        })
     }
 }
 
 impl AttitudeControl {
+    /// The force of this cycle as it is flown: position-control's, unless physics refuses it
+    /// (`force_guard`); said once when refusals begin and once when they end.
+    fn guard_force(
+        &mut self,
+        cycle: u64,
+        force: &ForceSetpoint,
+        estimate: Option<&StateEstimate>,
+        setpoint: Option<&PoseSetpoint>,
+    ) -> nalgebra::Vector3<f64> {
+        let attitude = estimate
+            .filter(|e| is_unit_quaternion(&e.attitude_q_wxyz))
+            .map(|e| quaternion(&e.attitude_q_wxyz));
+        let carrying = setpoint.is_some_and(|sp| sp.in_air != 0 && sp.armed != 0);
+        let was_refusing = self.force_guard.refusing();
+        let guarded = self.force_guard.check(
+            &self.force_limits,
+            cycle,
+            vector(&force.force_body_n),
+            attitude.as_ref(),
+            carrying,
+        );
+        match (&guarded, was_refusing) {
+            (Guarded::Flown(_), true) => {
+                tracing::info!(
+                    cycle_ns = cycle,
+                    refused = self.force_guard.refused,
+                    "force setpoints plausible again: flown"
+                );
+            }
+            (Guarded::Flown(_), false) => {}
+            (_, false) => tracing::warn!(
+                cycle_ns = cycle,
+                force_body_n = ?force.force_body_n,
+                reason = self.force_guard.last_refusal.unwrap_or(""),
+                "force setpoint refused by physics"
+            ),
+            (_, true) => {}
+        }
+        guarded.force_body_n()
+    }
+
     /// The wrench measured at the start of the step that ends with the estimate stamped
     /// `estimate_stamp_ns`: the last cycle's allocator command carries it. In lockstep that
     /// command is waited for whenever the observer has a step to integrate (it is there
@@ -302,7 +350,17 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     } else {
         None
     };
+    let force_limits = force_guard::limits(
+        vehicle.mass_kg,
+        vehicle.max_thrust_per_rotor_n,
+        interfaces::ROTOR_COUNT,
+        config.max_force_reach_factor,
+        config.min_force_weight_fraction,
+        config.refused_force_hold_s,
+    );
     let mut task = AttitudeControl {
+        force_guard: ForceGuard::default(),
+        force_limits,
         commands,
         measured_max_age_ns: (config.external_moment_measured_max_age_s * 1e9).round() as u64,
         without_measured: false,

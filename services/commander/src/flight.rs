@@ -57,8 +57,14 @@ pub struct FlightConfig {
     pub touchdown_gap_m: f64,
     /// ...while the estimated vertical speed is below this...
     pub touchdown_speed_m_s: f64,
-    /// ...for this long, s.
+    /// ...for this long, s, and only within this height above where the vehicle armed, m: a
+    /// vehicle that does not follow the descent up in the air (its forces refused, a stuck
+    /// actuator) has not touched down.
     pub touchdown_s: f64,
+    pub touchdown_max_height_m: f64,
+    /// A landing's setpoint leads the estimate down by at most this, m: while the vehicle does
+    /// not follow (held up in the air), the descent's clock stops.
+    pub land_max_lead_m: f64,
     /// Lift-off: the estimate is this far above where the vehicle armed, m.
     pub liftoff_height_m: f64,
     /// Dead reckoning (no mocap) is held for this long before landing, s.
@@ -100,6 +106,8 @@ impl FlightConfig {
             ("touchdown_gap_m", self.touchdown_gap_m),
             ("touchdown_speed_m_s", self.touchdown_speed_m_s),
             ("touchdown_s", self.touchdown_s),
+            ("touchdown_max_height_m", self.touchdown_max_height_m),
+            ("land_max_lead_m", self.land_max_lead_m),
             ("liftoff_height_m", self.liftoff_height_m),
             ("estimate_max_age_s", self.estimate_max_age_s),
             ("estimate_lost_s", self.estimate_lost_s),
@@ -335,6 +343,8 @@ pub struct Flight {
     tracking_since_ns: Option<u64>,
     /// The first pre-arm check that failed at the last look, for the status and the log.
     prearm_failure: Option<String>,
+    /// The previous cycle's stack time, ns.
+    last_step_ns: Option<u64>,
     /// The ground station's setpoints; None: offboard is not configured.
     offboard: Option<Offboard>,
     /// The operator has flown the vehicle this flight (offboard, a take-off), or it started in
@@ -370,6 +380,7 @@ impl Flight {
             restored: false,
             tracking_since_ns: None,
             prearm_failure: Some("no cycle has run yet".into()),
+            last_step_ns: None,
             offboard: None,
             operator_flown: false,
         }
@@ -576,8 +587,10 @@ impl Flight {
             self.failsafe(now_ns, quality, seen, &mut transitions);
         }
         if self.state.phase == Phase::Land {
+            self.wait_for_the_vehicle(now_ns, estimate.as_ref());
             self.watch_touchdown(now_ns, estimate, quality, &mut transitions);
         }
+        self.last_step_ns = Some(now_ns);
 
         let mut sample = self.sample(now_ns);
         // The run ends with the scenario's flight (`voliro sim`); an operated vehicle that

@@ -405,6 +405,13 @@ impl PositionController {
         self.contact_disturbance_n = None;
     }
 
+    /// The force that acted over the last step was not the one commanded (attitude-control
+    /// refused it by physics and flew another): the observer integrates `force_w_n` instead, so
+    /// that it does not take the difference for an external force and wind up to its limit.
+    pub fn correct_flown_force(&mut self, force_w_n: &Vector3<f64>) {
+        self.observer.record_command(force_w_n);
+    }
+
     /// The observer's state (None: not running), and the contact disturbance, for the
     /// handover.
     pub fn observer_state(&self) -> (Option<ObserverState>, Option<f64>) {

@@ -15,7 +15,7 @@ use voliro_vehicle::VehicleParams;
 
 use interfaces::{
     EstimatorStatus, FailsafeCause, ForceSetpoint, PoseSetpoint, PositionControlState,
-    StateEstimate, Topic,
+    StateEstimate, Topic, WrenchSetpoint,
 };
 
 #[derive(clap::Parser)]
@@ -45,6 +45,11 @@ struct PositionControl {
     setpoints: Subscriber<PoseSetpoint>,
     force: Publisher<ForceSetpoint>,
     lockstep_timeout: Option<Duration>,
+    /// The wrench attitude-control flew, to learn when it replaced the force commanded.
+    flown: Subscriber<WrenchSetpoint>,
+    /// The last force the controller commanded: its cycle, in B, and the attitude it was
+    /// turned into B with.
+    last_commanded: Option<(u64, [f64; 3], nalgebra::UnitQuaternion<f64>)>,
 }
 
 impl PositionControl {
@@ -88,6 +93,26 @@ impl PositionControl {
         self.publish(force_body_n, estimate, cycle)
     }
 
+    /// What attitude-control flew for the last cycle this controller commanded (in lockstep
+    /// it was published before this cycle's estimate): if it replaced the force, the observer
+    /// learns the force that acted.
+    fn learn_flown_force(&mut self) -> Result<(), TaskError> {
+        let Some((cycle, commanded, attitude)) = self.last_commanded.take() else {
+            return Ok(());
+        };
+        let mut flown = None;
+        self.flown.receive_each(|w| {
+            if w.header.cycle_stamp_ns == cycle {
+                flown = Some(w.force_body_n);
+            }
+        })?;
+        if let Some(flown) = flown.filter(|f| *f != commanded) {
+            self.controller
+                .correct_flown_force(&(attitude * vector(&flown)));
+        }
+        Ok(())
+    }
+
     fn report_blind(&mut self, blind: bool, cycle_ns: u64, status: EstimatorStatus) {
         if blind != std::mem::replace(&mut self.blind, blind) {
             if blind {
@@ -113,6 +138,7 @@ impl Task for PositionControl {
 
     fn on_trigger(&mut self, estimate: &StateEstimate) -> Result<Flow, TaskError> {
         let cycle = estimate.header.cycle_stamp_ns;
+        self.learn_flown_force()?;
         let setpoint = self.setpoints.cycle_input(cycle, self.lockstep_timeout)?;
         // Finite is not enough: garbage in every value is finite too. The estimator publishes
         // unit quaternions; anything else is malformed, and so is an output that is not finite.
@@ -225,6 +251,7 @@ impl Task for PositionControl {
                         );
                     }
                 }
+                self.last_commanded = Some((cycle, array(&out.force_body_n), state.attitude));
                 array(&out.force_body_n)
             }
         };
@@ -321,6 +348,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         setpoints: bus.waking_subscriber(interfaces::POSE_SETPOINT, 4)?,
         force: bus.publisher(interfaces::FORCE_SETPOINT)?,
         lockstep_timeout: args.service.lockstep_wait(),
+        flown: bus.subscriber(interfaces::WRENCH_SETPOINT, 8)?,
+        last_commanded: None,
     };
     let options = RunOptions {
         deadline,

@@ -202,8 +202,25 @@ impl Flight {
         self.enter(now_ns, Phase::Mission, Cause::None, why)
     }
 
-    /// Touchdown (PX4's land detector, in two conditions): the setpoint has descended past the
-    /// estimate, which no longer falls. Blind, it cannot be seen, and the commander does not
+    /// A landing whose setpoint has got `land_max_lead_m` below a vehicle that does not
+    /// follow (its forces refused and the weight carried instead, up in the air) waits for it:
+    /// the descent's clock stops this cycle. Otherwise the setpoint runs down to the ground
+    /// alone, and the position loop, given back, answers metres of error with a dive (the rotors
+    /// stopped for 30 ms in the air after 5 s of garbage forces). Near the ground it never
+    /// waits: the touchdown is seen by the setpoint passing the estimate.
+    pub(super) fn wait_for_the_vehicle(&mut self, now_ns: u64, estimate: Option<&EstimateView>) {
+        let (Some(e), Some(last_ns)) = (estimate, self.last_step_ns) else {
+            return;
+        };
+        let lead_m = self.sample(now_ns).position_m.z - e.position_m.z;
+        let height_m = self.state.armed_position_m.z - e.position_m.z;
+        if lead_m > self.config.land_max_lead_m && height_m > self.config.touchdown_max_height_m {
+            self.state.phase_start_ns += now_ns.saturating_sub(last_ns);
+        }
+    }
+
+    /// Touchdown (PX4's land detector, in three conditions): the setpoint has descended past the
+    /// estimate, which no longer falls, near the ground it armed on. Blind, it cannot be seen, and the commander does not
     /// guess: a disarm in the air would drop the vehicle. The blind descent goes on until the
     /// estimate is usable again or the operator (or the flight controller's own land detector)
     /// disarms.
@@ -219,8 +236,10 @@ impl Flight {
         }
         let Some(e) = estimate else { return };
         let setpoint_z_m = self.sample(now_ns).position_m.z;
+        let height_m = self.state.armed_position_m.z - e.position_m.z;
         let stopped = setpoint_z_m - e.position_m.z > self.config.touchdown_gap_m
-            && e.velocity_m_s.z.abs() < self.config.touchdown_speed_m_s;
+            && e.velocity_m_s.z.abs() < self.config.touchdown_speed_m_s
+            && height_m < self.config.touchdown_max_height_m;
         if !stopped {
             self.state.touchdown_since_ns = None;
             return;

@@ -216,13 +216,16 @@ impl Sims<'_> {
                 scenario_text(None),
             )?;
             if !fifo {
+                // Every process at normal priority: their `realtime_priority` goes (the
+                // keeper's, a systemd unit's setting, stays: the bench starts no keeper).
                 let path = dir.join("stack.toml");
-                let text = std::fs::read_to_string(&path)?;
-                let without: Vec<&str> = text
-                    .lines()
-                    .filter(|l| !l.trim_start().starts_with("realtime_priority"))
-                    .collect();
-                std::fs::write(&path, without.join("\n") + "\n")?;
+                let mut stack: toml::Table = toml::from_str(&std::fs::read_to_string(&path)?)?;
+                if let Some(processes) = stack.get_mut("process").and_then(|p| p.as_array_mut()) {
+                    for p in processes.iter_mut().filter_map(|p| p.as_table_mut()) {
+                        p.remove("realtime_priority");
+                    }
+                }
+                std::fs::write(&path, toml::to_string(&stack)?)?;
             }
         }
         if let Some(seconds) = realtime_s {

@@ -507,13 +507,18 @@ impl<T: Message> Subscriber<T> {
                 );
                 continue;
             }
-            if effects.duplicate && !self.take_for_cycle(sample.header()) {
-                // The second copy, refused as an answered cycle.
-                self.duplicates += 1;
-            }
             each(&sample);
             self.latest = Some(sample);
             outcome = ReceiveOutcome::New;
+            if effects.duplicate {
+                // The copy arrives as a second sample would: on the chain's topics it is of a
+                // cycle already answered, refused and counted; on a stream it is delivered.
+                if self.take_for_cycle(sample.header()) {
+                    each(&sample);
+                } else {
+                    self.duplicates += 1;
+                }
+            }
         }
     }
 

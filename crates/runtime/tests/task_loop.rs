@@ -117,3 +117,41 @@ fn cycles_deadline_health_and_refusal() {
     assert!(summary.deadline_misses >= 1);
     assert_eq!(cycles.load(Ordering::SeqCst), 5);
 }
+
+/// The `duplicate` fault delivers every sample twice, as a second copy would arrive: on a
+/// chain topic (one sample per cycle) the copy is refused as an answered cycle and counted, on
+/// a stream it is delivered.
+#[test]
+fn a_duplicated_sample_arrives_twice_and_a_chain_topic_refuses_and_counts_the_copy() {
+    let namespace = format!("runtime-duplicate-{}", std::process::id());
+    let sender = Bus::open("duplicate-sender", &args(&namespace)).unwrap();
+    let mut receiving = args(&namespace);
+    receiving.faults = vec![
+        "duplicate:sensors/imu".parse().unwrap(),
+        "duplicate:sensors/mocap".parse().unwrap(),
+    ];
+    let receiver = Bus::open("duplicate-receiver", &receiving).unwrap();
+    let mut imu_in = receiver.subscriber(interfaces::IMU, 64).unwrap();
+    let mut mocap_in = receiver.subscriber(interfaces::MOCAP, 64).unwrap();
+    let mut imu_out = sender.publisher(interfaces::IMU).unwrap();
+    let mut mocap_out = sender.publisher(interfaces::MOCAP).unwrap();
+    for k in 1..=5u64 {
+        let stamp_ns = k * 1_000_000;
+        imu_out
+            .publish(ImuSample::default(), stamp_ns, stamp_ns)
+            .unwrap();
+        let pose = interfaces::MocapPose {
+            attitude_q_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        mocap_out.publish(pose, stamp_ns, stamp_ns).unwrap();
+    }
+    let (mut imu_seen, mut mocap_seen) = (0, 0);
+    eventually("every sample and its copy", || {
+        imu_in.receive_each(|_| imu_seen += 1).unwrap();
+        mocap_in.receive_each(|_| mocap_seen += 1).unwrap();
+        imu_seen + imu_in.duplicates() as usize >= 10 && mocap_seen >= 10
+    });
+    assert_eq!((imu_seen, imu_in.duplicates()), (5, 5));
+    assert_eq!(mocap_seen, 10);
+}

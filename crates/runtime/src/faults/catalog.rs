@@ -112,7 +112,7 @@ pub const MESSAGE_KINDS: &[Kind] = &[
     kind(
         "duplicate",
         None,
-        "each sample arrives twice (the second must be refused as an answered cycle)",
+        "each sample arrives twice: on a chain topic the copy is refused as an answered cycle and counted (duplicate_inputs), on a stream it is delivered",
         &[],
     ),
     kind(

@@ -278,6 +278,17 @@ mod tests {
     }
 
     #[test]
+    fn the_ground_stations_people_use_are_obeyed_by_default() {
+        // QGroundControl, MAVProxy and pymavlink (255), MAVSDK (245).
+        for system in [255, 245] {
+            assert!(
+                shipped().ground_station_system_ids.contains(&system),
+                "{system}"
+            );
+        }
+    }
+
+    #[test]
     fn errors_name_the_key() {
         let mut c = shipped();
         c.listen = "localhost".into();

@@ -353,6 +353,9 @@ pub struct Flight {
     operator_flown: bool,
 }
 
+/// The pre-arm verdict while armed.
+const ALREADY_ARMED: &str = "already armed";
+
 fn seconds(ns: u64) -> f64 {
     ns as f64 * 1e-9
 }
@@ -549,9 +552,14 @@ impl Flight {
         // The scenario's arm: the simulated operator presses at `arm_at_s` and goes on
         // pressing until the checks pass; never again after a flight.
         let e = estimate.as_ref();
-        self.prearm_failure = self
-            .prearm_check(ArmSource::Operator, now_ns, e, quality, seen)
-            .err();
+        // Armed, the answer is always the same: no check, and no allocation, in flight.
+        if !self.state.armed {
+            self.prearm_failure = self
+                .prearm_check(ArmSource::Operator, now_ns, e, quality, seen)
+                .err();
+        } else if self.prearm_failure.as_deref() != Some(ALREADY_ARMED) {
+            self.prearm_failure = Some(ALREADY_ARMED.into());
+        }
         if self.arming == Arming::Scenario
             && self.state.phase == Phase::Disarmed
             && !self.state.finished

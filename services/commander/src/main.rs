@@ -355,13 +355,19 @@ impl Task for Commander {
             None => None,
         };
         let verdict = self.health.verdict(now_ns, applied_up_to_ns);
-        self.commands_out.receive()?;
+        // The newest actuator command matters only to a fresh instance's first cycle (is the
+        // vehicle flying?): no receive on the other cycles.
+        let first_cycle = self.flight.state().stack_start_ns.is_none();
+        if first_cycle {
+            self.commands_out.receive()?;
+        }
         let seen = Observation {
             estimate,
             actuator_failed: verdict.actuator_failed,
             unhealthy: verdict.unhealthy,
             stack: self.stack_facts(now_ns)?,
-            rotors_turning: facts::rotors_turning(self.commands_out.latest(), now_ns),
+            rotors_turning: first_cycle
+                && facts::rotors_turning(self.commands_out.latest(), now_ns),
         };
         let mut transitions = self.take_operators(now_ns, &seen)?;
         let (output, stepped) = self.flight.step(now_ns, &seen);

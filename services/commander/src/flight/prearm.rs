@@ -69,7 +69,7 @@ impl Flight {
         seen: &Observation,
     ) -> Result<(), String> {
         if self.state.armed {
-            return Err("already armed".into());
+            return Err(super::ALREADY_ARMED.into());
         }
         if self.state.in_air {
             return Err("the vehicle is in the air".into());

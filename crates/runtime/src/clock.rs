@@ -14,6 +14,12 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// An id for a request (a fault, an operator's command) that no other sender picks: the
+/// process id and the low half of the clock.
+pub fn unique_request_id() -> u64 {
+    (std::process::id() as u64) << 32 | (monotonic_ns() & 0xffff_ffff)
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

@@ -59,9 +59,7 @@ impl OperatorClient {
         force: bool,
         timeout: Duration,
     ) -> Result<OperatorAnswer, BusError> {
-        // Unique among this process's and every other sender's commands: the pid and the low
-        // half of the clock.
-        let command_id = (std::process::id() as u64) << 32 | (monotonic_ns() & 0xffff_ffff);
+        let command_id = crate::clock::unique_request_id();
         let now_ns = monotonic_ns();
         // The commander may not be connected to a fresh publisher yet: wait for its status
         // first (it publishes at 10 Hz), so the command is not sent into nothing.

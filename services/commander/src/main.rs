@@ -365,7 +365,12 @@ impl Task for Commander {
             estimate,
             actuator_failed: verdict.actuator_failed,
             unhealthy: verdict.unhealthy,
-            stack: self.stack_facts(now_ns)?,
+            // Only the pre-arm checks read these, and only while disarmed: in flight no driver
+            // status is received for them.
+            stack: match self.flight.state().armed {
+                false => self.stack_facts(now_ns)?,
+                true => StackFacts::default(),
+            },
             rotors_turning: first_cycle
                 && facts::rotors_turning(self.commands_out.latest(), now_ns),
         };

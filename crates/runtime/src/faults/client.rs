@@ -23,9 +23,9 @@ use crate::text::{fits, fixed};
 /// next cycle (milliseconds); this covers a loaded machine, not a slow protocol.
 pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
 
-/// A fault id nobody else picks: the requester's pid and the low half of the clock.
+/// A fault id nobody else picks.
 pub fn new_fault_id() -> u64 {
-    (std::process::id() as u64) << 32 | (monotonic_ns() & 0xffff_ffff)
+    crate::clock::unique_request_id()
 }
 
 /// The request to start fault `fault_id`: `kind` of `target` for `duration_ns` (0: until

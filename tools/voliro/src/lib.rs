@@ -1,6 +1,8 @@
-//! The `voliro` command's library: launching and recording a flight of the whole stack
-//! (`sim`, `schedule`, `recorder`; the processes are run by `voliro_supervisor`), flight logs with their metrics and plots, one-shot allocation
-//! (`alloc`), and the estimator run offline on recorded files (`offline`).
+//! The `voliro` command's library: the command line over `voliro_supervisor` (which runs the
+//! stack, in lockstep, real time or as services). Here: recording a flight (`sim`, `recorder`),
+//! flight logs with their metrics and plots, the bus tools (`inspect`, `ops`, `fault`, the
+//! operator's commands), one-shot allocation (`alloc`), benchmarks, and the estimator run offline
+//! on recorded files (`offline`).
 
 pub mod alloc;
 pub mod bench;
@@ -8,10 +10,7 @@ pub mod drive_monitor;
 pub mod euler;
 pub mod fault;
 pub mod flight_log;
-pub mod hardware;
 pub mod inspect;
-pub mod keeper;
-pub mod launch;
 pub mod mcap_log;
 pub mod metrics;
 pub mod montecarlo;
@@ -22,9 +21,5 @@ pub mod plots;
 pub mod recorder;
 pub mod recording_cli;
 pub mod replay;
-pub mod schedule;
-pub mod scheduled_faults;
 pub mod sim;
-pub mod stack_plan;
 pub mod summary;
-pub mod systemd_units;

@@ -6,11 +6,11 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use voliro_cli::hardware::HardwareMode;
-use voliro_cli::schedule::{self, ActionKind};
 use voliro_cli::sim::{self, SimOptions};
 use voliro_interfaces::GcsCommandKind;
 use voliro_runtime::prelude::*;
+use voliro_supervisor::hardware::HardwareMode;
+use voliro_supervisor::schedule::{self, ActionKind};
 use voliro_supervisor::SwapTo;
 
 #[derive(Parser)]
@@ -636,7 +636,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             with,
         } => {
             let bin_dir = bin_dir()?;
-            let options = voliro_cli::launch::LaunchOptions {
+            let options = voliro_supervisor::launch::LaunchOptions {
                 scenario,
                 hardware: launch_hardware(hardware),
                 config_dir: sim::find_config_dir(config_dir.as_deref(), &bin_dir)?,
@@ -646,7 +646,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 duration_s,
                 with,
             };
-            let summary = voliro_cli::launch::run(&options)?;
+            let summary = voliro_supervisor::launch::run(&options)?;
             if json {
                 println!("{}", serde_json::to_string(&summary)?);
             } else {
@@ -724,7 +724,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 "stack.toml",
                 voliro_supervisor::StackConfig::validate,
             )?;
-            let options = voliro_cli::systemd_units::UnitOptions {
+            let options = voliro_supervisor::systemd_units::UnitOptions {
                 bin_dir,
                 config_dir: install_config_dir,
                 namespace,
@@ -733,7 +733,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 scenario,
                 with,
             };
-            for path in voliro_cli::systemd_units::write_units(&stack, &source, &options, &out)? {
+            for path in
+                voliro_supervisor::systemd_units::write_units(&stack, &source, &options, &out)?
+            {
                 println!("{}", path.display());
             }
             Ok(())
@@ -785,7 +787,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         } => {
             let dir = sim::find_config_dir(config_dir.as_deref(), &bin_dir()?)?;
             let bus = Bus::open("keeper", &ServiceArgs::new(dir, namespace))?;
-            voliro_cli::keeper::run(&bus)
+            voliro_supervisor::keeper::service::run(&bus)
         }
         Command::Alloc {
             force,

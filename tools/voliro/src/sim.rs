@@ -12,12 +12,12 @@ use voliro_runtime::prelude::*;
 use voliro_runtime::task::HealthReporter;
 
 use crate::flight_log::FlightLog;
-use crate::hardware::HardwareMode;
 use crate::metrics::{self, FlightMetrics};
 use crate::recorder::Recorder;
-use crate::schedule::{self, Scheduled, Scheduler};
-use crate::scheduled_faults;
-use crate::stack_plan::{self, PlanOptions};
+use voliro_supervisor::hardware::HardwareMode;
+use voliro_supervisor::schedule::{self, Scheduled, Scheduler};
+use voliro_supervisor::scheduled_faults;
+use voliro_supervisor::stack_plan::{self, PlanOptions};
 use voliro_supervisor::{ActionRecord, CpuClaim, Ended, StackConfig, Supervisor, SwapTo};
 
 /// What the simulator reports at the end of a lockstep run (written by the simulator as JSON).
@@ -281,7 +281,7 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
             last_health = Instant::now();
         }
         let mut ended = supervisor.poll()?;
-        ended.extend(scheduler.serve(&mut supervisor, &mut recorder)?);
+        ended.extend(scheduler.serve(&mut supervisor, &mut || Ok(recorder.drain()?))?);
         if let Some(e) = ended.iter().find(|e| e.name != "simulator") {
             break Err(process_failure(e, "ended during the flight"));
         }

@@ -12,10 +12,10 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
+use super::StateKeeper;
 use voliro_runtime::prelude::*;
 use voliro_runtime::systemd::SystemdNotifier;
 use voliro_runtime::task::HealthReporter;
-use voliro_supervisor::keeper::StateKeeper;
 
 /// A state whose cycle has not moved for this long belongs to a process that stopped.
 const STOPPED_AFTER: Duration = Duration::from_millis(20);

@@ -5,12 +5,10 @@
 
 use std::time::{Duration, Instant};
 
+use crate::{Ended, StackConfig, Supervisor, SwapTo};
 use anyhow::{bail, Context};
 use voliro_interfaces::{LockstepControl, LockstepPhase};
 use voliro_runtime::prelude::*;
-use voliro_supervisor::{Ended, StackConfig, Supervisor, SwapTo};
-
-use crate::recorder::Recorder;
 
 /// What to do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -91,7 +89,7 @@ pub fn validate(
                 "{flag} {}: stack.toml does not allow hot-swapping it (hot_swap)",
                 a.process
             ),
-            ActionKind::Kill if process.restart == voliro_supervisor::RestartPolicy::Never => {
+            ActionKind::Kill if process.restart == crate::RestartPolicy::Never => {
                 bail!(
                     "{flag} {}: its restart policy is \"never\": the run would just end",
                     a.process
@@ -140,7 +138,7 @@ impl Scheduler {
     pub fn serve(
         &mut self,
         supervisor: &mut Supervisor,
-        recorder: &mut Recorder,
+        while_waiting: &mut dyn FnMut() -> anyhow::Result<()>,
     ) -> anyhow::Result<Vec<Ended>> {
         let mut paused = Vec::new();
         self.pauses.receive_each(|m| {
@@ -158,7 +156,7 @@ impl Scheduler {
                 .collect();
             self.pending.retain(|a| a.at_s > now_s + 1e-12);
             for action in due {
-                let ended = self.act(&action, cycle_ns, supervisor, recorder)?;
+                let ended = self.act(&action, cycle_ns, supervisor, while_waiting)?;
                 if !ended.is_empty() {
                     return Ok(ended);
                 }
@@ -178,7 +176,7 @@ impl Scheduler {
         action: &Scheduled,
         cycle_ns: u64,
         supervisor: &mut Supervisor,
-        recorder: &mut Recorder,
+        while_waiting: &mut dyn FnMut() -> anyhow::Result<()>,
     ) -> anyhow::Result<Vec<Ended>> {
         let name = &action.process;
         let started = Instant::now();
@@ -195,7 +193,7 @@ impl Scheduler {
                 if !ended.is_empty() {
                     return Ok(ended);
                 }
-                recorder.drain()?;
+                while_waiting()?;
                 std::thread::sleep(Duration::from_millis(1));
             }
             Ok(Vec::new())
@@ -204,7 +202,7 @@ impl Scheduler {
             ActionKind::Kill => {
                 // The process answered this cycle; its state of it follows a few µs after its
                 // output. The kill lands once that state is kept, at the cycle boundary.
-                if voliro_supervisor::config::swappable(name) {
+                if crate::config::swappable(name) {
                     let ended = wait("kept state", supervisor, &mut |s| {
                         s.kept_state_cycle(name).ok().flatten() >= Some(cycle_ns)
                     })?;

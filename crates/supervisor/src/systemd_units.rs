@@ -22,8 +22,8 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use crate::{ProcessConfig, RestartPolicy, StackConfig};
 use anyhow::Context;
-use voliro_supervisor::{ProcessConfig, RestartPolicy, StackConfig};
 
 use crate::hardware::HardwareMode;
 use crate::stack_plan;
@@ -84,7 +84,7 @@ fn producers<'a>(
 
 fn service(stack: &StackConfig, p: &ProcessConfig, running: &[&str], o: &UnitOptions) -> String {
     let mut unit = String::new();
-    let swappable = voliro_supervisor::config::swappable(&p.name);
+    let swappable = crate::config::swappable(&p.name);
     let mut after: Vec<String> = producers(stack, p, running)
         .iter()
         .map(|n| unit_name(n))

@@ -7,6 +7,8 @@
 //! once more itself before the next instance starts: iceoryx2 delivers it to the new
 //! subscriber from the supervisor's history at the supervisor's next `update_connections`.
 
+pub mod service;
+
 use voliro_interfaces::{self as ifc, Topic};
 use voliro_runtime::prelude::*;
 

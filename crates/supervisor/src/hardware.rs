@@ -96,7 +96,7 @@ pub fn prepare(source: &Path, work_dir: &Path) -> anyhow::Result<RunDirs> {
     })
 }
 
-pub(crate) fn copy_dir(from: &Path, to: &Path) -> anyhow::Result<()> {
+pub fn copy_dir(from: &Path, to: &Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(to).with_context(|| format!("cannot create {}", to.display()))?;
     for entry in
         std::fs::read_dir(from).with_context(|| format!("cannot list {}", from.display()))?

@@ -8,16 +8,9 @@ use std::time::{Duration, Instant};
 use voliro_interfaces::{FaultAction, FaultRequest, FaultState, FaultStatus};
 use voliro_runtime::text::{fixed, text};
 
+use super::Supervisor;
 use crate::child::signal;
-use crate::supervisor::Supervisor;
-
-/// A hang in progress: when to let the process go on.
-pub(crate) struct Hang {
-    pub fault_id: u64,
-    pub process: String,
-    pub pid: u32,
-    pub until: Option<Instant>,
-}
+use crate::member::Hang;
 
 impl Supervisor {
     /// Serves the fault requests the supervisor applies; ends hangs that are due.

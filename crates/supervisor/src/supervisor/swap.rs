@@ -14,35 +14,9 @@ use voliro_interfaces::{
 };
 use voliro_runtime::text::text;
 
+use super::Supervisor;
 use crate::child::{check_binary, signal, Start};
-use crate::supervisor::Runs;
-use crate::supervisor::{last_error_line, ActionRecord, Instance, Supervisor};
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum SwapPhase {
-    /// Started; not yet standing by.
-    Starting,
-    /// Standing by, computing in shadow.
-    Shadow,
-}
-
-/// A swap in progress.
-pub(crate) struct Swap {
-    pub record: usize,
-    pub request_id: u64,
-    pub instance: Instance,
-    pub phase: SwapPhase,
-    pub requested_at: Instant,
-}
-
-/// What a swap replaces the running instance with.
-#[derive(Debug, Clone, Default)]
-pub struct SwapTo {
-    /// Another binary; None: the running one's.
-    pub binary: Option<PathBuf>,
-    /// Another config directory; None: the running one's.
-    pub config_dir: Option<PathBuf>,
-}
+use crate::member::{last_error_line, ActionRecord, Instance, Runs, Swap, SwapPhase, SwapTo};
 
 impl Supervisor {
     /// Starts a swap of `name`. Returns the index of its record, or why it is refused (then

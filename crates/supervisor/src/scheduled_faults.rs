@@ -6,13 +6,13 @@
 
 use std::collections::BTreeMap;
 
+use crate::StackConfig;
 use anyhow::bail;
 use serde::Serialize;
 use voliro_commander::Scenario;
 use voliro_interfaces::{FaultState, FaultStatus};
 use voliro_runtime::faults::catalog;
 use voliro_runtime::text::text;
-use voliro_supervisor::StackConfig;
 
 use crate::schedule::{ActionKind, Scheduled};
 
@@ -83,7 +83,7 @@ pub fn plan(
         let given: Vec<(String, f64)> = f.params.iter().map(|(k, v)| (k.clone(), *v)).collect();
         let mut by_supervisor = false;
         if catalog::vehicle_target(&f.target).is_some() {
-            let kind = crate::fault::resolve(stack, &f.target, &f.kind)
+            let kind = crate::fault_target::resolve(stack, &f.target, &f.kind)
                 .map_err(|e| anyhow::anyhow!("{key}: {e}"))?;
             voliro_runtime::faults::spec::check_params(kind, &given)
                 .map_err(|e| anyhow::anyhow!("{key}: {e}"))?;
@@ -106,7 +106,7 @@ pub fn plan(
                     running.join(", ")
                 );
             }
-            let kind = crate::fault::resolve(stack, &f.target, &f.kind)
+            let kind = crate::fault_target::resolve(stack, &f.target, &f.kind)
                 .map_err(|e| anyhow::anyhow!("{key}: {e}"))?;
             voliro_runtime::faults::spec::check_params(kind, &given)
                 .map_err(|e| anyhow::anyhow!("{key}: {e}"))?;

@@ -5,9 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use voliro_supervisor::{
-    CpuClaim, Ended, Placement, ProcessConfig, ProcessSpec, StackConfig, Supervisor,
-};
+use crate::{CpuClaim, Ended, Placement, ProcessConfig, ProcessSpec, StackConfig, Supervisor};
 
 use crate::hardware::{self, HardwareMode, RunDirs};
 
@@ -190,7 +188,7 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackP
     })
 }
 
-/// The CPU a run with `placement` holds for its processes, if one (`voliro_supervisor::
+/// The CPU a run with `placement` holds for its processes, if one (`crate::
 /// placement`). Where no CPU can be claimed (every slot taken by dozens of runs, or the claims'
 /// directory not writable for this user) the run goes unplaced, and says so: where the
 /// processes run changes how fast a run is, never what it computes.
@@ -213,7 +211,7 @@ pub fn claim_cpu(placement: Placement) -> Option<CpuClaim> {
         }
         Err(e) => {
             tracing::warn!(
-                dir = %voliro_supervisor::placement::claims_dir().display(),
+                dir = %crate::placement::claims_dir().display(),
                 error = %e,
                 "cannot claim a CPU: the stack's processes run anywhere"
             );

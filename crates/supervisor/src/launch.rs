@@ -11,12 +11,12 @@ use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use crate::{ActionRecord, Ended, StackConfig, Supervisor};
 use anyhow::{bail, Context};
 use serde::Serialize;
 use voliro_commander::Scenario;
 use voliro_runtime::bus::{list_nodes, NodeLiveness};
 use voliro_runtime::prelude::*;
-use voliro_supervisor::{ActionRecord, Ended, StackConfig, Supervisor};
 
 use crate::hardware::HardwareMode;
 use crate::stack_plan::{self, PlanOptions};
@@ -197,12 +197,12 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
             extra_peers: &[],
             extra_args: &Default::default(),
             with: &options.with,
-            cpu: cpu_claim.as_ref().map(voliro_supervisor::CpuClaim::cpu),
+            cpu: cpu_claim.as_ref().map(crate::CpuClaim::cpu),
             scenario_arms: false,
         },
     )?;
     for (spec, _) in &plan.specs {
-        voliro_supervisor::child::check_binary(&spec.binary)
+        crate::child::check_binary(&spec.binary)
             .map_err(|e| anyhow::anyhow!("{}: {e}", spec.name))?;
     }
     let service_args = ServiceArgs::new(plan.config_dir.clone(), options.namespace.clone());

@@ -313,11 +313,15 @@ fn another_user_cannot_open_the_stacks_services() {
     assert_eq!(counts[0] + counts[1], shm.len(), "{stdout}");
 }
 
-#[test]
-fn a_process_restarted_without_a_supervisor_resumes_from_the_state_the_keeper_kept() {
-    // As under systemd: `voliro keeper` beside a position-control started with --resume, then
-    // killed and started again, as systemd would.
-    let namespace = format!("keeper{}", std::process::id());
+/// As under systemd: `voliro keeper` beside a position-control started with --resume, which is
+/// killed and started again, as systemd would. `keeper_dies`: the keeper is SIGKILLed after it
+/// kept the dead instance's state, and started again before the new instance. `gap_ns`: how much
+/// later, on the stack clock, the new instance's first cycle comes. Returns the cycle the new
+/// instance resumed after (0: from its initial state) and the last one the dead one answered.
+fn restart_beside_the_keeper(tag: &str, keeper_dies: bool, gap_ns: u64) -> (u64, u64) {
+    let namespace = format!("keeper{tag}{}", std::process::id());
+    let state_dir = std::env::temp_dir().join(format!("voliro-test-kept-{namespace}"));
+    let _ = std::fs::remove_dir_all(&state_dir);
     let spawn = |program: &str, args: &[&str]| {
         Command::new(bin_dir().join(program))
             .args(args)
@@ -327,15 +331,16 @@ fn a_process_restarted_without_a_supervisor_resumes_from_the_state_the_keeper_ke
             .spawn()
             .unwrap()
     };
-    let mut keeper = spawn("voliro", &["keeper"]);
-    let control = |namespace: &str| -> Vec<String> {
-        let _ = namespace;
-        ["--resume", "--handover-timeout-s", "2"]
-            .map(String::from)
-            .to_vec()
-    };
-    let args = control(&namespace);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let state_dir_arg = state_dir.display().to_string();
+    let keeper_args = ["keeper", "--state-dir", &state_dir_arg];
+    let mut keeper = spawn("voliro", &keeper_args);
+    let args = [
+        "--resume",
+        "--handover-timeout-s",
+        "2",
+        "--kept-state-max-age-s",
+        "1",
+    ];
     let mut first = spawn("position-control", &args);
     let bus = Bus::open(
         "keeper-test",
@@ -378,37 +383,72 @@ fn a_process_restarted_without_a_supervisor_resumes_from_the_state_the_keeper_ke
     let last_answered = forces.latest().unwrap().header.cycle_stamp_ns;
     unsafe { libc::kill(first.id() as i32, libc::SIGKILL) };
     first.wait().unwrap();
-    // The keeper sees the state stop, and offers it; the next instance takes it.
+    // The keeper sees the state stop, and offers it (and writes it down).
     std::thread::sleep(Duration::from_millis(100));
+    if keeper_dies {
+        unsafe { libc::kill(keeper.id() as i32, libc::SIGKILL) };
+        keeper.wait().unwrap();
+        keeper = spawn("voliro", &keeper_args);
+        std::thread::sleep(Duration::from_millis(100));
+    }
     let mut second = spawn("position-control", &args);
+    // Its first cycle comes `gap_ns` after the dead one's last.
+    cycle_ns += gap_ns;
     let start = Instant::now();
     let resumed = loop {
+        step(cycle_ns);
+        cycle_ns += 1_000_000;
         let mut resumed = None;
         health
             .receive_each(|h| {
                 let name = voliro_runtime::text::text(&h.name);
-                if name == "position-control" && h.pid == second.id() {
+                if name == "position-control" && h.pid == second.id() && h.cycles > 0 {
                     resumed = Some(h.resumed_after_cycle_ns);
                 }
             })
             .unwrap();
-        if let Some(r) = resumed.filter(|&r| r != 0) {
+        if let Some(r) = resumed {
             break r;
         }
         assert!(
             start.elapsed() < Duration::from_secs(30),
-            "the new instance never resumed"
+            "the new instance never ran a cycle"
         );
-        std::thread::sleep(Duration::from_millis(10));
+        std::thread::sleep(Duration::from_millis(2));
     };
-    // It resumed after the last cycle the dead one answered (its state of that cycle went out
-    // right after its force).
-    assert!(
-        resumed == last_answered || resumed + 1_000_000 == last_answered,
-        "resumed after {resumed} ns, the dead instance answered up to {last_answered} ns"
-    );
     for child in [&mut second, &mut keeper] {
         unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
         assert!(child.wait().unwrap().success());
     }
+    let _ = std::fs::remove_dir_all(&state_dir);
+    (resumed, last_answered)
+}
+
+/// It resumed after the last cycle the dead one answered (its state of that cycle went out
+/// right after its force).
+fn assert_resumed_where_it_stopped(resumed: u64, last_answered: u64) {
+    assert!(
+        resumed == last_answered || resumed + 1_000_000 == last_answered,
+        "resumed after {resumed} ns, the dead instance answered up to {last_answered} ns"
+    );
+}
+
+#[test]
+fn a_process_restarted_without_a_supervisor_resumes_from_the_state_the_keeper_kept() {
+    let (resumed, last_answered) = restart_beside_the_keeper("plain", false, 0);
+    assert_resumed_where_it_stopped(resumed, last_answered);
+}
+
+#[test]
+fn the_keepers_own_death_loses_no_state() {
+    let (resumed, last_answered) = restart_beside_the_keeper("death", true, 0);
+    assert_resumed_where_it_stopped(resumed, last_answered);
+}
+
+#[test]
+fn a_kept_state_older_than_the_limit_is_refused_and_the_process_starts_afresh() {
+    // 5 s of stack time pass between the dead instance's last cycle and the new one's first:
+    // the state (limit 1 s) belongs to a vehicle that has moved on.
+    let (resumed, _) = restart_beside_the_keeper("stale", false, 5_000_000_000);
+    assert_eq!(resumed, 0, "it resumed from a 5 s old state");
 }

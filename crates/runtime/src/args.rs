@@ -51,6 +51,12 @@ pub struct HandoverArgs {
     /// on `--resume`, s (wall clock; in lockstep the lockstep timeout applies).
     #[arg(long, default_value_t = 2.0)]
     pub handover_timeout_s: f64,
+    /// On `--resume`: the oldest kept state taken, s of stack time from the cycle it follows
+    /// to this instance's first cycle. An older one belongs to a vehicle that has moved on (a
+    /// process stopped and started much later, a restart that waited): the instance starts
+    /// from its initial state instead, and says so.
+    #[arg(long, default_value_t = 1.0)]
+    pub kept_state_max_age_s: f64,
 }
 
 impl ServiceArgs {
@@ -66,6 +72,7 @@ impl ServiceArgs {
             handover: HandoverArgs {
                 shadow_cycles: 50,
                 handover_timeout_s: 2.0,
+                kept_state_max_age_s: 1.0,
                 ..Default::default()
             },
             faults: Vec::new(),

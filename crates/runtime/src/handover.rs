@@ -96,6 +96,10 @@ struct Protocol<S: Message + Default> {
     /// In lockstep: the wait for the other instance's next message (it will come).
     lockstep_wait: Option<Duration>,
     handover_timeout: Duration,
+    /// `--resume`: the kept state received at start, taken or refused at the first cycle,
+    /// when its age on the stack clock is known.
+    kept_state: Option<S>,
+    kept_state_max_age_ns: u64,
     phase: Phase,
     /// The cycle of the last state this instance answered or restored.
     last_answered_ns: Option<u64>,
@@ -132,6 +136,8 @@ impl<S: Message + Default> Protocol<S> {
             shadow_cycles: args.handover.shadow_cycles.max(1),
             lockstep_wait: args.lockstep_wait(),
             handover_timeout: Duration::from_secs_f64(args.handover.handover_timeout_s.max(0.0)),
+            kept_state: None,
+            kept_state_max_age_ns: (args.handover.kept_state_max_age_s.max(0.0) * 1e9) as u64,
             phase: if args.handover.standby {
                 Phase::Shadow { validated: 0 }
             } else {
@@ -260,27 +266,20 @@ impl<S: Message + Default> Protocol<S> {
         }
     }
 
-    /// `--resume`: the state the supervisor kept of the dead instance.
-    fn resume_from_kept_state<T: Swappable<State = S>>(
-        &mut self,
-        task: &mut T,
-        health: &mut HealthReporter,
-    ) -> Result<(), TaskError> {
+    /// `--resume`: waits for the state the supervisor (or the keeper) kept of the dead
+    /// instance. It is taken at the first cycle ([`Self::take_kept_state`]), once its age is
+    /// known.
+    fn receive_kept_state(&mut self) -> Result<(), TaskError> {
         let start = Instant::now();
         while start.elapsed() < self.handover_timeout && !crate::task::shutdown_requested() {
             self.receive_states()?;
             if let Some(state) = self.newest_state() {
-                let cycle = cycle_of(&state);
-                task.restore(&state).map_err(|reason| {
-                    TaskError::Fatal(format!("cannot resume from the kept state: {reason}"))
-                })?;
-                self.last_answered_ns = Some(cycle);
-                health.resumed_after_cycle_ns = cycle;
-                tracing::info!(
-                    resumed_after_cycle_ns = cycle,
+                tracing::debug!(
+                    after_cycle_ns = cycle_of(&state),
                     from_instance = state.header().instance_id,
-                    "resumed from the previous instance's state"
+                    "a kept state arrived"
                 );
+                self.kept_state = Some(state);
                 return Ok(());
             }
             std::thread::sleep(Duration::from_millis(1));
@@ -289,6 +288,43 @@ impl<S: Message + Default> Protocol<S> {
         tracing::warn!(
             waited_s = self.handover_timeout.as_secs_f64(),
             "no kept state arrived: starting from the initial state"
+        );
+        Ok(())
+    }
+
+    /// At the first cycle `cycle_ns` of a resumed instance: takes the kept state if it is
+    /// young enough on the stack clock, else starts from the initial state.
+    fn take_kept_state<T: Swappable<State = S>>(
+        &mut self,
+        task: &mut T,
+        cycle_ns: u64,
+        health: &mut HealthReporter,
+    ) -> Result<(), TaskError> {
+        let Some(state) = self.kept_state.take() else {
+            return Ok(());
+        };
+        let cycle = cycle_of(&state);
+        let age_ns = cycle_ns.saturating_sub(cycle);
+        if age_ns > self.kept_state_max_age_ns {
+            tracing::warn!(
+                kept_after_cycle_ns = cycle,
+                first_cycle_ns = cycle_ns,
+                age_s = age_ns as f64 * 1e-9,
+                max_age_s = self.kept_state_max_age_ns as f64 * 1e-9,
+                "the kept state is too old to resume from: starting from the initial state"
+            );
+            return Ok(());
+        }
+        task.restore(&state).map_err(|reason| {
+            TaskError::Fatal(format!("cannot resume from the kept state: {reason}"))
+        })?;
+        self.last_answered_ns = Some(cycle);
+        health.resumed_after_cycle_ns = cycle;
+        tracing::info!(
+            resumed_after_cycle_ns = cycle,
+            age_s = age_ns as f64 * 1e-9,
+            from_instance = state.header().instance_id,
+            "resumed from the previous instance's state"
         );
         Ok(())
     }
@@ -556,7 +592,7 @@ fn process_alive(pid: u32) -> bool {
 }
 
 impl<T: Swappable> CycleHook<T> for Protocol<T::State> {
-    fn start(&mut self, task: &mut T, health: &mut HealthReporter) -> Result<(), TaskError> {
+    fn start(&mut self, _task: &mut T, health: &mut HealthReporter) -> Result<(), TaskError> {
         match self.phase {
             Phase::Shadow { .. } => {
                 health.role = InstanceRole::Standby;
@@ -567,7 +603,7 @@ impl<T: Swappable> CycleHook<T> for Protocol<T::State> {
                     "standing by: computing in shadow beside the active instance"
                 );
             }
-            Phase::Active { .. } if self.resume => self.resume_from_kept_state(task, health)?,
+            Phase::Active { .. } if self.resume => self.receive_kept_state()?,
             Phase::Active { .. } => {}
         }
         Ok(())
@@ -580,6 +616,7 @@ impl<T: Swappable> CycleHook<T> for Protocol<T::State> {
         health: &mut HealthReporter,
     ) -> Result<Decision, TaskError> {
         let cycle_ns = sample.header().cycle_stamp_ns;
+        self.take_kept_state(task, cycle_ns, health)?;
         if self.last_answered_ns >= Some(cycle_ns) {
             // Answered by the instance whose state this one took.
             return Ok(Decision::Skip);

@@ -17,7 +17,7 @@ pub struct StackConfig {
     pub placement: crate::placement::PlacementConfig,
     /// How long a hot-swap's replacement may take (`swap`).
     pub swap: SwapLimits,
-    /// The state keeper of the systemd units (`keeper`).
+    /// The kept states, and the state keeper of the systemd units (`keeper`).
     pub keeper: KeeperConfig,
 }
 
@@ -28,6 +28,10 @@ pub struct StackConfig {
 pub struct KeeperConfig {
     /// `SCHED_FIFO` priority (1–99) of its unit.
     pub realtime_priority: u8,
+    /// The oldest kept state a restarted process resumes from, s of stack time from the cycle
+    /// it follows to the new instance's first cycle (`--kept-state-max-age-s`). A restart takes
+    /// some 50 ms; an older state belongs to a vehicle that has moved on.
+    pub max_state_age_s: f64,
 }
 
 /// How long a hot-swap's replacement may take before it is refused and stopped, wall clock.
@@ -147,6 +151,12 @@ impl StackConfig {
 
     pub fn validate(&self) -> Result<(), StackConfigError> {
         let fail = |s: String| Err(StackConfigError(s));
+        if !(self.keeper.max_state_age_s.is_finite() && self.keeper.max_state_age_s > 0.0) {
+            return fail(format!(
+                "`keeper.max_state_age_s` = {}: must be a positive number of seconds",
+                self.keeper.max_state_age_s
+            ));
+        }
         if !(1..=99).contains(&self.keeper.realtime_priority) {
             return fail(format!(
                 "`keeper.realtime_priority` = {}: must be a SCHED_FIFO priority, 1 to 99",
@@ -267,7 +277,7 @@ mod tests {
         publishes = []\nhang_timeout_s = 1.0\nwhen_missing = { hold_s = 0.05, then = \"land\" }\n";
 
     const SWAP: &str = "[swap]\nready_timeout_s = 5.0\ntakeover_timeout_s = 30.0\n\
-        [keeper]\nrealtime_priority = 45\n";
+        [keeper]\nrealtime_priority = 45\nmax_state_age_s = 1.0\n";
 
     fn stack(extra: &str) -> Result<StackConfig, String> {
         let text = format!("{SWAP}{ESTIMATOR}{extra}");
@@ -308,7 +318,7 @@ mod tests {
     fn swap_limits_that_make_no_sense_are_refused_by_name() {
         let limits = |ready: &str, takeover: &str| {
             let text = format!(
-                "[swap]\nready_timeout_s = {ready}\ntakeover_timeout_s = {takeover}\n[keeper]\nrealtime_priority = 45\n{ESTIMATOR}{RESTARTS}"
+                "[swap]\nready_timeout_s = {ready}\ntakeover_timeout_s = {takeover}\n[keeper]\nrealtime_priority = 45\nmax_state_age_s = 1.0\n{ESTIMATOR}{RESTARTS}"
             );
             let config: StackConfig = toml::from_str(&text).map_err(|e| e.to_string())?;
             config.validate().map_err(|e| e.0)

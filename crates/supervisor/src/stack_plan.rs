@@ -125,6 +125,15 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackP
     let args_of = |name: &str| {
         let mut args = common.clone();
         args.extend(options.extra_args.get(name).into_iter().flatten().cloned());
+        if voliro_interfaces::SWAPPABLE_PROCESSES
+            .iter()
+            .any(|(n, _)| *n == name)
+        {
+            args.extend([
+                "--kept-state-max-age-s".into(),
+                stack.keeper.max_state_age_s.to_string(),
+            ]);
+        }
         match name {
             "commander" => {
                 args.extend(["--scenario".into(), options.scenario.to_string()]);

@@ -139,7 +139,11 @@ fn service(stack: &StackConfig, p: &ProcessConfig, running: &[&str], o: &UnitOpt
     if swappable {
         // A restart resumes from the state the keeper kept; on a first start there is none,
         // and the process starts from its initial state after this wait.
-        let _ = write!(exec, " --resume --handover-timeout-s 1");
+        let _ = write!(
+            exec,
+            " --resume --handover-timeout-s 1 --kept-state-max-age-s {}",
+            stack.keeper.max_state_age_s
+        );
     }
     let _ = writeln!(unit, "{exec}");
     let _ = writeln!(unit, "Restart={}", p.restart.systemd());
@@ -193,7 +197,7 @@ fn keeper(o: &UnitOptions, realtime_priority: u8) -> String {
          [Service]\n\
          Type=notify\n\
          NotifyAccess=main\n\
-         ExecStart={} keeper --config-dir {} --namespace {}\n\
+         ExecStart={} keeper --config-dir {} --namespace {} --state-dir /run/{RUNTIME_DIRECTORY}/kept-{}\n\
          Restart=always\n\
          RestartSec=50ms\n\
          WatchdogSec=1s\n\
@@ -217,6 +221,7 @@ fn keeper(o: &UnitOptions, realtime_priority: u8) -> String {
          WantedBy=voliro.target\n",
         o.bin_dir.join("voliro").display(),
         o.config_dir.display(),
+        o.namespace,
         o.namespace,
         user = o.user,
     )

@@ -260,6 +260,10 @@ enum Command {
         namespace: String,
         #[arg(long)]
         config_dir: Option<PathBuf>,
+        /// Where the kept states are written, so that a keeper started again still has them
+        /// (the units: the shared runtime directory). Default: `<temp dir>/voliro-kept-<namespace>`.
+        #[arg(long)]
+        state_dir: Option<PathBuf>,
     },
     /// Allocate one body-frame wrench and print rotor speeds and tilts.
     Alloc {
@@ -784,10 +788,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Keeper {
             namespace,
             config_dir,
+            state_dir,
         } => {
             let dir = sim::find_config_dir(config_dir.as_deref(), &bin_dir()?)?;
+            let state_dir = state_dir
+                .unwrap_or_else(|| std::env::temp_dir().join(format!("voliro-kept-{namespace}")));
             let bus = Bus::open("keeper", &ServiceArgs::new(dir, namespace))?;
-            voliro_supervisor::keeper::service::run(&bus)
+            voliro_supervisor::keeper::service::run(&bus, &state_dir)
         }
         Command::Alloc {
             force,

@@ -7,6 +7,7 @@
 //! once more itself before the next instance starts: iceoryx2 delivers it to the new
 //! subscriber from the supervisor's history at the supervisor's next `update_connections`.
 
+mod file;
 pub mod service;
 
 use voliro_interfaces::{self as ifc, Topic};
@@ -18,6 +19,10 @@ trait Slot {
     /// Sends the captured state again, for the next instance; false if there is none.
     fn republish(&mut self) -> Result<bool, BusError>;
     fn update_connections(&self) -> Result<(), BusError>;
+    /// The captured state as it lies in memory, for its file.
+    fn captured_bytes(&self) -> Option<Vec<u8>>;
+    /// Takes a state read back from its file; its cycle.
+    fn load_bytes(&mut self, bytes: &[u8]) -> Result<u64, String>;
 }
 
 struct TypedSlot<S: Message + Default> {
@@ -61,6 +66,22 @@ impl<S: Message + Default> Slot for TypedSlot<S> {
 
     fn update_connections(&self) -> Result<(), BusError> {
         self.publisher.update_connections()
+    }
+
+    fn captured_bytes(&self) -> Option<Vec<u8>> {
+        self.captured.as_ref().map(file::bytes_of)
+    }
+
+    fn load_bytes(&mut self, bytes: &[u8]) -> Result<u64, String> {
+        let state: S = file::from_bytes(bytes)?;
+        let cycle = state.header().cycle_stamp_ns;
+        if self
+            .captured
+            .is_none_or(|c| cycle > c.header().cycle_stamp_ns)
+        {
+            self.captured = Some(state);
+        }
+        Ok(cycle)
     }
 }
 
@@ -134,5 +155,45 @@ impl StateKeeper {
 
     pub fn keeps(&self, process: &str) -> bool {
         self.slots.iter().any(|(name, _)| *name == process)
+    }
+
+    /// Writes `process`'s captured state to `dir`, so that a keeper that dies and is started
+    /// again can still offer it.
+    pub fn save(&self, process: &str, dir: &std::path::Path) -> std::io::Result<bool> {
+        let Some(bytes) = self
+            .slots
+            .iter()
+            .find(|(name, _)| *name == process)
+            .and_then(|(_, slot)| slot.captured_bytes())
+        else {
+            return Ok(false);
+        };
+        file::write(dir, process, &bytes)?;
+        Ok(true)
+    }
+
+    /// Reads `process`'s state back from `dir`, if a previous keeper saved one: its cycle and
+    /// how long ago it was saved. A file that does not check out is reported and left alone.
+    pub fn load(
+        &mut self,
+        process: &str,
+        dir: &std::path::Path,
+    ) -> Option<(u64, std::time::Duration)> {
+        let (bytes, age) = match file::read(dir, process) {
+            Ok(Some(read)) => read,
+            Ok(None) => return None,
+            Err(e) => {
+                tracing::error!(process, dir = %dir.display(), error = %e, "cannot read a kept state back");
+                return None;
+            }
+        };
+        let slot = self.slot(process)?;
+        match slot.load_bytes(&bytes) {
+            Ok(cycle) => Some((cycle, age)),
+            Err(e) => {
+                tracing::error!(process, dir = %dir.display(), error = %e, "a kept state's file does not check out: not offered");
+                None
+            }
+        }
     }
 }

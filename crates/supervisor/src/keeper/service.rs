@@ -7,7 +7,14 @@
 //! It takes each state out every 2 ms, before the dead process's memory is cleaned up (the
 //! next instance does that when it starts, `RestartSec` after the death). A state is offered
 //! only while it is fresh (`MAX_OFFER_AGE`): a process stopped on purpose and started much
-//! later starts from its initial state.
+//! later starts from its initial state (and the process itself refuses a state older than
+//! `[keeper] max_state_age_s` of stack time).
+//!
+//! The keeper's own death loses no state: each state it offers is also written to
+//! `<state dir>/<process>.state` (`keeper/file.rs`), and a keeper that starts reads those back
+//! and offers them again, as long as no newer state of that process comes. What stays lost is a
+//! process that dies within the keeper's 20 ms stop detection of the keeper's own death: two
+//! deaths at once, whose restart then starts from the initial state and says so.
 
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -28,7 +35,7 @@ struct Kept {
     offered: bool,
 }
 
-pub fn run(bus: &Bus) -> anyhow::Result<()> {
+pub fn run(bus: &Bus, state_dir: &std::path::Path) -> anyhow::Result<()> {
     let names: Vec<&str> = voliro_interfaces::SWAPPABLE_PROCESSES
         .iter()
         .map(|(name, _)| *name)
@@ -41,9 +48,28 @@ pub fn run(bus: &Bus) -> anyhow::Result<()> {
     systemd.ready();
     tracing::info!(
         namespace = bus.namespace(),
+        state_dir = %state_dir.display(),
         "keeping the handover state of {names:?}"
     );
     let mut kept: HashMap<&str, Kept> = HashMap::new();
+    for &name in &names {
+        if let Some((cycle_ns, age)) = keeper.load(name, state_dir) {
+            tracing::info!(
+                process = name,
+                after_cycle_ns = cycle_ns,
+                saved_s_ago = age.as_secs_f64(),
+                "a kept state read back from the previous keeper's file"
+            );
+            kept.insert(
+                name,
+                Kept {
+                    cycle_ns,
+                    changed: Instant::now().checked_sub(age).unwrap_or_else(Instant::now),
+                    offered: false,
+                },
+            );
+        }
+    }
     let mut last_health = Instant::now();
     while !shutdown_requested() {
         for &name in &names {
@@ -65,6 +91,14 @@ pub fn run(bus: &Bus) -> anyhow::Result<()> {
             let stopped = entry.changed.elapsed();
             if !entry.offered && stopped >= STOPPED_AFTER && stopped <= MAX_OFFER_AGE {
                 entry.offered = keeper.offer(name)?;
+                if let Err(e) = keeper.save(name, state_dir) {
+                    tracing::error!(
+                        process = name,
+                        dir = %state_dir.display(),
+                        error = %e,
+                        "cannot write the kept state: a keeper restart would lose it"
+                    );
+                }
                 tracing::info!(
                     process = name,
                     after_cycle_ns = cycle_ns,

@@ -7,7 +7,7 @@ use crate::ROTOR_COUNT;
 /// Common header of every message.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Header::v5")]
+#[type_name("voliro::Header::v6")]
 pub struct Header {
     /// When this message was published, on the stack clock.
     pub stamp_ns: u64,
@@ -19,14 +19,16 @@ pub struct Header {
     pub seq: u64,
     /// Identifies the publishing process instance (hot-swap runs two at once).
     pub instance_id: u32,
-    /// Always zero; keeps the layout free of implicit padding.
-    pub reserved: u32,
+    /// The publisher's control epoch: raised each time an instance of a swappable process takes
+    /// control (a start, a restart, a takeover, a reclaim). A consumer takes the newest epoch
+    /// only, so that of two instances exactly one is obeyed. 0: a process that is not swapped.
+    pub epoch: u32,
 }
 
 /// One IMU sample, in the body frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ImuSample::v5")]
+#[type_name("voliro::ImuSample::v6")]
 pub struct ImuSample {
     pub header: Header,
     /// When the sensor sampled.
@@ -42,7 +44,7 @@ pub struct ImuSample {
 /// cameras saw it, `header.stamp_ns` when it was published.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::MocapPose::v5")]
+#[type_name("voliro::MocapPose::v6")]
 pub struct MocapPose {
     pub header: Header,
     pub capture_stamp_ns: u64,
@@ -55,7 +57,7 @@ pub struct MocapPose {
 /// Health of an estimate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::EstimatorStatus::v5")]
+#[type_name("voliro::EstimatorStatus::v6")]
 pub enum EstimatorStatus {
     /// No mocap fix yet: the state is not usable for control.
     #[default]
@@ -78,7 +80,7 @@ pub enum EstimatorStatus {
 /// The estimator's state, published once per IMU sample.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::StateEstimate::v5")]
+#[type_name("voliro::StateEstimate::v6")]
 pub struct StateEstimate {
     pub header: Header,
     pub status: EstimatorStatus,
@@ -117,7 +119,7 @@ pub struct StateEstimate {
 /// The pose the commander wants, with its derivatives as feed-forward.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::PoseSetpoint::v5")]
+#[type_name("voliro::PoseSetpoint::v6")]
 pub struct PoseSetpoint {
     pub header: Header,
     /// In W (NED), m, m/s, m/s².
@@ -154,7 +156,7 @@ pub struct PoseSetpoint {
 /// The commander's flight state machine (after PX4's commander and navigator).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::FlightPhase::v5")]
+#[type_name("voliro::FlightPhase::v6")]
 pub enum FlightPhase {
     /// The rotors are stopped. Zero force is commanded, and only here: before lift-off or
     /// after a touchdown.
@@ -177,7 +179,7 @@ pub enum FlightPhase {
 /// Why the commander left the mission.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::FailsafeCause::v5")]
+#[type_name("voliro::FailsafeCause::v6")]
 pub enum FailsafeCause {
     #[default]
     None,
@@ -209,7 +211,7 @@ pub enum FailsafeCause {
 /// The position controller's output: the force the body must produce.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ForceSetpoint::v5")]
+#[type_name("voliro::ForceSetpoint::v6")]
 pub struct ForceSetpoint {
     pub header: Header,
     /// Total force on the body, in B, N (gravity compensation included).
@@ -222,7 +224,7 @@ pub struct ForceSetpoint {
 /// `r_off × F` term).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::WrenchSetpoint::v5")]
+#[type_name("voliro::WrenchSetpoint::v6")]
 pub struct WrenchSetpoint {
     pub header: Header,
     /// In B, N.
@@ -234,7 +236,7 @@ pub struct WrenchSetpoint {
 /// The allocator's output: what the twelve actuators must do.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorCommand::v5")]
+#[type_name("voliro::ActuatorCommand::v6")]
 pub struct ActuatorCommand {
     pub header: Header,
     /// Rotor speeds, rad/s, in the paper's rotor order 1..6, within [0, n_max].
@@ -267,7 +269,7 @@ pub struct ActuatorCommand {
 /// The actuators' measured state (from the simulator or the drivers).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorState::v5")]
+#[type_name("voliro::ActuatorState::v6")]
 pub struct ActuatorState {
     pub header: Header,
     /// When the actuators were read.
@@ -280,7 +282,7 @@ pub struct ActuatorState {
 /// The simulator's true state, for scoring and logging only. No controller may read it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::GroundTruth::v5")]
+#[type_name("voliro::GroundTruth::v6")]
 pub struct GroundTruth {
     pub header: Header,
     /// Position of the centre of gravity in W (NED), m.
@@ -309,7 +311,7 @@ pub struct GroundTruth {
 /// `header.instance_id` tells two instances of one process apart (a hot-swap runs two).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Health::v5")]
+#[type_name("voliro::Health::v6")]
 pub struct Health {
     pub header: Header,
     /// Process name, NUL-padded ASCII.
@@ -344,7 +346,7 @@ pub struct Health {
 /// An instance's part in its process's output.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::InstanceRole::v5")]
+#[type_name("voliro::InstanceRole::v6")]
 pub enum InstanceRole {
     /// It publishes: the process's outputs are its outputs.
     #[default]
@@ -359,7 +361,7 @@ pub enum InstanceRole {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::HealthState::v5")]
+#[type_name("voliro::HealthState::v6")]
 pub enum HealthState {
     #[default]
     Starting,

@@ -123,7 +123,7 @@ fn every_payload() -> Vec<(String, String)> {
             cycle_stamp_ns,
             seq,
             instance_id,
-            reserved
+            epoch
         }),
         layout!(ImuSample {
             header,
@@ -266,7 +266,7 @@ fn every_payload() -> Vec<(String, String)> {
             kind,
             to_instance_id,
             sender_pid,
-            reserved,
+            epoch,
             cycle_stamp_ns,
             reason
         }),

@@ -184,3 +184,24 @@ impl Table {
             .unwrap_or_else(|| panic!("no column {name:?} in {:?}", self.header))
     }
 }
+
+/// Who published each channel of a recording, in log order, read by the Python `mcap` reader:
+/// `runs[channel]` is one entry per change of publisher (`publisher`: [instance id, epoch],
+/// `first_cycle_ns`, `last_cycle_ns`, `count`); `last_health[pid]` is when each reporting
+/// process was last alive (`tools/voliro/tests/mcap_check.py --instances`).
+pub fn recorded_publishers(mcap: &Path) -> serde_json::Value {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/voliro/tests/mcap_check.py");
+    let output = Command::new("python3")
+        .arg(&script)
+        .arg(mcap)
+        .arg("--instances")
+        .output()
+        .expect("run python3");
+    assert!(
+        output.status.success(),
+        "the Python mcap reader failed on {} (tools/test installs it):\n{}",
+        mcap.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    json_of(&output)
+}

@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use voliro_system_tests::{
-    bin_dir, config_copy, config_dir, differing_logs, json_of, number, scratch_dir, sim_output,
-    Table,
+    bin_dir, config_copy, config_dir, differing_logs, json_of, number, recorded_publishers,
+    scratch_dir, sim_output, Table,
 };
 
 const SEED: u64 = 2018;
@@ -72,6 +72,39 @@ fn swap_is_bumpless(scenario: &'static str, process: &str, at_s: &str) {
         .find(|p| p["name"] == process)
         .and_then(|p| p["pid"].as_u64());
     assert_eq!(listed, new_pid, "{json}");
+    // The old instance stopped by itself after the handover (not killed at the run's end).
+    assert_eq!(swap["old_ending"], "exit code 0", "{json}");
+    // What the consumers got: the old instance's outputs up to the handover, then the new
+    // one's, in a newer epoch, with no cycle missing or answered twice, and nothing of the old
+    // one after.
+    let channel = match process {
+        "estimator" => "/estimation/state",
+        "commander" => "/control/pose_setpoint",
+        "position-control" => "/control/force_setpoint",
+        "attitude-control" => "/control/wrench_setpoint",
+        "allocator" => "/actuators/command",
+        other => panic!("no output channel known for {other}"),
+    };
+    let recorded = recorded_publishers(&log.join("flight.mcap"));
+    let runs = recorded["runs"][channel]
+        .as_array()
+        .expect("a recorded channel");
+    assert_eq!(runs.len(), 2, "{channel}: {runs:?}");
+    let (old, new) = (&runs[0], &runs[1]);
+    assert_ne!(old["publisher"][0], new["publisher"][0], "{runs:?}");
+    assert!(
+        new["publisher"][1].as_u64() > old["publisher"][1].as_u64(),
+        "the new instance does not hold a newer epoch: {runs:?}"
+    );
+    assert_eq!(
+        new["first_cycle_ns"].as_u64(),
+        old["last_cycle_ns"].as_u64().map(|c| c + 1_000_000),
+        "{runs:?}"
+    );
+    assert!(
+        old["last_cycle_ns"].as_u64() >= swap["cycle_stamp_ns"].as_u64(),
+        "{runs:?}"
+    );
     let differing = differing_logs(baseline(scenario), &log);
     assert!(
         differing.is_empty(),

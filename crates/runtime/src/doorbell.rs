@@ -29,7 +29,7 @@
 
 use std::fs::File;
 use std::os::fd::AsRawFd;
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::OnceLock;
 use std::time::Duration;
 
@@ -92,6 +92,10 @@ struct Shared {
     sleepers: AtomicU32,
     /// Processes that have the bell open (the last one out removes the file).
     users: AtomicU32,
+    /// Used only on a process's fence page (`crate::fence`): who holds control, and in which
+    /// epoch. A page of shared memory that outlives any one instance is what a fence needs too,
+    /// so it shares the bell's mapping, locking and clean-up.
+    fence: AtomicU64,
 }
 
 const SIZE: usize = std::mem::size_of::<Shared>();
@@ -101,6 +105,9 @@ pub struct Doorbell {
     shared: *const Shared,
     file: File,
     path: std::path::PathBuf,
+    /// A page whose content must outlive every user (a fence): never removed on close, only
+    /// with its namespace.
+    persistent: bool,
 }
 
 // The mapping is shared memory used only through atomics.
@@ -116,7 +123,7 @@ pub enum Woke {
 }
 
 /// The bell file's name for a service name (or the prefix of a namespace's).
-fn file_name(service: &str) -> String {
+pub(crate) fn file_name(service: &str) -> String {
     let name: String = service
         .chars()
         .map(|c| {
@@ -150,6 +157,15 @@ pub fn remove_namespace_bells(namespace: &str) -> usize {
 impl Doorbell {
     /// Opens (or creates) the bell of iceoryx2 service `service`.
     pub fn open(service: &str) -> std::io::Result<Self> {
+        Self::open_page(service, false)
+    }
+
+    /// Opens (or creates) a page that stays when its last user closes it (`crate::fence`).
+    pub(crate) fn open_persistent(service: &str) -> std::io::Result<Self> {
+        Self::open_page(service, true)
+    }
+
+    fn open_page(service: &str, persistent: bool) -> std::io::Result<Self> {
         let path = std::path::PathBuf::from(format!("/dev/shm/{}", file_name(service)));
         loop {
             use std::os::unix::fs::OpenOptionsExt;
@@ -194,6 +210,7 @@ impl Doorbell {
                 shared: ptr as *const Shared,
                 file,
                 path,
+                persistent,
             };
             bell.shared().users.fetch_add(1, Ordering::SeqCst);
             unlock(&bell.file);
@@ -204,6 +221,11 @@ impl Doorbell {
     fn shared(&self) -> &Shared {
         // SAFETY: mapped for the life of self; only atomics are accessed.
         unsafe { &*self.shared }
+    }
+
+    /// The fence word of a fence page (`crate::fence`).
+    pub(crate) fn fence_word(&self) -> &AtomicU64 {
+        &self.shared().fence
     }
 
     /// The sequence now: read it before looking for data, wait on it after finding none.
@@ -266,7 +288,7 @@ impl Drop for Doorbell {
     fn drop(&mut self) {
         let locked = lock(&self.file).is_ok();
         let last = self.shared().users.fetch_sub(1, Ordering::SeqCst) == 1;
-        if locked && last {
+        if locked && last && !self.persistent {
             let _ = std::fs::remove_file(&self.path);
         }
         // SAFETY: the mapping made in `open`, unused from here on.

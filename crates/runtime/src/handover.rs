@@ -27,6 +27,7 @@ use voliro_interfaces::{HandoverKind, HandoverMessage, InstanceRole, Topic, HAND
 
 use crate::args::ServiceArgs;
 use crate::bus::Bus;
+use crate::fence::{Fence, Holder};
 use crate::message::Message;
 use crate::ports::{OutputGate, Publisher, Subscriber};
 use crate::task::{
@@ -113,8 +114,10 @@ struct Protocol<S: Message + Default> {
     control_in: Subscriber<HandoverMessage>,
     /// Handover messages received and not yet acted on.
     inbox: Vec<HandoverMessage>,
-    /// The process's output gate: closed while in shadow.
+    /// The process's output gate: closed while in shadow; it stamps the epoch on each output.
     gate: Rc<OutputGate>,
+    /// Which instance holds control (`crate::fence`): a reclaim and a takeover never both win.
+    fence: Fence,
     /// Outputs held back before the current shadow cycle ran.
     held_before_cycle: u64,
     refusals: u64,
@@ -151,6 +154,11 @@ impl<S: Message + Default> Protocol<S> {
             control_out: bus.status_publisher(HANDOVER)?,
             control_in: bus.waking_subscriber(HANDOVER, 64)?,
             inbox: Vec::new(),
+            fence: Fence::open(
+                &state_topic.service_name(bus.namespace()),
+                bus.instance_id(),
+            )
+            .map_err(|e| TaskError::Fatal(format!("cannot open the control fence: {e}")))?,
             gate,
             held_before_cycle: 0,
             refusals: 0,
@@ -170,6 +178,7 @@ impl<S: Message + Default> Protocol<S> {
             kind,
             to_instance_id: to,
             sender_pid: std::process::id(),
+            epoch: self.gate.epoch(),
             cycle_stamp_ns: cycle_ns,
             reason: fixed(reason),
             ..Default::default()
@@ -455,7 +464,25 @@ impl<S: Message + Default> Protocol<S> {
         } else {
             "the replacement did not take over in time"
         };
-        tracing::warn!(replacement, reason, "taking control back");
+        // The replacement may be taking over at this very moment: the fence decides.
+        match self.fence.reclaim(self.gate.epoch()) {
+            Ok(epoch) => self.gate.set_epoch(epoch),
+            Err(holder) => {
+                tracing::warn!(
+                    replacement,
+                    holder = holder.instance_id,
+                    epoch = holder.epoch,
+                    "the replacement took over after all: this instance stops"
+                );
+                return Ok(Decision::Finish);
+            }
+        }
+        tracing::warn!(
+            replacement,
+            reason,
+            epoch = self.gate.epoch(),
+            "taking control back"
+        );
         self.send(HandoverKind::Reclaimed, replacement, last, reason);
         self.phase = Phase::Active { standby: None };
         health.role = InstanceRole::Active;
@@ -528,6 +555,22 @@ impl<S: Message + Default> Protocol<S> {
         if let Err(reason) = task.restore(&state) {
             return Err(self.abort(&format!("cannot take the released state: {reason}")));
         }
+        // Only from the instance that released, in the epoch it released: if it has taken
+        // control back meanwhile (this instance was late), the takeover fails here, before any
+        // output of this instance exists.
+        let released_by = Holder {
+            epoch: released.epoch,
+            instance_id: released.header.instance_id,
+        };
+        match self.fence.take_from(released_by) {
+            Ok(epoch) => self.gate.set_epoch(epoch),
+            Err(holder) => {
+                return Err(self.abort(&format!(
+                    "the active instance took control back before the takeover (instance {} holds epoch {})",
+                    holder.instance_id, holder.epoch
+                )));
+            }
+        }
         self.last_answered_ns = Some(last);
         self.gate.set_open(true);
         self.phase = Phase::Active { standby: None };
@@ -545,6 +588,7 @@ impl<S: Message + Default> Protocol<S> {
         tracing::info!(
             after_cycle_ns = last,
             from_instance = released.header.instance_id,
+            epoch = self.gate.epoch(),
             "took over"
         );
         Ok(())
@@ -603,8 +647,16 @@ impl<T: Swappable> CycleHook<T> for Protocol<T::State> {
                     "standing by: computing in shadow beside the active instance"
                 );
             }
-            Phase::Active { .. } if self.resume => self.receive_kept_state()?,
-            Phase::Active { .. } => {}
+            Phase::Active { .. } => {
+                // A start or a restart takes control outright: the instance before it is dead,
+                // or a stray one, which sees the fence move and stops.
+                let epoch = self.fence.claim();
+                self.gate.set_epoch(epoch);
+                tracing::info!(epoch, "holds control");
+                if self.resume {
+                    self.receive_kept_state()?;
+                }
+            }
         }
         Ok(())
     }
@@ -623,6 +675,16 @@ impl<T: Swappable> CycleHook<T> for Protocol<T::State> {
         }
         match self.phase {
             Phase::Active { .. } => {
+                if !self.fence.holds(self.gate.epoch()) {
+                    let holder = self.fence.holder();
+                    tracing::error!(
+                        epoch = self.gate.epoch(),
+                        holder = holder.instance_id,
+                        holder_epoch = holder.epoch,
+                        "another instance holds control: this one is fenced off and stops"
+                    );
+                    return Ok(Decision::Finish);
+                }
                 if self.replacement_asks(cycle_ns)? {
                     return self.release(health);
                 }

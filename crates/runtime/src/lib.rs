@@ -15,6 +15,7 @@ pub mod config;
 pub mod convert;
 pub mod doorbell;
 pub mod faults;
+pub mod fence;
 pub mod handover;
 pub mod logging;
 pub mod message;

@@ -115,6 +115,8 @@ fn corrupt<T: Message>(message: &mut T, effects: &Effects, cycle_ns: u64) {
 #[derive(Debug)]
 pub struct OutputGate {
     open: Cell<bool>,
+    /// The control epoch this instance holds (`crate::fence`), stamped on every output.
+    epoch: Cell<u32>,
     /// Outputs held back while closed.
     held: Cell<u64>,
     /// The first output refused (non-finite) while closed, for the handover's verdict.
@@ -125,6 +127,7 @@ impl OutputGate {
     pub(crate) fn new() -> Self {
         Self {
             open: Cell::new(true),
+            epoch: Cell::new(0),
             held: Cell::new(0),
             refusal: RefCell::new(None),
         }
@@ -136,6 +139,15 @@ impl OutputGate {
 
     pub fn set_open(&self, open: bool) {
         self.open.set(open);
+    }
+
+    pub fn epoch(&self) -> u32 {
+        self.epoch.get()
+    }
+
+    /// The epoch the outputs carry from now on.
+    pub fn set_epoch(&self, epoch: u32) {
+        self.epoch.set(epoch);
     }
 
     /// Outputs held back while the gate was closed.
@@ -219,7 +231,7 @@ impl<T: Message> Publisher<T> {
             cycle_stamp_ns,
             seq: self.seq,
             instance_id: self.instance_id,
-            reserved: 0,
+            epoch: self.gate.as_ref().map_or(0, |g| g.epoch()),
         };
         let sample = self
             .publisher
@@ -291,7 +303,9 @@ pub struct Subscriber<T: Message> {
     delivery: Delivery,
     latest: Option<T>,
     tracks: [Option<SeqTrack>; TRACKED_PUBLISHERS],
-    /// OnePerCycle: the instance whose samples are taken, and the ones it superseded.
+    /// OnePerCycle: the newest control epoch seen (older ones are fenced off), the instance
+    /// whose samples are taken, and the ones it superseded within that epoch.
+    epoch: u32,
     active_instance: Option<u32>,
     superseded: [Option<u32>; TRACKED_PUBLISHERS],
     rejected: u64,
@@ -323,6 +337,7 @@ impl<T: Message> Subscriber<T> {
             delivery,
             latest: None,
             tracks: [None; TRACKED_PUBLISHERS],
+            epoch: 0,
             active_instance: None,
             superseded: [None; TRACKED_PUBLISHERS],
             rejected: 0,
@@ -406,7 +421,29 @@ impl<T: Message> Subscriber<T> {
             return true;
         }
         let instance = header.instance_id;
-        if self.superseded.contains(&Some(instance)) {
+        // The fence's epoch first: an instance that lost control (a reclaim that came too late,
+        // an instance fenced off by a restart) is never taken again, and the one that won is,
+        // even if it was superseded before (a reclaim after a takeover that never published).
+        if header.epoch < self.epoch {
+            return false;
+        }
+        if header.epoch > self.epoch {
+            if self.epoch != 0 || self.active_instance.is_some() {
+                tracing::info!(
+                    service = %self.service,
+                    epoch = header.epoch,
+                    previous_epoch = self.epoch,
+                    instance,
+                    "a newer control epoch answers this topic: older ones are fenced off"
+                );
+            }
+            self.epoch = header.epoch;
+            self.superseded.iter_mut().for_each(|s| {
+                if *s == Some(instance) {
+                    *s = None;
+                }
+            });
+        } else if self.superseded.contains(&Some(instance)) {
             return false;
         }
         if let Some(latest) = &self.latest {

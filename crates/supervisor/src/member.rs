@@ -89,8 +89,10 @@ pub(crate) struct Member {
     pub config: ProcessConfig,
     pub active: Option<Instance>,
     pub swap: Option<Swap>,
-    /// An instance that handed over to the active one and is on its way out.
+    /// An instance that handed over to the active one and is on its way out, and the record of
+    /// that swap.
     pub retiring: Option<Instance>,
+    pub retiring_record: Option<usize>,
     pub run_state: ProcessRunState,
     pub restarts: u32,
     /// When the recent restarts happened, for the limit.
@@ -124,6 +126,10 @@ pub struct ActionRecord {
     /// Swap: from the request to the new instance's first own cycle; kill: from the death to
     /// the new instance's first output (wall clock), ms.
     pub duration_ms: Option<f64>,
+    /// Swap done: how the old instance ended (`exit code 0` when it stopped by itself after
+    /// the handover), once it has; None while it runs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub old_ending: Option<String>,
 }
 
 /// Every instance of a member: the active one, a replacement, one retiring.

@@ -83,6 +83,7 @@ impl Supervisor {
                 active: None,
                 swap: None,
                 retiring: None,
+                retiring_record: None,
                 run_state: ProcessRunState::Starting,
                 restarts: 0,
                 recent_restarts: VecDeque::new(),
@@ -248,6 +249,7 @@ impl Supervisor {
             new_pid: None,
             outcome: "pending".into(),
             duration_ms: None,
+            old_ending: None,
         });
         self.members[index].planned_kill = Some(self.records.len() - 1);
         tracing::warn!(

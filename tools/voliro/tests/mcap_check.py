@@ -6,6 +6,10 @@ schema names, and whether the file was cut.
 
 A cut file (a recorder killed before it closed it) is read with the streaming reader up to the
 last whole record: `--allow-cut` accepts that, otherwise a cut is an error.
+
+`--instances`: prints instead, for each channel, who published it in log order: one run per
+change of (instance_id, epoch), with its first and last cycle stamp and its message count, and
+for the health channel each reporting pid's last stamp (when each instance was last alive).
 """
 import json
 import sys
@@ -19,8 +23,32 @@ FOXGLOVE_FIELDS = {
 }
 
 
+def instances(path):
+    runs = {}
+    last_health = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            decoded = json.loads(message.data)
+            header = decoded.get("header") or {}
+            if "instance_id" not in header:
+                continue
+            key = [header["instance_id"], header.get("epoch", 0)]
+            cycle = header["cycle_stamp_ns"]
+            topic_runs = runs.setdefault(channel.topic, [])
+            if topic_runs and topic_runs[-1]["publisher"] == key:
+                topic_runs[-1]["last_cycle_ns"] = cycle
+                topic_runs[-1]["count"] += 1
+            else:
+                topic_runs.append({"publisher": key, "first_cycle_ns": cycle, "last_cycle_ns": cycle, "count": 1})
+            if "pid" in decoded and "name" in decoded:
+                last_health[str(decoded["pid"])] = {"name": decoded["name"], "stamp_ns": header["stamp_ns"]}
+    print(json.dumps({"runs": runs, "last_health": last_health}))
+
+
 def main():
     path = sys.argv[1]
+    if "--instances" in sys.argv[2:]:
+        return instances(path)
     allow_cut = "--allow-cut" in sys.argv[2:]
     counts = {}
     schemas = {}

@@ -92,6 +92,7 @@ impl Supervisor {
             new_pid: Some(instance.pid),
             outcome: "pending".into(),
             duration_ms: None,
+            old_ending: None,
         });
         let record = self.records.len() - 1;
         member.swap = Some(Swap {
@@ -120,6 +121,7 @@ impl Supervisor {
             new_pid: None,
             outcome: reason.into(),
             duration_ms: None,
+            old_ending: None,
         });
     }
 
@@ -222,10 +224,13 @@ impl Supervisor {
                 self.refuse_swap(index, &reason);
             }
         }
-        // Old instances that handed over exit by themselves; reap them.
+        // Old instances that handed over exit by themselves; reap them, and say how they went.
         for m in &mut self.members {
             if let Some(old) = m.retiring.as_mut() {
-                if old.reap().is_some() {
+                if let Some(ending) = old.reap() {
+                    if let Some(r) = m.retiring_record.take() {
+                        self.records[r].old_ending = Some(ending.describe());
+                    }
                     m.retiring = None;
                 }
             }
@@ -242,6 +247,7 @@ impl Supervisor {
         let (new_pid, new_id) = (new.pid, new.instance_id);
         let old_pid = old.as_ref().map_or(0, |o| o.pid);
         member.retiring = old;
+        member.retiring_record = Some(swap.record);
         member.last_pid = Some(new_pid);
         let took = swap.requested_at.elapsed();
         let record = &mut self.records[swap.record];

@@ -254,7 +254,8 @@ json_struct!(ifc::Header {
     stamp_ns,
     cycle_stamp_ns,
     seq,
-    instance_id
+    instance_id,
+    epoch
 });
 json_struct!(ifc::ImuSample {
     header,

@@ -21,6 +21,7 @@ pub mod logging;
 pub mod message;
 pub mod operator;
 pub mod peers;
+pub mod plausibility;
 pub mod ports;
 pub mod realtime;
 pub mod service_main;

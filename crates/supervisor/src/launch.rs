@@ -7,7 +7,8 @@
 //! On exit it reports what the stack did: every cycle the IMU started and whether a command
 //! answered it, once, and every restart and swap.
 
-use std::collections::BTreeSet;
+mod ledger;
+
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -48,8 +49,10 @@ pub struct LaunchSummary {
     /// Cycles no command answered (a stage skipped the sample, or was down), the last 50 ms
     /// before the stop not counted.
     pub unanswered: usize,
-    /// Where they were: runs of consecutive unanswered cycles, on the stack clock.
+    /// Where they were: runs of consecutive unanswered cycles, on the stack clock (the first
+    /// 100; `unanswered_spans_not_listed` counts the others).
     pub unanswered_spans: Vec<Span>,
+    pub unanswered_spans_not_listed: usize,
     /// Commands refused because their cycle had been answered already, or came from a
     /// superseded instance: a cycle answered twice shows here.
     pub duplicate_commands: u64,
@@ -67,8 +70,9 @@ pub struct LaunchSummary {
     /// setpoint of the same cycle, from the scenario's `scored_from_s` on, m.
     pub max_position_error_m: Option<f64>,
     /// Every death, hang and swap the supervisor reported, with the largest position error in
-    /// the second after it (simulated vehicle only).
+    /// the second after it (simulated vehicle only); the first 1000, the others counted.
     pub events: Vec<EventRecord>,
+    pub events_not_listed: usize,
     pub log_dir: PathBuf,
 }
 
@@ -89,32 +93,6 @@ pub struct Span {
     pub from_s: f64,
     pub to_s: f64,
     pub cycles: usize,
-}
-
-/// The runs of consecutive entries of `cycles` (ascending) for which `missing` holds.
-fn spans(cycles: &[u64], missing: impl Fn(u64) -> bool) -> Vec<Span> {
-    let mut spans: Vec<Span> = Vec::new();
-    let mut in_span = false;
-    for &c in cycles {
-        if !missing(c) {
-            in_span = false;
-            continue;
-        }
-        let t_s = c as f64 * 1e-9;
-        match spans.last_mut() {
-            Some(span) if in_span => {
-                span.to_s = t_s;
-                span.cycles += 1;
-            }
-            _ => spans.push(Span {
-                from_s: t_s,
-                to_s: t_s,
-                cycles: 1,
-            }),
-        }
-        in_span = true;
-    }
-    spans
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -214,10 +192,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
     let mut setpoints = bus.subscriber(voliro_interfaces::POSE_SETPOINT, 512)?;
     let mut events = bus.subscriber(voliro_interfaces::SUPERVISOR_EVENT, 64)?;
     let mut crashed = false;
-    // Per cycle: the setpoint's position (waiting for the truth), then the error.
-    let mut setpoint_at: std::collections::BTreeMap<u64, [f64; 3]> = Default::default();
-    let mut errors: Vec<(u64, f64)> = Vec::new();
-    let mut marks: Vec<(String, String, u64, String)> = Vec::new();
+    let mut ledger = ledger::ChainLedger::new((scenario.scored_from_s * 1e9) as u64);
     let mut supervisor = Supervisor::new(&service_args, plan.specs.clone(), stack.swap)?;
     stack_plan::start(&plan, &mut supervisor, ended_error)?;
     tracing::info!(
@@ -227,8 +202,6 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
         logs = %work_dir.display(),
         "stack launched: supervised until SIGINT or SIGTERM"
     );
-    let mut cycles = BTreeSet::new();
-    let mut answered = BTreeSet::new();
     let mut down = Vec::new();
     let deadline = options.duration_s.map(Duration::from_secs_f64);
     let outcome = loop {
@@ -250,40 +223,27 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
             );
             down.push(e.name.clone());
         }
-        imu.receive_each(|m| {
-            cycles.insert(m.header.cycle_stamp_ns);
-        })?;
-        commands.receive_each(|m| {
-            answered.insert(m.header.cycle_stamp_ns);
-        })?;
-        setpoints.receive_each(|m| {
-            setpoint_at.insert(m.header.cycle_stamp_ns, m.position_m);
-        })?;
+        imu.receive_each(|m| ledger.started(m.header.cycle_stamp_ns))?;
+        commands.receive_each(|m| ledger.answered(m.header.cycle_stamp_ns))?;
+        setpoints.receive_each(|m| ledger.setpoint(m.header.cycle_stamp_ns, m.position_m))?;
         truth.receive_each(|m| {
             crashed |= m.crashed != 0;
-            let cycle = m.header.cycle_stamp_ns;
-            if let Some(sp) = setpoint_at.remove(&cycle) {
-                let error: f64 = (0..3).map(|i| (m.position_m[i] - sp[i]).powi(2)).sum();
-                errors.push((cycle, error.sqrt()));
-            }
-            // A setpoint whose truth never came (a skipped cycle) is not kept for ever.
-            setpoint_at.retain(|&c, _| c + 1_000_000_000 > cycle);
+            ledger.truth(m.header.cycle_stamp_ns, m.position_m);
         })?;
-        let newest = cycles.last().copied().unwrap_or(0);
         events.receive_each(|e| {
             use voliro_interfaces::SupervisorEventKind as K;
             if matches!(
                 e.kind,
                 K::Exited | K::Hung | K::SwapDone | K::SwapRefused | K::GaveUp
             ) {
-                marks.push((
+                ledger.event(
                     format!("{:?}", e.kind),
                     voliro_runtime::text::text(&e.process),
-                    newest,
                     voliro_runtime::text::text(&e.detail),
-                ));
+                );
             }
         })?;
+        ledger.judge();
         std::thread::sleep(Duration::from_millis(2));
     };
     let records = supervisor.records().to_vec();
@@ -297,50 +257,28 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
         })
         .collect();
     finish(supervisor, outcome)?;
-    let scored_from_ns = (scenario.scored_from_s * 1e9) as u64;
-    // The chain needs a few ms to answer the newest samples: those are not counted.
-    let horizon = cycles
-        .last()
-        .map_or(0, |last| last.saturating_sub(50_000_000));
-    let counted: Vec<u64> = cycles.iter().copied().filter(|&c| c <= horizon).collect();
-    let unanswered = counted.iter().filter(|c| !answered.contains(c)).count();
-    let unanswered_spans = spans(&counted, |c| !answered.contains(&c));
+    // The newest 50 ms are not judged: the chain needs a few ms to answer a sample.
+    ledger.judge();
     Ok(LaunchSummary {
         namespace: options.namespace.clone(),
         hardware: options.hardware.name(),
         wall_time_s: started.elapsed().as_secs_f64(),
-        cycles: counted.len(),
-        answered: counted.len() - unanswered,
-        unanswered,
-        unanswered_spans,
+        cycles: ledger.cycles,
+        answered: ledger.answered,
+        unanswered: ledger.cycles - ledger.answered,
+        unanswered_spans: ledger.spans,
+        unanswered_spans_not_listed: ledger.spans_not_listed,
         duplicate_commands: commands.duplicates(),
         swaps: records.into_iter().filter(|r| r.is_swap).collect(),
         restarts,
         down,
         crashed: truth.latest().map(|_| crashed),
         final_position_m: truth.latest().map(|t| t.position_m),
-        max_position_error_m: max_error(&errors, scored_from_ns, u64::MAX),
-        events: marks
-            .into_iter()
-            .map(|(kind, process, at, detail)| EventRecord {
-                kind,
-                process,
-                at_s: at as f64 * 1e-9,
-                detail,
-                max_position_error_m_next_1s: max_error(&errors, at, at + 1_000_000_000),
-            })
-            .collect(),
+        max_position_error_m: ledger.max_error_m,
+        events: ledger.events,
+        events_not_listed: ledger.events_not_listed,
         log_dir: work_dir,
     })
-}
-
-/// The largest error of the cycles in [from, until), if there are any.
-fn max_error(errors: &[(u64, f64)], from_ns: u64, until_ns: u64) -> Option<f64> {
-    errors
-        .iter()
-        .filter(|(c, _)| (from_ns..until_ns).contains(c))
-        .map(|(_, e)| *e)
-        .reduce(f64::max)
 }
 
 fn finish(mut supervisor: Supervisor, outcome: anyhow::Result<()>) -> anyhow::Result<()> {
@@ -358,17 +296,4 @@ fn ended_error(e: &Ended) -> anyhow::Error {
         e.ending.describe(),
         e.log.display()
     )
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn spans_are_the_runs_of_missing_cycles() {
-        let cycles: Vec<u64> = (1..=10).map(|k| k * 1_000_000).collect();
-        let missing = [2, 3, 4, 8].map(|k: u64| k * 1_000_000);
-        let spans = super::spans(&cycles, |c| missing.contains(&c));
-        assert_eq!(spans.len(), 2);
-        assert_eq!((spans[0].cycles, spans[1].cycles), (3, 1));
-        assert!((spans[0].from_s - 0.002).abs() < 1e-12 && (spans[0].to_s - 0.004).abs() < 1e-12);
-    }
 }

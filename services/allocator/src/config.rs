@@ -49,6 +49,13 @@ pub struct AllocatorConfig {
     pub method: AllocationMethod,
     /// The differential allocation's settings (read whichever method flies).
     pub differential: DifferentialConfig,
+    /// A wrench is refused by physics when its force exceeds this multiple of what six rotors
+    /// at full thrust give, or its moment this multiple of what they give at the arm's end
+    /// (`wrench_guard`). ≥ 1.
+    pub max_wrench_reach_factor: f64,
+    /// Refused wrenches are answered with the last command; after this long the allocator
+    /// reports itself Degraded (the commander holds, then lands), s. > 0.
+    pub refused_wrench_hold_s: f64,
 }
 
 /// The allocation method (`method` in allocator.toml).
@@ -126,6 +133,18 @@ impl AllocatorConfig {
             value: value.to_string(),
             reason,
         };
+        let r = self.max_wrench_reach_factor;
+        if !(r.is_finite() && r >= 1.0) {
+            return Err(refuse(
+                "max_wrench_reach_factor",
+                r,
+                "must be finite and ≥ 1",
+            ));
+        }
+        let h = self.refused_wrench_hold_s;
+        if !(h.is_finite() && h > 0.0) {
+            return Err(refuse("refused_wrench_hold_s", h, "must be finite and > 0"));
+        }
         let t = self.min_thrust_for_tilt_n;
         if !(t.is_finite() && t > 0.0) {
             return Err(refuse("min_thrust_for_tilt_n", t, "must be finite and > 0"));

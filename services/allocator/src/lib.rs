@@ -15,6 +15,7 @@ pub mod produced;
 pub mod solver;
 pub mod tilt;
 pub mod tilt_aware;
+pub mod wrench_guard;
 
 pub use allocator::{
     Allocation, AllocationError, Allocator, AllocatorBuildError, Availability, PreviousCommand,
@@ -26,6 +27,7 @@ pub use effectiveness::{DecomposedForces, Effectiveness, Wrench};
 pub use monitor::{DriveReport, Monitor, MonitorState, RotorSpeeds, TiltReadings};
 pub use produced::{produced_wrench, ProducedWrench};
 pub use solver::{Solution, SolveOutcome, Solver, SolverBuildError};
+pub use wrench_guard::{WrenchGuard, WrenchLimits};
 
 /// The types a service needs.
 pub mod prelude {

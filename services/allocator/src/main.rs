@@ -10,8 +10,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use voliro_allocator::{
-    produced_wrench, Allocator, AllocatorConfig, Availability, DriveReport, Monitor, MonitorState,
-    ProducedWrench, RotorSpeeds, TiltReadings,
+    produced_wrench, wrench_guard, Allocator, AllocatorConfig, Availability, DriveReport, Monitor,
+    MonitorState, ProducedWrench, RotorSpeeds, TiltReadings, WrenchGuard, WrenchLimits,
 };
 use voliro_runtime::convert::{array, vector};
 use voliro_runtime::prelude::*;
@@ -51,6 +51,9 @@ struct AllocatorTask {
     geometry: RotorGeometry,
     /// This cycle's measured wrench, published with the command.
     produced: Option<ProducedWrench>,
+    /// Refuses wrenches beyond the actuators' reach (`wrench_guard`).
+    wrench_guard: WrenchGuard,
+    wrench_limits: WrenchLimits,
 }
 
 impl Task for AllocatorTask {
@@ -131,6 +134,21 @@ impl Task for AllocatorTask {
                 *t = self.last_command.map_or(0.0, |(_, tilts)| tilts[i]);
             }
         }
+        let (force, moment) = (
+            vector(&wrench.force_body_n),
+            vector(&wrench.moment_body_n_m),
+        );
+        let verdict = self
+            .wrench_guard
+            .check(&self.wrench_limits, cycle, &force, &moment);
+        if verdict == wrench_guard::Verdict::HoldLastCommand {
+            let reason = self
+                .wrench_guard
+                .streak
+                .last_refusal
+                .unwrap_or("refused by physics");
+            return self.hold(wrench, &tilt, reason);
+        }
         // The differential allocation starts from the last command (handed over on a swap or
         // restart with the rest of the state, so a successor computes the same increment).
         let allocation = match self.allocator.allocate_next(
@@ -183,7 +201,10 @@ impl Task for AllocatorTask {
     }
 
     fn degraded(&self) -> Option<String> {
-        self.monitor.degraded_reason()
+        self.wrench_guard
+            .degraded()
+            .map(str::to_string)
+            .or_else(|| self.monitor.degraded_reason())
     }
 }
 
@@ -213,11 +234,16 @@ impl AllocatorTask {
     ) -> Result<Flow, TaskError> {
         let cycle = wrench.header.cycle_stamp_ns;
         self.refused_wrenches += 1;
-        tracing::warn!(
-            cycle_ns = cycle,
-            reason,
-            "wrench refused: holding the last command"
-        );
+        // A burst of garbage is a thousand refusals a second: the 1st, 2nd, 4th, 8th ... are
+        // logged, each with the count so far.
+        if self.refused_wrenches.is_power_of_two() {
+            tracing::warn!(
+                cycle_ns = cycle,
+                reason,
+                refused_so_far = self.refused_wrenches,
+                "wrench refused: holding the last command"
+            );
+        }
         let (mut rotor_speed_rad_s, tilt_rad) = self.last_command.unwrap_or((
             [0.0; 6],
             measured_tilt_rad.map(|t| {
@@ -375,6 +401,12 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         refused_wrenches: 0,
         lockstep_timeout: args.service.lockstep_wait(),
         geometry: RotorGeometry::new(&vehicle),
+        wrench_guard: WrenchGuard::default(),
+        wrench_limits: wrench_guard::limits(
+            &vehicle,
+            config.max_wrench_reach_factor,
+            config.refused_wrench_hold_s,
+        ),
         produced: None,
     };
     run_swappable(

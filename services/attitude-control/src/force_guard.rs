@@ -17,6 +17,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
+use voliro_runtime::plausibility::{Judged, RefusalStreak};
 use voliro_vehicle::GRAVITY_M_S2;
 
 /// The bounds, from the vehicle and `attitude-control.toml`.
@@ -56,20 +57,12 @@ impl Guarded {
 #[derive(Debug, Clone, Default)]
 pub struct ForceGuard {
     last_good_w_n: Option<Vector3<f64>>,
-    refused_since_ns: Option<u64>,
     /// Why forces are refused and what stands in, while refusals go on.
     reason: Option<String>,
-    /// Plausible forces in a row, for the recovery after refusals.
-    plausible_in_a_row: u32,
-    /// Why the newest force was refused.
-    pub last_refusal: Option<&'static str>,
-    /// Forces refused so far.
-    pub refused: u64,
+    /// How long refusals have gone on, and when forces are trusted again; `streak.refused`
+    /// counts them, `streak.last_refusal` says why the newest was.
+    pub streak: RefusalStreak,
 }
-
-/// After refusals, this many plausible forces in a row (20 ms at 1 kHz) are needed before they
-/// are flown again.
-pub const TRUSTED_AFTER: u32 = 20;
 
 impl ForceGuard {
     /// Why forces are refused for longer than the hold, for health; None while they are
@@ -80,7 +73,7 @@ impl ForceGuard {
 
     /// Forces are refused now (flown again only after enough plausible ones in a row).
     pub fn refusing(&self) -> bool {
-        self.refused_since_ns.is_some()
+        self.streak.refusing()
     }
 
     /// Judges the force of cycle `cycle_ns` at the estimated `attitude` (None: not known, the
@@ -94,27 +87,17 @@ impl ForceGuard {
         attitude: Option<&UnitQuaternion<f64>>,
         in_air: bool,
     ) -> Guarded {
-        let refusal = refusal(limits, &force_body_n, in_air);
-        let recovering = self.refused_since_ns.is_some();
-        if refusal.is_none() {
-            self.plausible_in_a_row += 1;
-        } else {
-            self.plausible_in_a_row = 0;
-        }
-        // After refusals, a plausible force is flown only once enough came in a row: garbage
-        // is plausible by chance now and then, and one such sample must neither be flown nor
-        // become the force held.
-        let trusted = !recovering || self.plausible_in_a_row >= TRUSTED_AFTER;
-        if refusal.is_none() && trusted {
-            self.last_good_w_n = Some(attitude.map_or(force_body_n, |q| q * force_body_n));
-            self.refused_since_ns = None;
-            self.reason = None;
-            return Guarded::Flown(force_body_n);
-        }
-        self.last_refusal = Some(refusal.unwrap_or("plausible again, not yet for long enough"));
-        self.refused += 1;
-        let since_ns = *self.refused_since_ns.get_or_insert(cycle_ns);
-        let refused_s = cycle_ns.saturating_sub(since_ns) as f64 * 1e-9;
+        let refused_s = match self
+            .streak
+            .judge(cycle_ns, refusal(limits, &force_body_n, in_air))
+        {
+            Judged::Take => {
+                self.last_good_w_n = Some(attitude.map_or(force_body_n, |q| q * force_body_n));
+                self.reason = None;
+                return Guarded::Flown(force_body_n);
+            }
+            Judged::Refuse { refused_for_s } => refused_for_s,
+        };
         let to_body = |w: Vector3<f64>| attitude.map_or(w, |q| q.inverse() * w);
         match self.last_good_w_n {
             Some(good) if refused_s <= limits.hold_s => Guarded::HeldLastGood(to_body(good)),
@@ -174,6 +157,7 @@ pub fn limits(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use voliro_runtime::plausibility::TRUSTED_AFTER;
 
     const MS: u64 = 1_000_000;
 
@@ -203,7 +187,7 @@ mod tests {
             // Held over: no failsafe yet.
             assert!(g.refusing() && g.degraded().is_none(), "{garbage}");
         }
-        assert_eq!(g.refused, 4);
+        assert_eq!(g.streak.refused, 4);
     }
 
     #[test]

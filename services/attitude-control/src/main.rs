@@ -187,7 +187,7 @@ impl Task for AttitudeControl {
             + self.setpoints.rejected()
             + self.commands.as_ref().map_or(0, |c| c.rejected())
             + self.refused_cycles
-            + self.force_guard.refused
+            + self.force_guard.streak.refused
     }
 
     fn degraded(&self) -> Option<String> {
@@ -224,7 +224,7 @@ impl AttitudeControl {
             (Guarded::Flown(_), true) => {
                 tracing::info!(
                     cycle_ns = cycle,
-                    refused = self.force_guard.refused,
+                    refused = self.force_guard.streak.refused,
                     "force setpoints plausible again: flown"
                 );
             }
@@ -232,7 +232,7 @@ impl AttitudeControl {
             (_, false) => tracing::warn!(
                 cycle_ns = cycle,
                 force_body_n = ?force.force_body_n,
-                reason = self.force_guard.last_refusal.unwrap_or(""),
+                reason = self.force_guard.streak.last_refusal.unwrap_or(""),
                 "force setpoint refused by physics"
             ),
             (_, true) => {}

@@ -248,6 +248,40 @@ fn garbage_force_setpoints_for_one_and_five_seconds_crash_nothing() {
     }
 }
 
+/// Finite garbage on attitude-control's wrench for 1 s, on three seeds: refused by physics (the
+/// allocator's wrench guard: beyond twice the actuators' reach) and answered with the last
+/// command, open-loop, for the whole second; after 0.5 s the allocator is Degraded, which the
+/// commander takes as an actuator failure: it holds (and lands if that lasts 5 s; one that
+/// clears leaves it holding for the operator). Before, the allocation flew the garbage it
+/// saturated: 1.35 m off and a crash (seed 7). Five seconds of it still crash: the last command
+/// held open-loop for 5 s is not flight (ARCHITECTURE.md, "Garbage refused by physics").
+#[test]
+fn garbage_wrench_setpoints_for_one_second_crash_nothing() {
+    let config = config_copy("garbage-wrench");
+    let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).unwrap();
+    let name = "hover-garbage-wrench-1s";
+    std::fs::write(
+        config.join(format!("scenarios/{name}.toml")),
+        format!(
+            "{hover}\n[[fault]]\nat_s = 10.0\nfor_s = 1.0\ntarget = \"allocator:control/wrench_setpoint\"\nkind = \"garbage\"\n"
+        ),
+    )
+    .unwrap();
+    for seed in [2018, 7, 11] {
+        let dir = scratch_dir(&format!("{name}-{seed}"));
+        let json = fly_with(&config, name, seed, &dir);
+        check_safe(name, &json);
+        // The drift of a second of the last command, open-loop: 0.11-0.25 m on these seeds.
+        let error_m = number(&json, "in_air_max_position_error_m");
+        eprintln!("{name} seed {seed}: {error_m} m");
+        assert!(error_m < 0.4, "{name} seed {seed}: {error_m} m: {json}");
+        let log = std::fs::read_to_string(dir.join("allocator.log")).unwrap();
+        assert!(log.contains("far beyond what the actuators produce"), "{name}");
+        let reaction = json["faults"][0]["reaction"].as_str().unwrap_or("");
+        assert!(reaction.contains("Hold (actuator failed)"), "{name}: {reaction}");
+    }
+}
+
 /// Issue 8's first row: the closed loop with a motion capture noisier than the estimator's
 /// config says (2 mm / 0.5° instead of 1 mm / 0.115°). It crashed (5.4 m error) before the
 /// estimator measured the noise itself.

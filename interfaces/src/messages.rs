@@ -206,6 +206,9 @@ pub enum FailsafeCause {
     /// The operator's emergency stop (`voliro kill`, MAV_CMD_COMPONENT_ARM_DISARM with the
     /// force code): the rotors stop, in the air too. The only zero thrust in the air.
     Killed,
+    /// After a flight the vehicle lies on the ground, stopped, tilted over or far below its
+    /// setpoint (it fell): disarmed, so that its rotors do not run against the ground.
+    Crashed,
 }
 
 /// The position controller's output: the force the body must produce.

@@ -276,9 +276,15 @@ fn garbage_wrench_setpoints_for_one_second_crash_nothing() {
         eprintln!("{name} seed {seed}: {error_m} m");
         assert!(error_m < 0.4, "{name} seed {seed}: {error_m} m: {json}");
         let log = std::fs::read_to_string(dir.join("allocator.log")).unwrap();
-        assert!(log.contains("far beyond what the actuators produce"), "{name}");
+        assert!(
+            log.contains("far beyond what the actuators produce"),
+            "{name}"
+        );
         let reaction = json["faults"][0]["reaction"].as_str().unwrap_or("");
-        assert!(reaction.contains("Hold (actuator failed)"), "{name}: {reaction}");
+        assert!(
+            reaction.contains("Hold (actuator failed)"),
+            "{name}: {reaction}"
+        );
     }
 }
 

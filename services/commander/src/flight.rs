@@ -84,6 +84,13 @@ pub struct FlightConfig {
     pub takeoff_speed_m_s: f64,
     /// The operator's take-off: the highest it climbs to above where the vehicle armed, m.
     pub takeoff_max_altitude_m: f64,
+    /// Crash: after lift-off, outside a landing, the vehicle within `touchdown_max_height_m` of
+    /// where it armed, slower than `touchdown_speed_m_s`, and tilted beyond this, degrees...
+    pub crash_tilt_deg: f64,
+    /// ...or this far below its setpoint, m...
+    pub crash_setpoint_gap_m: f64,
+    /// ...for this long, s: disarmed.
+    pub crash_detect_s: f64,
 }
 
 /// A key of `commander.toml` whose value cannot be.
@@ -113,6 +120,9 @@ impl FlightConfig {
             ("estimate_lost_s", self.estimate_lost_s),
             ("takeoff_speed_m_s", self.takeoff_speed_m_s),
             ("takeoff_max_altitude_m", self.takeoff_max_altitude_m),
+            ("crash_tilt_deg", self.crash_tilt_deg),
+            ("crash_setpoint_gap_m", self.crash_setpoint_gap_m),
+            ("crash_detect_s", self.crash_detect_s),
         ];
         let non_negative = [
             ("mocap_loss_hold_s", self.mocap_loss_hold_s),
@@ -235,6 +245,8 @@ pub enum Cause {
     ActuatorFailed,
     MocapLost,
     EstimateUnusable,
+    /// Lying on the ground after a fall: disarmed.
+    Crashed,
     /// The operator's emergency stop.
     Killed,
 }
@@ -341,6 +353,9 @@ pub struct Flight {
     restored: bool,
     /// Since when the estimate has been Tracking without a break, ns.
     tracking_since_ns: Option<u64>,
+    /// Since when the vehicle has lain on the ground like a crashed one (not handed over: a
+    /// successor starts the count again).
+    lying_since_ns: Option<u64>,
     /// The first pre-arm check that failed at the last look, for the status and the log.
     prearm_failure: Option<String>,
     /// The previous cycle's stack time, ns.
@@ -382,6 +397,7 @@ impl Flight {
             }),
             restored: false,
             tracking_since_ns: None,
+            lying_since_ns: None,
             prearm_failure: Some("no cycle has run yet".into()),
             last_step_ns: None,
             offboard: None,
@@ -597,6 +613,8 @@ impl Flight {
         if self.state.phase == Phase::Land {
             self.wait_for_the_vehicle(now_ns, estimate.as_ref());
             self.watch_touchdown(now_ns, estimate, quality, &mut transitions);
+        } else {
+            self.watch_for_a_crash(now_ns, estimate, quality, &mut transitions);
         }
         self.last_step_ns = Some(now_ns);
 

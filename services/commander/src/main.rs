@@ -133,6 +133,7 @@ fn failsafe_cause(cause: Cause) -> FailsafeCause {
         Cause::EstimateStale => FailsafeCause::EstimateStale,
         Cause::StateLost => FailsafeCause::StateLost,
         Cause::Killed => FailsafeCause::Killed,
+        Cause::Crashed => FailsafeCause::Crashed,
     }
 }
 
@@ -149,6 +150,7 @@ fn cause_of(cause: FailsafeCause) -> Cause {
         FailsafeCause::EstimateStale => Cause::EstimateStale,
         FailsafeCause::StateLost => Cause::StateLost,
         FailsafeCause::Killed => Cause::Killed,
+        FailsafeCause::Crashed => Cause::Crashed,
     }
 }
 

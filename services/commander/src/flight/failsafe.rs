@@ -250,4 +250,49 @@ impl Flight {
             transitions.push(self.disarm(now_ns, cause, "touchdown: disarmed".into()));
         }
     }
+
+    /// A vehicle that fell lies on the ground with its rotors fighting it: position control
+    /// asks for the setpoint far above, or the attitude controller for the attitude it lost.
+    /// After lift-off, outside a landing (which has its own touchdown), lying there (within
+    /// `touchdown_max_height_m` of where it armed, stopped) tilted over or far below its
+    /// setpoint for `crash_detect_s` is a crash: it is disarmed, as PX4 does. Voliro flies at
+    /// any attitude, but not tilted over a few centimetres above the ground.
+    pub(super) fn watch_for_a_crash(
+        &mut self,
+        now_ns: u64,
+        estimate: Option<EstimateView>,
+        quality: EstimateQuality,
+        transitions: &mut Vec<Transition>,
+    ) {
+        let judged = self.state.armed
+            && self.state.in_air
+            && self.state.phase != Phase::Takeoff
+            && !matches!(quality, EstimateQuality::Unusable | EstimateQuality::Stale);
+        let Some(e) = estimate.filter(|_| judged) else {
+            self.lying_since_ns = None;
+            return;
+        };
+        let height_m = self.state.armed_position_m.z - e.position_m.z;
+        let below_setpoint_m = e.position_m.z - self.sample(now_ns).position_m.z;
+        let body_up = e.attitude * nalgebra::Vector3::new(0.0, 0.0, -1.0);
+        let tilt_deg = (-body_up.z).clamp(-1.0, 1.0).acos().to_degrees();
+        let lying = height_m < self.config.touchdown_max_height_m
+            && e.velocity_m_s.norm() < self.config.touchdown_speed_m_s
+            && (tilt_deg > self.config.crash_tilt_deg
+                || below_setpoint_m > self.config.crash_setpoint_gap_m);
+        if !lying {
+            self.lying_since_ns = None;
+            return;
+        }
+        let since_ns = *self.lying_since_ns.get_or_insert(now_ns);
+        if seconds(now_ns - since_ns) >= self.config.crash_detect_s {
+            self.lying_since_ns = None;
+            let why = format!(
+                "crashed: on the ground ({height_m:.2} m up, tilted {tilt_deg:.0}°, {below_setpoint_m:.2} m below its setpoint) for {:.1} s: disarmed",
+                self.config.crash_detect_s
+            );
+            tracing::error!(%why, "crash detected");
+            transitions.push(self.disarm(now_ns, Cause::Crashed, why));
+        }
+    }
 }

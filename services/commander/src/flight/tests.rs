@@ -442,3 +442,67 @@ fn a_fresh_commander_in_the_air_holds_where_the_vehicle_is_then_lands() {
     let (out, _) = f.step(MS, &on_track(ground, 0, EstimateQuality::Usable));
     assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
 }
+
+/// The estimate of a vehicle that fell and lies at `at`, stopped, with `attitude`.
+fn lying(at: Vector3<f64>, cycle_ns: u64, attitude: UnitQuaternion<f64>) -> Observation {
+    let mut seen = on_track(at, cycle_ns, EstimateQuality::Usable);
+    if let Some(e) = seen.estimate.as_mut() {
+        e.attitude = attitude;
+    }
+    seen
+}
+
+#[test]
+fn a_vehicle_that_fell_is_disarmed_on_the_ground_and_only_after_a_second_of_lying_there() {
+    // In the air at 1.5 m (the mission's hold), then on the ground: first upright below its
+    // setpoint, then tipped over.
+    let ground = Vector3::new(0.0, 0.0, -0.15);
+    let tipped = UnitQuaternion::from_euler_angles(80f64.to_radians(), 0.0, 0.0);
+    for attitude in [UnitQuaternion::identity(), tipped] {
+        let mut f = flight(0.0);
+        let out = fly(&mut f, 0, 7_000 * MS, |_| EstimateQuality::Usable);
+        assert!(out.armed && out.in_air);
+        let mut now = 7_001 * MS;
+        // Lying there for less than crash_detect_s: still armed.
+        while now < 7_001 * MS + 900 * MS {
+            let (out, _) = f.step(now, &lying(ground, now - MS, attitude));
+            assert!(out.armed, "disarmed after {} ms", (now - 7_001 * MS) / MS);
+            now += MS;
+        }
+        let mut disarmed = None;
+        while now < 7_001 * MS + 1_200 * MS && disarmed.is_none() {
+            let (out, transitions) = f.step(now, &lying(ground, now - MS, attitude));
+            if !out.armed {
+                disarmed = Some((out, transitions));
+            }
+            now += MS;
+        }
+        let (out, transitions) = disarmed.expect("never disarmed lying on the ground");
+        assert_eq!((out.cause, out.in_air), (Cause::Crashed, false));
+        assert!(transitions.iter().any(|t| t.why.contains("crashed")));
+    }
+}
+
+#[test]
+fn a_vehicle_tilted_in_the_air_or_on_its_way_up_is_not_a_crash() {
+    // Upside down at the mission's height: flying, never a crash.
+    let mut f = flight(0.0);
+    fly(&mut f, 0, 7_000 * MS, |_| EstimateQuality::Usable);
+    let up = Vector3::new(0.0, 0.0, -1.5);
+    let flipped = UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0);
+    for k in 0..3_000 {
+        let now = 7_001 * MS + k * MS;
+        let (out, _) = f.step(now, &lying(up, now - MS, flipped));
+        assert!(out.armed, "disarmed upside down in the air");
+    }
+    // Armed on the ground and not yet lifted off (the setpoint climbs away from it): waiting
+    // for the thrust, not crashed.
+    let mut f = flight(0.0);
+    fly(&mut f, 0, 1_000 * MS, |_| EstimateQuality::Usable);
+    let ground = Vector3::new(0.0, 0.0, -0.15);
+    for k in 0..5_000 {
+        let now = 1_001 * MS + k * MS;
+        let (out, _) = f.step(now, &lying(ground, now - MS, UnitQuaternion::identity()));
+        assert!(out.armed, "disarmed before lift-off");
+    }
+}

@@ -13,6 +13,50 @@
 /// The variable a launcher sets.
 pub const PRIORITY_ENV: &str = "VOLIRO_REALTIME_PRIORITY";
 
+/// Whether this process runs `SCHED_FIFO`, by [`apply_from_env`] or by its systemd unit's
+/// `CPUSchedulingPolicy=fifo`: a real-time process also locks its memory before its loop
+/// ([`lock_memory`]).
+pub fn granted() -> bool {
+    // SAFETY: a plain system call on the calling thread.
+    unsafe { libc::sched_getscheduler(0) == libc::SCHED_FIFO }
+}
+
+/// How much of the stack a real-time loop touches up front, so that its first deep call does
+/// not page-fault mid-cycle.
+const PREFAULT_STACK_BYTES: usize = 256 * 1024;
+
+/// A real-time process, once its ports are open and before its first cycle: every page it has
+/// mapped (code, heap, the iceoryx2 segments of its ports) is made resident and locked
+/// (`mlockall(MCL_CURRENT)`), and the first 256 KiB of its stack is touched. A page fault in
+/// the loop is a disk read or a zeroing at the worst moment; under memory pressure a page
+/// of the loop's code can be evicted. MCL_FUTURE is not asked for: a mapping made later (a
+/// port opened late, a peer's segment) would then fail outright under RLIMIT_MEMLOCK instead
+/// of only faulting once. Returns the resident size locked, bytes; an error is the kernel's
+/// refusal (RLIMIT_MEMLOCK, no CAP_IPC_LOCK), which the caller reports and survives.
+pub fn lock_memory() -> std::io::Result<u64> {
+    prefault_stack();
+    // SAFETY: mlockall has no memory-safety preconditions.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    let status = std::fs::read_to_string("/proc/self/status")?;
+    let locked_kb = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmLck:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .unwrap_or(0);
+    Ok(locked_kb * 1024)
+}
+
+#[inline(never)]
+fn prefault_stack() {
+    let mut touched = [0u8; PREFAULT_STACK_BYTES];
+    for page in touched.chunks_mut(4096) {
+        page[0] = 1;
+    }
+    std::hint::black_box(&touched);
+}
+
 /// What [`apply_from_env`] did.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Scheduling {

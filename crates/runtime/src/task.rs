@@ -215,6 +215,19 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
     shutdown_requested();
     task.on_start()?;
     hook.start(task, &mut health)?;
+    if crate::realtime::granted() {
+        // The start-up work is done (ports open, state taken): no page fault from here on.
+        match crate::realtime::lock_memory() {
+            Ok(bytes) => tracing::info!(
+                locked_mib = bytes as f64 / (1024.0 * 1024.0),
+                "memory locked before the first cycle"
+            ),
+            Err(e) => tracing::warn!(
+                error = %e,
+                "cannot lock the memory (RLIMIT_MEMLOCK, CAP_IPC_LOCK): a page fault may stall a cycle"
+            ),
+        }
+    }
     health.state = HealthState::Running;
     health.publish()?;
     systemd.ready();

@@ -8,7 +8,8 @@
 //! - `Restart=`, `StartLimitBurst=`/`StartLimitIntervalSec=` come from its restart policy.
 //! - `After=`/`Wants=` come from the graph: a process starts after the producers of the topics
 //!   it triggers on and reads.
-//! - `CPUSchedulingPolicy=fifo` at its `realtime_priority`.
+//! - `CPUSchedulingPolicy=fifo` at its `realtime_priority`, and `LimitMEMLOCK=infinity` for the
+//!   memory it locks before its first cycle.
 //! - It runs as the unprivileged user `voliro`, never root; logs go to the journal.
 //! - A swappable process starts with `--resume`, after `voliro-keeper.service`, which keeps
 //!   its handover state: a unit systemd restarts resumes from its dead instance's last cycle.
@@ -165,6 +166,9 @@ fn service(stack: &StackConfig, p: &ProcessConfig, running: &[&str], o: &UnitOpt
     if let Some(priority) = p.realtime_priority {
         let _ = writeln!(unit, "CPUSchedulingPolicy=fifo");
         let _ = writeln!(unit, "CPUSchedulingPriority={priority}");
+        // A real-time process locks its memory before its first cycle (`voliro_runtime::
+        // realtime::lock_memory`); as an unprivileged user it needs the limit lifted.
+        let _ = writeln!(unit, "LimitMEMLOCK=infinity");
     }
     let _ = writeln!(unit, "StandardOutput=journal");
     let _ = writeln!(unit, "StandardError=journal");

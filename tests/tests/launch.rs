@@ -189,6 +189,46 @@ impl Drop for Launched {
     }
 }
 
+/// The newest health report of `process` in `namespace` (waits up to 5 s for one).
+fn health_of(namespace: &str, process: &str) -> voliro_runtime::prelude::interfaces::Health {
+    use voliro_runtime::prelude::*;
+    let bus = Bus::open(
+        "launch-test",
+        &ServiceArgs::new(config_dir(), namespace.to_string()),
+    )
+    .unwrap();
+    let mut health = bus.subscriber(interfaces::HEALTH, 256).unwrap();
+    let start = Instant::now();
+    loop {
+        let mut found = None;
+        health
+            .receive_each(|h| {
+                if voliro_runtime::text::text(&h.name) == process {
+                    found = Some(*h);
+                }
+            })
+            .unwrap();
+        if let Some(h) = found {
+            return h;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "no health from {process}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn alive(pid: u64) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|stat| {
+        !matches!(
+            stat.rsplit_once(')')
+                .map(|(_, r)| r.trim_start().chars().next()),
+            Some(Some('Z' | 'X'))
+        )
+    })
+}
+
 #[test]
 fn a_launched_stack_survives_a_swap_and_a_kill_and_answers_no_cycle_twice() {
     let stack = Launched::start("launch", &config_dir());
@@ -210,6 +250,26 @@ fn a_launched_stack_survives_a_swap_and_a_kill_and_answers_no_cycle_twice() {
     let new = Launched::pid_of(&after_swap, "attitude-control");
     assert_ne!(old, new);
     assert_eq!(outcome["new_pid"].as_u64(), Some(new));
+    // The old instance is gone, not publishing beside the new one: it exits by itself after
+    // the handover, and the allocator takes no wrench of a second instance (each one it
+    // refuses, a repeated cycle or an older epoch, counts in its `duplicate_inputs`).
+    let start = Instant::now();
+    while alive(old) {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the old attitude-control (pid {old}) still runs after the swap"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let before_s = health_of(&ns, "allocator").duplicate_inputs;
+    std::thread::sleep(Duration::from_secs(1));
+    let after_s = health_of(&ns, "allocator").duplicate_inputs;
+    assert_eq!(
+        before_s,
+        after_s,
+        "the allocator refused {} wrenches of another instance in a second",
+        after_s - before_s
+    );
     // A crash of the swapped-in instance: restarted, with its state.
     unsafe { libc::kill(new as i32, libc::SIGKILL) };
     let start = Instant::now();

@@ -70,6 +70,58 @@ pub struct PositionControlConfig {
     /// The largest contact force a setpoint may ask for, N; a larger one is refused.
     #[serde(default = "default_max_contact_force_n")]
     pub max_contact_force_n: f64,
+    /// The envelope a pose setpoint must lie in (`SetpointEnvelope`): its position within this
+    /// distance of the estimate, m...
+    pub setpoint_max_distance_m: f64,
+    /// ...its velocity below this, m/s...
+    pub setpoint_max_speed_m_s: f64,
+    /// ...and its acceleration below this, m/s². Outside it, the last good setpoint is flown.
+    pub setpoint_max_accel_m_s2: f64,
+}
+
+/// What a pose setpoint can be: the commander's references are smooth (minimum-jerk
+/// keyframes, rate-limited offboard targets, landings from where the vehicle is), so they lie
+/// near the vehicle and within what it can fly. A setpoint far outside (a corrupted message
+/// whose quaternion survived, a bug upstream) is refused, and position control flies on the
+/// last good one: closed loop, held at rest once it is `setpoint_max_age_s` old, as for
+/// setpoints that stop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetpointEnvelope {
+    pub max_distance_m: f64,
+    pub max_speed_m_s: f64,
+    pub max_accel_m_s2: f64,
+}
+
+impl SetpointEnvelope {
+    pub fn of(config: &PositionControlConfig) -> Self {
+        Self {
+            max_distance_m: config.setpoint_max_distance_m,
+            max_speed_m_s: config.setpoint_max_speed_m_s,
+            max_accel_m_s2: config.setpoint_max_accel_m_s2,
+        }
+    }
+
+    /// Why a setpoint at `position_m` with `velocity_m_s` and `acceleration_m_s2` cannot be
+    /// meant for a vehicle at `estimate_m`, if it cannot.
+    pub fn refusal(
+        &self,
+        position_m: &Vector3<f64>,
+        velocity_m_s: &Vector3<f64>,
+        acceleration_m_s2: &Vector3<f64>,
+        estimate_m: &Vector3<f64>,
+    ) -> Option<&'static str> {
+        let distance_m = (position_m - estimate_m).norm();
+        if !(distance_m <= self.max_distance_m) {
+            return Some("a position far from the vehicle");
+        }
+        if !(velocity_m_s.norm() <= self.max_speed_m_s) {
+            return Some("a velocity beyond the envelope");
+        }
+        if !(acceleration_m_s2.norm() <= self.max_accel_m_s2) {
+            return Some("an acceleration beyond the envelope");
+        }
+        None
+    }
 }
 
 fn default_observer_time_constant_s() -> f64 {
@@ -129,6 +181,9 @@ impl PositionControlConfig {
             ("external_force_limit_n", self.external_force_limit_n),
             ("contact_damping_per_s", self.contact_damping_per_s),
             ("max_contact_force_n", self.max_contact_force_n),
+            ("setpoint_max_distance_m", self.setpoint_max_distance_m),
+            ("setpoint_max_speed_m_s", self.setpoint_max_speed_m_s),
+            ("setpoint_max_accel_m_s2", self.setpoint_max_accel_m_s2),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ConfigError {
@@ -636,7 +691,34 @@ mod tests {
             contact_force_control: false,
             contact_damping_per_s: 4.5,
             max_contact_force_n: 15.0,
+            setpoint_max_distance_m: 3.0,
+            setpoint_max_speed_m_s: 5.0,
+            setpoint_max_accel_m_s2: 20.0,
         }
+    }
+
+    #[test]
+    fn a_setpoint_near_the_vehicle_is_flown_and_one_far_outside_is_refused_with_its_reason() {
+        let envelope = SetpointEnvelope::of(&config());
+        let at = Vector3::new(0.0, 0.0, -1.5);
+        let zero = Vector3::zeros();
+        let near = Vector3::new(0.3, 0.0, -1.2);
+        assert_eq!(
+            envelope.refusal(&near, &Vector3::new(1.0, 0.0, 0.0), &zero, &at),
+            None
+        );
+        let far = Vector3::new(1e6, 0.0, -1.5);
+        assert_eq!(
+            envelope.refusal(&far, &zero, &zero, &at),
+            Some("a position far from the vehicle")
+        );
+        let fast = Vector3::new(0.0, 40.0, 0.0);
+        assert_eq!(
+            envelope.refusal(&near, &fast, &zero, &at),
+            Some("a velocity beyond the envelope")
+        );
+        let nan = Vector3::new(f64::NAN, 0.0, 0.0);
+        assert!(envelope.refusal(&near, &zero, &nan, &at).is_some());
     }
 
     fn at_rest(attitude: UnitQuaternion<f64>) -> PositionState {

@@ -6,7 +6,7 @@ use std::time::Duration;
 use anyhow::Context;
 use voliro_position_control::{
     contact_reference, reference_for_age, ObserverState, PositionControlConfig, PositionController,
-    PositionReference, PositionState,
+    PositionReference, PositionState, SetpointEnvelope,
 };
 use voliro_runtime::convert::array;
 use voliro_runtime::convert::{is_unit_quaternion, quaternion, vector, wxyz};
@@ -40,6 +40,10 @@ struct PositionControl {
     refused_cycles: u64,
     /// The largest contact force a setpoint may ask for, N.
     max_contact_force_n: f64,
+    /// Pose setpoints outside it are refused (`SetpointEnvelope`), and the last good one flown.
+    envelope: SetpointEnvelope,
+    last_good_setpoint: Option<PoseSetpoint>,
+    refused_setpoints: u64,
     /// Whether the last cycle held the observer's estimate at its limit (for the log).
     observer_limited: bool,
     setpoints: Subscriber<PoseSetpoint>,
@@ -73,6 +77,42 @@ impl PositionControl {
     /// A cycle whose inputs or result are refused: the last force goes out again (so that the
     /// chain still answers the cycle), and the refusal is counted. Without one yet: the blind
     /// descent in the air, else nothing.
+    /// A pose setpoint that is malformed (no unit quaternion) or outside the envelope is
+    /// refused, and the last good one is flown instead: closed loop, and held at rest once it is
+    /// `setpoint_max_age_s` old. None: none good yet.
+    fn judge_setpoint(
+        &mut self,
+        sp: PoseSetpoint,
+        estimate: &StateEstimate,
+        cycle: u64,
+    ) -> Option<PoseSetpoint> {
+        let refusal = if !is_unit_quaternion(&sp.attitude_q_wxyz) {
+            Some("no unit quaternion")
+        } else {
+            self.envelope.refusal(
+                &vector(&sp.position_m),
+                &vector(&sp.velocity_m_s),
+                &vector(&sp.acceleration_m_s2),
+                &vector(&estimate.position_m),
+            )
+        };
+        let Some(why) = refusal else {
+            self.last_good_setpoint = Some(sp);
+            return Some(sp);
+        };
+        self.refused_setpoints += 1;
+        // A burst of garbage is a thousand a second: the 1st, 2nd, 4th ... are logged.
+        if self.refused_setpoints.is_power_of_two() {
+            tracing::warn!(
+                cycle_ns = cycle,
+                reason = why,
+                refused_so_far = self.refused_setpoints,
+                "pose setpoint refused: flying the last good one"
+            );
+        }
+        self.last_good_setpoint
+    }
+
     fn hold_last(
         &mut self,
         estimate: &StateEstimate,
@@ -142,11 +182,10 @@ impl Task for PositionControl {
         let setpoint = self.setpoints.cycle_input(cycle, self.lockstep_timeout)?;
         // Finite is not enough: garbage in every value is finite too. The estimator publishes
         // unit quaternions; anything else is malformed, and so is an output that is not finite.
-        if !is_unit_quaternion(&estimate.attitude_q_wxyz)
-            || setpoint.is_some_and(|sp| !is_unit_quaternion(&sp.attitude_q_wxyz))
-        {
-            return self.hold_last(estimate, cycle, "a malformed estimate or setpoint");
+        if !is_unit_quaternion(&estimate.attitude_q_wxyz) {
+            return self.hold_last(estimate, cycle, "a malformed estimate");
         }
+        let setpoint = setpoint.and_then(|sp| self.judge_setpoint(sp, estimate, cycle));
         let contact = match setpoint
             .map(|sp| {
                 contact_reference(
@@ -263,7 +302,7 @@ impl Task for PositionControl {
     }
 
     fn rejected_inputs(&self) -> u64 {
-        self.setpoints.rejected() + self.refused_cycles
+        self.setpoints.rejected() + self.refused_cycles + self.refused_setpoints
     }
 
     fn degraded(&self) -> Option<String> {
@@ -343,6 +382,9 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         last_force_body_n: None,
         refused_cycles: 0,
         max_contact_force_n: config.max_contact_force_n,
+        envelope: SetpointEnvelope::of(&config),
+        last_good_setpoint: None,
+        refused_setpoints: 0,
         observer_limited: false,
         controller: PositionController::new(config, vehicle.mass_kg),
         setpoints: bus.waking_subscriber(interfaces::POSE_SETPOINT, 4)?,

@@ -110,14 +110,15 @@ impl SetpointEnvelope {
         acceleration_m_s2: &Vector3<f64>,
         estimate_m: &Vector3<f64>,
     ) -> Option<&'static str> {
-        let distance_m = (position_m - estimate_m).norm();
-        if !(distance_m <= self.max_distance_m) {
+        // A NaN is within no bound: `within` is false for it.
+        let within = |value: f64, bound: f64| value.is_finite() && value <= bound;
+        if !within((position_m - estimate_m).norm(), self.max_distance_m) {
             return Some("a position far from the vehicle");
         }
-        if !(velocity_m_s.norm() <= self.max_speed_m_s) {
+        if !within(velocity_m_s.norm(), self.max_speed_m_s) {
             return Some("a velocity beyond the envelope");
         }
-        if !(acceleration_m_s2.norm() <= self.max_accel_m_s2) {
+        if !within(acceleration_m_s2.norm(), self.max_accel_m_s2) {
             return Some("an acceleration beyond the envelope");
         }
         None

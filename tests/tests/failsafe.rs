@@ -8,11 +8,21 @@ use std::path::Path;
 
 use voliro_system_tests::*;
 
-/// Flies a shipped scenario and checks what holds for every failsafe case.
-fn fly_case(scenario: &str) -> (serde_json::Value, std::path::PathBuf) {
-    let (json, dir) = fly(scenario, 2018, "failsafe");
-    check_safe(scenario, &json);
-    (json, dir)
+/// Every failsafe case flies these seeds: each seed draws other sensor noise, wind and
+/// actuator errors, so a bound that holds on one seed only is found out.
+const SEEDS: [u64; 3] = [2018, 7, 11];
+
+/// Flies a shipped scenario on every seed of [`SEEDS`] and checks what holds for every
+/// failsafe case: (seed, the run's JSON, its log directory) for each.
+fn fly_cases(scenario: &str) -> Vec<(u64, serde_json::Value, std::path::PathBuf)> {
+    SEEDS
+        .iter()
+        .map(|&seed| {
+            let (json, dir) = fly(scenario, seed, "failsafe");
+            check_safe(&format!("{scenario} seed {seed}"), &json);
+            (seed, json, dir)
+        })
+        .collect()
 }
 
 fn check_safe(scenario: &str, json: &serde_json::Value) {
@@ -44,74 +54,91 @@ fn column(dir: &Path, file: &str, name: &str) -> Vec<(f64, f64)> {
 
 #[test]
 fn a_mission_ends_in_a_landing_and_a_disarm() {
-    let (json, dir) = fly_case("hover");
-    assert_eq!(json["ended_on_ground"], true, "{json}");
-    let rotor_1 = column(&dir, "actuators.csv", "n_cmd_1_rad_s");
-    let (_, last) = *rotor_1.last().unwrap();
-    assert_eq!(last, 0.0, "disarmed at the end: rotors stopped");
+    for (seed, json, dir) in fly_cases("hover") {
+        assert_eq!(json["ended_on_ground"], true, "seed {seed}: {json}");
+        let rotor_1 = column(&dir, "actuators.csv", "n_cmd_1_rad_s");
+        let (_, last) = *rotor_1.last().unwrap();
+        assert_eq!(
+            last, 0.0,
+            "seed {seed}: disarmed at the end: rotors stopped"
+        );
+    }
 }
 
 #[test]
 fn arming_late_takes_off_without_a_jump() {
-    let (late, dir) = fly_case("hover-arm-late");
-    let (on_time, _) = fly("hover", 2018, "arm-reference");
-    // Disarmed on the ground for the first 10 s: every rotor stopped.
-    let rotor_1 = column(&dir, "actuators.csv", "n_cmd_1_rad_s");
-    assert!(rotor_1
-        .iter()
-        .filter(|(t, _)| *t < 9.99)
-        .all(|(_, n)| *n == 0.0));
-    assert!(
-        rotor_1.iter().any(|(t, n)| *t > 10.0 && *n > 0.0),
-        "it armed"
-    );
-    // The take-off after 10 s on the ground tracks as well as one armed at once: no wound-up
-    // integrator, no clock that started at the first IMU sample.
-    let late_max = number(&late, "in_air_max_position_error_m");
-    let on_time_max = number(&on_time, "in_air_max_position_error_m");
-    assert!(
-        late_max <= on_time_max + 0.005,
-        "{late_max} m against {on_time_max} m"
-    );
-    assert_eq!(late["ended_on_ground"], true);
+    for (seed, late, dir) in fly_cases("hover-arm-late") {
+        let (on_time, _) = fly("hover", seed, "arm-reference");
+        // Disarmed on the ground for the first 10 s: every rotor stopped.
+        let rotor_1 = column(&dir, "actuators.csv", "n_cmd_1_rad_s");
+        assert!(rotor_1
+            .iter()
+            .filter(|(t, _)| *t < 9.99)
+            .all(|(_, n)| *n == 0.0));
+        assert!(
+            rotor_1.iter().any(|(t, n)| *t > 10.0 && *n > 0.0),
+            "seed {seed}: it armed"
+        );
+        // The take-off after 10 s on the ground tracks as well as one armed at once: no
+        // wound-up integrator, no clock that started at the first IMU sample.
+        let late_max = number(&late, "in_air_max_position_error_m");
+        let on_time_max = number(&on_time, "in_air_max_position_error_m");
+        assert!(
+            late_max <= on_time_max + 0.005,
+            "seed {seed}: {late_max} m against {on_time_max} m"
+        );
+        assert_eq!(late["ended_on_ground"], true, "seed {seed}");
+    }
 }
 
 #[test]
 fn mocap_lost_for_two_seconds_is_held_through() {
-    let (json, _) = fly_case("hover-mocap-loss-2s");
-    assert_eq!(
-        json["ended_on_ground"], true,
-        "the mission resumed and landed: {json}"
-    );
-    assert!(
-        number(&json, "in_air_max_position_error_m") < 0.10,
-        "{json}"
-    );
+    for (seed, json, _) in fly_cases("hover-mocap-loss-2s") {
+        assert_eq!(
+            json["ended_on_ground"], true,
+            "seed {seed}: the mission resumed and landed: {json}"
+        );
+        assert!(
+            number(&json, "in_air_max_position_error_m") < 0.10,
+            "seed {seed}: {json}"
+        );
+    }
 }
 
 #[test]
 fn mocap_lost_for_ten_seconds_lands_on_dead_reckoning() {
-    let (json, _) = fly_case("hover-mocap-loss-10s");
-    assert_eq!(json["ended_on_ground"], true, "it landed: {json}");
+    for (seed, json, _) in fly_cases("hover-mocap-loss-10s") {
+        assert_eq!(
+            json["ended_on_ground"], true,
+            "seed {seed}: it landed: {json}"
+        );
+    }
 }
 
 #[test]
 fn a_mocap_jump_neither_cuts_the_thrust_nor_crashes() {
-    let (json, _) = fly_case("hover-mocap-jump");
-    // The vehicle follows the mocap's frame: a 5 cm jump there and back moves it 5 cm each way,
-    // with the transients of the hold and of the estimator's slide on top.
-    assert!(
-        number(&json, "in_air_max_position_error_m") < 0.20,
-        "{json}"
-    );
+    for (seed, json, _) in fly_cases("hover-mocap-jump") {
+        // The vehicle follows the mocap's frame: a 5 cm jump there and back moves it 5 cm each
+        // way, with the transients of the hold and of the estimator's slide on top.
+        assert!(
+            number(&json, "in_air_max_position_error_m") < 0.20,
+            "seed {seed}: {json}"
+        );
+    }
 }
 
 #[test]
 fn gyro_samples_refused_mid_flip_are_never_called_tracking() {
-    let (json, dir) = fly_case("flip-imu-refused");
+    for (seed, json, dir) in fly_cases("flip-imu-refused") {
+        eprintln!("seed {seed}");
+        refused_gyro_is_never_tracking(&json, &dir);
+    }
+}
+
+fn refused_gyro_is_never_tracking(json: &serde_json::Value, dir: &Path) {
     let fault = &json["faults"][0];
     let (from_s, to_s) = (number(fault, "start_s"), number(fault, "end_s"));
-    let tracking = column(&dir, "estimate.csv", "tracking");
+    let tracking = column(dir, "estimate.csv", "tracking");
     // From the first refused sample's cycle on to the fault's end, no estimate is Tracking.
     let during: Vec<_> = tracking
         .iter()
@@ -130,20 +157,25 @@ fn gyro_samples_refused_mid_flip_are_never_called_tracking() {
 
 #[test]
 fn the_commander_killed_mid_plus_resumes_the_mission() {
-    let (json, _) = fly_case("plus-commander-crash");
-    assert_eq!(json["kills"][0]["outcome"], "done", "{json}");
-    assert!(
-        number(&json, "in_air_max_position_error_m") < 0.05,
-        "{json}"
-    );
-    assert_eq!(json["ended_on_ground"], true);
+    for (seed, json, _) in fly_cases("plus-commander-crash") {
+        assert_eq!(json["kills"][0]["outcome"], "done", "seed {seed}: {json}");
+        assert!(
+            number(&json, "in_air_max_position_error_m") < 0.05,
+            "seed {seed}: {json}"
+        );
+        assert_eq!(json["ended_on_ground"], true, "seed {seed}");
+    }
 }
 
 #[test]
 fn hover_and_plus_fly_in_wind_with_turbulence() {
     for scenario in ["hover-wind", "plus-wind"] {
-        let (json, _) = fly_case(scenario);
-        assert_eq!(json["ended_on_ground"], true, "{scenario}: {json}");
+        for (seed, json, _) in fly_cases(scenario) {
+            assert_eq!(
+                json["ended_on_ground"], true,
+                "{scenario} seed {seed}: {json}"
+            );
+        }
     }
 }
 
@@ -175,10 +207,25 @@ fn garbage_and_nan_on_every_control_topic_never_reach_the_actuators() {
         }
     }
     std::fs::write(config.join("scenarios/hover-garbage.toml"), scenario).unwrap();
-    let dir = scratch_dir("garbage-nan-log");
-    let json = fly_with(&config, "hover-garbage", 2018, &dir);
-    check_safe("hover-garbage", &json);
-    assert_eq!(json["faults"].as_array().unwrap().len(), inputs.len() * 2);
+    for seed in SEEDS {
+        let dir = scratch_dir(&format!("garbage-nan-log-{seed}"));
+        let json = fly_with(&config, "hover-garbage", seed, &dir);
+        garbage_never_reaches_the_actuators(&json, &dir, inputs.len(), seed);
+        for (process, _) in inputs {
+            let log = std::fs::read_to_string(dir.join(format!("{process}.log"))).unwrap();
+            assert!(log.contains("refused"), "{process}: no refusal in its log");
+        }
+    }
+}
+
+fn garbage_never_reaches_the_actuators(
+    json: &serde_json::Value,
+    dir: &Path,
+    faults: usize,
+    seed: u64,
+) {
+    check_safe(&format!("hover-garbage seed {seed}"), json);
+    assert_eq!(json["faults"].as_array().unwrap().len(), faults * 2);
     let actuators = std::fs::read_to_string(dir.join("actuators.csv")).unwrap();
     let non_finite = actuators
         .split([',', '\n'])
@@ -187,10 +234,13 @@ fn garbage_and_nan_on_every_control_topic_never_reach_the_actuators() {
             v.contains("nan") || v.contains("inf")
         })
         .count();
-    assert_eq!(non_finite, 0, "non-finite values in actuators.csv");
+    assert_eq!(
+        non_finite, 0,
+        "seed {seed}: non-finite values in actuators.csv"
+    );
     assert!(
-        number(&json, "in_air_max_position_error_m") < 0.05,
-        "{json}"
+        number(json, "in_air_max_position_error_m") < 0.05,
+        "seed {seed}: {json}"
     );
     // Refused and held over: no failsafe followed (the only landing is the mission's own).
     let failsafes = [
@@ -201,12 +251,10 @@ fn garbage_and_nan_on_every_control_topic_never_reach_the_actuators() {
     ];
     for fault in json["faults"].as_array().unwrap() {
         let reaction = fault["reaction"].as_str().unwrap_or("");
-        assert!(!failsafes.iter().any(|f| reaction.contains(f)), "{fault}");
-    }
-    // Every stage counted what it refused: each one's log says so.
-    for (process, _) in inputs {
-        let log = std::fs::read_to_string(dir.join(format!("{process}.log"))).unwrap();
-        assert!(log.contains("refused"), "{process}: no refusal in its log");
+        assert!(
+            !failsafes.iter().any(|f| reaction.contains(f)),
+            "seed {seed}: {fault}"
+        );
     }
 }
 
@@ -227,7 +275,7 @@ fn garbage_force_setpoints_for_one_and_five_seconds_crash_nothing() {
             ),
         )
         .unwrap();
-        for seed in [2018, 7, 11] {
+        for seed in SEEDS {
             let dir = scratch_dir(&format!("{name}-{seed}"));
             let json = fly_with(&config, &name, seed, &dir);
             check_safe(&name, &json);
@@ -267,7 +315,7 @@ fn garbage_wrench_setpoints_for_one_second_crash_nothing() {
         ),
     )
     .unwrap();
-    for seed in [2018, 7, 11] {
+    for seed in SEEDS {
         let dir = scratch_dir(&format!("{name}-{seed}"));
         let json = fly_with(&config, name, seed, &dir);
         check_safe(name, &json);
@@ -310,9 +358,14 @@ fn a_mocap_noisier_than_the_config_says_is_still_flown_on() {
         "simulator.toml's mocap keys changed"
     );
     std::fs::write(&path, text).unwrap();
-    let dir = scratch_dir("noisy-mocap-log");
-    let json = fly_with(&config, "hover", 2018, &dir);
-    check_safe("hover with noisy mocap", &json);
-    assert_eq!(json["ended_on_ground"], true, "{json}");
-    assert!(number(&json, "position_rmse_m") < 0.02, "{json}");
+    for seed in SEEDS {
+        let dir = scratch_dir(&format!("noisy-mocap-log-{seed}"));
+        let json = fly_with(&config, "hover", seed, &dir);
+        check_safe(&format!("hover with noisy mocap, seed {seed}"), &json);
+        assert_eq!(json["ended_on_ground"], true, "seed {seed}: {json}");
+        assert!(
+            number(&json, "position_rmse_m") < 0.02,
+            "seed {seed}: {json}"
+        );
+    }
 }

@@ -350,6 +350,17 @@ fn bad_input_to_launch_and_swap_is_refused_and_changes_nothing_that_runs() {
         &["launch", "--namespace", &ns, "--duration-s", "5"],
         "already runs",
     );
+    // A second attitude-control started by hand beside the running one: it does not displace
+    // the instance that flies (the fence names the holder), and exits with the reason.
+    let stray = Command::new(bin_dir().join("attitude-control"))
+        .args(["--namespace", &ns, "--config-dir"])
+        .arg(config_dir())
+        .args(["--instance-id", "4242"])
+        .output()
+        .unwrap();
+    assert!(!stray.status.success(), "a second attitude-control started");
+    let stray_log = stderr_of(&stray);
+    assert!(stray_log.contains("holds control"), "{stray_log}");
     refused(
         &[
             "launch",

@@ -96,6 +96,10 @@ struct Shared {
     /// epoch. A page of shared memory that outlives any one instance is what a fence needs too,
     /// so it shares the bell's mapping, locking and clean-up.
     fence: AtomicU64,
+    /// Fence page: the holder's process (pid, and its start time since boot in clock ticks,
+    /// so that a reused pid is not taken for it).
+    fence_pid: AtomicU32,
+    fence_pid_start: AtomicU64,
 }
 
 const SIZE: usize = std::mem::size_of::<Shared>();
@@ -226,6 +230,12 @@ impl Doorbell {
     /// The fence word of a fence page (`crate::fence`).
     pub(crate) fn fence_word(&self) -> &AtomicU64 {
         &self.shared().fence
+    }
+
+    /// The holder's process on a fence page: its pid and start time.
+    pub(crate) fn fence_process(&self) -> (&AtomicU32, &AtomicU64) {
+        let shared = self.shared();
+        (&shared.fence_pid, &shared.fence_pid_start)
     }
 
     /// The sequence now: read it before looking for data, wait on it after finding none.

@@ -10,12 +10,15 @@
 //! - a takeover succeeds only from the instance that released control;
 //! - a reclaim succeeds only while the releasing instance still holds it.
 //!
-//! So a reclaim and a takeover can never both win. The winner stamps its epoch on every output
+//! So a reclaim and a takeover can never both win. A start does not displace a holder whose
+//! process still runs (a second instance started by hand beside a flying one): it waits a
+//! second for that process to end (a restart right after a kill), then refuses to start. The winner stamps its epoch on every output
 //! (`Header::epoch`); consumers take the newest epoch only (`ports::Subscriber`); the loser sees
 //! the word move and stops. The page is `/dev/shm/voliro_bell_<state service>_fence`, cleaned
 //! up with the namespace's bells; it outlives every instance, so epochs only grow within a run.
 
 use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
 
 use crate::doorbell::Doorbell;
 
@@ -37,6 +40,35 @@ impl Holder {
             instance_id: word as u32,
         }
     }
+}
+
+/// A holder that still runs, which a start does not displace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LiveHolder {
+    pub holder: Holder,
+    pub pid: u32,
+}
+
+/// How long a start waits for a live holder to end (a restart right after a kill) before it
+/// refuses.
+const LIVE_HOLDER_WAIT: Duration = Duration::from_secs(1);
+
+/// The start time of process `pid` since boot, in clock ticks (`/proc/<pid>/stat` field 22),
+/// if it runs; a zombie, dead but not yet reaped, does not run.
+fn start_time(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The fields after the parenthesised command name: state is the first (field 3).
+    let (_, rest) = stat.rsplit_once(')')?;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    if matches!(fields.first(), Some(&"Z") | Some(&"X")) {
+        return None;
+    }
+    fields.get(19)?.parse().ok()
+}
+
+/// Whether process `pid` still runs (a zombie does not).
+pub(crate) fn process_alive(pid: u32) -> bool {
+    start_time(pid).is_some()
 }
 
 /// One process's fence, as one of its instances sees it.
@@ -81,15 +113,38 @@ impl Fence {
                 instance_id: self.me,
             };
             match word.compare_exchange(current, next.word(), Ordering::SeqCst, Ordering::SeqCst) {
-                Ok(_) => return Ok(next.epoch),
+                Ok(_) => {
+                    let me = std::process::id();
+                    let (pid, start) = self.page.fence_process();
+                    start.store(start_time(me).unwrap_or(0), Ordering::SeqCst);
+                    pid.store(me, Ordering::SeqCst);
+                    return Ok(next.epoch);
+                }
                 Err(now) => current = now,
             }
         }
     }
 
-    /// A start or restart: control, whoever held it. Returns this instance's epoch.
-    pub fn claim(&self) -> u32 {
-        self.advance(|_| true).expect("a claim is always allowed")
+    /// The holder's process, if it is another one and still runs.
+    fn live_holder(&self) -> Option<LiveHolder> {
+        let (pid, start) = self.page.fence_process();
+        let (pid, start) = (pid.load(Ordering::SeqCst), start.load(Ordering::SeqCst));
+        let holder = self.holder();
+        let other = pid != 0 && pid != std::process::id() && holder.instance_id != self.me;
+        (other && start_time(pid) == Some(start)).then_some(LiveHolder { holder, pid })
+    }
+
+    /// A start or restart: control, unless another process holds it and still runs after
+    /// [`LIVE_HOLDER_WAIT`]. Returns this instance's epoch.
+    pub fn claim(&self) -> Result<u32, LiveHolder> {
+        let started = Instant::now();
+        while let Some(live) = self.live_holder() {
+            if started.elapsed() >= LIVE_HOLDER_WAIT {
+                return Err(live);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Ok(self.advance(|_| true).expect("a claim is always allowed"))
     }
 
     /// A takeover: control from `from`, only if it still holds it (in the epoch it released).
@@ -122,7 +177,7 @@ mod tests {
         let name = service("race");
         let old = Fence::open(&name, 1).unwrap();
         let new = Fence::open(&name, 2).unwrap();
-        let epoch = old.claim();
+        let epoch = old.claim().unwrap();
         assert!(old.holds(epoch));
         // The replacement takes over first: the old instance's reclaim fails, and it sees why.
         let released = old.holder();
@@ -155,7 +210,7 @@ mod tests {
         for round in 0..200 {
             let name = service(&format!("threads{round}"));
             let old = Fence::open(&name, 10).unwrap();
-            let epoch = old.claim();
+            let epoch = old.claim().unwrap();
             let new = Fence::open(&name, 11).unwrap();
             let released = old.holder();
             let taker = std::thread::spawn(move || new.take_from(released).is_ok());
@@ -170,13 +225,34 @@ mod tests {
     }
 
     #[test]
+    fn a_start_does_not_displace_a_holder_whose_process_runs() {
+        let name = service("live");
+        let ours = Fence::open(&name, 1).unwrap();
+        let epoch = ours.claim().unwrap();
+        // Another process holds control: this test's parent (it runs), then a pid that does
+        // not exist (a holder that died).
+        let parent = std::os::unix::process::parent_id();
+        let (pid, start) = ours.page.fence_process();
+        pid.store(parent, Ordering::SeqCst);
+        start.store(start_time(parent).unwrap(), Ordering::SeqCst);
+        let second = Fence::open(&name, 2).unwrap();
+        let refused = second.claim().unwrap_err();
+        assert_eq!((refused.pid, refused.holder.epoch), (parent, epoch));
+        // The same pid with another start time is a reused pid: not the holder.
+        start.store(1, Ordering::SeqCst);
+        assert!(second.claim().is_ok());
+        drop((ours, second));
+        remove(&name);
+    }
+
+    #[test]
     fn a_restart_claims_a_newer_epoch_than_any_before() {
         let name = service("restart");
         let first = Fence::open(&name, 5).unwrap();
-        let a = first.claim();
+        let a = first.claim().unwrap();
         drop(first);
         let second = Fence::open(&name, 6).unwrap();
-        let b = second.claim();
+        let b = second.claim().unwrap();
         assert!(b > a, "epoch {b} after {a}");
         drop(second);
         remove(&name);

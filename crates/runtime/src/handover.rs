@@ -27,7 +27,7 @@ use voliro_interfaces::{HandoverKind, HandoverMessage, InstanceRole, Topic, HAND
 
 use crate::args::ServiceArgs;
 use crate::bus::Bus;
-use crate::fence::{Fence, Holder};
+use crate::fence::{process_alive, Fence, Holder};
 use crate::message::Message;
 use crate::ports::{OutputGate, Publisher, Subscriber};
 use crate::task::{
@@ -623,18 +623,6 @@ enum PeerWait {
     TimedOut,
 }
 
-/// Whether process `pid` still runs (a zombie, dead but not yet reaped, does not).
-fn process_alive(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        // The state follows the parenthesised command name.
-        Ok(stat) => stat
-            .rsplit_once(')')
-            .and_then(|(_, rest)| rest.trim_start().chars().next())
-            .is_some_and(|state| state != 'Z' && state != 'X'),
-        Err(_) => false,
-    }
-}
-
 impl<T: Swappable> CycleHook<T> for Protocol<T::State> {
     fn start(&mut self, _task: &mut T, health: &mut HealthReporter) -> Result<(), TaskError> {
         match self.phase {
@@ -648,9 +636,16 @@ impl<T: Swappable> CycleHook<T> for Protocol<T::State> {
                 );
             }
             Phase::Active { .. } => {
-                // A start or a restart takes control outright: the instance before it is dead,
-                // or a stray one, which sees the fence move and stops.
-                let epoch = self.fence.claim();
+                // A start or a restart takes control: the instance before it is dead. One
+                // that still runs is not displaced by a second instance started beside it.
+                let epoch = self.fence.claim().map_err(|holder| {
+                    TaskError::Fatal(format!(
+                        "another instance of this process holds control (instance {}, pid {}): \
+                         this one does not start; replace it with `voliro swap`, or start it \
+                         with --standby",
+                        holder.holder.instance_id, holder.pid
+                    ))
+                })?;
                 self.gate.set_epoch(epoch);
                 tracing::info!(epoch, "holds control");
                 if self.resume {

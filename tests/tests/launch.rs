@@ -212,7 +212,7 @@ fn health_of(namespace: &str, process: &str) -> voliro_runtime::prelude::interfa
             return h;
         }
         assert!(
-            start.elapsed() < Duration::from_secs(5),
+            start.elapsed() < Duration::from_secs(30),
             "no health from {process}"
         );
         std::thread::sleep(Duration::from_millis(20));

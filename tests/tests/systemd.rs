@@ -334,10 +334,11 @@ fn restart_beside_the_keeper(tag: &str, keeper_dies: bool, gap_ns: u64) -> (u64,
     let state_dir_arg = state_dir.display().to_string();
     let keeper_args = ["keeper", "--state-dir", &state_dir_arg];
     let mut keeper = spawn("voliro", &keeper_args);
+    // The wait for a kept state ends when it arrives: a long bound costs nothing.
     let args = [
         "--resume",
         "--handover-timeout-s",
-        "2",
+        "20",
         "--kept-state-max-age-s",
         "1",
     ];
@@ -383,13 +384,21 @@ fn restart_beside_the_keeper(tag: &str, keeper_dies: bool, gap_ns: u64) -> (u64,
     let last_answered = forces.latest().unwrap().header.cycle_stamp_ns;
     unsafe { libc::kill(first.id() as i32, libc::SIGKILL) };
     first.wait().unwrap();
-    // The keeper sees the state stop, and offers it (and writes it down).
-    std::thread::sleep(Duration::from_millis(100));
+    // The keeper sees the state stop, and offers it and writes it down: waited for on the
+    // file, not on a clock, so that a loaded machine cannot kill the keeper before it wrote.
+    let kept_file = state_dir.join("position-control.state");
+    let start = Instant::now();
+    while !kept_file.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "the keeper never kept the state"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
     if keeper_dies {
         unsafe { libc::kill(keeper.id() as i32, libc::SIGKILL) };
         keeper.wait().unwrap();
         keeper = spawn("voliro", &keeper_args);
-        std::thread::sleep(Duration::from_millis(100));
     }
     let mut second = spawn("position-control", &args);
     // Its first cycle comes `gap_ns` after the dead one's last.

@@ -145,8 +145,9 @@ fn a_late_takeover_loses_to_the_reclaim_and_the_consumer_never_sees_it() {
         drain(&mut forces, &mut seen);
     }
     // The replacement stands by, shadows, asks; the old one releases; the replacement's
-    // restore of the released state takes 1 s, the old one's patience 0.3 s.
-    let new = run_stage(namespace.clone(), 2, true, Some(Duration::from_secs(1)));
+    // restore of the released state takes 3 s, the old one's patience 0.3 s: ten times the
+    // margin, so that a loaded machine delaying the old thread does not change who wins.
+    let new = run_stage(namespace.clone(), 2, true, Some(Duration::from_secs(3)));
     let start = Instant::now();
     while !new.is_finished() {
         // Bounded: a replacement that won runs on, and the test says so instead of hanging.

@@ -84,8 +84,10 @@ impl ChainLedger {
             if cycle_ns >= self.scored_from_ns {
                 self.max_error_m = max(self.max_error_m, error_m);
             }
-            for (event, &at) in self.events.iter_mut().zip(&self.event_at_ns) {
-                if (at..at + EVENT_WINDOW_NS).contains(&cycle_ns) {
+            // Events come in time order: only the newest, within their second, are updated.
+            let events = self.events.iter_mut().zip(&self.event_at_ns).rev();
+            for (event, &at) in events.take_while(|(_, &at)| at + EVENT_WINDOW_NS > cycle_ns) {
+                if at <= cycle_ns {
                     event.max_position_error_m_next_1s =
                         max(event.max_position_error_m_next_1s, error_m);
                 }

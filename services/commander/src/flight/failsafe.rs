@@ -264,10 +264,12 @@ impl Flight {
         quality: EstimateQuality,
         transitions: &mut Vec<Transition>,
     ) {
+        // Only on a mocap-fused estimate: a dead-reckoned one drifts, and a drift to the ground
+        // with the vehicle still 1.5 m up (mocap lost, then a stall) would disarm it in the air.
         let judged = self.state.armed
             && self.state.in_air
             && self.state.phase != Phase::Takeoff
-            && !matches!(quality, EstimateQuality::Unusable | EstimateQuality::Stale);
+            && quality == EstimateQuality::Usable;
         let Some(e) = estimate.filter(|_| judged) else {
             self.lying_since_ns = None;
             return;

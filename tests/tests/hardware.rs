@@ -80,6 +80,13 @@ fn check_hardware_in_the_loop_of(
     ] {
         assert!(names.contains(&driver), "{driver} did not run: {names:?}");
     }
+    // No flight here kills or swaps anything: the supervisor has nothing to report. A source
+    // that goes silent (the FC link off) leaves its consumers waiting, not hung.
+    assert_eq!(
+        json["supervisor_events"],
+        serde_json::json!([]),
+        "the supervisor stepped in: {json}"
+    );
     let counters = &json["hardware_counters"];
     // The ESC outputs came over MAVLink from the bridge, the tilts from M commands on the
     // drives' serial lines.

@@ -42,8 +42,8 @@ pub mod prelude {
     pub use crate::ports::{Publisher, ReceiveOutcome, Subscriber};
     pub use crate::service_main::service_main;
     pub use crate::task::{
-        run, run_paced, run_paced_counting, run_paced_waking, shutdown_requested, Flow,
-        InputCounters, Paced, RunOptions, Task, TaskError, TriggerPolicy,
+        run, run_paced, run_paced_reporting, run_paced_waking, shutdown_requested, Flow, Paced,
+        PacedReport, RunOptions, Task, TaskError, TriggerPolicy,
     };
     pub use voliro_interfaces as interfaces;
 }

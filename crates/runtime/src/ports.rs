@@ -71,6 +71,7 @@ pub struct Publisher<T: Message> {
     gate: Option<Rc<OutputGate>>,
     instance_id: u32,
     seq: u64,
+    last_sent_cycle_ns: u64,
     /// Injected faults on this topic (see `crate::faults`).
     faults: PortFaults,
 }
@@ -181,8 +182,15 @@ impl<T: Message> Publisher<T> {
             gate,
             instance_id,
             seq: 0,
+            last_sent_cycle_ns: 0,
             faults,
         }
+    }
+
+    /// The cycle stamp of the newest sample actually sent (not held back by a closed gate or
+    /// an injected `off`), 0 before the first.
+    pub fn last_sent_cycle_ns(&self) -> u64 {
+        self.last_sent_cycle_ns
     }
 
     /// Sends `message` stamped `stamp_ns`, as part of the cycle started by the IMU sample
@@ -242,6 +250,7 @@ impl<T: Message> Publisher<T> {
             .send()
             .map_err(|e| self.io("send", e))?;
         self.seq += 1;
+        self.last_sent_cycle_ns = self.last_sent_cycle_ns.max(cycle_stamp_ns);
         if let Some(notifier) = &self.notifier {
             notifier.wake().map_err(|e| self.io("notify", e))?;
         }

@@ -419,15 +419,9 @@ fn receive_triggers<S: Message>(
 pub fn run_paced(
     bus: &Bus,
     period: Duration,
-    mut tick: impl FnMut() -> Result<Flow, TaskError>,
+    tick: impl FnMut() -> Result<Flow, TaskError>,
 ) -> Result<RunSummary, TaskError> {
-    run_paced_waking(bus, period, |phase| match phase {
-        Paced::Tick => tick(),
-        Paced::Idle(for_at_most) => {
-            std::thread::sleep(for_at_most);
-            Ok(Flow::Continue)
-        }
-    })
+    paced(bus, period, sleeping_between(tick), || None)
 }
 
 /// What [`run_paced_waking`] asks of its closure.
@@ -440,55 +434,63 @@ pub enum Paced {
     Idle(Duration),
 }
 
-/// [`run_paced`], with the time between ticks given to the closure (`Paced::Idle`) instead of
-/// slept away: a source that wants to see its answers as they arrive (the simulator stamping
-/// the actuator command's arrival) waits on that input there. It is called again until the
-/// tick is due.
+/// [`run_paced_reporting`], with the time between ticks given to the closure (`Paced::Idle`)
+/// instead of slept away: a source that wants to see its answers as they arrive (the
+/// simulator stamping the actuator command's arrival) waits on that input there. It is called
+/// again until the tick is due.
 pub fn run_paced_waking(
     bus: &Bus,
     period: Duration,
     step: impl FnMut(Paced) -> Result<Flow, TaskError>,
+    mut report: impl FnMut() -> PacedReport,
 ) -> Result<RunSummary, TaskError> {
-    paced(bus, period, step, || None)
+    paced(bus, period, step, move || Some(report()))
 }
 
-/// What a paced task counts on the inputs it reads itself (a socket, not the bus), for its
-/// health report.
+/// What a paced task says in its health report beyond its ticks; asked before each report.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct InputCounters {
+pub struct PacedReport {
     /// Inputs read and refused (malformed, unauthenticated, ...): `Health::rejected_inputs`.
     pub rejected: u64,
     /// Inputs dropped unread (a full queue): `Health::lost_messages`.
     pub lost: u64,
+    /// The cycle stamp of the newest sample it published that starts a cycle downstream (an
+    /// IMU sample), 0 before the first: the report's `cycle_stamp_ns`, as a triggered task's
+    /// is its last cycle. It is how the supervisor tells a consumer that stopped answering its
+    /// trigger from one whose trigger stopped coming (a source that ticks on without
+    /// publishing, as the ESC bridge does while the flight controller is silent).
+    pub last_cycle_ns: u64,
 }
 
-/// [`run_paced`] for a task that reads inputs of its own: `counters` is asked before each
-/// health report, and its figures are the report's `rejected_inputs` and `lost_messages`.
-pub fn run_paced_counting(
+/// [`run_paced`] for a task that reports more than its ticks: `report` is asked before each
+/// health report (see [`PacedReport`]).
+pub fn run_paced_reporting(
     bus: &Bus,
     period: Duration,
-    mut tick: impl FnMut() -> Result<Flow, TaskError>,
-    mut counters: impl FnMut() -> InputCounters,
+    tick: impl FnMut() -> Result<Flow, TaskError>,
+    mut report: impl FnMut() -> PacedReport,
 ) -> Result<RunSummary, TaskError> {
-    paced(
-        bus,
-        period,
-        |phase| match phase {
-            Paced::Tick => tick(),
-            Paced::Idle(for_at_most) => {
-                std::thread::sleep(for_at_most);
-                Ok(Flow::Continue)
-            }
-        },
-        || Some(counters()),
-    )
+    paced(bus, period, sleeping_between(tick), move || Some(report()))
+}
+
+/// A paced step that runs `tick` when it is due and sleeps in between.
+fn sleeping_between(
+    mut tick: impl FnMut() -> Result<Flow, TaskError>,
+) -> impl FnMut(Paced) -> Result<Flow, TaskError> {
+    move |phase| match phase {
+        Paced::Tick => tick(),
+        Paced::Idle(for_at_most) => {
+            std::thread::sleep(for_at_most);
+            Ok(Flow::Continue)
+        }
+    }
 }
 
 fn paced(
     bus: &Bus,
     period: Duration,
     mut step: impl FnMut(Paced) -> Result<Flow, TaskError>,
-    mut counters: impl FnMut() -> Option<InputCounters>,
+    mut report: impl FnMut() -> Option<PacedReport>,
 ) -> Result<RunSummary, TaskError> {
     let mut health = HealthReporter::new(bus)?;
     let mut systemd = SystemdNotifier::from_env();
@@ -541,9 +543,10 @@ fn paced(
         systemd.alive();
         if last_health.elapsed() >= Duration::from_millis(100) {
             last_health = Instant::now();
-            if let Some(c) = counters() {
-                health.rejected_inputs = c.rejected;
-                health.lost_messages = c.lost;
+            if let Some(r) = report() {
+                health.rejected_inputs = r.rejected;
+                health.lost_messages = r.lost;
+                health.last_cycle_ns = r.last_cycle_ns;
             }
             health.publish()?;
         }

@@ -5,7 +5,7 @@
 //! hot-swapping one while the vehicle flies. The `voliro` command is the command line over it.
 //!
 //! - `config`, `stack_plan`: what the stack is, and which processes a run starts, with what.
-//! - `member`, `supervisor` (with its `swap` and `faults` parts), `child`, `placement`: the
+//! - `member`, `supervisor` (with its `swap`, `faults` and `hangs` parts), `child`, `placement`: the
 //!   processes while they run.
 //! - `keeper`: the state a dead instance left, kept for its restart (and its own service).
 //! - `schedule`, `scheduled_faults`: a lockstep run's timed swaps, kills, hangs and faults.

@@ -34,9 +34,8 @@ pub(crate) struct Instance {
     pub log: std::path::PathBuf,
     pub started: Instant,
     pub last_health: Option<(Instant, Health)>,
-    /// When the trigger's producer last made progress while this instance did not.
-    pub stalled_since: Option<Instant>,
-    pub progress: u64,
+    /// What the hang watch remembers of it.
+    pub stall: crate::supervisor::StallWatch,
     pub ended: Option<Ending>,
 }
 
@@ -55,8 +54,7 @@ impl Instance {
             log,
             started: Instant::now(),
             last_health: None,
-            stalled_since: None,
-            progress: 0,
+            stall: Default::default(),
             ended: None,
         })
     }

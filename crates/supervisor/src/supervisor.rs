@@ -15,7 +15,10 @@ use voliro_runtime::prelude::*;
 use voliro_runtime::text::{fixed, text};
 
 mod faults;
+mod hangs;
 mod swap;
+
+pub(crate) use hangs::StallWatch;
 
 use crate::child::{signal, Ending, ProcessSpec, Start};
 use crate::config::{ProcessConfig, RestartPolicy};
@@ -61,8 +64,15 @@ pub struct Supervisor {
     pub(crate) records: Vec<ActionRecord>,
     /// Every restart done: process, new pid, death to first output.
     restarts: Vec<(String, u32, Duration)>,
+    /// The events published, but `Started`, the first [`EVENTS_KEPT`] of them, for a run's
+    /// summary; and how many more there were.
+    events: Vec<SupervisorEvent>,
+    events_not_kept: u64,
     started: Instant,
 }
+
+/// How many events a run keeps for its summary (memory stays bounded in a long run).
+pub const EVENTS_KEPT: usize = 200;
 
 impl Supervisor {
     /// A supervisor for the stack in `args.namespace`, running `specs` (each with its
@@ -113,6 +123,8 @@ impl Supervisor {
             status_changed: true,
             records: Vec::new(),
             restarts: Vec::new(),
+            events: Vec::new(),
+            events_not_kept: 0,
             started: Instant::now(),
         })
     }
@@ -161,6 +173,12 @@ impl Supervisor {
     /// The swaps and kills done on request.
     pub fn records(&self) -> &[ActionRecord] {
         &self.records
+    }
+
+    /// The events of the run but the starts, the first [`EVENTS_KEPT`]; and how many more
+    /// there were.
+    pub fn events(&self) -> (&[SupervisorEvent], u64) {
+        (&self.events, self.events_not_kept)
     }
 
     /// Every restart done: process, new pid, and the time from the death to its first output.
@@ -492,80 +510,6 @@ impl Supervisor {
         }
     }
 
-    /// Real time: a process whose health stops, or whose cycles stop while its trigger's
-    /// producer goes on, is hung: killed, then restarted as any death.
-    fn watch_hangs(&mut self) {
-        let now = Instant::now();
-        let progress_of = |m: &Member| {
-            m.active
-                .as_ref()
-                .and_then(Instance::health)
-                .map(|h| h.cycles + h.skipped_triggers)
-        };
-        let producers: Vec<Option<u64>> = self
-            .members
-            .iter()
-            .map(|m| {
-                self.members
-                    .iter()
-                    .find(|p| p.config.publishes.contains(&m.config.trigger))
-                    .and_then(progress_of)
-            })
-            .collect();
-        for (index, producer) in producers.into_iter().enumerate() {
-            let member = &mut self.members[index];
-            let timeout = Duration::from_secs_f64(member.config.hang_timeout_s);
-            let Some(instance) = member.active.as_mut() else {
-                continue;
-            };
-            if instance.ended.is_some() || instance.started.elapsed() < timeout {
-                continue;
-            }
-            let reason = match &instance.last_health {
-                None => Some("it never reported health".to_string()),
-                Some((seen, _)) if now.duration_since(*seen) > timeout => Some(format!(
-                    "its health has been silent for {:.2} s",
-                    now.duration_since(*seen).as_secs_f64()
-                )),
-                Some((_, h)) => {
-                    let own = h.cycles + h.skipped_triggers;
-                    match producer {
-                        Some(p) if own == instance.progress && p > 0 => {
-                            let since = *instance.stalled_since.get_or_insert(now);
-                            (now.duration_since(since) > timeout).then(|| {
-                                format!(
-                                    "no cycle for {:.2} s while its trigger kept coming",
-                                    now.duration_since(since).as_secs_f64()
-                                )
-                            })
-                        }
-                        _ => {
-                            instance.progress = own;
-                            instance.stalled_since = None;
-                            None
-                        }
-                    }
-                }
-            };
-            if let Some(reason) = reason {
-                let (pid, id) = (instance.pid, instance.instance_id);
-                tracing::error!(process = %member.spec.name, pid, %reason, "hung: killing it");
-                signal(pid, libc::SIGKILL);
-                // Not reported again until it is reaped and restarted.
-                instance.started = now + Duration::from_secs(3600);
-                let event = SupervisorEvent {
-                    kind: SupervisorEventKind::Hung,
-                    process: fixed(&member.spec.name),
-                    pid,
-                    instance_id: id,
-                    detail: fixed(&reason),
-                    ..Default::default()
-                };
-                self.publish_event(event);
-            }
-        }
-    }
-
     /// Stops every process: SIGTERM (`last` only once the others have exited), up to `grace`
     /// in all, then SIGKILL. Returns each active instance's ending (None: it had to be killed).
     pub fn stop_all(
@@ -640,6 +584,13 @@ impl Supervisor {
 
     pub(crate) fn publish_event(&mut self, event: SupervisorEvent) {
         let now = self.started.elapsed().as_nanos() as u64;
+        if event.kind != SupervisorEventKind::Started {
+            if self.events.len() < EVENTS_KEPT {
+                self.events.push(event);
+            } else {
+                self.events_not_kept += 1;
+            }
+        }
         if let Err(e) = self.events_out.publish(event, now, 0) {
             tracing::warn!(error = %e, "cannot publish a supervisor event");
         }

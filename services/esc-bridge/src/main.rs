@@ -41,6 +41,9 @@ struct Shared {
     /// The clock estimate: (skew ppm, samples in the fit), once synced.
     clock: Option<(f64, usize)>,
     receiver_running: bool,
+    /// The stamp of the newest IMU sample published: the health report's cycle, which stops
+    /// while the flight controller is silent (the send loop ticks on).
+    newest_imu_cycle_ns: u64,
 }
 
 /// How often the clock estimate is logged.
@@ -63,6 +66,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         timesync_requests: Vec::new(),
         clock: None,
         receiver_running: true,
+        newest_imu_cycle_ns: 0,
     }));
     let stop = Arc::new(AtomicBool::new(false));
     let (started_tx, started_rx) = mpsc::sync_channel(1);
@@ -104,105 +108,114 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     // New telemetry is published at once (the allocator's rotor-failure check wants it fresh),
     // the rest at the status rate and on every change.
     let mut published_speeds_ns = 0u64;
-    let result = run_paced(&bus, period, || {
-        let now_ns = monotonic_ns();
-        if commands.receive()? == ReceiveOutcome::New {
-            if let Some(command) = commands.latest() {
-                let stamp_ns = command.header.stamp_ns;
-                if let Err(e) = send.on_command(now_ns, stamp_ns, &command.rotor_speed_rad_s) {
-                    if let Some(held_back) = refusals.allow(now_ns) {
-                        tracing::warn!(seq = command.header.seq, error = %e, held_back, "ActuatorCommand refused");
-                    }
-                } else if !send.is_fresh(now_ns, stamp_ns) {
-                    // The bus's history hands a new subscriber the last command ever published.
-                    if let Some(held_back) = stale_on_arrival.allow(now_ns) {
-                        tracing::info!(
+    let newest_imu_cycle_ns = || shared.lock().map_or(0, |s| s.newest_imu_cycle_ns);
+    let result = run_paced_reporting(
+        &bus,
+        period,
+        || {
+            let now_ns = monotonic_ns();
+            if commands.receive()? == ReceiveOutcome::New {
+                if let Some(command) = commands.latest() {
+                    let stamp_ns = command.header.stamp_ns;
+                    if let Err(e) = send.on_command(now_ns, stamp_ns, &command.rotor_speed_rad_s) {
+                        if let Some(held_back) = refusals.allow(now_ns) {
+                            tracing::warn!(seq = command.header.seq, error = %e, held_back, "ActuatorCommand refused");
+                        }
+                    } else if !send.is_fresh(now_ns, stamp_ns) {
+                        // The bus's history hands a new subscriber the last command ever published.
+                        if let Some(held_back) = stale_on_arrival.allow(now_ns) {
+                            tracing::info!(
                             seq = command.header.seq,
                             age_ms = now_ns.saturating_sub(stamp_ns) / 1_000_000,
                             held_back,
                             "ActuatorCommand already stale on arrival (judged by its stamp): not followed"
                         );
+                        }
                     }
                 }
             }
-        }
-        let (link, counters, rotor_speeds, timesync_requests, clock) = {
-            let mut shared = shared
-                .lock()
-                .map_err(|_| TaskError::Fatal("the receive thread panicked".into()))?;
-            if !shared.receiver_running {
-                return Err(TaskError::Fatal("the receive thread stopped".into()));
-            }
-            (
-                shared.link.view(now_ns),
-                shared.counters,
-                shared.rotor_speeds,
-                std::mem::take(&mut shared.timesync_requests),
-                shared.clock,
-            )
-        };
-        let tick = send.tick(now_ns, link);
-        // The FC's requests are answered with the time of the answer itself.
-        let answers: Vec<Vec<u8>> = timesync_requests
-            .iter()
-            .map(|&ts1| send.timesync_answer(monotonic_ns(), ts1))
-            .collect();
-        for frame in tick
-            .timesync_frame
-            .iter()
-            .chain(&answers)
-            .chain(&tick.actuator_frame)
-            .chain(&tick.heartbeat_frame)
-        {
-            if let Err(e) = writer.send(frame) {
-                if let Some(held_back) = send_errors.allow(now_ns) {
-                    tracing::warn!(error = %e, held_back, "sending to the flight controller failed");
+            let (link, counters, rotor_speeds, timesync_requests, clock) = {
+                let mut shared = shared
+                    .lock()
+                    .map_err(|_| TaskError::Fatal("the receive thread panicked".into()))?;
+                if !shared.receiver_running {
+                    return Err(TaskError::Fatal("the receive thread stopped".into()));
+                }
+                (
+                    shared.link.view(now_ns),
+                    shared.counters,
+                    shared.rotor_speeds,
+                    std::mem::take(&mut shared.timesync_requests),
+                    shared.clock,
+                )
+            };
+            let tick = send.tick(now_ns, link);
+            // The FC's requests are answered with the time of the answer itself.
+            let answers: Vec<Vec<u8>> = timesync_requests
+                .iter()
+                .map(|&ts1| send.timesync_answer(monotonic_ns(), ts1))
+                .collect();
+            for frame in tick
+                .timesync_frame
+                .iter()
+                .chain(&answers)
+                .chain(&tick.actuator_frame)
+                .chain(&tick.heartbeat_frame)
+            {
+                if let Err(e) = writer.send(frame) {
+                    if let Some(held_back) = send_errors.allow(now_ns) {
+                        tracing::warn!(error = %e, held_back, "sending to the flight controller failed");
+                    }
                 }
             }
-        }
-        events.observe(now_ns, &tick, &counters);
-        match clock {
-            Some((skew_ppm, samples)) if !was_synced || now_ns >= next_clock_log_ns => {
-                if !was_synced {
+            events.observe(now_ns, &tick, &counters);
+            match clock {
+                Some((skew_ppm, samples)) if !was_synced || now_ns >= next_clock_log_ns => {
+                    if !was_synced {
+                        tracing::info!(
+                            samples,
+                            "FC clock synced (TIMESYNC): IMU samples are published from now on"
+                        );
+                    }
+                    let t = counters.timesync;
                     tracing::info!(
+                        skew_ppm = format!("{skew_ppm:+.2}"),
                         samples,
-                        "FC clock synced (TIMESYNC): IMU samples are published from now on"
+                        accepted = t.accepted,
+                        high_rtt = t.high_rtt,
+                        deviating = t.deviating,
+                        not_ours = t.not_ours,
+                        resets = t.resets,
+                        unsynced_imu = counters.unsynced_imu,
+                        fc_requests_answered = counters.timesync_requests,
+                        "FC clock estimate"
                     );
+                    was_synced = true;
+                    next_clock_log_ns = now_ns + CLOCK_LOG_PERIOD_NS;
                 }
-                let t = counters.timesync;
-                tracing::info!(
-                    skew_ppm = format!("{skew_ppm:+.2}"),
-                    samples,
-                    accepted = t.accepted,
-                    high_rtt = t.high_rtt,
-                    deviating = t.deviating,
-                    not_ours = t.not_ours,
-                    resets = t.resets,
-                    unsynced_imu = counters.unsynced_imu,
-                    fc_requests_answered = counters.timesync_requests,
-                    "FC clock estimate"
-                );
-                was_synced = true;
-                next_clock_log_ns = now_ns + CLOCK_LOG_PERIOD_NS;
+                None if was_synced => {
+                    tracing::warn!(
+                        "FC clock lost (an FC reboot): no IMU sample until TIMESYNC answers again"
+                    );
+                    was_synced = false;
+                }
+                _ => {}
             }
-            None if was_synced => {
-                tracing::warn!(
-                    "FC clock lost (an FC reboot): no IMU sample until TIMESYNC answers again"
-                );
-                was_synced = false;
+            let new_speeds = rotor_speeds.is_some_and(|s| s.stamp_ns != published_speeds_ns);
+            if tick.status_due || new_speeds {
+                let report = StatusReport::new(&tick, counters.dropped_frames());
+                if let Some(speeds) = rotor_speeds {
+                    published_speeds_ns = speeds.stamp_ns;
+                }
+                status.publish(esc_status(&report, rotor_speeds.as_ref()), now_ns, 0)?;
             }
-            _ => {}
-        }
-        let new_speeds = rotor_speeds.is_some_and(|s| s.stamp_ns != published_speeds_ns);
-        if tick.status_due || new_speeds {
-            let report = StatusReport::new(&tick, counters.dropped_frames());
-            if let Some(speeds) = rotor_speeds {
-                published_speeds_ns = speeds.stamp_ns;
-            }
-            status.publish(esc_status(&report, rotor_speeds.as_ref()), now_ns, 0)?;
-        }
-        Ok(Flow::Continue)
-    });
+            Ok(Flow::Continue)
+        },
+        || PacedReport {
+            last_cycle_ns: newest_imu_cycle_ns(),
+            ..Default::default()
+        },
+    );
     stop.store(true, Ordering::Relaxed);
     if receiver.join().is_err() {
         tracing::error!("the receive thread panicked");
@@ -237,6 +250,7 @@ fn receive_loop(
     let mut read_errors = Throttle::default();
     let mut publish_errors = Throttle::default();
     let mut inbound = Vec::new();
+    let mut reported_imu_ns = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let chunk = reader.read(&mut buf);
         let now_ns = monotonic_ns();
@@ -296,6 +310,13 @@ fn receive_loop(
                 if let Some(held_back) = publish_errors.allow(now_ns) {
                     tracing::warn!(error = %e, held_back, "publishing an IMU sample failed");
                 }
+            }
+        }
+        let sent_ns = imu.last_sent_cycle_ns();
+        if sent_ns != reported_imu_ns {
+            if let Ok(mut shared) = shared.lock() {
+                shared.newest_imu_cycle_ns = sent_ns;
+                reported_imu_ns = sent_ns;
             }
         }
     }

@@ -211,8 +211,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
 
     // The link's refusals and drops, for the process's health report (rejected_inputs,
     // lost_messages).
-    let link_health = std::cell::Cell::new(InputCounters::default());
-    let result = run_paced_counting(
+    let link_health = std::cell::Cell::new(PacedReport::default());
+    let result = run_paced_reporting(
         &bus,
         period,
         || {
@@ -240,9 +240,11 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 }
             }
             let link = inbound.counters();
-            link_health.set(InputCounters {
+            link_health.set(PacedReport {
                 rejected: link.refused(&inbound.decode_counters()) - link.link_dropped(),
                 lost: link.link_dropped(),
+                // The ground link starts no cycle downstream.
+                last_cycle_ns: 0,
             });
             for event in events.drain(..) {
                 match event {

@@ -467,7 +467,9 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         };
         // Between ticks the simulator sleeps on the command topic, so that each command's
         // arrival is stamped when it happens, not at the next tick.
-        run_paced_waking(&bus, period, |phase| {
+        // For the health report: the IMU sample last sent (see `PacedReport::last_cycle_ns`).
+        let imu_sent_ns = std::cell::Cell::new(outputs.imu.last_sent_cycle_ns());
+        let step = |phase| {
             let mut stamp_arrivals = |commands: &mut Subscriber<ActuatorCommand>| {
                 commands.receive_each(|command| {
                     let cycle = command.header.cycle_stamp_ns;
@@ -496,11 +498,16 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             faults.tick(&mut sim, now_ns);
             sim.step();
             outputs.publish(&mut sim)?;
+            imu_sent_ns.set(outputs.imu.last_sent_cycle_ns());
             published.push_back((sim.time_ns(), Instant::now()));
             if published.len() > 64 {
                 published.pop_front();
             }
             Ok(Flow::Continue)
+        };
+        run_paced_waking(&bus, period, step, || PacedReport {
+            last_cycle_ns: imu_sent_ns.get(),
+            ..Default::default()
         })
         .context("real-time loop")?;
         (sim.time_ns() / config.imu_period_ns(), latencies_us)

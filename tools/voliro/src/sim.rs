@@ -96,7 +96,21 @@ pub struct SimResult {
     /// The scenario's `[[fault]]`s: when each started and ended, whether its applier
     /// acknowledged it, and the stack's first sign of it.
     pub faults: Vec<scheduled_faults::FaultReport>,
+    /// What the supervisor reported during the flight, but the starts: every death, hang it
+    /// killed, restart, swap and refusal (the first `EVENTS_KEPT`), and how many more there
+    /// were. Empty in a flight where nothing went wrong and nothing was swapped.
+    pub supervisor_events: Vec<SupervisorEventRecord>,
+    pub supervisor_events_not_listed: u64,
     pub log_dir: Option<PathBuf>,
+}
+
+/// One supervisor event, for the JSON report.
+#[derive(Debug, Clone, Serialize)]
+pub struct SupervisorEventRecord {
+    pub kind: String,
+    pub process: String,
+    pub pid: u32,
+    pub detail: String,
 }
 
 /// A started process, for the JSON report.
@@ -306,6 +320,16 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
     fault_status.receive_each(|s| statuses.push(*s))?;
     let processes = supervisor.processes();
     let records = supervisor.records().to_vec();
+    let (events, supervisor_events_not_listed) = supervisor.events();
+    let supervisor_events: Vec<SupervisorEventRecord> = events
+        .iter()
+        .map(|e| SupervisorEventRecord {
+            kind: format!("{:?}", e.kind),
+            process: voliro_runtime::text::text(&e.process),
+            pid: e.pid,
+            detail: voliro_runtime::text::text(&e.detail),
+        })
+        .collect();
     // The emulated devices live in the simulator: it stops last, so that no driver sees its
     // port vanish.
     let last = emulated.then_some("simulator");
@@ -378,6 +402,8 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
         swaps,
         kills,
         faults,
+        supervisor_events,
+        supervisor_events_not_listed,
         log_dir: options.log_dir.clone(),
     })
 }

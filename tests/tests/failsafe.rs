@@ -336,6 +336,53 @@ fn garbage_wrench_setpoints_for_one_second_crash_nothing() {
     }
 }
 
+/// Finite garbage on the estimator's IMU samples for 1 s, on three seeds. About one garbage
+/// sample in 64 lies within full scale by chance (mostly near zero: free fall); such samples are
+/// not trusted until five in range come in a row, so the stand-in is never a garbage one. The
+/// refused stream is flown on the stand-in for 0.1 s (`imu_refused_timeout_s`), then the state
+/// is given up and the vehicle descends blind, level, until the samples are back and a pose
+/// re-initialises the filter; it lands. Before, 14 of the 1000 samples were integrated and the
+/// vehicle crashed (seed 7); with only the trust, the stand-in's 0.5 s left it turning at
+/// 1.3 rad/s and seed 2018 crashed. Five seconds still crash two of these seeds: 4.9 s without
+/// an IMU is flown without any attitude feedback (ARCHITECTURE.md, "Garbage refused by physics").
+#[test]
+fn garbage_imu_samples_for_one_second_crash_nothing() {
+    let config = config_copy("garbage-imu");
+    let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).unwrap();
+    let name = "hover-garbage-imu-1s";
+    std::fs::write(
+        config.join(format!("scenarios/{name}.toml")),
+        format!(
+            "{hover}\n[[fault]]\nat_s = 10.0\nfor_s = 1.0\ntarget = \"estimator:sensors/imu\"\nkind = \"garbage\"\n"
+        ),
+    )
+    .unwrap();
+    for seed in SEEDS {
+        let dir = scratch_dir(&format!("{name}-{seed}"));
+        let json = fly_with(&config, name, seed, &dir);
+        check_safe(name, &json);
+        assert_eq!(json["ended_on_ground"], true, "{name} seed {seed}: {json}");
+        // The blind descent's drift: 0.11-0.21 m on these seeds.
+        let error_m = number(&json, "in_air_max_position_error_m");
+        eprintln!("{name} seed {seed}: {error_m} m");
+        assert!(error_m < 0.4, "{name} seed {seed}: {error_m} m: {json}");
+        let log = std::fs::read_to_string(dir.join("estimator.log")).unwrap();
+        assert!(log.contains("exceeds full scale"), "{name}");
+        assert!(
+            log.contains("the state is no longer propagated"),
+            "{name}: the refused stream was given up"
+        );
+        // A refused stream is logged about once a second, not once a sample.
+        let refusals = log.matches("IMU sample refused").count();
+        assert!(refusals <= 5, "{name}: {refusals} refusal lines");
+        let reaction = json["faults"][0]["reaction"].as_str().unwrap_or("");
+        assert!(
+            reaction.contains("Land (estimate unusable)"),
+            "{name}: {reaction}"
+        );
+    }
+}
+
 /// Issue 8's first row: the closed loop with a motion capture noisier than the estimator's
 /// config says (2 mm / 0.5° instead of 1 mm / 0.115°). It crashed (5.4 m error) before the
 /// estimator measured the noise itself.

@@ -4,31 +4,7 @@
 use crate::inbound::ReceiveCounters;
 use crate::output::OutputState;
 use crate::send::Tick;
-
-const SECOND_NS: u64 = 1_000_000_000;
-
-/// Lets one message through per second and counts the ones it held back.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Throttle {
-    last_ns: Option<u64>,
-    held_back: u64,
-}
-
-impl Throttle {
-    /// `Some(held back since the last one)` if a message may go out at `now_ns`.
-    pub fn allow(&mut self, now_ns: u64) -> Option<u64> {
-        match self.last_ns {
-            Some(last) if now_ns.saturating_sub(last) < SECOND_NS => {
-                self.held_back += 1;
-                None
-            }
-            _ => {
-                self.last_ns = Some(now_ns);
-                Some(std::mem::take(&mut self.held_back))
-            }
-        }
-    }
-}
+pub use voliro_runtime::logging::Throttle;
 
 /// Logs changes of what the bridge sees.
 #[derive(Debug, Clone, Default)]
@@ -127,20 +103,5 @@ impl EventLog {
                 self.reported_telemetry_refused = t.refused();
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_throttle_passes_one_message_per_second() {
-        let mut t = Throttle::default();
-        assert_eq!(t.allow(0), Some(0));
-        assert_eq!(t.allow(SECOND_NS / 2), None);
-        assert_eq!(t.allow(SECOND_NS - 1), None);
-        assert_eq!(t.allow(SECOND_NS), Some(2));
-        assert_eq!(t.allow(SECOND_NS + 1), None);
     }
 }

@@ -35,6 +35,9 @@ pub struct ImuNoiseConfig {
     pub gyro_range_rad_s: f64,
     /// Accelerometer full scale, m/s². A reading beyond it is refused.
     pub accel_range_m_s2: f64,
+    /// After a refused reading, in-range ones are integrated only once this many have come in
+    /// a row (≥ 1): garbage has single readings in range by chance (`imu_trust`).
+    pub trusted_after_samples: u32,
     /// Measure the white noise of the readings in flight (vibration) and use it, per axis,
     /// where it exceeds the densities above (which then act as a floor).
     pub adaptive_noise: bool,
@@ -148,6 +151,9 @@ pub struct EstimatorConfig {
     /// IMU samples refused or missing for up to this long, s: the state is carried over on
     /// the last good sample (status ImuDegraded); longer: not propagated (ImuLost).
     pub imu_timeout_s: f64,
+    /// The same for samples that come but are refused (≤ `imu_timeout_s`): the chain then
+    /// flies every cycle on the stand-in, so its budget is shorter.
+    pub imu_refused_timeout_s: f64,
     /// (Re-)initialisation: this many poses in a row must pass the gate of the candidate
     /// filter started from the first of them before the estimate is called Tracking.
     pub init_consistent_poses: u32,
@@ -179,6 +185,7 @@ impl Default for EstimatorConfig {
             max_consecutive_rejections: 20,
             robust_after_rejections: 2,
             imu_timeout_s: 0.5,
+            imu_refused_timeout_s: 0.1,
             init_consistent_poses: 3,
             correction_step_limit_m: 0.01,
             correction_slide_time_constant_s: 0.5,
@@ -189,6 +196,7 @@ impl Default for EstimatorConfig {
                 accelerometer_random_walk: 3.0e-3,
                 gyro_range_rad_s: 34.9,
                 accel_range_m_s2: 156.9,
+                trusted_after_samples: 5,
                 adaptive_noise: true,
                 adaptive_noise_window_s: 1.0,
                 stand_in_angular_acceleration_rad_s2: 20.0,
@@ -242,6 +250,16 @@ impl EstimatorConfig {
         positive("max_imu_gap_s", self.max_imu_gap_s)?;
         positive("mocap_gate_chi2", self.mocap_gate_chi2)?;
         positive("imu_timeout_s", self.imu_timeout_s)?;
+        positive("imu_refused_timeout_s", self.imu_refused_timeout_s)?;
+        if self.imu_refused_timeout_s > self.imu_timeout_s {
+            return Err(ConfigError::Invalid {
+                key: "imu_refused_timeout_s",
+                reason: format!(
+                    "{} s is longer than imu_timeout_s ({} s)",
+                    self.imu_refused_timeout_s, self.imu_timeout_s
+                ),
+            });
+        }
         positive("correction_step_limit_m", self.correction_step_limit_m)?;
         positive(
             "correction_slide_time_constant_s",
@@ -298,6 +316,12 @@ impl EstimatorConfig {
         )?;
         positive("imu.gyro_range_rad_s", imu.gyro_range_rad_s)?;
         positive("imu.accel_range_m_s2", imu.accel_range_m_s2)?;
+        if imu.trusted_after_samples == 0 {
+            return Err(ConfigError::Invalid {
+                key: "imu.trusted_after_samples",
+                reason: "must be at least 1 (1: the first in-range sample after a refusal)".into(),
+            });
+        }
         positive("imu.adaptive_noise_window_s", imu.adaptive_noise_window_s)?;
         positive(
             "imu.stand_in_angular_acceleration_rad_s2",

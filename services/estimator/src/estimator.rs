@@ -6,6 +6,7 @@ use nalgebra::{Matrix6, Vector3, Vector6};
 
 use crate::buffer::StateBuffer;
 use crate::config::{seconds_to_ns, ConfigError, EstimatorConfig};
+use crate::imu_trust::{ImuTrust, Trust};
 use crate::mocap_noise::MocapNoiseMonitor;
 use crate::noise::NoiseMonitor;
 use crate::propagation::{propagate, propagate_with, ProcessNoise};
@@ -69,6 +70,8 @@ pub struct Estimator {
     pub(crate) fused_count: u64,
     pub(crate) rejected_count: u64,
     pub(crate) refused_imu_count: u64,
+    /// Whether in-range samples may be integrated after a refusal (see `imu_trust`).
+    imu_trust: ImuTrust,
     /// Poses in a row the candidate filter has taken (Acquiring).
     pub(crate) acquired_poses: u32,
     /// While IMU samples are refused or missing: the stamp of the last good one.
@@ -124,6 +127,7 @@ impl Estimator {
             fused_count: 0,
             rejected_count: 0,
             refused_imu_count: 0,
+            imu_trust: ImuTrust::new(config.imu.trusted_after_samples),
             acquired_poses: 0,
             imu_outage_since_ns: None,
             uncorrected_since_ns: None,
@@ -190,6 +194,20 @@ impl Estimator {
                     gyro_rad_s: gyro_max,
                     accel_m_s2: accel_max,
                 })
+        };
+        let refusal = match refusal {
+            Some(error) => {
+                self.imu_trust.refused();
+                Some(error)
+            }
+            None => match self.imu_trust.in_range() {
+                Trust::Trusted => None,
+                Trust::NotYet { in_a_row } => Some(ImuError::NotYetTrusted {
+                    stamp_ns,
+                    in_a_row,
+                    required: self.imu_trust.required(),
+                }),
+            },
         };
         let previous_ns = self.newest_stamp_ns();
         if let Some(previous_ns) = previous_ns {
@@ -285,8 +303,11 @@ impl Estimator {
             );
             return Ok(());
         }
+        // Refused samples come while the chain runs: every cycle is flown on the stand-in, so
+        // its budget is the shorter `imu_refused_timeout_s` (missing ones stop the chain too,
+        // and are bridged only when samples are back).
         let outage_ns = stamp_ns - good.stamp_ns;
-        if outage_ns > seconds_to_ns(self.config.imu_timeout_s) {
+        if outage_ns > seconds_to_ns(self.config.imu_refused_timeout_s) {
             self.lose_imu(outage_ns);
             return Ok(());
         }
@@ -329,6 +350,7 @@ impl Estimator {
         tracing::warn!(
             outage_s = outage_ns as f64 * 1e-9,
             timeout_s = self.config.imu_timeout_s,
+            refused_timeout_s = self.config.imu_refused_timeout_s,
             "IMU refused or missing beyond the timeout: the state is no longer propagated"
         );
         self.keep_bias_prior();

@@ -25,7 +25,10 @@
 //! A refused IMU sample (non-finite, beyond full scale) is replaced by a stand-in, the last
 //! good sample, and the state is carried over with the process noise inflated by what a held
 //! reading misses (`[imu] stand_in_*`): ImuDegraded. A gap between good samples is bridged the
-//! same way. Beyond `imu_timeout_s` the state is not propagated: ImuLost. The mocap noise is
+//! same way. After a refusal, in-range samples are trusted only once
+//! `imu.trusted_after_samples` came in a row (`imu_trust`: garbage is in range by chance).
+//! Beyond `imu_timeout_s` of missing samples, or `imu_refused_timeout_s` of refused ones, the
+//! state is not propagated: ImuLost. The mocap noise is
 //! measured from the innovations (`mocap_noise`). (Re-)initialisation runs a candidate filter
 //! from a pose at its capture instant and calls it Tracking only after
 //! `init_consistent_poses` poses in a row passed its gate; the biases are kept across a fault.
@@ -40,6 +43,7 @@ pub mod bus;
 pub mod config;
 mod estimator;
 mod handover;
+pub mod imu_trust;
 mod mocap_noise;
 mod noise;
 mod propagation;

@@ -3,6 +3,7 @@
 
 use anyhow::Context;
 use voliro_estimator::{bus, Estimator, EstimatorConfig, ImuError, MocapOutcome};
+use voliro_runtime::logging::Throttle;
 use voliro_runtime::prelude::*;
 
 use interfaces::{EstimatorState, ImuSample, MocapPose, StateEstimate, Topic};
@@ -18,6 +19,8 @@ struct EstimatorTask {
     mocap: Subscriber<MocapPose>,
     state: Publisher<StateEstimate>,
     refused_imu: u64,
+    /// A stream of refusals (a sensor fault, garbage) is logged once a second, with the count.
+    imu_refusal_log: Throttle,
     refused_mocap: u64,
 }
 
@@ -33,12 +36,16 @@ impl Task for EstimatorTask {
             }
             Err(e) => {
                 self.refused_imu += 1;
-                tracing::warn!(
-                    stamp_ns = imu.sample_stamp_ns,
-                    status = ?self.estimator.status(),
-                    error = %e,
-                    "IMU sample refused"
-                );
+                if let Some(held_back) = self.imu_refusal_log.allow(imu.header.cycle_stamp_ns) {
+                    tracing::warn!(
+                        stamp_ns = imu.sample_stamp_ns,
+                        status = ?self.estimator.status(),
+                        error = %e,
+                        held_back,
+                        refused_in_all = self.refused_imu,
+                        "IMU sample refused"
+                    );
+                }
             }
         }
         // Poses are fused after the IMU sample of the same cycle, so the state buffer already
@@ -109,6 +116,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         mocap: bus.subscriber(interfaces::MOCAP, 16)?,
         state: bus.publisher(interfaces::STATE_ESTIMATE)?,
         refused_imu: 0,
+        imu_refusal_log: Throttle::default(),
         refused_mocap: 0,
     };
     // Every IMU sample is integrated: a skipped one would be a gap in the state.

@@ -37,11 +37,13 @@ pub enum EstimatorStatus {
     /// numerically unusable. The estimate is frozen; the next valid pose starts the gated
     /// re-initialisation.
     Fault,
-    /// IMU samples refused or missing for less than `imu_timeout_s`, or the state carried over
+    /// IMU samples missing for less than `imu_timeout_s` (refused: `imu_refused_timeout_s`),
+    /// or the state carried over
     /// such an outage and not yet corrected by a pose captured after it: propagated on a
     /// stand-in (the last good sample) with inflated process noise. Usable, not Tracking.
     ImuDegraded,
-    /// IMU samples refused or missing for longer than `imu_timeout_s`: the state is not
+    /// IMU samples missing for longer than `imu_timeout_s` (refused: longer than
+    /// `imu_refused_timeout_s`): the state is not
     /// propagated. Not usable; once samples are back, the next pose re-initialises (gated).
     ImuLost,
 }
@@ -102,6 +104,17 @@ pub enum ImuError {
         gyro_rad_s: f64,
         /// Largest accelerometer component, m/s².
         accel_m_s2: f64,
+    },
+    /// A reading within range, but too soon after a refused one: fewer than the configured
+    /// number have come in a row since (see `imu_trust`). Refused.
+    #[error("IMU sample at {stamp_ns} ns is in range, but only {in_a_row} of the {required} in a row that restore trust after a refusal")]
+    NotYetTrusted {
+        /// The sample's stamp.
+        stamp_ns: u64,
+        /// In-range samples since the last refusal, this one included.
+        in_a_row: u32,
+        /// How many restore trust (`imu.trusted_after_samples`).
+        required: u32,
     },
     /// The stamp is not after the previous accepted one (duplicate or reordered). Refused.
     #[error("IMU stamp {stamp_ns} ns is not after the previous {previous_ns} ns")]

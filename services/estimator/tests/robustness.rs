@@ -121,8 +121,18 @@ fn a_refused_imu_sample_is_carried_over_and_degrades_the_status() {
         (added - expected).abs() < 0.01 * expected,
         "{added} vs {expected}"
     );
-    // A good sample ends the outage, but the carried state is not yet corrected.
-    assert_eq!(e.on_imu(level_imu(204 * MS)), Ok(()));
+    // Good samples end the outage once five have come in a row (imu_trust): the first four
+    // are refused too, and carried over.
+    for t in 204..208u64 {
+        let refused = e.on_imu(level_imu(t * MS));
+        assert!(
+            matches!(refused, Err(ImuError::NotYetTrusted { in_a_row, required: 5, .. }) if u64::from(in_a_row) == t - 203),
+            "{refused:?}"
+        );
+    }
+    assert_eq!(e.estimate().stamp_ns, 207 * MS);
+    assert_eq!(e.on_imu(level_imu(208 * MS)), Ok(()));
+    // The carried state is not yet corrected.
     assert_eq!(e.estimate().status, EstimatorStatus::ImuDegraded);
     // A pose captured before the outage's end does not clear it; one after does.
     assert!(matches!(
@@ -131,24 +141,48 @@ fn a_refused_imu_sample_is_carried_over_and_degrades_the_status() {
     ));
     assert_eq!(e.estimate().status, EstimatorStatus::ImuDegraded);
     assert!(matches!(
-        e.on_mocap(pose(204 * MS, Vector3::zeros())),
+        e.on_mocap(pose(208 * MS, Vector3::zeros())),
         Ok(MocapOutcome::Fused(_))
     ));
     assert_eq!(e.estimate().status, EstimatorStatus::Tracking);
     // A duplicate stamp is refused without carrying anything.
     assert!(matches!(
-        e.on_imu(level_imu(204 * MS)),
+        e.on_imu(level_imu(208 * MS)),
         Err(ImuError::NonMonotonicStamp { .. })
     ));
-    assert_eq!(e.estimate().imu_refused_count, 3);
+    assert_eq!(e.estimate().imu_refused_count, 7);
 }
 
-/// Refused beyond `imu_timeout_s`: ImuLost, no longer propagated; when samples are back, the
-/// next poses re-initialise (gated) and the biases are kept.
+/// Garbage's pattern: a sample within range now and then amid refused ones is never
+/// integrated, and never restarts the outage's clock.
+#[test]
+fn single_in_range_samples_amid_refusals_are_not_trusted() {
+    let config = EstimatorConfig::default();
+    let timeout_ms = (config.imu_refused_timeout_s * 1e3) as u64;
+    let mut e = resting_filter(200);
+    for t in 201..=(201 + timeout_ms + 50) {
+        let mut sample = level_imu(t * MS);
+        // One in ten in range, and reading free fall: what garbage lets through.
+        if t % 10 == 0 {
+            sample.accel_m_s2 = Vector3::zeros();
+        } else {
+            sample.gyro_rad_s.z = 50.0;
+        }
+        assert!(e.on_imu(sample).is_err(), "at {t} ms");
+    }
+    let est = e.estimate();
+    assert_eq!(est.status, EstimatorStatus::ImuLost);
+    // Given up after the refused timeout from the last trusted sample (200 ms), at rest.
+    assert!(est.stamp_ns <= (201 + timeout_ms) * MS, "{}", est.stamp_ns);
+    assert!(est.velocity_m_s.norm() < 1e-3, "{}", est.velocity_m_s);
+}
+
+/// Refused beyond `imu_refused_timeout_s`: ImuLost, no longer propagated; when samples are
+/// back (five in a row), the next poses re-initialise (gated) and the biases are kept.
 #[test]
 fn imu_refused_beyond_the_timeout_is_lost_then_reinitialised() {
     let config = EstimatorConfig::default();
-    let timeout_ms = (config.imu_timeout_s * 1e3) as u64;
+    let timeout_ms = (config.imu_refused_timeout_s * 1e3) as u64;
     let mut e = resting_filter(200);
     let mut last_propagated = 0;
     for t in 201..=(201 + timeout_ms + 100) {
@@ -178,9 +212,11 @@ fn imu_refused_beyond_the_timeout_is_lost_then_reinitialised() {
             t += 1;
             match e.on_imu(level_imu(t * MS)) {
                 Ok(()) => {}
-                // The first good sample reports the gap since the last good one.
-                Err(ImuError::Gap { gap_s, .. }) if k == 0 && i == 0 => {
-                    assert!(gap_s > config.imu_timeout_s)
+                // The first four good samples are not yet trusted; the fifth reports the gap
+                // since the last trusted one.
+                Err(ImuError::NotYetTrusted { .. }) if k == 0 && i < 4 => {}
+                Err(ImuError::Gap { gap_s, .. }) if k == 0 && i == 4 => {
+                    assert!(gap_s > config.imu_refused_timeout_s)
                 }
                 other => panic!("{other:?}"),
             }
@@ -432,7 +468,7 @@ fn reset_to_refuses_a_non_finite_state() {
     assert_eq!(e.estimate().status, EstimatorStatus::Tracking);
 }
 
-/// Issue 8's case: IMU samples refused (gyro beyond full scale) mid-flight for 0.3 s and for
+/// Issue 8's case: IMU samples refused (gyro beyond full scale) mid-flight for 0.08 s and for
 /// 1.0 s, on the lively trajectory (up to ~2 rad/s), with 10 Hz mocap 30 ms late. Returns the
 /// statuses seen during the outage, after it, and the largest position error from 1 s after
 /// the outage's end on.
@@ -488,10 +524,10 @@ fn refused_imu_run(outage_s: f64) -> (Vec<EstimatorStatus>, Vec<EstimatorStatus>
 }
 
 #[test]
-fn imu_refused_for_0_3_s_is_carried_over_then_tracked() {
-    let (during, after, worst_m) = refused_imu_run(0.3);
+fn imu_refused_for_0_08_s_is_carried_over_then_tracked() {
+    let (during, after, worst_m) = refused_imu_run(0.08);
     println!(
-        "0.3 s refused: worst position error from 1 s after: {:.2} mm",
+        "0.08 s refused: worst position error from 1 s after: {:.2} mm",
         worst_m * 1e3
     );
     assert!(during.iter().all(|s| *s == EstimatorStatus::ImuDegraded));
@@ -520,9 +556,9 @@ fn imu_refused_for_1_s_is_lost_then_reinitialised() {
         .iter()
         .take_while(|s| **s == EstimatorStatus::ImuDegraded)
         .count();
-    // ImuDegraded for imu_timeout_s of the 1 s, then ImuLost to the end of the outage.
+    // ImuDegraded for imu_refused_timeout_s of the 1 s, then ImuLost to the outage's end.
     let rate_hz = during.len() as f64;
-    let expected = (config.imu_timeout_s * rate_hz).round() as usize;
+    let expected = (config.imu_refused_timeout_s * rate_hz).round() as usize;
     assert!(degraded.abs_diff(expected) <= 1, "{degraded} vs {expected}");
     assert!(during[degraded..]
         .iter()

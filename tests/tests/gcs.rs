@@ -178,6 +178,8 @@ fn named(json: &serde_json::Value, name: &str) -> f64 {
 const MAV_RESULT_ACCEPTED: u64 = 0;
 const MAV_RESULT_DENIED: u64 = 2;
 const MAV_RESULT_UNSUPPORTED: u64 = 3;
+const MAV_AUTOPILOT_PX4: u64 = 12;
+const MAV_LANDED_STATE_IN_AIR: u64 = 2;
 
 /// Telemetry at its rates and agreeing with the truth; a pose 1 m away at 30° roll flown
 /// there; the stream's end a hold; a setpoint outside the fence, a NaN setpoint and a garbage
@@ -234,7 +236,28 @@ fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
         );
     }
 
-    // Offboard: accepted, flown, and there at the end of the stream.
+    // PX4's modes: the heartbeat says PX4 (the phases decode as its modes, ground_station.py),
+    // a hold by DO_SET_MODE is taken, MANUAL is refused with its reason.
+    assert_eq!(gs["autopilot"], MAV_AUTOPILOT_PX4, "{gs}");
+    assert_eq!(gs["landed_state_hovering"], MAV_LANDED_STATE_IN_AIR, "{gs}");
+    let timesync = gs["timesync_answers"].as_array().unwrap();
+    assert!(
+        timesync.len() == 1 && timesync[0][1] == 123456789,
+        "TIMESYNC: {gs}"
+    );
+    assert_eq!(gs["ping_answers"], serde_json::json!([77]), "PING: {gs}");
+    assert_eq!(gs["hold_mode_ack"], MAV_RESULT_ACCEPTED, "{gs}");
+    assert_eq!(gs["manual_mode_ack"], MAV_RESULT_UNSUPPORTED, "{gs}");
+    assert!(
+        gs["texts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|t| t.as_str().unwrap() == "MANUAL is not a mode of this vehicle"),
+        "{}",
+        gs["texts"]
+    );
+    // Offboard (DO_SET_MODE by COMMAND_INT): accepted, flown, and there at the stream's end.
     assert_eq!(gs["offboard_ack"], MAV_RESULT_ACCEPTED, "{gs}");
     assert_eq!(gs["phase_while_streaming"], "Offboard", "{gs}");
     let target = numbers(&gs["target"]);

@@ -44,6 +44,10 @@ pub struct GcsBridgeConfig {
     pub queue_datagrams: usize,
     /// A command the commander has not answered within this is answered FAILED, s.
     pub command_timeout_s: f64,
+    /// The height above where the vehicle armed that a take-off without one climbs to, m:
+    /// MAV_CMD_NAV_TAKEOFF with a NaN altitude (MAVSDK's, PX4's MIS_TAKEOFF_ALT) and
+    /// DO_SET_MODE to AUTO.TAKEOFF. The commander checks it as any take-off height.
+    pub takeoff_altitude_m: f64,
     /// Carry out MAV_CMD_INJECT_FAILURE with the fault tool (after PX4's SYS_FAILURE_EN).
     /// False: every injection the bridge could map is answered DENIED.
     pub inject_failure: bool,
@@ -147,6 +151,13 @@ impl GcsBridgeConfig {
             return Err(error(
                 "command_timeout_s",
                 self.command_timeout_s,
+                "must be finite and > 0",
+            ));
+        }
+        if !(self.takeoff_altitude_m.is_finite() && self.takeoff_altitude_m > 0.0) {
+            return Err(error(
+                "takeoff_altitude_m",
+                self.takeoff_altitude_m,
                 "must be finite and > 0",
             ));
         }

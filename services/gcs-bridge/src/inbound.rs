@@ -8,7 +8,7 @@
 //! counted by reason in [`InboundCounters`], never acted on.
 
 use mavlink::dialects::common::{
-    AttitudeTargetTypemask, MavCmd, MavFrame, MavMessage, PositionTargetTypemask, COMMAND_LONG_DATA,
+    AttitudeTargetTypemask, MavCmd, MavFrame, MavMessage, PositionTargetTypemask,
 };
 use mavlink::SigningConfig;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -105,6 +105,19 @@ pub struct CommandRequest {
 pub enum Inbound {
     Setpoint(PoseTarget),
     Command(CommandRequest),
+    /// A ground station's TIMESYNC request (`tc1` 0): answered with our clock in `tc1`.
+    Timesync {
+        ts1: i64,
+        system_id: u8,
+        component_id: u8,
+    },
+    /// A ground station's PING request (target 0): answered with the same `seq` and time.
+    Ping {
+        seq: u32,
+        time_usec: u64,
+        system_id: u8,
+        component_id: u8,
+    },
     /// A mocap pose of the marker frame, NED/FRD, and its capture stamp on the stack clock.
     Mocap {
         pose: NedPose,
@@ -240,6 +253,7 @@ impl InboundSide {
         }
         let own = self.settings.own_system_id;
         let for_us = |target: u8| target == own || target == 0;
+        let from = (frame.system_id, frame.component_id);
         match frame.message {
             // The ground station's own heartbeat and whatever else it sends that we do not
             // act on: taken, not counted as refused.
@@ -300,20 +314,38 @@ impl InboundSide {
                 self.pair(out);
             }
             MavMessage::COMMAND_LONG(c) if from_ground_station => {
-                if !for_us(c.target_system) {
-                    self.counters.other_target += 1;
-                    return;
-                }
-                self.counters.commands += 1;
-                out(Inbound::Command(CommandRequest {
-                    command: c.command,
-                    kind: command_kind(&c),
-                    params: [
-                        c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
-                    ],
-                    system_id: frame.system_id,
-                    component_id: frame.component_id,
-                }));
+                let params = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
+                self.command(c.target_system, c.command, params, from, out);
+            }
+            // The same commands by COMMAND_INT (QGroundControl and MAVSDK send some so): x and
+            // y are param5 and 6 as integers (degrees·1e7 in a global frame, which no command
+            // here takes), z is param7.
+            MavMessage::COMMAND_INT(c) if from_ground_station => {
+                let params = [
+                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                ];
+                self.command(c.target_system, c.command, params, from, out);
+            }
+            // Requests only: a TIMESYNC with tc1 set, or a PING addressed to someone, is an
+            // answer (to another system's request) and needs none.
+            MavMessage::TIMESYNC(t) if from_ground_station && t.tc1 == 0 => {
+                out(Inbound::Timesync {
+                    ts1: t.ts1,
+                    system_id: from.0,
+                    component_id: from.1,
+                });
+            }
+            // PING is deprecated in favour of TIMESYNC, but ground stations still send it.
+            #[allow(deprecated)]
+            MavMessage::PING(p) if from_ground_station && p.target_system == 0 => {
+                out(Inbound::Ping {
+                    seq: p.seq,
+                    time_usec: p.time_usec,
+                    system_id: from.0,
+                    component_id: from.1,
+                });
             }
             MavMessage::ATT_POS_MOCAP(m) if from_relay => {
                 let pose = mocap_pose(&[m.x, m.y, m.z], &m.q, false);
@@ -333,6 +365,28 @@ impl InboundSide {
             }
             _ => {}
         }
+    }
+
+    fn command(
+        &mut self,
+        target_system: u8,
+        command: MavCmd,
+        params: [f32; 7],
+        (system_id, component_id): (u8, u8),
+        out: &mut impl FnMut(Inbound),
+    ) {
+        if !(target_system == self.settings.own_system_id || target_system == 0) {
+            self.counters.other_target += 1;
+            return;
+        }
+        self.counters.commands += 1;
+        out(Inbound::Command(CommandRequest {
+            command,
+            kind: command_kind(command, &params),
+            params,
+            system_id,
+            component_id,
+        }));
     }
 
     fn mocap(
@@ -411,45 +465,68 @@ fn mocap_pose(position: &[f32; 3], q: &[f32; 4], enu: bool) -> Result<NedPose, M
     Ok(if enu { enu_to_ned(&pose) } else { pose })
 }
 
-/// What a COMMAND_LONG asks for, if the bridge implements it.
-///
-/// - MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm, 0 disarm;
-/// - MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_DO_PAUSE_CONTINUE with param1 0: hold;
-/// - MAV_CMD_NAV_LAND: land where it is;
-/// - MAV_CMD_NAV_GUIDED_ENABLE: param1 > 0.5 enters offboard, else leaves it (hold).
-///
-/// MAV_CMD_INJECT_FAILURE is the fault tool's ([`crate::inject`]); everything else is not
-/// implemented.
 /// MAV_CMD_COMPONENT_ARM_DISARM's param2 that forces a disarm in the air.
 pub const FORCE_DISARM: f32 = 21196.0;
 
-/// The command's arguments for the commander: `Takeoff`'s height (param7, m above where the
-/// vehicle armed: the vehicle flies in a local frame, there is no AMSL) and `Kill`'s force.
-pub fn command_args(kind: GcsCommandKind, params: &[f32; 7]) -> (f64, u32) {
-    match kind {
-        GcsCommandKind::Takeoff => (params[6] as f64, 0),
-        GcsCommandKind::Kill => (0.0, 1),
+/// The command's arguments for the commander: `Takeoff`'s height (param7 of NAV_TAKEOFF, m
+/// above where the vehicle armed: the vehicle flies in a local frame, there is no AMSL; NaN,
+/// or a take-off by DO_SET_MODE, climbs to `default_takeoff_m`) and `Kill`'s force.
+pub fn command_args(request: &CommandRequest, default_takeoff_m: f64) -> (f64, u32) {
+    match request.kind {
+        Some(GcsCommandKind::Takeoff) => {
+            let given = f64::from(request.params[6]);
+            let by_takeoff = request.command == MavCmd::MAV_CMD_NAV_TAKEOFF;
+            let height_m = if by_takeoff && !given.is_nan() {
+                given
+            } else {
+                default_takeoff_m
+            };
+            (height_m, 0)
+        }
+        Some(GcsCommandKind::Kill) => (0.0, 1),
         _ => (0.0, 0),
     }
 }
 
-pub fn command_kind(c: &COMMAND_LONG_DATA) -> Option<GcsCommandKind> {
-    match c.command {
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 1.0 => Some(GcsCommandKind::Arm),
+/// What a COMMAND_LONG or COMMAND_INT asks for, if the bridge implements it.
+///
+/// - MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm, 0 disarm; 0 with param2 21196 the emergency
+///   stop;
+/// - MAV_CMD_NAV_TAKEOFF: a take-off to param7 m (NaN: the configured height);
+/// - MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_DO_PAUSE_CONTINUE with param1 0: hold;
+/// - MAV_CMD_NAV_LAND: land where it is;
+/// - MAV_CMD_NAV_GUIDED_ENABLE: param1 > 0.5 enters offboard, else leaves it (hold);
+/// - MAV_CMD_DO_SET_MODE: PX4's modes ([`crate::px4_mode::requested`]).
+///
+/// MAV_CMD_INJECT_FAILURE is the fault tool's ([`crate::inject`]); everything else is not
+/// implemented ([`unsupported_reason`] says why).
+pub fn command_kind(command: MavCmd, params: &[f32; 7]) -> Option<GcsCommandKind> {
+    let [p1, p2, ..] = *params;
+    match command {
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p1 == 1.0 => Some(GcsCommandKind::Arm),
         // param2 = 21196 forces the disarm in flight: MAVLink's emergency stop.
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 0.0 && c.param2 == FORCE_DISARM => {
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p1 == 0.0 && p2 == FORCE_DISARM => {
             Some(GcsCommandKind::Kill)
         }
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 0.0 => Some(GcsCommandKind::Disarm),
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p1 == 0.0 => Some(GcsCommandKind::Disarm),
         MavCmd::MAV_CMD_NAV_TAKEOFF => Some(GcsCommandKind::Takeoff),
         MavCmd::MAV_CMD_NAV_LOITER_UNLIM => Some(GcsCommandKind::Hold),
-        MavCmd::MAV_CMD_DO_PAUSE_CONTINUE if c.param1 == 0.0 => Some(GcsCommandKind::Hold),
+        MavCmd::MAV_CMD_DO_PAUSE_CONTINUE if p1 == 0.0 => Some(GcsCommandKind::Hold),
         MavCmd::MAV_CMD_NAV_LAND => Some(GcsCommandKind::Land),
-        MavCmd::MAV_CMD_NAV_GUIDED_ENABLE if c.param1 > 0.5 => Some(GcsCommandKind::OffboardStart),
-        MavCmd::MAV_CMD_NAV_GUIDED_ENABLE if c.param1.is_finite() => {
-            Some(GcsCommandKind::OffboardStop)
-        }
+        MavCmd::MAV_CMD_NAV_GUIDED_ENABLE if p1 > 0.5 => Some(GcsCommandKind::OffboardStart),
+        MavCmd::MAV_CMD_NAV_GUIDED_ENABLE if p1.is_finite() => Some(GcsCommandKind::OffboardStop),
+        MavCmd::MAV_CMD_DO_SET_MODE => crate::px4_mode::requested(params).ok(),
         _ => None,
+    }
+}
+
+/// Why a command without a kind is answered UNSUPPORTED, for the STATUSTEXT beside the ACK.
+pub fn unsupported_reason(request: &CommandRequest) -> String {
+    match request.command {
+        MavCmd::MAV_CMD_DO_SET_MODE => crate::px4_mode::requested(&request.params)
+            .err()
+            .unwrap_or_default(),
+        command => format!("{command:?} is not supported"),
     }
 }
 

@@ -6,6 +6,7 @@
 //! - [`inbound`]: every received frame checked and counted; setpoints paired, commands
 //!   mapped, mocap converted ([`frames`]);
 //! - [`inject`]: MAV_CMD_INJECT_FAILURE mapped onto the fault tool's catalog;
+//! - [`px4_mode`]: the flight mode in PX4's encoding, both ways;
 //! - [`telemetry`]: the bus as MAVLink messages, at their rates.
 //!
 //! Everything here takes time as an argument; the binary supplies the clock, the socket and
@@ -15,6 +16,7 @@ pub mod config;
 pub mod frames;
 pub mod inbound;
 pub mod inject;
+pub mod px4_mode;
 pub mod telemetry;
 
 pub use config::{read_signing_key, GcsBridgeConfig, GcsConfigError, KeyError};

@@ -292,17 +292,27 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                         }
                     }
                     Inbound::Command(request) => match request.kind {
-                        None => out.push(telemetry::command_ack(
-                            request.command,
-                            MavResult::MAV_RESULT_UNSUPPORTED,
-                            request.system_id,
-                            request.component_id,
-                        )),
+                        None => {
+                            let reason = voliro_gcs_bridge::inbound::unsupported_reason(&request);
+                            tracing::info!(command = ?request.command, %reason, "command answered UNSUPPORTED");
+                            out.push(telemetry::command_ack(
+                                request.command,
+                                MavResult::MAV_RESULT_UNSUPPORTED,
+                                request.system_id,
+                                request.component_id,
+                            ));
+                            out.extend(telemetry::status_text(
+                                MavSeverity::MAV_SEVERITY_INFO,
+                                &reason,
+                            ));
+                        }
                         Some(kind) => {
                             let command_id = next_command_id;
                             next_command_id += 1;
-                            let (altitude_m, force) =
-                                voliro_gcs_bridge::inbound::command_args(kind, &request.params);
+                            let (altitude_m, force) = voliro_gcs_bridge::inbound::command_args(
+                                &request,
+                                config.takeoff_altitude_m,
+                            );
                             command_out.publish(
                                 GcsCommand {
                                     command_id,
@@ -323,6 +333,27 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                             });
                         }
                     },
+                    Inbound::Timesync {
+                        ts1,
+                        system_id,
+                        component_id,
+                    } => out.push(telemetry::timesync_reply(
+                        ts1,
+                        now_ns,
+                        system_id,
+                        component_id,
+                    )),
+                    Inbound::Ping {
+                        seq,
+                        time_usec,
+                        system_id,
+                        component_id,
+                    } => out.push(telemetry::ping_reply(
+                        seq,
+                        time_usec,
+                        system_id,
+                        component_id,
+                    )),
                     Inbound::Mocap {
                         pose,
                         capture_stamp_ns,
@@ -462,6 +493,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             // Telemetry.
             if heartbeat_due.due(now_ns) {
                 out.push(telemetry::heartbeat(setpoint.as_ref()));
+                out.push(telemetry::extended_sys_state(setpoint.as_ref()));
             }
             let estimate: Option<StateEstimate> = estimates.latest().copied();
             if let Some(e) = estimate {

@@ -1,9 +1,13 @@
 //! Telemetry to the ground station: what the bus says, as MAVLink, at the configured rates.
 //!
-//! - HEARTBEAT: MAV_TYPE_HEXAROTOR, MAV_AUTOPILOT_GENERIC; `base_mode` SAFETY_ARMED while armed
-//!   and CUSTOM_MODE_ENABLED; `custom_mode` is the commander's `FlightPhase` (0 disarmed,
-//!   1 mission, 2 hold, 3 land, 4 offboard); `system_status` STANDBY on the ground, ACTIVE armed,
-//!   CRITICAL in a failsafe.
+//! - HEARTBEAT: MAV_TYPE_HEXAROTOR, MAV_AUTOPILOT_PX4; `custom_mode` the commander's phase as
+//!   PX4's mode ([`crate::px4_mode`]: disarmed AUTO.READY, mission AUTO.MISSION, hold
+//!   AUTO.LOITER, land AUTO.LAND, take-off AUTO.TAKEOFF, offboard OFFBOARD); `base_mode`
+//!   CUSTOM_MODE, STABILIZE and GUIDED enabled, AUTO in the AUTO modes, SAFETY_ARMED while
+//!   armed; `system_status` STANDBY on the ground, ACTIVE armed, CRITICAL in a failsafe.
+//! - EXTENDED_SYS_STATE with each heartbeat: the landed state from the phase (on the ground,
+//!   taking off, in the air, landing).
+//! - TIMESYNC and PING: answers to the ground station's requests.
 //! - SYS_STATUS: one sensor bit per service (below): present once heard, enabled while it
 //!   runs, healthy unless it reports Degraded or has fallen silent; `errors_comm` is what the
 //!   bridge refused (saturating), `drop_rate_comm` the share of datagrams the flood guard
@@ -24,6 +28,8 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use voliro_runtime::prelude::interfaces::{
     ActuatorState, FailsafeCause, FlightPhase, PoseSetpoint, StateEstimate,
 };
+
+use crate::px4_mode;
 
 /// The services SYS_STATUS reports, each on the sensor bit closest to its job.
 pub const SERVICE_BITS: [(&str, MavSysStatusSensor); 7] = [
@@ -150,12 +156,18 @@ pub fn heartbeat(setpoint: Option<&PoseSetpoint>) -> MavMessage {
             FailsafeCause::None | FailsafeCause::Commanded | FailsafeCause::MissionFinished
         )
     });
-    let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+    let phase = setpoint.map_or(FlightPhase::Disarmed, |s| s.phase);
+    let (main_mode, sub_mode) = px4_mode::of_phase(phase);
+    // As PX4 sets them: every mode here stabilises and holds position; AUTO flies on its own,
+    // OFFBOARD on the ground station's setpoints.
+    let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+        | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
     if armed {
         base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
     }
-    if setpoint.is_some_and(|s| s.phase == FlightPhase::Offboard) {
-        base_mode |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
+    if main_mode == px4_mode::main::AUTO {
+        base_mode |= MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED;
     }
     let system_status = match (setpoint, armed, failsafe) {
         (None, _, _) => MavState::MAV_STATE_BOOT,
@@ -164,12 +176,58 @@ pub fn heartbeat(setpoint: Option<&PoseSetpoint>) -> MavMessage {
         _ => MavState::MAV_STATE_STANDBY,
     };
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: setpoint.map_or(0, |s| s.phase as u32),
+        custom_mode: px4_mode::custom_mode(main_mode, sub_mode),
         mavtype: MavType::MAV_TYPE_HEXAROTOR,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
         base_mode,
         system_status,
         mavlink_version: 3,
+    })
+}
+
+/// EXTENDED_SYS_STATE: the landed state from the commander's phase (MAVSDK's `landed_state()`
+/// and `in_air()`), sent with every heartbeat.
+pub fn extended_sys_state(setpoint: Option<&PoseSetpoint>) -> MavMessage {
+    let landed_state = match setpoint {
+        None => MavLandedState::MAV_LANDED_STATE_UNDEFINED,
+        Some(s) => match s.phase {
+            FlightPhase::Disarmed => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+            FlightPhase::Takeoff => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
+            FlightPhase::Land => MavLandedState::MAV_LANDED_STATE_LANDING,
+            FlightPhase::Mission | FlightPhase::Hold | FlightPhase::Offboard => {
+                if s.in_air != 0 {
+                    MavLandedState::MAV_LANDED_STATE_IN_AIR
+                } else {
+                    MavLandedState::MAV_LANDED_STATE_ON_GROUND
+                }
+            }
+        },
+    };
+    MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+        vtol_state: MavVtolState::MAV_VTOL_STATE_MC,
+        landed_state,
+    })
+}
+
+/// The answer to a ground station's TIMESYNC request: its `ts1` back, our clock in `tc1`, ns.
+pub fn timesync_reply(ts1: i64, now_ns: u64, system_id: u8, component_id: u8) -> MavMessage {
+    MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: i64::try_from(now_ns).unwrap_or(i64::MAX),
+        ts1,
+        target_system: system_id,
+        target_component: component_id,
+    })
+}
+
+/// The answer to a ground station's PING: the same `seq` and time, addressed to it. (PING is
+/// deprecated in favour of TIMESYNC, but ground stations still send it.)
+#[allow(deprecated)]
+pub fn ping_reply(seq: u32, time_usec: u64, system_id: u8, component_id: u8) -> MavMessage {
+    MavMessage::PING(PING_DATA {
+        time_usec,
+        seq,
+        target_system: system_id,
+        target_component: component_id,
     })
 }
 

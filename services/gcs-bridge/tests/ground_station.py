@@ -31,7 +31,10 @@ except ImportError as e:
 GCS_SYSTEM, GCS_COMPONENT = 255, 190
 RELAY_SYSTEM = 200
 VEHICLE = 1
-PHASES = {0: "Disarmed", 1: "Mission", 2: "Hold", 3: "Land", 4: "Offboard"}
+# The heartbeat says PX4 (MAV_AUTOPILOT_PX4): custom_mode is PX4's (main mode in bits 16-23,
+# sub mode in 24-31), the commander's phase as PX4's mode.
+PHASES = {(4, 1): "Disarmed", (4, 4): "Mission", (4, 3): "Hold", (4, 6): "Land",
+          (6, 0): "Offboard", (4, 2): "Takeoff"}
 
 
 class Station:
@@ -55,6 +58,9 @@ class Station:
         self.heartbeat = None
         self.position = None
         self.actuators = None
+        self.landed_state = None
+        self.timesync_answers = []
+        self.ping_answers = []
         self.max_drop_rate = 0
         self.bad_data = 0
         self.stop = threading.Event()
@@ -92,6 +98,12 @@ class Station:
                     self.max_drop_rate = max(self.max_drop_rate, m.drop_rate_comm)
                 elif t == "ACTUATOR_OUTPUT_STATUS":
                     self.actuators = list(m.actuator)
+                elif t == "EXTENDED_SYS_STATE":
+                    self.landed_state = m.landed_state
+                elif t == "TIMESYNC" and m.tc1 != 0:
+                    self.timesync_answers.append((m.tc1, m.ts1))
+                elif t == "PING" and m.target_system == GCS_SYSTEM:
+                    self.ping_answers.append(m.seq)
 
     def status_text(self, m):
         """MAVLink's long STATUSTEXT, reassembled as its spec says: id 0 is a whole text; chunks
@@ -133,13 +145,21 @@ class Station:
             t_ms, VEHICLE, 1, ignore_rates_thrust, q, 0, 0, 0, 0), signed)
 
     def command(self, command, param1=0.0, signed=True, timeout_s=3.0, params=(0, 0, 0, 0, 0, 0),
-                progress=None):
+                progress=None, as_int=False):
         """The command's final COMMAND_ACK result (None: none within timeout_s). IN_PROGRESS
-        acks are not final: they are counted in progress["in_progress"] if a dict is given."""
+        acks are not final: they are counted in progress["in_progress"] if a dict is given.
+        as_int sends it as COMMAND_INT (params 5 and 6 as integers)."""
         with self.lock:
             before = len(self.acks)
-        self.send(mavlink2.MAVLink_command_long_message(
-            VEHICLE, 1, command, 0, param1, *params), signed)
+        if as_int:
+            p = params
+            message = mavlink2.MAVLink_command_int_message(
+                VEHICLE, 1, mavlink2.MAV_FRAME_LOCAL_NED, command, 0, 0, param1, p[0], p[1], p[2],
+                int(p[3]), int(p[4]), p[5])
+        else:
+            message = mavlink2.MAVLink_command_long_message(
+                VEHICLE, 1, command, 0, param1, *params)
+        self.send(message, signed)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             with self.lock:
@@ -181,7 +201,10 @@ class Station:
         raise TimeoutError(f"{what} within {timeout_s} s")
 
     def phase(self):
-        return PHASES.get(self.heartbeat.custom_mode) if self.heartbeat else None
+        if self.heartbeat is None:
+            return None
+        mode = self.heartbeat.custom_mode
+        return PHASES.get(((mode >> 16) & 0xFF, (mode >> 24) & 0xFF))
 
     def hovering(self):
         p = self.position
@@ -254,13 +277,30 @@ def offboard(gs, out):
     gs.setpoint(t + 1, (float("nan"), 0.0, -1.5), LEVEL)
     gs.send_raw(bytes([0xFD, 0x09, 0x00, 0x00, 0x07]) + b"not a MAVLink frame at all")
     out["disarm_in_air_ack"] = gs.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
-    # Offboard needs a fresh setpoint: stream first, then switch.
+    # PX4's modes, as MAVSDK and QGroundControl set them: a hold (AUTO.LOITER) by DO_SET_MODE,
+    # and a mode this vehicle does not have refused, with its reason.
+    with gs.lock:
+        out["autopilot"] = gs.heartbeat.autopilot
+        out["landed_state_hovering"] = gs.landed_state
+    # TIMESYNC and PING requests, as QGroundControl and MAVProxy send them: each answered.
+    gs.send(mavlink2.MAVLink_timesync_message(0, 123456789))
+    gs.send(mavlink2.MAVLink_ping_message(int(time.time() * 1e6), 77, 0, 0))
+    time.sleep(0.3)
+    with gs.lock:
+        out["timesync_answers"] = list(gs.timesync_answers)
+        out["ping_answers"] = list(gs.ping_answers)
+    out["hold_mode_ack"] = gs.command(mavlink2.MAV_CMD_DO_SET_MODE, 1.0, params=(4, 3, 0, 0, 0, 0))
+    gs.wait("AUTO.LOITER after DO_SET_MODE", 3.0, lambda: gs.phase() == "Hold")
+    out["manual_mode_ack"] = gs.command(mavlink2.MAV_CMD_DO_SET_MODE, 1.0, params=(1, 0, 0, 0, 0, 0))
+    # Offboard needs a fresh setpoint: stream first, then switch, as MAVSDK's offboard.start()
+    # does (DO_SET_MODE to OFFBOARD), here by COMMAND_INT.
     target = (start[0] + 1.0, start[1], start[2])
     q = roll_quaternion(30.0)
     streamer = threading.Thread(target=gs.stream, args=(target, q, 9.0))
     streamer.start()
     time.sleep(0.5)
-    out["offboard_ack"] = gs.command(mavlink2.MAV_CMD_NAV_GUIDED_ENABLE, 1.0)
+    out["offboard_ack"] = gs.command(mavlink2.MAV_CMD_DO_SET_MODE, 1.0, params=(6, 0, 0, 0, 0, 0),
+                                     as_int=True)
     out["offboard_from_ms"] = gs.last_time_ms()
     streamer.join()
     out["target"] = target

@@ -323,6 +323,13 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
     let (events, supervisor_events_not_listed) = supervisor.events();
     let supervisor_events: Vec<SupervisorEventRecord> = events
         .iter()
+        // The simulator's own end is the flight's end, not an event.
+        .filter(|e| {
+            let clean_exit = e.kind == voliro_interfaces::SupervisorEventKind::Exited
+                && e.exit_code == 0
+                && e.signal == 0;
+            !(clean_exit && voliro_runtime::text::text(&e.process) == "simulator")
+        })
         .map(|e| SupervisorEventRecord {
             kind: format!("{:?}", e.kind),
             process: voliro_runtime::text::text(&e.process),

@@ -178,6 +178,146 @@ fn commands_map_or_are_unsupported() {
     );
 }
 
+/// COMMAND_INT carries the same commands (MAVSDK and QGroundControl send some so), PX4's
+/// DO_SET_MODE reads back into the operator's commands, and a take-off without a height (NaN,
+/// MAVSDK's) or by mode climbs to the configured one.
+#[test]
+fn command_int_and_px4_modes_map_as_command_long_does() {
+    let mut s = side(false);
+    let int = |command, params: [f32; 4], z: f32| {
+        MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+            command,
+            param1: params[0],
+            param2: params[1],
+            param3: params[2],
+            param4: params[3],
+            z,
+            target_system: 1,
+            frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        })
+    };
+    let long = |command, params: [f32; 7]| {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command,
+            param1: params[0],
+            param2: params[1],
+            param3: params[2],
+            param7: params[6],
+            target_system: 1,
+            ..Default::default()
+        })
+    };
+    let requests: Vec<CommandRequest> = [
+        int(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+        ),
+        int(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0], 0.0),
+        long(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        long(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        int(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 4], 1.5),
+        long(MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]),
+        long(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 4.0, 2.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        long(MavCmd::MAV_CMD_DO_REPOSITION, [0.0; 7]),
+    ]
+    .iter()
+    .flat_map(|m| feed(&mut s, 0, &frame(255, m, None)))
+    .map(|e| match e {
+        Inbound::Command(c) => c,
+        other => panic!("{other:?}"),
+    })
+    .collect();
+    let kinds: Vec<_> = requests.iter().map(|r| r.kind).collect();
+    assert_eq!(
+        kinds,
+        [
+            Some(GcsCommandKind::Arm),
+            Some(GcsCommandKind::OffboardStart),
+            Some(GcsCommandKind::Hold),
+            None,
+            Some(GcsCommandKind::Takeoff),
+            Some(GcsCommandKind::Takeoff),
+            Some(GcsCommandKind::Takeoff),
+            None,
+        ]
+    );
+    let heights: Vec<f64> = requests[4..7]
+        .iter()
+        .map(|r| command_args(r, 1.0).0)
+        .collect();
+    assert_eq!(heights, [1.5, 1.0, 1.0]);
+    assert_eq!(
+        unsupported_reason(&requests[3]),
+        "MANUAL is not a mode of this vehicle"
+    );
+    assert_eq!(
+        unsupported_reason(&requests[7]),
+        "MAV_CMD_DO_REPOSITION is not supported"
+    );
+    assert_eq!(s.counters().commands, 8);
+}
+
+/// A ground station's TIMESYNC and PING requests are passed on for an answer; answers to
+/// someone else's requests (tc1 set, a PING addressed to a system) are not.
+#[test]
+#[allow(deprecated)]
+fn timesync_and_ping_requests_are_answered_not_answers() {
+    let mut s = side(false);
+    let request = MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 0,
+        ts1: 42,
+        ..Default::default()
+    });
+    let answer = MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 7,
+        ts1: 42,
+        ..Default::default()
+    });
+    let ping = MavMessage::PING(PING_DATA {
+        time_usec: 99,
+        seq: 3,
+        target_system: 0,
+        target_component: 0,
+    });
+    let pong = MavMessage::PING(PING_DATA {
+        time_usec: 99,
+        seq: 3,
+        target_system: 255,
+        target_component: 190,
+    });
+    let out: Vec<_> = [request, answer, ping, pong]
+        .iter()
+        .flat_map(|m| feed(&mut s, 0, &frame(255, m, None)))
+        .collect();
+    assert_eq!(
+        out,
+        [
+            Inbound::Timesync {
+                ts1: 42,
+                system_id: 255,
+                component_id: 190
+            },
+            Inbound::Ping {
+                seq: 3,
+                time_usec: 99,
+                system_id: 255,
+                component_id: 190
+            }
+        ]
+    );
+}
+
 #[test]
 fn mocap_is_stamped_at_arrival_minus_the_latency() {
     let mut s = side(false);

@@ -258,6 +258,19 @@ fn garbage_never_reaches_the_actuators(
     }
 }
 
+/// Writes scenario `name` into `config`: the hover with garbage on `target` (a
+/// `<process>:<topic>` port) from 10 s on, for `for_s`.
+fn hover_with_garbage(config: &Path, name: &str, target: &str, for_s: f64) {
+    let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).unwrap();
+    std::fs::write(
+        config.join(format!("scenarios/{name}.toml")),
+        format!(
+            "{hover}\n[[fault]]\nat_s = 10.0\nfor_s = {for_s}\ntarget = \"{target}\"\nkind = \"garbage\"\n"
+        ),
+    )
+    .unwrap();
+}
+
 /// Finite garbage on position-control's force for 1 s and for 5 s, on three seeds: refused by
 /// physics (attitude-control's force guard), held over for 0.5 s, then the weight is carried and
 /// the commander holds, then lands; the landing waits for the vehicle. Before, one second of it
@@ -265,16 +278,14 @@ fn garbage_never_reaches_the_actuators(
 #[test]
 fn garbage_force_setpoints_for_one_and_five_seconds_crash_nothing() {
     let config = config_copy("garbage-long");
-    let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).unwrap();
     for for_s in [1.0, 5.0] {
         let name = format!("hover-garbage-force-{for_s}s");
-        std::fs::write(
-            config.join(format!("scenarios/{name}.toml")),
-            format!(
-                "{hover}\n[[fault]]\nat_s = 10.0\nfor_s = {for_s}\ntarget = \"position-control:control/force_setpoint\"\nkind = \"garbage\"\n"
-            ),
-        )
-        .unwrap();
+        hover_with_garbage(
+            &config,
+            &name,
+            "position-control:control/force_setpoint",
+            for_s,
+        );
         for seed in SEEDS {
             let dir = scratch_dir(&format!("{name}-{seed}"));
             let json = fly_with(&config, &name, seed, &dir);
@@ -306,15 +317,8 @@ fn garbage_force_setpoints_for_one_and_five_seconds_crash_nothing() {
 #[test]
 fn garbage_wrench_setpoints_for_one_second_crash_nothing() {
     let config = config_copy("garbage-wrench");
-    let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).unwrap();
     let name = "hover-garbage-wrench-1s";
-    std::fs::write(
-        config.join(format!("scenarios/{name}.toml")),
-        format!(
-            "{hover}\n[[fault]]\nat_s = 10.0\nfor_s = 1.0\ntarget = \"allocator:control/wrench_setpoint\"\nkind = \"garbage\"\n"
-        ),
-    )
-    .unwrap();
+    hover_with_garbage(&config, name, "allocator:control/wrench_setpoint", 1.0);
     for seed in SEEDS {
         let dir = scratch_dir(&format!("{name}-{seed}"));
         let json = fly_with(&config, name, seed, &dir);
@@ -348,15 +352,8 @@ fn garbage_wrench_setpoints_for_one_second_crash_nothing() {
 #[test]
 fn garbage_imu_samples_for_one_second_crash_nothing() {
     let config = config_copy("garbage-imu");
-    let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).unwrap();
     let name = "hover-garbage-imu-1s";
-    std::fs::write(
-        config.join(format!("scenarios/{name}.toml")),
-        format!(
-            "{hover}\n[[fault]]\nat_s = 10.0\nfor_s = 1.0\ntarget = \"estimator:sensors/imu\"\nkind = \"garbage\"\n"
-        ),
-    )
-    .unwrap();
+    hover_with_garbage(&config, name, "estimator:sensors/imu", 1.0);
     for seed in SEEDS {
         let dir = scratch_dir(&format!("{name}-{seed}"));
         let json = fly_with(&config, name, seed, &dir);

@@ -7,6 +7,7 @@
 //!   mapped, mocap converted ([`frames`]);
 //! - [`inject`]: MAV_CMD_INJECT_FAILURE mapped onto the fault tool's catalog;
 //! - [`px4_mode`]: the flight mode in PX4's encoding, both ways;
+//! - [`requests`]: what the bridge answers itself (AUTOPILOT_VERSION);
 //! - [`telemetry`]: the bus as MAVLink messages, at their rates.
 //!
 //! Everything here takes time as an argument; the binary supplies the clock, the socket and
@@ -17,6 +18,7 @@ pub mod frames;
 pub mod inbound;
 pub mod inject;
 pub mod px4_mode;
+pub mod requests;
 pub mod telemetry;
 
 pub use config::{read_signing_key, GcsBridgeConfig, GcsConfigError, KeyError};

@@ -293,6 +293,25 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     }
                     Inbound::Command(request) => match request.kind {
                         None => {
+                            if let Some((result, messages, reason)) =
+                                voliro_gcs_bridge::requests::answer(&request)
+                            {
+                                tracing::info!(command = ?request.command, ?result, "request answered by the bridge");
+                                out.push(telemetry::command_ack(
+                                    request.command,
+                                    result,
+                                    request.system_id,
+                                    request.component_id,
+                                ));
+                                out.extend(messages);
+                                if let Some(reason) = reason {
+                                    out.extend(telemetry::status_text(
+                                        MavSeverity::MAV_SEVERITY_INFO,
+                                        &reason,
+                                    ));
+                                }
+                                continue;
+                            }
                             let reason = voliro_gcs_bridge::inbound::unsupported_reason(&request);
                             tracing::info!(command = ?request.command, %reason, "command answered UNSUPPORTED");
                             out.push(telemetry::command_ack(

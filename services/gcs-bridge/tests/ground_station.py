@@ -59,6 +59,7 @@ class Station:
         self.position = None
         self.actuators = None
         self.landed_state = None
+        self.autopilot_version = None
         self.timesync_answers = []
         self.ping_answers = []
         self.max_drop_rate = 0
@@ -98,6 +99,8 @@ class Station:
                     self.max_drop_rate = max(self.max_drop_rate, m.drop_rate_comm)
                 elif t == "ACTUATOR_OUTPUT_STATUS":
                     self.actuators = list(m.actuator)
+                elif t == "AUTOPILOT_VERSION":
+                    self.autopilot_version = m
                 elif t == "EXTENDED_SYS_STATE":
                     self.landed_state = m.landed_state
                 elif t == "TIMESYNC" and m.tc1 != 0:
@@ -282,6 +285,12 @@ def offboard(gs, out):
     with gs.lock:
         out["autopilot"] = gs.heartbeat.autopilot
         out["landed_state_hovering"] = gs.landed_state
+    # QGroundControl's first request on connecting: AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE).
+    out["autopilot_version_ack"] = gs.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, 148.0)
+    time.sleep(0.1)
+    with gs.lock:
+        v = gs.autopilot_version
+        out["capabilities"] = v.capabilities if v else None
     # TIMESYNC and PING requests, as QGroundControl and MAVProxy send them: each answered.
     gs.send(mavlink2.MAVLink_timesync_message(0, 123456789))
     gs.send(mavlink2.MAVLink_ping_message(int(time.time() * 1e6), 77, 0, 0))

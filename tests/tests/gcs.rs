@@ -255,6 +255,21 @@ fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
     );
     assert_eq!(gs["ping_answers"], serde_json::json!([77]), "PING: {gs}");
     assert_eq!(gs["hold_mode_ack"], MAV_RESULT_ACCEPTED, "{gs}");
+    // Its resend (confirmation 1) got the same answer, and the commander got the hold once.
+    assert_eq!(gs["hold_resent_ack"], MAV_RESULT_ACCEPTED, "{gs}");
+    let bridge_log = std::fs::read_to_string(run.log.join("gcs-bridge.log")).unwrap();
+    assert!(
+        bridge_log.contains("resent after its answer"),
+        "the resend was not recognised"
+    );
+    let holds_forwarded = bridge_log
+        .lines()
+        .filter(|l| l.contains("command forwarded to the commander") && l.contains("kind=Hold"))
+        .count();
+    assert_eq!(
+        holds_forwarded, 1,
+        "the hold went to the commander {holds_forwarded} times"
+    );
     assert_eq!(gs["manual_mode_ack"], MAV_RESULT_UNSUPPORTED, "{gs}");
     assert!(
         gs["texts"]

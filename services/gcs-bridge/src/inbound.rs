@@ -98,6 +98,9 @@ pub struct CommandRequest {
     pub params: [f32; 7],
     pub system_id: u8,
     pub component_id: u8,
+    /// COMMAND_LONG's `confirmation`: 0 for a first transmission, more for a resend
+    /// ([`crate::retries`]); COMMAND_INT has none (0).
+    pub confirmation: u8,
 }
 
 /// What the inbound side produced.
@@ -317,7 +320,14 @@ impl InboundSide {
                 let params = [
                     c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                 ];
-                self.command(c.target_system, c.command, params, from, out);
+                self.command(
+                    c.target_system,
+                    c.command,
+                    params,
+                    c.confirmation,
+                    from,
+                    out,
+                );
             }
             // The same commands by COMMAND_INT (QGroundControl and MAVSDK send some so): x and
             // y are param5 and 6 as integers (degrees·1e7 in a global frame, which no command
@@ -326,7 +336,7 @@ impl InboundSide {
                 let params = [
                     c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
                 ];
-                self.command(c.target_system, c.command, params, from, out);
+                self.command(c.target_system, c.command, params, 0, from, out);
             }
             // Requests only: a TIMESYNC with tc1 set, or a PING addressed to someone, is an
             // answer (to another system's request) and needs none.
@@ -372,6 +382,7 @@ impl InboundSide {
         target_system: u8,
         command: MavCmd,
         params: [f32; 7],
+        confirmation: u8,
         (system_id, component_id): (u8, u8),
         out: &mut impl FnMut(Inbound),
     ) {
@@ -386,6 +397,7 @@ impl InboundSide {
             params,
             system_id,
             component_id,
+            confirmation,
         }));
     }
 

@@ -8,6 +8,7 @@
 //! - [`inject`]: MAV_CMD_INJECT_FAILURE mapped onto the fault tool's catalog;
 //! - [`px4_mode`]: the flight mode in PX4's encoding, both ways;
 //! - [`requests`]: what the bridge answers itself (AUTOPILOT_VERSION);
+//! - [`retries`]: a resent command answered once, never carried out twice;
 //! - [`telemetry`]: the bus as MAVLink messages, at their rates.
 //!
 //! Everything here takes time as an argument; the binary supplies the clock, the socket and
@@ -19,6 +20,7 @@ pub mod inbound;
 pub mod inject;
 pub mod px4_mode;
 pub mod requests;
+pub mod retries;
 pub mod telemetry;
 
 pub use config::{read_signing_key, GcsBridgeConfig, GcsConfigError, KeyError};

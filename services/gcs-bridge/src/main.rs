@@ -14,6 +14,7 @@ use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, MavSeverity};
 use mavlink::{SigningConfig, SigningData};
 use voliro_gcs_bridge::inbound::CommandRequest;
 use voliro_gcs_bridge::inject::{Decision, Injections, Verdict};
+use voliro_gcs_bridge::retries::{Retries, Verdict as Retry};
 use voliro_gcs_bridge::telemetry::{self, Encoder, Schedule, ServiceHealth, SERVICE_BITS};
 use voliro_gcs_bridge::{
     read_signing_key, GcsBridgeConfig, Inbound, InboundCounters, InboundSettings, InboundSide,
@@ -207,6 +208,9 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut send_failures = 0u64;
     let mut events = Vec::new();
     let command_timeout_ns = (config.command_timeout_s * 1e9).round() as u64;
+    // A resend within the command timeout and a second after it is answered again, not
+    // carried out again (`retries`).
+    let mut retries = Retries::new(command_timeout_ns + 1_000_000_000);
     let period = Duration::from_secs_f64(1.0 / config.cycle_rate_hz);
 
     // The link's refusals and drops, for the process's health report (rejected_inputs,
@@ -326,6 +330,29 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                             ));
                         }
                         Some(kind) => {
+                            let pending_requests = pending.iter().map(|p| &p.request);
+                            match retries.judge(
+                                &request,
+                                request.confirmation,
+                                pending_requests,
+                                now_ns,
+                            ) {
+                                Retry::New => {}
+                                Retry::Pending => {
+                                    tracing::info!(command = ?request.command, confirmation = request.confirmation, "resent while pending: the first one's answer answers it");
+                                    continue;
+                                }
+                                Retry::Answered(result) => {
+                                    tracing::info!(command = ?request.command, confirmation = request.confirmation, ?result, "resent after its answer: answered again, not carried out");
+                                    out.push(telemetry::command_ack(
+                                        request.command,
+                                        result,
+                                        request.system_id,
+                                        request.component_id,
+                                    ));
+                                    continue;
+                                }
+                            }
                             let command_id = next_command_id;
                             next_command_id += 1;
                             let (altitude_m, force) = voliro_gcs_bridge::inbound::command_args(
@@ -469,6 +496,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                         p.request.system_id,
                         p.request.component_id,
                     ));
+                    retries.answered(&p.request, result, now_ns);
                     false
                 });
             }
@@ -486,6 +514,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     p.request.system_id,
                     p.request.component_id,
                 ));
+                retries.answered(&p.request, MavResult::MAV_RESULT_FAILED, now_ns);
                 false
             });
 

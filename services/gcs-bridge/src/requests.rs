@@ -78,6 +78,7 @@ mod tests {
             params: [param1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
             system_id: 255,
             component_id: 190,
+            confirmation: 0,
         }
     }
 

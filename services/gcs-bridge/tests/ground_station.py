@@ -148,7 +148,7 @@ class Station:
             t_ms, VEHICLE, 1, ignore_rates_thrust, q, 0, 0, 0, 0), signed)
 
     def command(self, command, param1=0.0, signed=True, timeout_s=3.0, params=(0, 0, 0, 0, 0, 0),
-                progress=None, as_int=False):
+                progress=None, as_int=False, confirmation=0):
         """The command's final COMMAND_ACK result (None: none within timeout_s). IN_PROGRESS
         acks are not final: they are counted in progress["in_progress"] if a dict is given.
         as_int sends it as COMMAND_INT (params 5 and 6 as integers)."""
@@ -161,7 +161,7 @@ class Station:
                 int(p[3]), int(p[4]), p[5])
         else:
             message = mavlink2.MAVLink_command_long_message(
-                VEHICLE, 1, command, 0, param1, *params)
+                VEHICLE, 1, command, confirmation, param1, *params)
         self.send(message, signed)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -300,6 +300,9 @@ def offboard(gs, out):
         out["ping_answers"] = list(gs.ping_answers)
     out["hold_mode_ack"] = gs.command(mavlink2.MAV_CMD_DO_SET_MODE, 1.0, params=(4, 3, 0, 0, 0, 0))
     gs.wait("AUTO.LOITER after DO_SET_MODE", 3.0, lambda: gs.phase() == "Hold")
+    # The same command resent (its ACK lost, confirmation 1): answered again, not carried out.
+    out["hold_resent_ack"] = gs.command(mavlink2.MAV_CMD_DO_SET_MODE, 1.0,
+                                        params=(4, 3, 0, 0, 0, 0), confirmation=1)
     out["manual_mode_ack"] = gs.command(mavlink2.MAV_CMD_DO_SET_MODE, 1.0, params=(1, 0, 0, 0, 0, 0))
     # Offboard needs a fresh setpoint: stream first, then switch, as MAVSDK's offboard.start()
     # does (DO_SET_MODE to OFFBOARD), here by COMMAND_INT.

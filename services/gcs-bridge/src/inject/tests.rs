@@ -87,6 +87,7 @@ fn command(p1: f32, p2: f32, p3: f32) -> CommandRequest {
         params: [p1, p2, p3, 0.0, 0.0, 0.0, 0.0],
         system_id: 255,
         component_id: 190,
+        confirmation: 0,
     }
 }
 

@@ -287,14 +287,15 @@ def offboard(gs, out):
         out["landed_state_hovering"] = gs.landed_state
     # QGroundControl's first request on connecting: AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE).
     out["autopilot_version_ack"] = gs.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, 148.0)
-    time.sleep(0.1)
+    gs.wait("AUTOPILOT_VERSION", 3.0, lambda: gs.autopilot_version is not None)
     with gs.lock:
         v = gs.autopilot_version
         out["capabilities"] = v.capabilities if v else None
     # TIMESYNC and PING requests, as QGroundControl and MAVProxy send them: each answered.
     gs.send(mavlink2.MAVLink_timesync_message(0, 123456789))
     gs.send(mavlink2.MAVLink_ping_message(int(time.time() * 1e6), 77, 0, 0))
-    time.sleep(0.3)
+    gs.wait("the TIMESYNC and PING answers", 3.0,
+            lambda: gs.timesync_answers and gs.ping_answers)
     with gs.lock:
         out["timesync_answers"] = list(gs.timesync_answers)
         out["ping_answers"] = list(gs.ping_answers)

@@ -250,7 +250,6 @@ fn receive_loop(
     let mut read_errors = Throttle::default();
     let mut publish_errors = Throttle::default();
     let mut inbound = Vec::new();
-    let mut reported_imu_ns = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let chunk = reader.read(&mut buf);
         let now_ns = monotonic_ns();
@@ -292,6 +291,10 @@ fn receive_loop(
                 }
             }
             shared.counters = side.counters();
+            // As of the previous chunk's samples, in the lock the chunk takes anyway: a chunk
+            // behind can only make the supervisor's hang watch see the bridge behind, never
+            // ahead of its consumers.
+            shared.newest_imu_cycle_ns = imu.last_sent_cycle_ns();
             let clock = side.clock();
             shared.clock = clock.skew_ppm().map(|skew| (skew, clock.samples()));
         }
@@ -310,13 +313,6 @@ fn receive_loop(
                 if let Some(held_back) = publish_errors.allow(now_ns) {
                     tracing::warn!(error = %e, held_back, "publishing an IMU sample failed");
                 }
-            }
-        }
-        let sent_ns = imu.last_sent_cycle_ns();
-        if sent_ns != reported_imu_ns {
-            if let Ok(mut shared) = shared.lock() {
-                shared.newest_imu_cycle_ns = sent_ns;
-                reported_imu_ns = sent_ns;
             }
         }
     }

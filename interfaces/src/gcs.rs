@@ -11,7 +11,7 @@ use crate::messages::{FlightPhase, Header};
 /// rate limiter.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::OffboardSetpoint::v6")]
+#[type_name("voliro::OffboardSetpoint::v7")]
 pub struct OffboardSetpoint {
     pub header: Header,
     /// The ground station's `time_boot_ms` of the position half, ms.
@@ -28,7 +28,7 @@ pub struct OffboardSetpoint {
 /// command line (`voliro arm`, ...). Both take the commander's one path for operator commands.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::GcsCommandKind::v6")]
+#[type_name("voliro::GcsCommandKind::v7")]
 pub enum GcsCommandKind {
     /// Nothing (never sent).
     #[default]
@@ -51,12 +51,15 @@ pub enum GcsCommandKind {
     /// The emergency stop: the rotors stop. On the ground it is a disarm; in the air only with
     /// `force` = 1, and then the vehicle falls.
     Kill,
+    /// Return to launch: fly at the present height to above where the vehicle armed, then
+    /// land there. Only in the air.
+    ReturnToLaunch,
 }
 
 /// A command from the ground station (COMMAND_LONG), forwarded by the gcs-bridge.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::GcsCommand::v6")]
+#[type_name("voliro::GcsCommand::v7")]
 pub struct GcsCommand {
     pub header: Header,
     /// Increasing per bridge instance; the commander answers it in `CommanderStatus`.
@@ -74,7 +77,7 @@ pub struct GcsCommand {
 /// The commander's answer to a [`GcsCommand`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::GcsCommandResult::v6")]
+#[type_name("voliro::GcsCommandResult::v7")]
 pub enum GcsCommandResult {
     /// No command answered yet.
     #[default]
@@ -89,7 +92,7 @@ pub enum GcsCommandResult {
 /// Read by the gcs-bridge (COMMAND_ACK, STATUSTEXT, SYS_STATUS), the command line and tests.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CommanderStatus::v6")]
+#[type_name("voliro::CommanderStatus::v7")]
 pub struct CommanderStatus {
     pub header: Header,
     /// The last command answered, and how.
@@ -115,6 +118,12 @@ pub struct CommanderStatus {
     pub phase: FlightPhase,
     /// The first pre-arm check that fails, while one does. UTF-8, NUL-padded.
     pub prearm_failure: [u8; 96],
+    /// Home in W (NED), m: where the vehicle armed (a return to launch lands there); before
+    /// the first arm, where it would arm (the estimate, while usable on the ground).
+    pub home_position_m: [f64; 3],
+    /// 1 once `home_position_m` is known.
+    pub home_set: u32,
+    pub reserved: u32,
 }
 
 impl Default for CommanderStatus {
@@ -133,6 +142,9 @@ impl Default for CommanderStatus {
             in_air: 0,
             phase: FlightPhase::default(),
             prearm_failure: [0; 96],
+            home_position_m: [0.0; 3],
+            home_set: 0,
+            reserved: 0,
         }
     }
 }

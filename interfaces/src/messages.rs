@@ -7,7 +7,7 @@ use crate::ROTOR_COUNT;
 /// Common header of every message.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Header::v6")]
+#[type_name("voliro::Header::v7")]
 pub struct Header {
     /// When this message was published, on the stack clock.
     pub stamp_ns: u64,
@@ -28,7 +28,7 @@ pub struct Header {
 /// One IMU sample, in the body frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ImuSample::v6")]
+#[type_name("voliro::ImuSample::v7")]
 pub struct ImuSample {
     pub header: Header,
     /// When the sensor sampled.
@@ -44,7 +44,7 @@ pub struct ImuSample {
 /// cameras saw it, `header.stamp_ns` when it was published.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::MocapPose::v6")]
+#[type_name("voliro::MocapPose::v7")]
 pub struct MocapPose {
     pub header: Header,
     pub capture_stamp_ns: u64,
@@ -57,7 +57,7 @@ pub struct MocapPose {
 /// Health of an estimate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::EstimatorStatus::v6")]
+#[type_name("voliro::EstimatorStatus::v7")]
 pub enum EstimatorStatus {
     /// No mocap fix yet: the state is not usable for control.
     #[default]
@@ -80,7 +80,7 @@ pub enum EstimatorStatus {
 /// The estimator's state, published once per IMU sample.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::StateEstimate::v6")]
+#[type_name("voliro::StateEstimate::v7")]
 pub struct StateEstimate {
     pub header: Header,
     pub status: EstimatorStatus,
@@ -119,7 +119,7 @@ pub struct StateEstimate {
 /// The pose the commander wants, with its derivatives as feed-forward.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::PoseSetpoint::v6")]
+#[type_name("voliro::PoseSetpoint::v7")]
 pub struct PoseSetpoint {
     pub header: Header,
     /// In W (NED), m, m/s, m/s².
@@ -156,7 +156,7 @@ pub struct PoseSetpoint {
 /// The commander's flight state machine (after PX4's commander and navigator).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::FlightPhase::v6")]
+#[type_name("voliro::FlightPhase::v7")]
 pub enum FlightPhase {
     /// The rotors are stopped. Zero force is commanded, and only here: before lift-off or
     /// after a touchdown.
@@ -174,12 +174,15 @@ pub enum FlightPhase {
     /// The operator's take-off: a smooth climb, level, to the commanded height above where the
     /// vehicle armed; then a hold there.
     Takeoff,
+    /// The operator's return to launch: at the height it flies, straight to above where the
+    /// vehicle armed (home), on a smooth profile; then a landing there.
+    Return,
 }
 
 /// Why the commander left the mission.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::FailsafeCause::v6")]
+#[type_name("voliro::FailsafeCause::v7")]
 pub enum FailsafeCause {
     #[default]
     None,
@@ -214,7 +217,7 @@ pub enum FailsafeCause {
 /// The position controller's output: the force the body must produce.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ForceSetpoint::v6")]
+#[type_name("voliro::ForceSetpoint::v7")]
 pub struct ForceSetpoint {
     pub header: Header,
     /// Total force on the body, in B, N (gravity compensation included).
@@ -227,7 +230,7 @@ pub struct ForceSetpoint {
 /// `r_off × F` term).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::WrenchSetpoint::v6")]
+#[type_name("voliro::WrenchSetpoint::v7")]
 pub struct WrenchSetpoint {
     pub header: Header,
     /// In B, N.
@@ -239,7 +242,7 @@ pub struct WrenchSetpoint {
 /// The allocator's output: what the twelve actuators must do.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorCommand::v6")]
+#[type_name("voliro::ActuatorCommand::v7")]
 pub struct ActuatorCommand {
     pub header: Header,
     /// Rotor speeds, rad/s, in the paper's rotor order 1..6, within [0, n_max].
@@ -272,7 +275,7 @@ pub struct ActuatorCommand {
 /// The actuators' measured state (from the simulator or the drivers).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorState::v6")]
+#[type_name("voliro::ActuatorState::v7")]
 pub struct ActuatorState {
     pub header: Header,
     /// When the actuators were read.
@@ -285,7 +288,7 @@ pub struct ActuatorState {
 /// The simulator's true state, for scoring and logging only. No controller may read it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::GroundTruth::v6")]
+#[type_name("voliro::GroundTruth::v7")]
 pub struct GroundTruth {
     pub header: Header,
     /// Position of the centre of gravity in W (NED), m.
@@ -314,7 +317,7 @@ pub struct GroundTruth {
 /// `header.instance_id` tells two instances of one process apart (a hot-swap runs two).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Health::v6")]
+#[type_name("voliro::Health::v7")]
 pub struct Health {
     pub header: Header,
     /// Process name, NUL-padded ASCII.
@@ -349,7 +352,7 @@ pub struct Health {
 /// An instance's part in its process's output.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::InstanceRole::v6")]
+#[type_name("voliro::InstanceRole::v7")]
 pub enum InstanceRole {
     /// It publishes: the process's outputs are its outputs.
     #[default]
@@ -364,7 +367,7 @@ pub enum InstanceRole {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::HealthState::v6")]
+#[type_name("voliro::HealthState::v7")]
 pub enum HealthState {
     #[default]
     Starting,

@@ -116,7 +116,10 @@ fn every_payload() -> Vec<(String, String)> {
             armed,
             in_air,
             phase,
-            prearm_failure
+            prearm_failure,
+            home_position_m,
+            home_set,
+            reserved
         }),
         layout!(Header {
             stamp_ns,

@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+pub mod ground_link;
+
 /// The directory holding the built binaries: the test executable lives in `<dir>/deps/`.
 pub fn bin_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os("VOLIRO_BIN_DIR") {

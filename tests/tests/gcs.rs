@@ -4,78 +4,15 @@
 //! flight's ground truth: where the vehicle flew, never how fast anything answered.
 
 use std::io::Write;
-use std::net::UdpSocket;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 
-use voliro_system_tests::*;
+use voliro_system_tests::ground_link::*;
 
 /// One real-time stack at a time: three at once on a loaded 2-core machine would test the
 /// machine, not the link.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn free_udp_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .expect("a free UDP port")
-        .port()
-}
-
-struct Run {
-    config: PathBuf,
-    log: PathBuf,
-    namespace: String,
-    bridge_port: u16,
-    station_port: u16,
-}
-
-fn prepare(tag: &str, edit: impl FnOnce(&Path, &mut String)) -> Run {
-    let config = config_copy(&format!("gcs-{tag}"));
-    let log = config.parent().unwrap().join("log");
-    let (bridge_port, station_port) = (free_udp_port(), free_udp_port());
-    let path = config.join("gcs-bridge.toml");
-    let mut text = std::fs::read_to_string(&path).unwrap();
-    text = text
-        .replace(
-            "listen = \"0.0.0.0:14580\"",
-            &format!("listen = \"127.0.0.1:{bridge_port}\""),
-        )
-        .replace(
-            "ground_station = \"127.0.0.1:14550\"",
-            &format!("ground_station = \"127.0.0.1:{station_port}\""),
-        );
-    edit(&config, &mut text);
-    std::fs::write(&path, text).unwrap();
-    Run {
-        config,
-        log,
-        namespace: format!("gcs{tag}{}", std::process::id()),
-        bridge_port,
-        station_port,
-    }
-}
-
-fn start_stack(run: &Run) -> Child {
-    Command::new(bin_dir().join("voliro"))
-        .args([
-            "sim",
-            "gcs-offboard",
-            "--realtime",
-            "--json",
-            "--with",
-            "gcs-bridge",
-        ])
-        .args(["--namespace", &run.namespace])
-        .arg("--log")
-        .arg(&run.log)
-        .arg("--config-dir")
-        .arg(&run.config)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start voliro sim")
-}
 
 fn station(run: &Run, mode: &str, key: Option<&str>, stdin: bool) -> Child {
     let script = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -120,47 +57,6 @@ fn station_result(child: Child) -> serde_json::Value {
     json
 }
 
-fn stack_result(child: Child) -> serde_json::Value {
-    json_of(&child.wait_with_output().expect("voliro sim"))
-}
-
-/// Ground truth, as (t_ms, position, attitude).
-fn truth(log: &Path) -> Vec<(f64, [f64; 3], [f64; 4])> {
-    let t = Table::read(&log.join("ground_truth.csv"));
-    let c = |n: &str| t.column(n);
-    let (ct, cx, cy, cz) = (c("t_s"), c("x_m"), c("y_m"), c("z_m"));
-    let (cw, ci, cj, ck) = (c("qw"), c("qx"), c("qy"), c("qz"));
-    t.rows
-        .iter()
-        .map(|r| {
-            (
-                r[ct] * 1000.0,
-                [r[cx], r[cy], r[cz]],
-                [r[cw], r[ci], r[cj], r[ck]],
-            )
-        })
-        .collect()
-}
-
-fn truth_at(truth: &[(f64, [f64; 3], [f64; 4])], t_ms: f64) -> &(f64, [f64; 3], [f64; 4]) {
-    let i = truth.partition_point(|r| r.0 < t_ms).min(truth.len() - 1);
-    &truth[i]
-}
-
-fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        .sqrt()
-}
-
-/// The angle between two attitudes, rad.
-fn angle(a: &[f64; 4], b: &[f64; 4]) -> f64 {
-    let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
-    2.0 * dot.abs().min(1.0).acos()
-}
-
 fn numbers(v: &serde_json::Value) -> Vec<f64> {
     v.as_array()
         .unwrap_or_else(|| panic!("not an array: {v}"))
@@ -190,7 +86,7 @@ const MAV_LANDED_STATE_IN_AIR: u64 = 2;
 fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let run = prepare("offboard", |_, _| {});
-    let stack = start_stack(&run);
+    let stack = start_stack(&run, &[]);
     let gs = station_result(station(&run, "offboard", None, false));
     let sim = stack_result(stack);
     assert_eq!(sim["crashed"], false, "{sim}");
@@ -331,6 +227,12 @@ fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
         gs["texts"]
     );
     assert_eq!(gs["unsupported_ack"], MAV_RESULT_UNSUPPORTED, "{gs}");
+    // Command ids outside our dialect are answered too (never silence).
+    assert_eq!(gs["unknown_command_ack"], MAV_RESULT_UNSUPPORTED, "{gs}");
+    assert_eq!(
+        gs["unknown_command_int_ack"], MAV_RESULT_UNSUPPORTED,
+        "{gs}"
+    );
     assert_eq!(gs["disarm_in_air_ack"], MAV_RESULT_DENIED, "{gs}");
     assert_eq!(gs["land_ack"], MAV_RESULT_ACCEPTED, "{gs}");
     // The fenced setpoint never moved the vehicle towards x = 10: nothing beyond the target.
@@ -359,7 +261,7 @@ fn with_signing_unsigned_setpoints_are_refused_and_the_vehicle_stays() {
             .replace("signing_key_file = \"\"", "signing_key_file = \"gcs.key\"")
             .replace("inject_failure = false", "inject_failure = true");
     });
-    let stack = start_stack(&run);
+    let stack = start_stack(&run, &[]);
     let gs = station_result(station(&run, "signed", Some(KEY_HEX), false));
     let sim = stack_result(stack);
     assert_eq!(sim["crashed"], false, "{sim}");
@@ -453,7 +355,7 @@ fn a_mocap_relay_replaces_the_simulators_mocap() {
         let s = std::fs::read_to_string(&sim).unwrap();
         std::fs::write(&sim, format!("external_mocap = true\n{s}")).unwrap();
     });
-    let stack = start_stack(&run);
+    let stack = start_stack(&run, &[]);
     let mut gs = station(&run, "mocap", None, true);
     let mut relay_in = gs.stdin.take().unwrap();
     let feeder = std::thread::spawn({

@@ -36,6 +36,27 @@ pub struct Frame {
     pub signature: Signature,
 }
 
+/// A frame that passed the CRC but not the parser: its message id is known, its payload is
+/// not (e.g. a COMMAND_LONG whose command this dialect does not define). Given to a caller
+/// that must still answer it (a COMMAND_ACK is owed for every command); it stays counted as a
+/// parse error.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawFrame {
+    pub system_id: u8,
+    pub component_id: u8,
+    pub message_id: u32,
+    /// As received (MAVLink 2 drops trailing zero bytes: read past the end as 0).
+    pub payload: Vec<u8>,
+    pub signature: Signature,
+}
+
+impl RawFrame {
+    /// The payload byte at `at`, 0 past the received end.
+    pub fn byte(&self, at: usize) -> u8 {
+        self.payload.get(at).copied().unwrap_or(0)
+    }
+}
+
 /// What a frame's signature says.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Signature {
@@ -142,19 +163,35 @@ impl FrameDecoder {
     /// Feeds stream bytes; a frame split across calls is completed by a later call.
     pub fn push(&mut self, bytes: &[u8], on_frame: impl FnMut(Frame)) {
         self.buffer.extend_from_slice(bytes);
-        self.drain(false, on_frame);
+        self.drain(false, on_frame, |_| {});
     }
 
     /// Feeds one whole datagram: nothing of it is kept for the next one, so a frame cut off
     /// at its end is counted as truncated.
     pub fn push_datagram(&mut self, datagram: &[u8], on_frame: impl FnMut(Frame)) {
+        self.push_datagram_with_unparsed(datagram, on_frame, |_| {});
+    }
+
+    /// As [`Self::push_datagram`], and the frames that passed the CRC but not the parser go to
+    /// `on_unparsed`.
+    pub fn push_datagram_with_unparsed(
+        &mut self,
+        datagram: &[u8],
+        on_frame: impl FnMut(Frame),
+        on_unparsed: impl FnMut(RawFrame),
+    ) {
         self.buffer.clear();
         self.buffer.extend_from_slice(datagram);
-        self.drain(true, on_frame);
+        self.drain(true, on_frame, on_unparsed);
         self.buffer.clear();
     }
 
-    fn drain(&mut self, final_chunk: bool, mut on_frame: impl FnMut(Frame)) {
+    fn drain(
+        &mut self,
+        final_chunk: bool,
+        mut on_frame: impl FnMut(Frame),
+        mut on_unparsed: impl FnMut(RawFrame),
+    ) {
         let mut start = 0;
         loop {
             match self.buffer[start..].iter().position(|&b| b == STX_V2) {
@@ -172,8 +209,9 @@ impl FrameDecoder {
                 Candidate::Frame(len) => {
                     let bytes = &self.buffer[start..start + len];
                     let signature = check_signature(self.signing.as_ref().map(|(_, d)| d), bytes);
-                    if let Some(frame) = parse(&mut self.counters, bytes, signature) {
-                        on_frame(frame);
+                    match parse(&mut self.counters, bytes, signature) {
+                        Ok(frame) => on_frame(frame),
+                        Err(raw) => on_unparsed(raw),
                     }
                     start += len;
                 }
@@ -241,15 +279,19 @@ fn check_signature(signing: Option<&SigningData>, frame: &[u8]) -> Signature {
     }
 }
 
-/// A CRC-checked frame → its message, or a counted parse error.
-fn parse(counters: &mut DecodeCounters, frame: &[u8], signature: Signature) -> Option<Frame> {
+/// A CRC-checked frame → its message, or a counted parse error with the frame's bytes.
+fn parse(
+    counters: &mut DecodeCounters,
+    frame: &[u8],
+    signature: Signature,
+) -> Result<Frame, RawFrame> {
     let payload_len = usize::from(frame[1]);
     let message_id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
     let payload = &frame[HEADER_LEN..HEADER_LEN + payload_len];
     match MavMessage::parse(MavlinkVersion::V2, message_id, payload) {
         Ok(message) => {
             counters.frames += 1;
-            Some(Frame {
+            Ok(Frame {
                 system_id: frame[5],
                 component_id: frame[6],
                 sequence: frame[4],
@@ -260,7 +302,13 @@ fn parse(counters: &mut DecodeCounters, frame: &[u8], signature: Signature) -> O
         Err(e) => {
             counters.parse_errors += 1;
             tracing::debug!(message_id, error = %e, "MAVLink frame with a valid CRC did not parse");
-            None
+            Err(RawFrame {
+                system_id: frame[5],
+                component_id: frame[6],
+                message_id,
+                payload: payload.to_vec(),
+                signature,
+            })
         }
     }
 }

@@ -177,6 +177,7 @@ pub fn run(options: &LaunchOptions) -> anyhow::Result<LaunchSummary> {
             with: &options.with,
             cpu: cpu_claim.as_ref().map(crate::CpuClaim::cpu),
             scenario_arms: false,
+            end_after_landing: false,
         },
     )?;
     for (spec, _) in &plan.specs {

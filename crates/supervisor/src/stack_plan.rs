@@ -42,6 +42,9 @@ pub struct PlanOptions<'a> {
     /// The scenario arms the vehicle at its `arm_at_s` (`voliro sim`, whose simulated
     /// operator that is); otherwise only an operator's command does (`voliro launch`).
     pub scenario_arms: bool,
+    /// The run ends at the first disarm on the ground after a flight (`voliro sim
+    /// --operator-arms`: the operator's flight ends there, though the vehicle could arm again).
+    pub end_after_landing: bool,
 }
 
 /// The processes to run and where their config is.
@@ -148,6 +151,9 @@ pub fn plan(stack: &StackConfig, options: &PlanOptions) -> anyhow::Result<StackP
                 args.extend(["--scenario".into(), options.scenario.to_string()]);
                 if let Some(duration_s) = options.duration_s {
                     args.extend(["--duration-s".into(), duration_s.to_string()]);
+                }
+                if options.end_after_landing {
+                    args.push("--end-after-landing".into());
                 }
                 if let Some(report) = options.report {
                     args.extend(["--report".into(), report.display().to_string()]);

@@ -36,7 +36,7 @@ use crate::offboard::Offboard;
 use crate::trajectory::{PoseSample, Trajectory};
 pub use operator::{Answer, OperatorCommand};
 pub use prearm::{ArmSource, PrearmConfig, StackFacts};
-pub use profiles::{climb_sample, descent_profile, landing_sample, level_attitude};
+pub use profiles::{climb_sample, descent_profile, landing_sample, level_attitude, line_sample};
 
 /// The failsafe policy's numbers: `config/commander.toml`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -84,6 +84,8 @@ pub struct FlightConfig {
     pub takeoff_speed_m_s: f64,
     /// The operator's take-off: the highest it climbs to above where the vehicle armed, m.
     pub takeoff_max_altitude_m: f64,
+    /// The operator's return to launch: the peak speed on the way back, m/s.
+    pub return_speed_m_s: f64,
     /// Crash: after lift-off, outside a landing, the vehicle within `touchdown_max_height_m` of
     /// where it armed, slower than `touchdown_speed_m_s`, and tilted beyond this, degrees...
     pub crash_tilt_deg: f64,
@@ -120,6 +122,7 @@ impl FlightConfig {
             ("estimate_lost_s", self.estimate_lost_s),
             ("takeoff_speed_m_s", self.takeoff_speed_m_s),
             ("takeoff_max_altitude_m", self.takeoff_max_altitude_m),
+            ("return_speed_m_s", self.return_speed_m_s),
             ("crash_tilt_deg", self.crash_tilt_deg),
             ("crash_setpoint_gap_m", self.crash_setpoint_gap_m),
             ("crash_detect_s", self.crash_detect_s),
@@ -224,6 +227,8 @@ pub enum Phase {
     Offboard,
     /// The operator's take-off: climbing to a height, then a hold.
     Takeoff,
+    /// The operator's return to launch: at its height to above where it armed, then a landing.
+    Return,
 }
 
 /// Why the mission was left, most urgent last (a landing for one cause takes a more urgent
@@ -366,6 +371,9 @@ pub struct Flight {
     /// the air: a failsafe hold that clears goes on holding rather than jump back to the
     /// mission.
     operator_flown: bool,
+    /// Before the first arm, where the vehicle would arm: the newest Tracking estimate on the
+    /// ground (not handed over: a successor finds it again within a cycle, or has armed).
+    ground_fix_m: Option<Vector3<f64>>,
 }
 
 /// The pre-arm verdict while armed.
@@ -402,6 +410,7 @@ impl Flight {
             last_step_ns: None,
             offboard: None,
             operator_flown: false,
+            ground_fix_m: None,
         }
     }
 
@@ -421,6 +430,16 @@ impl Flight {
 
     pub fn state(&self) -> &FlightState {
         &self.state
+    }
+
+    /// Home, in W (NED), m: where the vehicle armed; disarmed, where it would arm now (the
+    /// newest Tracking estimate); None before either is known. A return to launch lands there.
+    pub fn home_m(&self) -> Option<Vector3<f64>> {
+        if self.state.armed {
+            Some(self.state.armed_position_m)
+        } else {
+            self.ground_fix_m
+        }
     }
 
     /// The first pre-arm check that failed at the last cycle; None while an arm would pass.
@@ -558,6 +577,9 @@ impl Flight {
             Some(_) => Some(self.tracking_since_ns.unwrap_or(now_ns)),
             None => None,
         };
+        if let Some(e) = estimate.filter(|e| e.tracking && !self.state.armed) {
+            self.ground_fix_m = Some(e.position_m);
+        }
 
         if first_cycle && !self.restored {
             if let Some(t) = self.start_in_the_air(now_ns, seen) {
@@ -608,6 +630,7 @@ impl Flight {
         if self.state.armed {
             self.fly_offboard(now_ns, &mut transitions);
             self.fly_takeoff(now_ns, &mut transitions);
+            self.fly_return(now_ns, &mut transitions);
             self.failsafe(now_ns, quality, seen, &mut transitions);
         }
         if self.state.phase == Phase::Land {
@@ -733,6 +756,30 @@ impl Flight {
         }
     }
 
+    /// Where a return to launch from `pose` goes: above where the vehicle armed, at the height
+    /// it flies.
+    fn return_target(&self, pose: &Pose) -> Vector3<f64> {
+        let home = self.state.armed_position_m;
+        Vector3::new(home.x, home.y, pose.position_m.z)
+    }
+
+    /// The return's end: a landing above home.
+    fn fly_return(&mut self, now_ns: u64, transitions: &mut Vec<Transition>) {
+        if self.state.phase != Phase::Return {
+            return;
+        }
+        let t_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
+        let target_m = self.return_target(&self.state.pose);
+        let (_, done) = line_sample(self.state.pose, target_m, self.config.return_speed_m_s, t_s);
+        if done {
+            transitions.push(self.land(
+                now_ns,
+                Cause::Commanded,
+                "returned above where it armed: landing".into(),
+            ));
+        }
+    }
+
     /// The setpoint of the current phase at `now_ns`.
     fn sample(&self, now_ns: u64) -> PoseSample {
         let at_rest = |pose: Pose, scored: bool| PoseSample {
@@ -773,6 +820,15 @@ impl Flight {
                     self.state.pose,
                     self.state.takeoff_target_z_m,
                     self.config.takeoff_speed_m_s,
+                    in_phase_s,
+                )
+                .0
+            }
+            Phase::Return => {
+                line_sample(
+                    self.state.pose,
+                    self.return_target(&self.state.pose),
+                    self.config.return_speed_m_s,
                     in_phase_s,
                 )
                 .0

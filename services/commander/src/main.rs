@@ -106,6 +106,7 @@ fn flight_phase(phase: Phase) -> FlightPhase {
         Phase::Land => FlightPhase::Land,
         Phase::Offboard => FlightPhase::Offboard,
         Phase::Takeoff => FlightPhase::Takeoff,
+        Phase::Return => FlightPhase::Return,
     }
 }
 
@@ -117,6 +118,7 @@ fn phase_of(phase: FlightPhase) -> Phase {
         FlightPhase::Land => Phase::Land,
         FlightPhase::Offboard => Phase::Offboard,
         FlightPhase::Takeoff => Phase::Takeoff,
+        FlightPhase::Return => Phase::Return,
     }
 }
 
@@ -296,6 +298,10 @@ impl Commander {
         let failure = self.flight.prearm_failure();
         status.prearm_ok = failure.is_none() as u32;
         status.prearm_failure = voliro_runtime::text::fixed(failure.unwrap_or(""));
+        if let Some(home) = self.flight.home_m() {
+            status.home_position_m = [home.x, home.y, home.z];
+            status.home_set = 1;
+        }
         self.gcs.status.publish(self.gcs.last, now_ns, now_ns)?;
         self.gcs.last_published_ns = Some(now_ns);
         Ok(())

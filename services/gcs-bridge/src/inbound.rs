@@ -12,7 +12,7 @@ use mavlink::dialects::common::{
 };
 use mavlink::SigningConfig;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use voliro_mavlink_frame::{DecodeCounters, Frame, FrameDecoder, Signature};
+use voliro_mavlink_frame::{DecodeCounters, Frame, FrameDecoder, RawFrame, Signature};
 use voliro_runtime::prelude::interfaces::GcsCommandKind;
 
 use crate::frames::{enu_to_ned, NedPose};
@@ -37,6 +37,9 @@ pub struct InboundCounters {
     pub unsupported_setpoint: u64,
     /// A setpoint half that found no partner within the pairing window.
     pub unpaired: u64,
+    /// Commands whose id the dialect does not define: answered UNSUPPORTED by hand (their
+    /// frames are also in the decoder's `parse_errors`).
+    pub unknown_commands: u64,
     /// Mocap poses refused (relay off, unknown frame).
     pub mocap_refused: u64,
     /// Datagrams the receive thread dropped because the queue was full (set by the binary).
@@ -108,6 +111,13 @@ pub struct CommandRequest {
 pub enum Inbound {
     Setpoint(PoseTarget),
     Command(CommandRequest),
+    /// A COMMAND_LONG or COMMAND_INT of an id our dialect does not define: answered
+    /// UNSUPPORTED ([`crate::unknown_command`]).
+    UnknownCommand {
+        command: u16,
+        system_id: u8,
+        component_id: u8,
+    },
     /// A ground station's TIMESYNC request (`tc1` 0): answered with our clock in `tc1`.
     Timesync {
         ts1: i64,
@@ -202,14 +212,69 @@ impl InboundSide {
 
     /// Takes one datagram that arrived at `now_ns`.
     pub fn on_datagram(&mut self, now_ns: u64, datagram: &[u8], mut out: impl FnMut(Inbound)) {
-        let mut frames = Vec::new();
-        self.decoder.push_datagram(datagram, |f| frames.push(f));
-        if frames.is_empty() && !datagram.is_empty() {
+        let (mut frames, mut unparsed) = (Vec::new(), Vec::new());
+        self.decoder.push_datagram_with_unparsed(
+            datagram,
+            |f| frames.push(f),
+            |r| unparsed.push(r),
+        );
+        if frames.is_empty() && unparsed.is_empty() && !datagram.is_empty() {
             self.counters.garbage_datagrams += 1;
         }
         for frame in frames {
             self.on_frame(now_ns, frame, &mut out);
         }
+        for raw in unparsed {
+            self.on_unparsed(&raw, &mut out);
+        }
+    }
+
+    /// A frame the dialect could not parse: only a command is owed an answer, and only one
+    /// that passes what every frame must (signature, a ground station, our target). It is
+    /// counted once, as the decoder's parse error, whatever becomes of it.
+    fn on_unparsed(&mut self, raw: &RawFrame, out: &mut impl FnMut(Inbound)) {
+        let Some((command, target_system)) = crate::unknown_command::read(raw) else {
+            return;
+        };
+        let signed_as_needed = !self.settings.signing || raw.signature == Signature::Valid;
+        let from_ground_station = self
+            .settings
+            .ground_station_system_ids
+            .contains(&raw.system_id);
+        let for_us = target_system == self.settings.own_system_id || target_system == 0;
+        if !(signed_as_needed && from_ground_station && for_us) {
+            return;
+        }
+        self.counters.unknown_commands += 1;
+        out(Inbound::UnknownCommand {
+            command,
+            system_id: raw.system_id,
+            component_id: raw.component_id,
+        });
+    }
+
+    /// The signature (with a key) and the sender (a ground station or a relay): what every
+    /// frame must pass; what fails is counted.
+    fn admitted(&mut self, signature: Signature, system_id: u8) -> bool {
+        if self.settings.signing {
+            match signature {
+                Signature::Valid => {}
+                Signature::Unsigned => {
+                    self.counters.unsigned += 1;
+                    return false;
+                }
+                Signature::Invalid | Signature::Unchecked => {
+                    self.counters.bad_signature += 1;
+                    return false;
+                }
+            }
+        }
+        let known = self.settings.ground_station_system_ids.contains(&system_id)
+            || self.settings.mocap_system_ids.contains(&system_id);
+        if !known {
+            self.counters.foreign_system += 1;
+        }
+        known
     }
 
     /// Drops halves that waited too long for their partner.
@@ -232,28 +297,14 @@ impl InboundSide {
     }
 
     fn on_frame(&mut self, now_ns: u64, frame: Frame, out: &mut impl FnMut(Inbound)) {
-        if self.settings.signing {
-            match frame.signature {
-                Signature::Valid => {}
-                Signature::Unsigned => {
-                    self.counters.unsigned += 1;
-                    return;
-                }
-                Signature::Invalid | Signature::Unchecked => {
-                    self.counters.bad_signature += 1;
-                    return;
-                }
-            }
+        if !self.admitted(frame.signature, frame.system_id) {
+            return;
         }
         let from_ground_station = self
             .settings
             .ground_station_system_ids
             .contains(&frame.system_id);
         let from_relay = self.settings.mocap_system_ids.contains(&frame.system_id);
-        if !from_ground_station && !from_relay {
-            self.counters.foreign_system += 1;
-            return;
-        }
         let own = self.settings.own_system_id;
         let for_us = |target: u8| target == own || target == 0;
         let from = (frame.system_id, frame.component_id);
@@ -277,6 +328,25 @@ impl InboundSide {
                 let position = [f64::from(p.x), f64::from(p.y), f64::from(p.z)];
                 if !position.iter().all(|v| v.is_finite()) {
                     self.counters.malformed += 1;
+                    return;
+                }
+                // With its yaw, a position is a setpoint by itself (MAVSDK's set_position_ned):
+                // level, at that yaw. Without, it is the position half of a full pose.
+                if !p
+                    .type_mask
+                    .contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+                {
+                    let Some(attitude_q_wxyz) = level_at_yaw(p.yaw) else {
+                        self.counters.malformed += 1;
+                        return;
+                    };
+                    self.counters.setpoints += 1;
+                    out(Inbound::Setpoint(PoseTarget {
+                        system_id: frame.system_id,
+                        time_boot_ms: p.time_boot_ms,
+                        position_m: position,
+                        attitude_q_wxyz,
+                    }));
                     return;
                 }
                 if self.position.take().is_some() {
@@ -459,6 +529,12 @@ fn unit_quaternion(q: &[f32; 4]) -> Option<[f64; 4]> {
     Some(q.map(|c| c / norm))
 }
 
+/// The level attitude at `yaw_rad` about NED's z (down), (w, x, y, z); None if not finite.
+fn level_at_yaw(yaw_rad: f32) -> Option<[f64; 4]> {
+    let half = f64::from(yaw_rad) / 2.0;
+    half.is_finite().then(|| [half.cos(), 0.0, 0.0, half.sin()])
+}
+
 fn mocap_pose(position: &[f32; 3], q: &[f32; 4], enu: bool) -> Result<NedPose, MocapRefusal> {
     let p = Vector3::new(
         f64::from(position[0]),
@@ -507,6 +583,7 @@ pub fn command_args(request: &CommandRequest, default_takeoff_m: f64) -> (f64, u
 /// - MAV_CMD_NAV_TAKEOFF: a take-off to param7 m (NaN: the configured height);
 /// - MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_DO_PAUSE_CONTINUE with param1 0: hold;
 /// - MAV_CMD_NAV_LAND: land where it is;
+/// - MAV_CMD_NAV_RETURN_TO_LAUNCH: at the present height back above home, then land;
 /// - MAV_CMD_NAV_GUIDED_ENABLE: param1 > 0.5 enters offboard, else leaves it (hold);
 /// - MAV_CMD_DO_SET_MODE: PX4's modes ([`crate::px4_mode::requested`]).
 ///
@@ -525,6 +602,7 @@ pub fn command_kind(command: MavCmd, params: &[f32; 7]) -> Option<GcsCommandKind
         MavCmd::MAV_CMD_NAV_LOITER_UNLIM => Some(GcsCommandKind::Hold),
         MavCmd::MAV_CMD_DO_PAUSE_CONTINUE if p1 == 0.0 => Some(GcsCommandKind::Hold),
         MavCmd::MAV_CMD_NAV_LAND => Some(GcsCommandKind::Land),
+        MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => Some(GcsCommandKind::ReturnToLaunch),
         MavCmd::MAV_CMD_NAV_GUIDED_ENABLE if p1 > 0.5 => Some(GcsCommandKind::OffboardStart),
         MavCmd::MAV_CMD_NAV_GUIDED_ENABLE if p1.is_finite() => Some(GcsCommandKind::OffboardStop),
         MavCmd::MAV_CMD_DO_SET_MODE => crate::px4_mode::requested(params).ok(),

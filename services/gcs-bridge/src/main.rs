@@ -3,19 +3,26 @@
 //! publishes setpoints, commands and mocap on the bus, answers commands once the commander
 //! has, and sends the telemetry at its rates.
 
-use std::collections::VecDeque;
 use std::net::UdpSocket;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
 use anyhow::Context;
 use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, MavSeverity};
 use mavlink::{SigningConfig, SigningData};
+use voliro_gcs_bridge::commands::{self, Commands};
 use voliro_gcs_bridge::inbound::CommandRequest;
 use voliro_gcs_bridge::inject::{Decision, Injections, Verdict};
-use voliro_gcs_bridge::retries::{Retries, Verdict as Retry};
-use voliro_gcs_bridge::telemetry::{self, Encoder, Schedule, ServiceHealth, SERVICE_BITS};
+use voliro_gcs_bridge::requests::{self, Known};
+use voliro_gcs_bridge::telemetry::{
+    self, Encoder, Schedule, ServiceHealth, VehicleChecks, SERVICE_BITS,
+};
+use voliro_gcs_bridge::udp::{
+    receive_loop, socket_drops, socket_inode, LinkDrops, ReadBudget, StackClock,
+    RECEIVE_BUDGET_CYCLES, SOCKET_DROPS_HZ,
+};
+use voliro_gcs_bridge::unknown_command::RawCommandAck;
 use voliro_gcs_bridge::{
     read_signing_key, GcsBridgeConfig, Inbound, InboundCounters, InboundSettings, InboundSide,
 };
@@ -23,8 +30,8 @@ use voliro_runtime::faults::client::{new_fault_id, FaultClient};
 use voliro_runtime::prelude::*;
 
 use interfaces::{
-    ActuatorState, CommanderStatus, FlightPhase, GcsCommand, GcsCommandResult, Health, HealthState,
-    MocapPose, OffboardSetpoint, PoseSetpoint, StateEstimate,
+    ActuatorState, CommanderStatus, EstimatorStatus, FlightPhase, Health, HealthState, MocapPose,
+    OffboardSetpoint, PoseSetpoint, StateEstimate,
 };
 
 /// How long a read may block before the receive thread looks at the stop flag.
@@ -33,73 +40,11 @@ const READ_TIMEOUT: Duration = Duration::from_millis(50);
 const SILENT_AFTER_NS: u64 = 1_000_000_000;
 /// Refusals are summarised in the log and a STATUSTEXT at most this often.
 const REFUSAL_REPORT_NS: u64 = 1_000_000_000;
-/// The longest datagram the bridge reads, bytes: a ground station or a relay sends one frame a
-/// datagram (a MAVLink 2 frame is at most 280 bytes). A longer one is dropped and counted
-/// unread, so that one cycle's work is bounded by `max_datagrams_per_cycle` × this.
-const MAX_DATAGRAM_BYTES: usize = 1024;
-
-/// How often the kernel's drops on the socket are read, Hz.
-const SOCKET_DROPS_HZ: f64 = 4.0;
-
-/// The receive thread reads at most this many cycles' worth of datagrams a cycle period and then
-/// sleeps out the period: its work is bounded, so that at its real-time priority a flood cannot
-/// take a core (it would starve the bridge's own loop, at the same priority, and every process
-/// below it). The rest waits in the socket's buffer, and what the kernel drops there is counted
-/// too (`socket_drops`).
-const RECEIVE_BUDGET_CYCLES: usize = 4;
-
-#[derive(Debug, Clone, Copy)]
-struct ReadBudget {
-    datagrams: usize,
-    period: Duration,
-}
-
-/// The socket's inode, to find its line in /proc/net/udp (0: unknown).
-fn socket_inode(socket: &UdpSocket) -> u64 {
-    use std::os::fd::AsRawFd;
-    let mut stat: libc::stat = unsafe { std::mem::zeroed() };
-    // SAFETY: fstat on an open descriptor writes only into `stat`.
-    if unsafe { libc::fstat(socket.as_raw_fd(), &mut stat) } == 0 {
-        stat.st_ino
-    } else {
-        0
-    }
-}
-
-/// Datagrams the kernel dropped on the socket with `inode` (its receive buffer full): the
-/// `drops` column of /proc/net/udp or udp6. None if it cannot be read.
-fn socket_drops(inode: u64) -> Option<u64> {
-    if inode == 0 {
-        return None;
-    }
-    ["/proc/net/udp", "/proc/net/udp6"].iter().find_map(|path| {
-        let table = std::fs::read_to_string(path).ok()?;
-        table.lines().skip(1).find_map(|line| {
-            let fields: Vec<&str> = line.split_whitespace().collect();
-            (fields.get(9)?.parse::<u64>().ok()? == inode)
-                .then(|| fields.last()?.parse::<u64>().ok())
-                .flatten()
-        })
-    })
-}
-
-/// What the receive thread dropped, for the loop to report.
-#[derive(Default)]
-struct LinkDrops {
-    queue_full: AtomicU64,
-    oversized: AtomicU64,
-}
 
 #[derive(clap::Parser)]
 struct Args {
     #[command(flatten)]
     service: ServiceArgs,
-}
-
-struct PendingCommand {
-    command_id: u64,
-    request: CommandRequest,
-    deadline_ns: u64,
 }
 
 #[derive(Default, Clone, Copy)]
@@ -196,10 +141,13 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut socket_drops_due = Schedule::new(SOCKET_DROPS_HZ);
 
     let mut services = [ServiceSeen::default(); SERVICE_BITS.len()];
-    let mut pending: VecDeque<PendingCommand> = VecDeque::new();
-    let mut next_command_id = 1u64;
+    let mut commands = Commands::new(
+        (config.command_timeout_s * 1e9).round() as u64,
+        config.takeoff_altitude_m,
+    );
     let mut last_phase: Option<(FlightPhase, interfaces::FailsafeCause)> = None;
     let mut latest_status: Option<CommanderStatus> = None;
+    let mut home_sent_for: Option<(u32, u32)> = None;
     let mut reported = InboundCounters::default();
     let mut reported_decode = inbound.decode_counters();
     let mut reported_at_ns = 0u64;
@@ -207,10 +155,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let mut frames_at_report = 0u64;
     let mut send_failures = 0u64;
     let mut events = Vec::new();
-    let command_timeout_ns = (config.command_timeout_s * 1e9).round() as u64;
-    // A resend within the command timeout and a second after it is answered again, not
-    // carried out again (`retries`).
-    let mut retries = Retries::new(command_timeout_ns + 1_000_000_000);
+    let mut unknown_acks: Vec<RawCommandAck> = Vec::new();
     let period = Duration::from_secs_f64(1.0 / config.cycle_rate_hz);
 
     // The link's refusals and drops, for the process's health report (rejected_inputs,
@@ -295,90 +240,37 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                             }
                         }
                     }
-                    Inbound::Command(request) => match request.kind {
-                        None => {
-                            if let Some((result, messages, reason)) =
-                                voliro_gcs_bridge::requests::answer(&request)
-                            {
-                                tracing::info!(command = ?request.command, ?result, "request answered by the bridge");
-                                out.push(telemetry::command_ack(
-                                    request.command,
-                                    result,
-                                    request.system_id,
-                                    request.component_id,
-                                ));
-                                out.extend(messages);
-                                if let Some(reason) = reason {
-                                    out.extend(telemetry::status_text(
-                                        MavSeverity::MAV_SEVERITY_INFO,
-                                        &reason,
-                                    ));
-                                }
-                                continue;
-                            }
-                            let reason = voliro_gcs_bridge::inbound::unsupported_reason(&request);
-                            tracing::info!(command = ?request.command, %reason, "command answered UNSUPPORTED");
-                            out.push(telemetry::command_ack(
-                                request.command,
-                                MavResult::MAV_RESULT_UNSUPPORTED,
-                                request.system_id,
-                                request.component_id,
-                            ));
-                            out.extend(telemetry::status_text(
-                                MavSeverity::MAV_SEVERITY_INFO,
-                                &reason,
-                            ));
-                        }
-                        Some(kind) => {
-                            let pending_requests = pending.iter().map(|p| &p.request);
-                            match retries.judge(
-                                &request,
-                                request.confirmation,
-                                pending_requests,
-                                now_ns,
-                            ) {
-                                Retry::New => {}
-                                Retry::Pending => {
-                                    tracing::info!(command = ?request.command, confirmation = request.confirmation, "resent while pending: the first one's answer answers it");
-                                    continue;
-                                }
-                                Retry::Answered(result) => {
-                                    tracing::info!(command = ?request.command, confirmation = request.confirmation, ?result, "resent after its answer: answered again, not carried out");
-                                    out.push(telemetry::command_ack(
-                                        request.command,
-                                        result,
-                                        request.system_id,
-                                        request.component_id,
-                                    ));
-                                    continue;
-                                }
-                            }
-                            let command_id = next_command_id;
-                            next_command_id += 1;
-                            let (altitude_m, force) = voliro_gcs_bridge::inbound::command_args(
-                                &request,
-                                config.takeoff_altitude_m,
-                            );
-                            command_out.publish(
-                                GcsCommand {
-                                    command_id,
-                                    kind,
-                                    source_system_id: request.system_id.into(),
-                                    altitude_m,
-                                    force,
-                                    ..Default::default()
-                                },
-                                now_ns,
-                                now_ns,
-                            )?;
-                            tracing::info!(command_id, ?kind, command = ?request.command, "command forwarded to the commander");
-                            pending.push_back(PendingCommand {
-                                command_id,
-                                request,
-                                deadline_ns: now_ns + command_timeout_ns,
-                            });
-                        }
-                    },
+                    Inbound::Command(request) => {
+                        let known = Known {
+                            home_m: latest_status
+                                .filter(|s| s.home_set == 1)
+                                .map(|s| s.home_position_m),
+                        };
+                        commands.on_request(&request, &known, now_ns, &mut out, |command| {
+                            command_out.publish(command, now_ns, now_ns)
+                        })?;
+                    }
+                    Inbound::UnknownCommand {
+                        command,
+                        system_id,
+                        component_id,
+                    } => {
+                        tracing::info!(
+                            command,
+                            system_id,
+                            "command outside the dialect answered UNSUPPORTED"
+                        );
+                        unknown_acks.push(RawCommandAck {
+                            command,
+                            result: MavResult::MAV_RESULT_UNSUPPORTED,
+                            target_system: system_id,
+                            target_component: component_id,
+                        });
+                        out.extend(telemetry::status_text(
+                            MavSeverity::MAV_SEVERITY_INFO,
+                            &format!("command {command} is not known to this vehicle"),
+                        ));
+                    }
                     Inbound::Timesync {
                         ts1,
                         system_id,
@@ -469,59 +361,29 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 }
             }
             if let Some(status) = latest_status {
-                pending.retain(|p| {
-                    if status.command_instance_id != instance_id
-                        || status.command_id != p.command_id
-                    {
-                        return true;
-                    }
-                    let (result, severity) = match status.command_result {
-                        GcsCommandResult::Accepted => (
-                            MavResult::MAV_RESULT_ACCEPTED,
-                            MavSeverity::MAV_SEVERITY_INFO,
-                        ),
-                        _ => (
-                            MavResult::MAV_RESULT_DENIED,
-                            MavSeverity::MAV_SEVERITY_WARNING,
-                        ),
-                    };
-                    // The reason goes with the answer: a refused arm names the failing check.
-                    let reason = voliro_runtime::text::text(&status.command_reason);
-                    if !reason.is_empty() {
-                        out.extend(telemetry::status_text(severity, &reason));
-                    }
-                    out.push(telemetry::command_ack(
-                        p.request.command,
-                        result,
-                        p.request.system_id,
-                        p.request.component_id,
+                commands.on_status(&status, instance_id, now_ns, &mut out);
+                // Home goes out when it is first known and when the vehicle arms (where it
+                // armed is the new home), as PX4 sends it; at other times on request.
+                let home_moment = (status.home_set, status.armed);
+                if status.home_set == 1 && home_sent_for != Some(home_moment) {
+                    out.push(requests::home_position(
+                        status.home_position_m,
+                        now_ns / 1000,
                     ));
-                    retries.answered(&p.request, result, now_ns);
-                    false
-                });
-            }
-            pending.retain(|p| {
-                if now_ns < p.deadline_ns {
-                    return true;
                 }
-                tracing::warn!(
-                    command_id = p.command_id,
-                    "the commander did not answer a command"
-                );
-                out.push(telemetry::command_ack(
-                    p.request.command,
-                    MavResult::MAV_RESULT_FAILED,
-                    p.request.system_id,
-                    p.request.component_id,
-                ));
-                retries.answered(&p.request, MavResult::MAV_RESULT_FAILED, now_ns);
-                false
-            });
+                home_sent_for = Some(home_moment);
+            }
+            commands.expire(now_ns, &mut out);
 
             let setpoint: Option<PoseSetpoint> = setpoints.latest().copied();
+            // A phase change is announced at once, not at the next 1 Hz heartbeat: the ground
+            // station's mode and landed state follow within a cycle, and a flight that ends
+            // with its touchdown shows "on ground" before the stack stops.
+            let mut announce = false;
             if let Some(s) = setpoint {
                 let now = (s.phase, s.failsafe);
                 if last_phase != Some(now) {
+                    announce = last_phase.map(|(phase, _)| phase) != Some(s.phase);
                     last_phase = Some(now);
                     let severity = match s.failsafe {
                         interfaces::FailsafeCause::None
@@ -539,7 +401,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             }
 
             // Telemetry.
-            if heartbeat_due.due(now_ns) {
+            if heartbeat_due.due(now_ns) || (announce && rates.heartbeat_hz > 0.0) {
                 out.push(telemetry::heartbeat(setpoint.as_ref()));
                 out.push(telemetry::extended_sys_state(setpoint.as_ref()));
             }
@@ -585,8 +447,15 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     .checked_div(arrived)
                     .unwrap_or(0)
                     .min(10_000) as u16;
+                let vehicle = VehicleChecks {
+                    prearm_ok: latest_status.map(|s| s.prearm_ok == 1),
+                    position_tracking: estimates
+                        .latest()
+                        .map(|e: &StateEstimate| e.status == EstimatorStatus::Tracking),
+                };
                 out.push(telemetry::sys_status(
                     &health,
+                    &vehicle,
                     counters.refused(&decode),
                     rate,
                 ));
@@ -647,8 +516,12 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 reported_at_ns = now_ns;
             }
 
-            for message in &out {
-                let frame = encoder.encode(message);
+            let acks = unknown_acks.drain(..).map(|a| encoder.encode_any(&a));
+            let frames: Vec<Vec<u8>> = acks.collect();
+            let frames = frames
+                .into_iter()
+                .chain(out.iter().map(|m| encoder.encode(m)));
+            for frame in frames {
                 if sender.send_to(&frame, ground_station).is_err() {
                     send_failures += 1;
                     if send_failures.is_power_of_two() {
@@ -679,85 +552,7 @@ fn injection_ack(request: &CommandRequest, verdict: Verdict) -> MavMessage {
         Verdict::Failed => MavResult::MAV_RESULT_FAILED,
         Verdict::InProgress => MavResult::MAV_RESULT_IN_PROGRESS,
     };
-    telemetry::command_ack(
-        request.command,
-        result,
-        request.system_id,
-        request.component_id,
-    )
-}
-
-/// The stack clock from the wall clock: the offset of the IMU samples' publication stamps
-/// from CLOCK_MONOTONIC when the bridge reads them. The least delayed sample of each cycle
-/// gives the largest (stamp − now); the bridge reads several per 4 ms cycle, so the offset is
-/// within a few ms (0 on the vehicle, where the stack clock is CLOCK_MONOTONIC).
-#[derive(Debug, Default, Clone, Copy)]
-struct StackClock {
-    offset_ns: i64,
-    cycle_best_ns: Option<i64>,
-}
-
-impl StackClock {
-    fn observe(&mut self, stamp_ns: u64, monotonic_ns: u64) {
-        let offset = stamp_ns as i64 - monotonic_ns as i64;
-        self.cycle_best_ns = Some(self.cycle_best_ns.map_or(offset, |b| b.max(offset)));
-    }
-
-    /// `monotonic_ns` on the stack clock, with the newest cycle's samples taken into account.
-    fn stack_time(&mut self, monotonic_ns: u64) -> u64 {
-        if let Some(best) = self.cycle_best_ns.take() {
-            self.offset_ns = best;
-        }
-        (monotonic_ns as i64 + self.offset_ns).max(0) as u64
-    }
-}
-
-/// Reads datagrams until `stop` and queues them with their arrival; a full queue drops and
-/// counts. Nothing here parses: the bounded work is the paced loop's.
-fn receive_loop(
-    socket: UdpSocket,
-    queue: &mpsc::SyncSender<(u64, Vec<u8>)>,
-    stop: &AtomicBool,
-    dropped: &LinkDrops,
-    budget: ReadBudget,
-) {
-    let mut buf = vec![0u8; 65_536];
-    let mut period_start = std::time::Instant::now();
-    let mut read_this_period = 0usize;
-    while !stop.load(Ordering::Relaxed) {
-        if read_this_period >= budget.datagrams {
-            let elapsed = period_start.elapsed();
-            if elapsed < budget.period {
-                std::thread::sleep(budget.period - elapsed);
-            }
-            period_start = std::time::Instant::now();
-            read_this_period = 0;
-        }
-        let received = socket.recv_from(&mut buf);
-        if received.is_ok() {
-            read_this_period += 1;
-        }
-        match received {
-            Ok((len, _from)) if len > MAX_DATAGRAM_BYTES => {
-                dropped.oversized.fetch_add(1, Ordering::Relaxed);
-            }
-            Ok((len, _from)) => {
-                let item = (monotonic_ns(), buf[..len].to_vec());
-                if let Err(mpsc::TrySendError::Full(_)) = queue.try_send(item) {
-                    dropped.queue_full.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) => {}
-            Err(e) => {
-                tracing::warn!(error = %e, "reading the ground link failed");
-                std::thread::sleep(Duration::from_millis(100));
-            }
-        }
-    }
+    commands::ack(request, result)
 }
 
 fn main() -> std::process::ExitCode {

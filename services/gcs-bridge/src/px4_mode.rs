@@ -49,6 +49,7 @@ pub fn of_phase(phase: FlightPhase) -> (u8, u8) {
         FlightPhase::Land => (main::AUTO, auto::LAND),
         FlightPhase::Offboard => (main::OFFBOARD, 0),
         FlightPhase::Takeoff => (main::AUTO, auto::TAKEOFF),
+        FlightPhase::Return => (main::AUTO, auto::RTL),
     }
 }
 
@@ -73,8 +74,8 @@ pub fn name(main_mode: u8, sub_mode: u8) -> String {
 
 /// What MAV_CMD_DO_SET_MODE (param1 base mode, param2 main mode, param3 sub mode) asks the
 /// commander for, or why it is not supported. Position and altitude control are what this
-/// vehicle's hold does; the manual modes need a stick it does not have, and a mission or a
-/// return are not implemented yet.
+/// vehicle's hold does; the manual modes need a stick it does not have, and a ground
+/// station's mission is not implemented yet.
 pub fn requested(params: &[f32; 7]) -> Result<GcsCommandKind, String> {
     let (base, main_mode, sub_mode) = (params[0], params[1], params[2]);
     if !(base.is_finite() && (base as u32) & (CUSTOM_MODE_ENABLED as u32) != 0) {
@@ -93,6 +94,7 @@ pub fn requested(params: &[f32; 7]) -> Result<GcsCommandKind, String> {
         }
         (main::AUTO, auto::LAND) => Ok(GcsCommandKind::Land),
         (main::AUTO, auto::TAKEOFF) => Ok(GcsCommandKind::Takeoff),
+        (main::AUTO, auto::RTL) => Ok(GcsCommandKind::ReturnToLaunch),
         (main::OFFBOARD, _) => Ok(GcsCommandKind::OffboardStart),
         (m, s) => Err(format!("{} is not a mode of this vehicle", name(m, s))),
     }
@@ -120,6 +122,7 @@ mod tests {
             FlightPhase::Land,
             FlightPhase::Offboard,
             FlightPhase::Takeoff,
+            FlightPhase::Return,
         ];
         let modes: std::collections::HashSet<_> = phases.iter().map(|&p| of_phase(p)).collect();
         assert_eq!(modes.len(), phases.len());
@@ -146,7 +149,11 @@ mod tests {
         assert_eq!(set(main::AUTO, auto::TAKEOFF), Ok(GcsCommandKind::Takeoff));
         let refused = set(main::MANUAL, 0).unwrap_err();
         assert!(refused.contains("MANUAL is not a mode"), "{refused}");
-        assert!(set(main::AUTO, auto::RTL).is_err());
+        assert_eq!(
+            set(main::AUTO, auto::RTL),
+            Ok(GcsCommandKind::ReturnToLaunch)
+        );
+        assert!(set(main::AUTO, auto::MISSION).is_err());
         // Without the custom-mode flag, or with NaN: no mode.
         assert!(requested(&[0.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0]).is_err());
         assert!(requested(&[1.0, f32::NAN, 3.0, 0.0, 0.0, 0.0, 0.0]).is_err());

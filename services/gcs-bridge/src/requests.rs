@@ -1,16 +1,42 @@
 //! The requests the bridge answers itself, because only it knows the answer: what the link
 //! speaks (AUTOPILOT_VERSION, on MAV_CMD_REQUEST_MESSAGE 148 or
 //! MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, which QGroundControl and MAVSDK send first when they
-//! connect) and a message sent on request. Nothing here reaches the commander.
+//! connect) and what the bus told it (HOME_POSITION, on MAV_CMD_REQUEST_MESSAGE 242 or
+//! MAV_CMD_GET_HOME_POSITION, which MAVSDK repeats until it has one). Nothing here reaches the
+//! commander.
 
 use mavlink::dialects::common::{
     MavCmd, MavMessage, MavProtocolCapability, MavResult, AUTOPILOT_VERSION_DATA,
+    HOME_POSITION_DATA,
 };
 
 use crate::inbound::CommandRequest;
 
 /// AUTOPILOT_VERSION's message id.
 const AUTOPILOT_VERSION_ID: f32 = 148.0;
+/// HOME_POSITION's message id.
+const HOME_POSITION_ID: f32 = 242.0;
+
+/// What the bridge knows of the vehicle to answer with.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Known {
+    /// Home in W (NED), m, once the commander has one (`CommanderStatus::home_position_m`).
+    pub home_m: Option<[f64; 3]>,
+}
+
+/// HOME_POSITION of `home_m` (W, NED, m): a local frame only. The vehicle flies in a
+/// motion-capture volume with no geodetic origin, so latitude, longitude and altitude are 0,
+/// and the approach vector is 0 (no landing approach).
+pub fn home_position(home_m: [f64; 3], time_usec: u64) -> MavMessage {
+    MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+        x: home_m[0] as f32,
+        y: home_m[1] as f32,
+        z: home_m[2] as f32,
+        q: [1.0, 0.0, 0.0, 0.0],
+        time_usec,
+        ..Default::default()
+    })
+}
 
 /// What the link can do, and only that: MAVLink 2 (signed or not), COMMAND_INT, and the two
 /// offboard setpoints it pairs into a pose. No parameter, mission, FTP or termination protocol
@@ -43,8 +69,26 @@ pub fn autopilot_version() -> MavMessage {
 /// the COMMAND_ACK, and why if it is refused. None: not such a request.
 /// (REQUEST_AUTOPILOT_CAPABILITIES is deprecated for REQUEST_MESSAGE, but clients still send it.)
 #[allow(deprecated)]
-pub fn answer(request: &CommandRequest) -> Option<(MavResult, Vec<MavMessage>, Option<String>)> {
+pub fn answer(
+    request: &CommandRequest,
+    known: &Known,
+    time_usec: u64,
+) -> Option<(MavResult, Vec<MavMessage>, Option<String>)> {
+    let home = || match known.home_m {
+        Some(home_m) => (
+            MavResult::MAV_RESULT_ACCEPTED,
+            vec![home_position(home_m, time_usec)],
+            None,
+        ),
+        None => (
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+            Vec::new(),
+            Some("no home yet: the estimate has not tracked on the ground".into()),
+        ),
+    };
     match request.command {
+        MavCmd::MAV_CMD_GET_HOME_POSITION => Some(home()),
+        MavCmd::MAV_CMD_REQUEST_MESSAGE if request.params[0] == HOME_POSITION_ID => Some(home()),
         MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => Some((
             MavResult::MAV_RESULT_ACCEPTED,
             vec![autopilot_version()],
@@ -59,7 +103,7 @@ pub fn answer(request: &CommandRequest) -> Option<(MavResult, Vec<MavMessage>, O
             MavResult::MAV_RESULT_UNSUPPORTED,
             Vec::new(),
             Some(format!(
-                "message {} is not sent on request (only AUTOPILOT_VERSION, 148)",
+                "message {} is not sent on request (only AUTOPILOT_VERSION 148, HOME_POSITION 242)",
                 request.params[0]
             )),
         )),
@@ -89,7 +133,7 @@ mod tests {
             request(MavCmd::MAV_CMD_REQUEST_MESSAGE, 148.0),
             request(MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1.0),
         ] {
-            let (result, messages, reason) = answer(&r).expect("answered");
+            let (result, messages, reason) = answer(&r, &Known::default(), 0).expect("answered");
             assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
             assert_eq!(reason, None);
             let [MavMessage::AUTOPILOT_VERSION(v)] = messages.as_slice() else {
@@ -113,12 +157,35 @@ mod tests {
     }
 
     #[test]
+    #[allow(deprecated)]
+    fn home_is_sent_on_either_request_once_known_and_refused_for_now_before() {
+        for r in [
+            request(MavCmd::MAV_CMD_REQUEST_MESSAGE, 242.0),
+            request(MavCmd::MAV_CMD_GET_HOME_POSITION, 0.0),
+        ] {
+            let (result, messages, reason) = answer(&r, &Known::default(), 0).unwrap();
+            assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+            assert!(messages.is_empty() && reason.unwrap().contains("no home"));
+            let known = Known {
+                home_m: Some([0.25, -0.5, -0.15]),
+            };
+            let (result, messages, _) = answer(&r, &known, 7).unwrap();
+            assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+            let [MavMessage::HOME_POSITION(h)] = messages.as_slice() else {
+                panic!("{messages:?}")
+            };
+            assert_eq!((h.x, h.y, h.z, h.time_usec), (0.25, -0.5, -0.15, 7));
+        }
+    }
+
+    #[test]
     fn another_message_on_request_is_unsupported_with_a_reason_and_commands_pass_by() {
+        let known = Known::default();
         let (result, messages, reason) =
-            answer(&request(MavCmd::MAV_CMD_REQUEST_MESSAGE, 242.0)).expect("answered");
+            answer(&request(MavCmd::MAV_CMD_REQUEST_MESSAGE, 33.0), &known, 0).expect("answered");
         assert_eq!(result, MavResult::MAV_RESULT_UNSUPPORTED);
         assert!(messages.is_empty());
-        assert!(reason.unwrap().contains("message 242"));
-        assert!(answer(&request(MavCmd::MAV_CMD_NAV_LAND, 0.0)).is_none());
+        assert!(reason.unwrap().contains("message 33"));
+        assert!(answer(&request(MavCmd::MAV_CMD_NAV_LAND, 0.0), &known, 0).is_none());
     }
 }

@@ -2,8 +2,8 @@
 //!
 //! - HEARTBEAT: MAV_TYPE_HEXAROTOR, MAV_AUTOPILOT_PX4; `custom_mode` the commander's phase as
 //!   PX4's mode ([`crate::px4_mode`]: disarmed AUTO.READY, mission AUTO.MISSION, hold
-//!   AUTO.LOITER, land AUTO.LAND, take-off AUTO.TAKEOFF, offboard OFFBOARD); `base_mode`
-//!   CUSTOM_MODE, STABILIZE and GUIDED enabled, AUTO in the AUTO modes, SAFETY_ARMED while
+//!   AUTO.LOITER, land AUTO.LAND, take-off AUTO.TAKEOFF, offboard OFFBOARD, return AUTO.RTL);
+//!   `base_mode` CUSTOM_MODE, STABILIZE and GUIDED enabled, AUTO in the AUTO modes, SAFETY_ARMED while
 //!   armed; `system_status` STANDBY on the ground, ACTIVE armed, CRITICAL in a failsafe.
 //! - EXTENDED_SYS_STATE with each heartbeat: the landed state from the phase (on the ground,
 //!   taking off, in the air, landing).
@@ -11,7 +11,11 @@
 //! - SYS_STATUS: one sensor bit per service (below): present once heard, enabled while it
 //!   runs, healthy unless it reports Degraded or has fallen silent; `errors_comm` is what the
 //!   bridge refused (saturating), `drop_rate_comm` the share of datagrams the flood guard
-//!   dropped in the last report period, in 0.01 %.
+//!   dropped in the last report period, in 0.01 %. Two bits are the vehicle's, not a
+//!   service's: PREARM_CHECK, healthy exactly while the commander's pre-arm checks pass (an arm
+//!   would be accepted; MAVSDK's `health().is_armable`), and VISION_POSITION, healthy while the
+//!   estimate is Tracking (mocap fused, no IMU stand-in; MAVSDK's `is_local_position_ok`). Both
+//!   are present and enabled once their source has been heard.
 //! - ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY (LOCAL_NED / BODY_FRD, velocity in the
 //!   body frame, the position and attitude variances on the pose covariance's diagonal): the
 //!   estimator's state.
@@ -68,6 +72,16 @@ pub struct ServiceHealth {
     pub healthy: bool,
 }
 
+/// The vehicle's own SYS_STATUS bits, from the commander's status and the estimate (None:
+/// not heard yet).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct VehicleChecks {
+    /// Every pre-arm check passes.
+    pub prearm_ok: Option<bool>,
+    /// The estimate is Tracking.
+    pub position_tracking: Option<bool>,
+}
+
 /// Encodes frames in one sequence, signed when a key is configured.
 pub struct Encoder {
     system_id: u8,
@@ -87,6 +101,12 @@ impl Encoder {
     }
 
     pub fn encode(&mut self, message: &MavMessage) -> Vec<u8> {
+        self.encode_any(message)
+    }
+
+    /// Any message type, in the same sequence and signing (a COMMAND_ACK outside the dialect:
+    /// [`crate::unknown_command`]).
+    pub fn encode_any<M: mavlink::Message>(&mut self, message: &M) -> Vec<u8> {
         let header = MavHeader {
             system_id: self.system_id.into(),
             component_id: self.component_id,
@@ -194,7 +214,10 @@ pub fn extended_sys_state(setpoint: Option<&PoseSetpoint>) -> MavMessage {
             FlightPhase::Disarmed => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
             FlightPhase::Takeoff => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
             FlightPhase::Land => MavLandedState::MAV_LANDED_STATE_LANDING,
-            FlightPhase::Mission | FlightPhase::Hold | FlightPhase::Offboard => {
+            FlightPhase::Mission
+            | FlightPhase::Hold
+            | FlightPhase::Offboard
+            | FlightPhase::Return => {
                 if s.in_air != 0 {
                     MavLandedState::MAV_LANDED_STATE_IN_AIR
                 } else {
@@ -233,21 +256,37 @@ pub fn ping_reply(seq: u32, time_usec: u64, system_id: u8, component_id: u8) -> 
 
 pub fn sys_status(
     services: &[ServiceHealth; SERVICE_BITS.len()],
+    vehicle: &VehicleChecks,
     refused: u64,
     drop_rate_centi_percent: u16,
 ) -> MavMessage {
     let mut present = MavSysStatusSensor::empty();
     let mut enabled = MavSysStatusSensor::empty();
     let mut health = MavSysStatusSensor::empty();
-    for ((_, bit), s) in SERVICE_BITS.iter().zip(services) {
-        if s.present {
-            present |= *bit;
+    let vehicle_bits = [
+        (
+            MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK,
+            vehicle.prearm_ok,
+        ),
+        (
+            MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_VISION_POSITION,
+            vehicle.position_tracking,
+        ),
+    ];
+    let service_bits = SERVICE_BITS.iter().zip(services).map(|((_, bit), s)| {
+        let seen = s.present.then_some(s.healthy);
+        (*bit, seen, s.running)
+    });
+    let all = service_bits.chain(vehicle_bits.map(|(bit, seen)| (bit, seen, seen.is_some())));
+    for (bit, seen, running) in all {
+        if let Some(healthy) = seen {
+            present |= bit;
+            if healthy {
+                health |= bit;
+            }
         }
-        if s.running {
-            enabled |= *bit;
-        }
-        if s.healthy {
-            health |= *bit;
+        if running {
+            enabled |= bit;
         }
     }
     MavMessage::SYS_STATUS(SYS_STATUS_DATA {

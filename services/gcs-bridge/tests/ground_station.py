@@ -34,7 +34,7 @@ VEHICLE = 1
 # The heartbeat says PX4 (MAV_AUTOPILOT_PX4): custom_mode is PX4's (main mode in bits 16-23,
 # sub mode in 24-31), the commander's phase as PX4's mode.
 PHASES = {(4, 1): "Disarmed", (4, 4): "Mission", (4, 3): "Hold", (4, 6): "Land",
-          (6, 0): "Offboard", (4, 2): "Takeoff"}
+          (6, 0): "Offboard", (4, 2): "Takeoff", (4, 5): "Return"}
 
 
 class Station:
@@ -329,6 +329,10 @@ def offboard(gs, out):
     # after it is still answered (a fault of a part the vehicle lacks: UNSUPPORTED).
     out["flood_sent"], out["flood_s"] = flood(gs, 30000)
     out["unsupported_ack"], _ = gs.inject(FAILURE_UNIT_SENSOR_BARO, FAILURE_TYPE_OFF, 0)
+    # A command id our dialect does not define (a vendor's): answered, UNSUPPORTED, as
+    # COMMAND_LONG and as COMMAND_INT.
+    out["unknown_command_ack"] = gs.command(45000)
+    out["unknown_command_int_ack"] = gs.command(45001, as_int=True)
     time.sleep(1.2)  # one NAMED_VALUE_INT period
     with gs.lock:
         out["named"] = dict(gs.named)

@@ -29,9 +29,9 @@ use voliro_simulator::hardware::{
 use voliro_simulator::{SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
 
-use interfaces::{ActuatorCommand, GroundTruth, ImuSample, MocapPose, PoseSetpoint};
+use interfaces::{ActuatorCommand, GroundTruth, ImuSample, MocapPose};
 
-use crate::Args;
+use crate::{Args, MissionEnd};
 
 /// What the run did, for the report.
 pub struct HardwareRun {
@@ -90,7 +90,7 @@ struct BusSide {
     truth_published: u64,
     imu: Subscriber<ImuSample>,
     commands: Subscriber<ActuatorCommand>,
-    setpoints: Subscriber<PoseSetpoint>,
+    mission_end: MissionEnd,
 }
 
 impl BusSide {
@@ -186,7 +186,7 @@ pub fn run(
         truth_published: 0,
         imu: bus.subscriber(interfaces::IMU, 64)?,
         commands: bus.subscriber(interfaces::ACTUATOR_COMMAND, 64)?,
-        setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
+        mission_end: MissionEnd::new(&bus, args.end_after_landing)?,
     };
     let mut faults = VehicleFaultDesk::new(&bus, args.vehicle_faults.clone())?;
     wait_until_running(&bus, &args.wait_for, Duration::from_secs(30))?;
@@ -243,9 +243,8 @@ pub fn run(
             }
         }
         // The commander's flag that the flight has ended (landed, disarmed) ends it here too.
-        let mut ended = false;
-        side.setpoints
-            .receive_each(|sp| ended |= sp.finished != 0)?;
+        // The bridge's clock is not the simulator's: every setpoint so far counts.
+        let ended = side.mission_end.reached(u64::MAX)?;
         if ended || end_ns.is_some_and(|end| sim.time_ns() >= end) {
             return Ok(Flow::Finish);
         }

@@ -30,6 +30,10 @@ struct Args {
     /// Stop after this much simulated time, s (default: run until stopped).
     #[arg(long)]
     duration_s: Option<f64>,
+    /// End at the first disarm on the ground after the vehicle flew (`voliro sim
+    /// --operator-arms`), not only at the commander's `finished`.
+    #[arg(long)]
+    end_after_landing: bool,
     /// Processes (comma-separated) that must report Running before the first step.
     #[arg(long, value_delimiter = ',')]
     wait_for: Vec<String>,
@@ -270,18 +274,37 @@ impl Pauses {
     }
 }
 
-/// The commander's setpoints, read for one flag: the flight has ended (landed, disarmed).
-struct MissionEnd {
+/// The commander's setpoints, read for the end of the flight: its `finished` flag (landed and
+/// disarmed after the scenario's mission), or with `--end-after-landing` the first disarm on
+/// the ground after the vehicle was in the air (an operator's flight, which a commander never
+/// calls finished: on the vehicle it may arm again).
+pub struct MissionEnd {
     setpoints: Subscriber<PoseSetpoint>,
+    after_landing: bool,
+    flown: bool,
 }
 
 impl MissionEnd {
+    pub fn new(bus: &Bus, after_landing: bool) -> Result<Self, TaskError> {
+        Ok(Self {
+            setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
+            after_landing,
+            flown: false,
+        })
+    }
+
     /// Whether the commander's setpoint of cycle `cycle_ns` (or before) says the flight has
     /// ended. In lockstep that setpoint is out before the cycle's actuator command.
-    fn reached(&mut self, cycle_ns: u64) -> Result<bool, TaskError> {
+    pub fn reached(&mut self, cycle_ns: u64) -> Result<bool, TaskError> {
         let mut ended = false;
+        let (after_landing, flown) = (self.after_landing, &mut self.flown);
         self.setpoints.receive_each(|sp| {
-            ended |= sp.finished != 0 && sp.header.cycle_stamp_ns <= cycle_ns;
+            if sp.header.cycle_stamp_ns > cycle_ns {
+                return;
+            }
+            *flown |= sp.in_air != 0;
+            let landed = after_landing && *flown && sp.armed == 0 && sp.in_air == 0;
+            ended |= sp.finished != 0 || landed;
         })?;
         Ok(ended)
     }
@@ -424,9 +447,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let (steps, latencies_us) = if args.service.lockstep {
         let mut task = Lockstep {
             sim,
-            mission_end: MissionEnd {
-                setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
-            },
+            mission_end: MissionEnd::new(&bus, args.end_after_landing)?,
             outputs,
             watch: ChainWatch {
                 health: bus.subscriber(interfaces::HEALTH, 256)?,
@@ -462,9 +483,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         outputs.publish(&mut sim)?;
         published.push_back((sim.time_ns(), Instant::now()));
         let mut faults = VehicleFaultDesk::new(&bus, args.vehicle_faults.clone())?;
-        let mut mission_end = MissionEnd {
-            setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 16)?,
-        };
+        let mut mission_end = MissionEnd::new(&bus, args.end_after_landing)?;
         // Between ticks the simulator sleeps on the command topic, so that each command's
         // arrival is stamped when it happens, not at the next tick.
         // For the health report: the IMU sample last sent (see `PacedReport::last_cycle_ns`).

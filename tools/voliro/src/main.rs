@@ -54,6 +54,13 @@ enum Command {
         /// newest sample of each input, as on the vehicle. Not bit-repeatable.
         #[arg(long)]
         realtime: bool,
+        /// No simulated operator: the scenario does not arm at its `arm_at_s`, an operator
+        /// does (a ground station's arm or take-off, `voliro arm`, `voliro takeoff`), as on the
+        /// vehicle. The run ends at the first touchdown after a flight, or at its time limit,
+        /// which grows by the operator's time to arm (60 s); it is scored where the vehicle held
+        /// what the operator set (Hold, Offboard). Real time only.
+        #[arg(long)]
+        operator_arms: bool,
         /// `emulated`: the simulator runs behind an emulated flight controller (MAVLink over
         /// UDP) and six emulated MCBL drives (pseudo-terminals), and the real esc-bridge and
         /// tilt-driver run in the loop with the vehicle's configuration (only the ports
@@ -145,6 +152,12 @@ enum Command {
     },
     /// Land where the vehicle is; it disarms at the touchdown.
     Land {
+        #[command(flatten)]
+        target: voliro_cli::operator_cli::OperatorTarget,
+    },
+    /// Return to launch: at the present height back to above where the vehicle armed, then
+    /// land there (in the air only).
+    Rtl {
         #[command(flatten)]
         target: voliro_cli::operator_cli::OperatorTarget,
     },
@@ -484,6 +497,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             namespace,
             lockstep_timeout_s,
             realtime,
+            operator_arms,
             hardware,
             swap,
             swap_binary,
@@ -515,6 +529,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     ("--log", log.is_some()),
                     ("--namespace", namespace.is_some()),
                     ("--realtime", realtime),
+                    ("--operator-arms", operator_arms),
                     ("--hardware", hardware != HardwareArg::Simulated),
                     ("--swap", !swap.is_empty()),
                     ("--kill", !kill.is_empty()),
@@ -587,6 +602,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 namespace,
                 lockstep_timeout_s,
                 realtime,
+                operator_arms,
                 hardware: match hardware {
                     HardwareArg::Simulated => HardwareMode::Simulated,
                     HardwareArg::Emulated => HardwareMode::Emulated,
@@ -664,6 +680,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Hold { target } => operate(GcsCommandKind::Hold, 0.0, false, &target),
         Command::Land { target } => operate(GcsCommandKind::Land, 0.0, false, &target),
+        Command::Rtl { target } => operate(GcsCommandKind::ReturnToLaunch, 0.0, false, &target),
         Command::Disarm { target } => operate(GcsCommandKind::Disarm, 0.0, false, &target),
         Command::Kill { force, target } => operate(GcsCommandKind::Kill, 0.0, force, &target),
         Command::Status {

@@ -129,6 +129,8 @@ pub struct SimOptions {
     pub namespace: String,
     pub lockstep_timeout_s: f64,
     pub realtime: bool,
+    /// No simulated operator: an operator's command arms (real time only).
+    pub operator_arms: bool,
     /// Emulated hardware implies real time.
     pub hardware: HardwareMode,
     /// Swaps and kills at simulated instants (lockstep only).
@@ -149,6 +151,23 @@ pub fn flight_time_limit_s(scenario: &Scenario, flight: &voliro_commander::Fligh
         flight.mocap_loss_hold_s + flight.actuator_failure_hold_s + flight.unhealthy_hold_s;
     scenario.flight_end_s() + holds_s + flight.landing_time_limit_s(scenario.max_height_m())
 }
+
+/// An operator's flight has no scored window of the scenario's (its mission clock stops at the
+/// first take-off or offboard command): it is scored where the vehicle holds what the
+/// operator set, in Hold and in Offboard.
+fn score_the_operators_holds(log: &mut FlightLog) {
+    let held = [
+        interfaces::FlightPhase::Hold as u32,
+        interfaces::FlightPhase::Offboard as u32,
+    ];
+    for row in &mut log.setpoint {
+        row.scored = held.contains(&row.phase);
+    }
+}
+
+/// `--operator-arms`: how much longer than the mission a run may wait for the operator's arm,
+/// s. A ground station connects, waits for the pre-arm checks and sends its commands within it.
+pub const OPERATOR_ARM_ALLOWANCE_S: f64 = 60.0;
 
 /// Without `--log`, the processes' logs (and the recording) go to a scratch directory of this
 /// run, which a run that succeeds removes: a Monte-Carlo set would otherwise leave tens of
@@ -219,7 +238,15 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
         "commander.toml",
         voliro_commander::CommanderConfig::validate,
     )?;
-    let time_limit_s = flight_time_limit_s(&scenario, &commander.flight);
+    if options.operator_arms && !realtime {
+        bail!("--operator-arms waits for an operator's command, which a lockstep run cannot take: add --realtime");
+    }
+    let time_limit_s = flight_time_limit_s(&scenario, &commander.flight)
+        + if options.operator_arms {
+            OPERATOR_ARM_ALLOWANCE_S
+        } else {
+            0.0
+        };
 
     // Process logs go to the log directory, or to a scratch directory of this run.
     let work_dir = match &options.log_dir {
@@ -256,7 +283,8 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
             extra_args: &fault_plan.args,
             with: &options.with,
             cpu: cpu_claim.as_ref().map(CpuClaim::cpu),
-            scenario_arms: true,
+            scenario_arms: !options.operator_arms,
+            end_after_landing: options.operator_arms,
         },
     )?;
 
@@ -365,6 +393,9 @@ fn run_flight(options: &SimOptions) -> anyhow::Result<SimResult> {
     }
     if let Some(offset_ns) = report.stack_clock_offset_ns {
         rebase(&mut log, offset_ns);
+    }
+    if options.operator_arms {
+        score_the_operators_holds(&mut log);
     }
     let flight_metrics = metrics::compute(&log).context("scoring the flight")?;
     let safety = metrics::safety::compute(&log).context("judging the flight's safety")?;

@@ -11,7 +11,10 @@ use super::{
 
 /// The phases in which the vehicle follows a reference that a failsafe interrupts with a hold.
 fn flying_a_reference(phase: Phase) -> bool {
-    matches!(phase, Phase::Mission | Phase::Offboard | Phase::Takeoff)
+    matches!(
+        phase,
+        Phase::Mission | Phase::Offboard | Phase::Takeoff | Phase::Return
+    )
 }
 
 impl Flight {

@@ -104,7 +104,7 @@ impl Flight {
                 accepted("disarmed")
             }
             GcsCommandKind::Hold | GcsCommandKind::OffboardStop => match phase {
-                Phase::Mission | Phase::Offboard | Phase::Takeoff => {
+                Phase::Mission | Phase::Offboard | Phase::Takeoff | Phase::Return => {
                     transitions.push(self.hold(
                         now_ns,
                         Cause::Commanded,
@@ -118,7 +118,9 @@ impl Flight {
             },
             GcsCommandKind::Land => match phase {
                 Phase::Land => accepted("already landing"),
-                Phase::Mission | Phase::Hold | Phase::Offboard | Phase::Takeoff if in_air => {
+                Phase::Mission | Phase::Hold | Phase::Offboard | Phase::Takeoff | Phase::Return
+                    if in_air =>
+                {
                     transitions.push(self.land(
                         now_ns,
                         Cause::Commanded,
@@ -136,6 +138,7 @@ impl Flight {
                 self.take_off(now_ns, command.altitude_m, arm_check, &mut transitions)
             }
             GcsCommandKind::Kill => self.kill(now_ns, command.force, &mut transitions),
+            GcsCommandKind::ReturnToLaunch => self.return_to_launch(now_ns, &mut transitions),
             GcsCommandKind::None => denied("no command"),
         };
         (answer, transitions)
@@ -156,7 +159,7 @@ impl Flight {
             Some("the estimate is not usable")
         } else if !matches!(
             phase,
-            Phase::Mission | Phase::Hold | Phase::Offboard | Phase::Takeoff
+            Phase::Mission | Phase::Hold | Phase::Offboard | Phase::Takeoff | Phase::Return
         ) {
             Some("landing or disarmed")
         } else if !fresh {
@@ -221,7 +224,7 @@ impl Flight {
                 Err(reason) => return denied(format!("take-off refused: {reason}")),
             },
             Phase::Land => return denied("take-off refused: landing (hold first)"),
-            Phase::Mission | Phase::Hold | Phase::Offboard | Phase::Takeoff => {
+            Phase::Mission | Phase::Hold | Phase::Offboard | Phase::Takeoff | Phase::Return => {
                 let pose = self.current_pose(now_ns);
                 if self.state.phase == Phase::Mission {
                     self.state.held_mission_s = self.mission_time_s(now_ns);
@@ -241,6 +244,39 @@ impl Flight {
         self.state.takeoff_target_z_m = self.state.armed_position_m.z - altitude_m;
         self.operator_flown = true;
         accepted(format!("taking off to {altitude_m} m"))
+    }
+
+    /// Back at the present height to above where the vehicle armed, then a landing there.
+    fn return_to_launch(&mut self, now_ns: u64, transitions: &mut Vec<Transition>) -> Answer {
+        match self.state.phase {
+            Phase::Return => return accepted("already returning"),
+            Phase::Land => return denied("return refused: landing (hold first)"),
+            Phase::Disarmed => return denied("return refused: disarmed"),
+            Phase::Mission | Phase::Hold | Phase::Offboard | Phase::Takeoff => {}
+        }
+        if !self.state.in_air {
+            return denied("return refused: on the ground (disarm instead)");
+        }
+        let pose = self.current_pose(now_ns);
+        if self.state.phase == Phase::Mission {
+            self.state.held_mission_s = self.mission_time_s(now_ns);
+        }
+        self.leave_offboard();
+        let home = self.state.armed_position_m;
+        let distance_m = (self.return_target(&pose) - pose.position_m).norm();
+        transitions.push(self.enter(
+            now_ns,
+            Phase::Return,
+            Cause::Commanded,
+            format!(
+                "returning {distance_m:.2} m to above where it armed ({:.2}, {:.2}), then landing",
+                home.x, home.y
+            ),
+        ));
+        self.state.pose = pose;
+        self.state.phase_start_ns = now_ns;
+        self.operator_flown = true;
+        accepted(format!("returning {distance_m:.2} m, then landing"))
     }
 
     /// The emergency stop: on the ground a disarm; in the air only with `force`.

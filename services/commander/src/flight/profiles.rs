@@ -1,6 +1,6 @@
 //! The setpoint profiles of the phases the commander flies on its own: the landing (level,
-//! then descend, slowing near the ground) and the operator's take-off (a minimum-jerk climb).
-//! Each gives position, velocity and acceleration that are each other's derivatives, so the
+//! then descend, slowing near the ground), the operator's take-off (a minimum-jerk climb) and
+//! return to launch (a minimum-jerk straight line). Each gives position, velocity and acceleration that are each other's derivatives, so the
 //! controllers' feed-forward never steps.
 
 use nalgebra::{UnitQuaternion, Vector3};
@@ -109,34 +109,48 @@ pub fn descent_profile(config: &FlightConfig, fast_m: f64, t_s: f64) -> (f64, f6
 }
 
 /// A take-off `t_s` after it began at `start`: the position climbs (or descends) along z to
-/// `target_z_m` on a minimum-jerk profile whose peak speed is `speed_m_s`, the attitude stays.
-/// Returns the sample and whether the climb is over.
-///
-/// Minimum jerk over T: z = z0 + Δ (10τ³ − 15τ⁴ + 6τ⁵), τ = t/T, peaks at 1.875 Δ/T in speed
-/// and 5.77 Δ/T² in acceleration; T = 1.875 |Δ| / speed_m_s puts the peak speed where asked
-/// (1.35 m at 0.5 m/s: 5.1 s, 0.31 m/s²).
+/// `target_z_m` on [`line_sample`]'s profile, the attitude stays. Returns the sample and
+/// whether the climb is over.
 pub fn climb_sample(start: Pose, target_z_m: f64, speed_m_s: f64, t_s: f64) -> (PoseSample, bool) {
-    let delta_m = target_z_m - start.position_m.z;
-    let duration_s = 1.875 * delta_m.abs() / speed_m_s;
-    let (z, v, a, done) = if duration_s <= 0.0 || t_s >= duration_s {
-        (target_z_m, 0.0, 0.0, true)
-    } else {
-        let tau = t_s / duration_s;
-        let (t2, t3) = (tau * tau, tau * tau * tau);
-        let s = t3 * (10.0 - 15.0 * tau + 6.0 * t2);
-        let ds = 30.0 * t2 * (1.0 - 2.0 * tau + t2) / duration_s;
-        let dds = 60.0 * tau * (1.0 - 3.0 * tau + 2.0 * t2) / (duration_s * duration_s);
-        (
-            start.position_m.z + delta_m * s,
-            delta_m * ds,
-            delta_m * dds,
-            false,
-        )
-    };
+    let target_m = Vector3::new(start.position_m.x, start.position_m.y, target_z_m);
+    line_sample(start, target_m, speed_m_s, t_s)
+}
+
+/// A straight flight `t_s` after it began at `start` to `target_m` (a climb, a return to
+/// launch), on a minimum-jerk profile whose peak speed is `speed_m_s`; the attitude stays.
+/// Returns the sample and whether the flight is over.
+///
+/// Minimum jerk over T: p = p0 + Δ (10τ³ − 15τ⁴ + 6τ⁵), τ = t/T, peaks at 1.875 |Δ|/T in speed
+/// and 5.77 |Δ|/T² in acceleration; T = 1.875 |Δ| / speed_m_s puts the peak speed where asked
+/// (1.35 m at 0.5 m/s: 5.1 s, 0.31 m/s²).
+pub fn line_sample(
+    start: Pose,
+    target_m: Vector3<f64>,
+    speed_m_s: f64,
+    t_s: f64,
+) -> (PoseSample, bool) {
+    let delta_m = target_m - start.position_m;
+    let duration_s = 1.875 * delta_m.norm() / speed_m_s;
+    let (position_m, velocity_m_s, acceleration_m_s2, done) =
+        if duration_s <= 0.0 || t_s >= duration_s {
+            (target_m, Vector3::zeros(), Vector3::zeros(), true)
+        } else {
+            let tau = t_s / duration_s;
+            let (t2, t3) = (tau * tau, tau * tau * tau);
+            let s = t3 * (10.0 - 15.0 * tau + 6.0 * t2);
+            let ds = 30.0 * t2 * (1.0 - 2.0 * tau + t2) / duration_s;
+            let dds = 60.0 * tau * (1.0 - 3.0 * tau + 2.0 * t2) / (duration_s * duration_s);
+            (
+                start.position_m + delta_m * s,
+                delta_m * ds,
+                delta_m * dds,
+                false,
+            )
+        };
     let sample = PoseSample {
-        position_m: Vector3::new(start.position_m.x, start.position_m.y, z),
-        velocity_m_s: Vector3::new(0.0, 0.0, v),
-        acceleration_m_s2: Vector3::new(0.0, 0.0, a),
+        position_m,
+        velocity_m_s,
+        acceleration_m_s2,
         attitude: start.attitude,
         body_rate_rad_s: Vector3::zeros(),
         scored: false,
@@ -215,6 +229,47 @@ mod tests {
         assert!(previous.velocity_m_s.norm() < 1e-12);
         assert!((peak_m_s - 0.5).abs() < 1e-3, "{peak_m_s}");
         assert!((t - 1.875 * 1.0 / 0.5).abs() < 2.0 * dt, "{t} s");
+    }
+
+    #[test]
+    fn a_straight_flight_is_smooth_stays_on_its_line_and_ends_at_rest_on_its_target() {
+        let start = Pose {
+            position_m: Vector3::new(0.5, -0.3, -1.2),
+            attitude: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.4),
+        };
+        let target = Vector3::new(-0.1, 0.2, -1.2);
+        let line = (target - start.position_m).normalize();
+        let dt = 1e-4;
+        let (mut previous, _) = line_sample(start, target, 0.5, 0.0);
+        let mut peak_m_s: f64 = 0.0;
+        let mut t = dt;
+        loop {
+            let (now, done) = line_sample(start, target, 0.5, t);
+            // Each the other's derivative (up to the step that lands on the target, which
+            // the end's own checks below cover).
+            if !done {
+                let dp = (now.position_m - previous.position_m) / dt;
+                assert!((dp - 0.5 * (now.velocity_m_s + previous.velocity_m_s)).norm() < 1e-6);
+                let dv = (now.velocity_m_s - previous.velocity_m_s) / dt;
+                let mean_a = 0.5 * (now.acceleration_m_s2 + previous.acceleration_m_s2);
+                assert!((dv - mean_a).norm() < 1e-5, "at {t} s: {dv} vs {mean_a}");
+            }
+            // On the line from the start to the target, and the attitude kept.
+            let off = now.position_m - start.position_m;
+            assert!((off - line * off.dot(&line)).norm() < 1e-12, "at {t} s");
+            assert_eq!(now.attitude, start.attitude);
+            peak_m_s = peak_m_s.max(now.velocity_m_s.norm());
+            previous = now;
+            if done {
+                break;
+            }
+            t += dt;
+        }
+        assert_eq!(previous.position_m, target);
+        assert_eq!(previous.velocity_m_s, Vector3::zeros());
+        assert!((peak_m_s - 0.5).abs() < 1e-3, "{peak_m_s}");
+        let distance_m = (target - start.position_m).norm();
+        assert!((t - 1.875 * distance_m / 0.5).abs() < 2.0 * dt, "{t} s");
     }
 
     #[test]

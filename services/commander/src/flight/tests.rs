@@ -506,3 +506,76 @@ fn a_vehicle_tilted_in_the_air_or_on_its_way_up_is_not_a_crash() {
         assert!(out.armed, "disarmed before lift-off");
     }
 }
+
+#[test]
+fn return_to_launch_flies_level_at_its_height_to_above_home_then_lands_there() {
+    let mut f = operated();
+    let ground = Vector3::new(0.0, 0.0, -0.15);
+    assert_eq!(f.home_m(), None, "no home before an estimate");
+    fly(&mut f, 0, 2_000 * MS, |_| EstimateQuality::Usable);
+    assert_eq!(f.home_m(), Some(ground), "disarmed: where it would arm");
+    let answer = command(&mut f, 2_001 * MS, GcsCommandKind::ReturnToLaunch, ground);
+    assert_eq!(answer.result, GcsCommandResult::Denied, "{answer:?}");
+    let c = OperatorCommand {
+        altitude_m: 1.0,
+        ..OperatorCommand::new(GcsCommandKind::Takeoff)
+    };
+    assert_eq!(
+        command_with(&mut f, 2_001 * MS, c, ground).result,
+        GcsCommandResult::Accepted
+    );
+    fly(&mut f, 2_002 * MS, 10_000 * MS, |_| EstimateQuality::Usable);
+    // The vehicle held somewhere else (as offboard would have left it).
+    let away = Vector3::new(0.8, -0.6, -1.15);
+    let mut state = *f.state();
+    state.pose.position_m = away;
+    f.restore(state);
+    assert_eq!(f.home_m(), Some(ground), "armed: where it armed");
+    let answer = command(&mut f, 10_001 * MS, GcsCommandKind::ReturnToLaunch, away);
+    assert_eq!(answer.result, GcsCommandResult::Accepted, "{answer:?}");
+    assert_eq!(f.state().phase, Phase::Return);
+    let again = command(&mut f, 10_002 * MS, GcsCommandKind::ReturnToLaunch, away);
+    assert_eq!(
+        again.result,
+        GcsCommandResult::Accepted,
+        "already returning"
+    );
+    // On the way: at its height, on the straight line, no faster than the configured speed.
+    let speed_m_s = config().return_speed_m_s;
+    let mut now = 10_003 * MS;
+    let mut at = away;
+    let landing_from = loop {
+        let (out, _) = f.step(now, &on_track(at, now - MS, EstimateQuality::Usable));
+        if out.phase != Phase::Return {
+            assert_eq!((out.phase, out.cause), (Phase::Land, Cause::Commanded));
+            break out.sample.position_m;
+        }
+        let p = out.sample.position_m;
+        assert!((p.z - away.z).abs() < 1e-12, "level: {p}");
+        assert!((p.x * 0.6 + p.y * 0.8).abs() < 1e-9, "off the line: {p}");
+        assert!(out.sample.velocity_m_s.norm() <= speed_m_s + 1e-9);
+        at = p;
+        now += MS;
+        assert!(now < 30_000 * MS, "never arrived");
+    };
+    assert!(
+        (landing_from.xy() - ground.xy()).norm() < 1e-9,
+        "{landing_from}"
+    );
+    let answer = command(
+        &mut f,
+        now + MS,
+        GcsCommandKind::ReturnToLaunch,
+        landing_from,
+    );
+    assert_eq!(
+        answer.result,
+        GcsCommandResult::Denied,
+        "landing: {answer:?}"
+    );
+    let out = fly(&mut f, now + 2 * MS, now + 20_000 * MS, |_| {
+        EstimateQuality::Usable
+    });
+    assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
+    assert!((out.sample.position_m.xy() - ground.xy()).norm() < 1e-9);
+}

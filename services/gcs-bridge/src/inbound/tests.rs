@@ -40,7 +40,25 @@ fn position(t_ms: u32, x: f32) -> MavMessage {
         z: -1.5,
         target_system: 1,
         coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-        type_mask: PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE,
+        // The position half of a full pose: its yaw comes with the attitude half.
+        type_mask: PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE,
+        ..Default::default()
+    })
+}
+
+/// A position with its yaw, as MAVSDK's `offboard.set_position_ned` sends it (velocity,
+/// acceleration and yaw rate ignored).
+fn position_with_yaw(t_ms: u32, x: f32, yaw_rad: f32) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: t_ms,
+        x,
+        y: 0.5,
+        z: -1.0,
+        yaw: yaw_rad,
+        target_system: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        type_mask: PositionTargetTypemask::from_bits_truncate(0x9F8),
         ..Default::default()
     })
 }
@@ -86,6 +104,51 @@ fn two_halves_with_the_same_time_boot_ms_make_one_setpoint() {
     s.expire(1_000_000_000);
     assert_eq!(s.counters().unpaired, 2);
     assert_eq!(s.counters().setpoints, 1);
+}
+
+#[test]
+fn a_position_with_its_yaw_is_a_level_setpoint_by_itself() {
+    let mut s = side(false);
+    let yaw = std::f32::consts::FRAC_PI_2;
+    let out = feed(
+        &mut s,
+        0,
+        &frame(255, &position_with_yaw(40, 0.5, yaw), None),
+    );
+    let [Inbound::Setpoint(t)] = out.as_slice() else {
+        panic!("{out:?}")
+    };
+    assert_eq!(t.position_m, [0.5, 0.5, -1.0]);
+    assert_eq!(t.time_boot_ms, 40);
+    // Level, nose east: body x along W's y, body z down.
+    let q = t.attitude_q_wxyz;
+    let q = UnitQuaternion::new_normalize(Quaternion::new(q[0], q[1], q[2], q[3]));
+    let nose = q * Vector3::x();
+    let down = q * Vector3::z();
+    assert!((nose - Vector3::y()).norm() < 1e-6, "{nose}");
+    assert!((down - Vector3::z()).norm() < 1e-6, "{down}");
+    // With velocity feed-forward as well (set_position_velocity_ned): still a setpoint.
+    let MavMessage::SET_POSITION_TARGET_LOCAL_NED(mut p) = position_with_yaw(60, 0.5, 0.0) else {
+        unreachable!()
+    };
+    p.type_mask = PositionTargetTypemask::from_bits_truncate(0x9C0);
+    p.vx = 0.2;
+    let out = feed(
+        &mut s,
+        1,
+        &frame(255, &MavMessage::SET_POSITION_TARGET_LOCAL_NED(p), None),
+    );
+    assert!(matches!(out.as_slice(), [Inbound::Setpoint(_)]), "{out:?}");
+    // A NaN yaw is malformed, not level at some yaw.
+    assert!(feed(
+        &mut s,
+        2,
+        &frame(255, &position_with_yaw(80, 0.5, f32::NAN), None)
+    )
+    .is_empty());
+    assert_eq!(s.counters().malformed, 1);
+    assert_eq!(s.counters().setpoints, 2);
+    assert_eq!(s.counters().unpaired, 0);
 }
 
 #[test]
@@ -340,4 +403,29 @@ fn mocap_is_stamped_at_arrival_minus_the_latency() {
     assert_eq!(pose.position_m, Vector3::new(1.0, 2.0, -3.0));
     // A ground station is not a relay.
     assert!(feed(&mut s, 0, &frame(255, &m, None)).is_empty());
+}
+
+#[test]
+fn a_command_outside_the_dialect_is_answered_only_for_a_ground_station_and_us() {
+    use crate::unknown_command::command_long_of_id;
+    let mut s = side(false);
+    let out = feed(&mut s, 0, &command_long_of_id(45000, 255, 1));
+    let [Inbound::UnknownCommand {
+        command: 45000,
+        system_id: 255,
+        component_id: 190,
+    }] = out.as_slice()
+    else {
+        panic!("{out:?}")
+    };
+    // Another system's, or for another vehicle: no answer (and nothing else).
+    assert!(feed(&mut s, 0, &command_long_of_id(45000, 42, 1)).is_empty());
+    assert!(feed(&mut s, 0, &command_long_of_id(45000, 255, 9)).is_empty());
+    // With a key, an unsigned one is not answered either.
+    let mut signed = side(true);
+    assert!(feed(&mut signed, 0, &command_long_of_id(45000, 255, 1)).is_empty());
+    assert_eq!(s.counters().unknown_commands, 1);
+    // Each counted once, as the decoder's parse error, never as garbage.
+    assert_eq!(s.decode_counters().parse_errors, 3);
+    assert_eq!(s.counters().garbage_datagrams, 0);
 }

@@ -136,12 +136,12 @@ fn a_ground_station_sees_the_flight_and_flies_it_offboard() {
     // a hold by DO_SET_MODE is taken, MANUAL is refused with its reason.
     assert_eq!(gs["autopilot"], MAV_AUTOPILOT_PX4, "{gs}");
     assert_eq!(gs["landed_state_hovering"], MAV_LANDED_STATE_IN_AIR, "{gs}");
-    // AUTOPILOT_VERSION on request, with the true capabilities: MAVLink 2, COMMAND_INT and
-    // the two offboard setpoints (bits 13, 3, 7, 6), no parameter or mission protocol.
+    // AUTOPILOT_VERSION on request, with the true capabilities: MAVLink 2, COMMAND_INT, the
+    // two offboard setpoints and parameters (bits 13, 3, 7, 6, 4), no mission protocol.
     assert_eq!(gs["autopilot_version_ack"], MAV_RESULT_ACCEPTED, "{gs}");
     assert_eq!(
         gs["capabilities"].as_u64(),
-        Some((1 << 13) | (1 << 3) | (1 << 7) | (1 << 6)),
+        Some((1 << 13) | (1 << 3) | (1 << 7) | (1 << 6) | (1 << 4)),
         "{gs}"
     );
     let timesync = gs["timesync_answers"].as_array().unwrap();

@@ -65,18 +65,59 @@ fn phase_stretches(log: &Path, phase: u32) -> Vec<(f64, f64)> {
 const OFFBOARD: u32 = 4;
 
 /// MAVSDK with its defaults: it connects, waits until `health()` says armable and home is
-/// known, arms, takes off (to the bridge's 1 m: MAVSDK's `takeoff()` names no height), flies
-/// 0.5 m north offboard with `set_position_ned`, holds and lands; `landed_state()` ends on the
-/// ground, and `flight_mode()` names each mode on the way. The truth: 1 m up, then 0.5 m north
-/// within 5 cm, no crash, the vehicle down and disarmed at the end.
+/// known, arms, takes off (to the bridge's 1 m: MAVSDK's `takeoff()` names no height), sets a
+/// position gain in the hover, flies 0.5 m north offboard with `set_position_ned`, holds and
+/// lands; `landed_state()` ends on the ground, and `flight_mode()` names each mode on the way.
+/// The truth: 1 m up, then 0.5 m north within 5 cm, no crash, the vehicle down and disarmed at
+/// the end.
 #[test]
 fn mavsdk_with_its_defaults_arms_takes_off_flies_offboard_holds_and_lands() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let run = prepare("mavsdk", |_, _| {});
     let stack = start_stack(&run, &["--operator-arms"]);
-    let client = client_result("mavsdk_client.py", &run, &["--finish", "land"]);
+    let client = client_result(
+        "mavsdk_client.py",
+        &run,
+        &["--finish", "land", "--set-param", "PC_KP_X", "6.5"],
+    );
     let sim = stack_result(stack);
     check_the_offboard_flight(&run, &client, &sim, "LAND");
+
+    // The parameter, set in the hover with MAVSDK's get/set_param_float: read as shipped, in
+    // effect after the set (position-control swapped onto the new config), and a value outside
+    // its range refused with the value kept.
+    let param = &client["param"];
+    println!("parameter: {param}");
+    assert_eq!(param["before"], 6.0, "{param}");
+    assert_eq!(param["after"], 6.5, "{param}");
+    assert_eq!(
+        param["out_of_range_refused"], "VALUE_OUT_OF_RANGE",
+        "{param}"
+    );
+    assert_eq!(param["after_refusal"], 6.5, "{param}");
+    let log = |name: &str| std::fs::read_to_string(run.log.join(name)).unwrap_or_default();
+    assert!(
+        log("gcs-bridge.log").contains("parameter in effect"),
+        "the swap was not seen"
+    );
+    // The first instance handed over, and a second one (its own log) took over.
+    assert!(
+        log("position-control.log").contains("the replacement has taken over"),
+        "position-control was not swapped"
+    );
+    let replacements = std::fs::read_dir(&run.log)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("position-control-") && n.ends_with(".log"))
+        .count();
+    assert_eq!(
+        replacements, 1,
+        "position-control was swapped {replacements} times"
+    );
+    // The stack's own config is untouched: nothing was saved.
+    let shipped = std::fs::read_to_string(run.config.join("position-control.toml")).unwrap();
+    assert!(shipped.contains("kp_per_s2 = [6.0, 6.0, 8.0]"), "{shipped}");
 }
 
 /// The same with MAVSDK's `return_to_launch()` after the hold: back at its height to above
@@ -168,4 +209,73 @@ fn check_the_offboard_flight(
         ((ground[2] - start[2]) - 1.0).abs() < 0.05,
         "{ground:?} → {start:?}"
     );
+}
+
+/// MAVProxy, headless with its defaults (255/230), typed into as at its console: `arm throttle`
+/// (repeated while the pre-arm checks refuse), `takeoff 1`, `mode LOITER` (which MAVProxy
+/// itself cannot send to a PX4 vehicle: see mavproxy_client.py), the mode by its PX4 numbers
+/// (`long DO_SET_MODE 1 4 3`), `land`. Each command ACCEPTED, no false "fence breach"; the
+/// truth: 1 m up, and down where it took off, no crash.
+#[test]
+fn mavproxy_at_its_console_arms_takes_off_holds_and_lands() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let run = prepare("mavproxy", |_, _| {});
+    let stack = start_stack(&run, &["--operator-arms"]);
+    let client = client_result("mavproxy_client.py", &run, &[]);
+    let sim = stack_result(stack);
+    println!("MAVProxy steps: {}", client["steps"]);
+    assert_eq!(sim["crashed"], false, "{sim}");
+    assert_eq!(sim["ended_on_ground"], true, "{sim}");
+    assert_eq!(sim["zero_thrust_cycles_in_air"], 0, "{sim}");
+    for step in client["steps"].as_array().unwrap() {
+        if let Some(ack) = step["ack"].as_str() {
+            assert!(ack.contains("ACCEPTED"), "{step}");
+        }
+    }
+    println!("MAVProxy's `mode LOITER`: {}", client["mode_by_name"]);
+    assert_eq!(client["fence_breach_announced"], false, "{client}");
+    let truth = truth(&run.log);
+    let (_, ground, _) = truth[0];
+    let top = truth
+        .iter()
+        .map(|r| ground[2] - r.1[2])
+        .fold(f64::MIN, f64::max);
+    let (_, down_at, _) = truth[truth.len() - 1];
+    let drift = distance(&[down_at[0], down_at[1], 0.0], &[ground[0], ground[1], 0.0]);
+    println!("MAVProxy flight: {top:.3} m up at most, down {drift:.4} m from where it armed");
+    assert!((top - 1.0).abs() < 0.05, "climbed {top} m");
+    assert!(drift < 0.05, "down {drift} m from where it took off");
+}
+
+/// QGroundControl's connection sequence, with its timeouts and retries (pymavlink plays it:
+/// `qgc_sequence.py`): AUTOPILOT_VERSION, the full parameter list, the home position, and the
+/// mission, fence and rally lists, each complete; then its operator arms, takes off and lands.
+#[test]
+fn qgroundcontrols_connection_sequence_completes_then_its_operator_flies() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let run = prepare("qgc", |_, _| {});
+    let stack = start_stack(&run, &["--operator-arms"]);
+    let client = client_result("qgc_sequence.py", &run, &[]);
+    let sim = stack_result(stack);
+    println!("QGroundControl's sequence: {}", client["steps"]);
+    assert_eq!(sim["crashed"], false, "{sim}");
+    assert_eq!(sim["ended_on_ground"], true, "{sim}");
+    // Every parameter, with its shipped value; the plan lists empty.
+    let parameters = client["parameters"].as_object().unwrap();
+    let count = client["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["step"] == "parameters")
+        .map(|s| s["count"].as_u64().unwrap())
+        .unwrap();
+    assert_eq!(parameters.len() as u64, count, "{parameters:?}");
+    assert_eq!(parameters["PC_KP_Z"], 8.0, "{parameters:?}");
+    assert_eq!(parameters["AC_KRATE_X"], 25.0, "{parameters:?}");
+    for list in ["mission_count", "fence_count", "rally_count"] {
+        assert_eq!(client[list], 0, "{client}");
+    }
+    // Home is where the vehicle rests before it arms (the CoG 0.15 m above the ground).
+    let home = client["home_ned_m"].as_array().unwrap();
+    assert!((home[2].as_f64().unwrap() + 0.15).abs() < 0.02, "{home:?}");
 }

@@ -16,6 +16,7 @@ use voliro_mavlink_frame::{DecodeCounters, Frame, FrameDecoder, RawFrame, Signat
 use voliro_runtime::prelude::interfaces::GcsCommandKind;
 
 use crate::frames::{enu_to_ned, NedPose};
+use crate::missions::MissionRequest;
 
 /// Refusals by reason.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -118,6 +119,18 @@ pub enum Inbound {
         system_id: u8,
         component_id: u8,
     },
+    /// A mission-protocol request ([`crate::missions`]).
+    Mission {
+        request: crate::missions::MissionRequest,
+        system_id: u8,
+        component_id: u8,
+    },
+    /// A parameter request ([`crate::params`]).
+    Param {
+        request: ParamRequest,
+        system_id: u8,
+        component_id: u8,
+    },
     /// A ground station's TIMESYNC request (`tc1` 0): answered with our clock in `tc1`.
     Timesync {
         ts1: i64,
@@ -136,6 +149,30 @@ pub enum Inbound {
         pose: NedPose,
         capture_stamp_ns: u64,
     },
+}
+
+/// A parameter request: PARAM_REQUEST_LIST, PARAM_REQUEST_READ (by name, or by index when the
+/// index is not -1), PARAM_SET.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ParamRequest {
+    List,
+    Read {
+        name: [u8; 16],
+        index: i16,
+    },
+    Set {
+        name: [u8; 16],
+        value: f32,
+        param_type: mavlink::dialects::common::MavParamType,
+    },
+}
+
+impl ParamRequest {
+    /// A request's name, up to its first NUL (16 characters fill the field without one).
+    pub fn name_of(bytes: &[u8; 16]) -> String {
+        let end = bytes.iter().position(|&b| b == 0).unwrap_or(16);
+        String::from_utf8_lossy(&bytes[..end]).into_owned()
+    }
 }
 
 /// What the inbound side needs of the config.
@@ -408,6 +445,36 @@ impl InboundSide {
                 ];
                 self.command(c.target_system, c.command, params, 0, from, out);
             }
+            MavMessage::MISSION_REQUEST_LIST(r) if from_ground_station => {
+                let request = MissionRequest::List(r.mission_type);
+                self.mission(r.target_system, request, from, out);
+            }
+            MavMessage::MISSION_COUNT(r) if from_ground_station => {
+                let request = MissionRequest::Upload(r.mission_type);
+                self.mission(r.target_system, request, from, out);
+            }
+            MavMessage::MISSION_CLEAR_ALL(r) if from_ground_station => {
+                let request = MissionRequest::Clear(r.mission_type);
+                self.mission(r.target_system, request, from, out);
+            }
+            MavMessage::PARAM_REQUEST_LIST(r) if from_ground_station => {
+                self.param(r.target_system, ParamRequest::List, from, out);
+            }
+            MavMessage::PARAM_REQUEST_READ(r) if from_ground_station => {
+                let request = ParamRequest::Read {
+                    name: *r.param_id,
+                    index: r.param_index,
+                };
+                self.param(r.target_system, request, from, out);
+            }
+            MavMessage::PARAM_SET(r) if from_ground_station => {
+                let request = ParamRequest::Set {
+                    name: *r.param_id,
+                    value: r.param_value,
+                    param_type: r.param_type,
+                };
+                self.param(r.target_system, request, from, out);
+            }
             // Requests only: a TIMESYNC with tc1 set, or a PING addressed to someone, is an
             // answer (to another system's request) and needs none.
             MavMessage::TIMESYNC(t) if from_ground_station && t.tc1 == 0 => {
@@ -469,6 +536,44 @@ impl InboundSide {
             component_id,
             confirmation,
         }));
+    }
+
+    fn mission(
+        &mut self,
+        target_system: u8,
+        request: MissionRequest,
+        (system_id, component_id): (u8, u8),
+        out: &mut impl FnMut(Inbound),
+    ) {
+        if !(target_system == self.settings.own_system_id || target_system == 0) {
+            self.counters.other_target += 1;
+            return;
+        }
+        self.counters.commands += 1;
+        out(Inbound::Mission {
+            request,
+            system_id,
+            component_id,
+        });
+    }
+
+    fn param(
+        &mut self,
+        target_system: u8,
+        request: ParamRequest,
+        (system_id, component_id): (u8, u8),
+        out: &mut impl FnMut(Inbound),
+    ) {
+        if !(target_system == self.settings.own_system_id || target_system == 0) {
+            self.counters.other_target += 1;
+            return;
+        }
+        self.counters.commands += 1;
+        out(Inbound::Param {
+            request,
+            system_id,
+            component_id,
+        });
     }
 
     fn mocap(
@@ -582,7 +687,7 @@ pub fn command_args(request: &CommandRequest, default_takeoff_m: f64) -> (f64, u
 ///   stop;
 /// - MAV_CMD_NAV_TAKEOFF: a take-off to param7 m (NaN: the configured height);
 /// - MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_DO_PAUSE_CONTINUE with param1 0: hold;
-/// - MAV_CMD_NAV_LAND: land where it is;
+/// - MAV_CMD_NAV_LAND, MAV_CMD_DO_LAND_START (MAVProxy's `land`): land where it is;
 /// - MAV_CMD_NAV_RETURN_TO_LAUNCH: at the present height back above home, then land;
 /// - MAV_CMD_NAV_GUIDED_ENABLE: param1 > 0.5 enters offboard, else leaves it (hold);
 /// - MAV_CMD_DO_SET_MODE: PX4's modes ([`crate::px4_mode::requested`]).
@@ -602,6 +707,9 @@ pub fn command_kind(command: MavCmd, params: &[f32; 7]) -> Option<GcsCommandKind
         MavCmd::MAV_CMD_NAV_LOITER_UNLIM => Some(GcsCommandKind::Hold),
         MavCmd::MAV_CMD_DO_PAUSE_CONTINUE if p1 == 0.0 => Some(GcsCommandKind::Hold),
         MavCmd::MAV_CMD_NAV_LAND => Some(GcsCommandKind::Land),
+        // PX4 starts a mission's landing sequence here; this vehicle's missions have none, and
+        // MAVProxy's `land` sends it meaning "land now".
+        MavCmd::MAV_CMD_DO_LAND_START => Some(GcsCommandKind::Land),
         MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => Some(GcsCommandKind::ReturnToLaunch),
         MavCmd::MAV_CMD_NAV_GUIDED_ENABLE if p1 > 0.5 => Some(GcsCommandKind::OffboardStart),
         MavCmd::MAV_CMD_NAV_GUIDED_ENABLE if p1.is_finite() => Some(GcsCommandKind::OffboardStop),

@@ -7,6 +7,9 @@
 //! - [`inbound`]: every received frame checked and counted; setpoints paired, commands
 //!   mapped, mocap converted ([`frames`]);
 //! - [`inject`]: MAV_CMD_INJECT_FAILURE mapped onto the fault tool's catalog;
+//! - [`missions`]: the mission protocol's answers (every list empty, uploads refused);
+//! - [`params`], [`param_protocol`]: the tunable config as MAVLink parameters, a set carried
+//!   out as a hot-swap;
 //! - [`px4_mode`]: the flight mode in PX4's encoding, both ways;
 //! - [`requests`]: what the bridge answers itself (AUTOPILOT_VERSION);
 //! - [`retries`]: a resent command answered once, never carried out twice;
@@ -22,6 +25,9 @@ pub mod config;
 pub mod frames;
 pub mod inbound;
 pub mod inject;
+pub mod missions;
+pub mod param_protocol;
+pub mod params;
 pub mod px4_mode;
 pub mod requests;
 pub mod retries;

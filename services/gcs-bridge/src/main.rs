@@ -14,6 +14,8 @@ use mavlink::{SigningConfig, SigningData};
 use voliro_gcs_bridge::commands::{self, Commands};
 use voliro_gcs_bridge::inbound::CommandRequest;
 use voliro_gcs_bridge::inject::{Decision, Injections, Verdict};
+use voliro_gcs_bridge::param_protocol::ParamProtocol;
+use voliro_gcs_bridge::params::Params;
 use voliro_gcs_bridge::requests::{self, Known};
 use voliro_gcs_bridge::telemetry::{
     self, Encoder, Schedule, ServiceHealth, VehicleChecks, SERVICE_BITS,
@@ -31,7 +33,8 @@ use voliro_runtime::prelude::*;
 
 use interfaces::{
     ActuatorState, CommanderStatus, EstimatorStatus, FlightPhase, Health, HealthState, MocapPose,
-    OffboardSetpoint, PoseSetpoint, StateEstimate,
+    OffboardSetpoint, PoseSetpoint, StateEstimate, SupervisorEvent, SupervisorEventKind,
+    SupervisorRequest, SupervisorRequestKind,
 };
 
 /// How long a read may block before the receive thread looks at the stop flag.
@@ -108,6 +111,19 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         None
     };
     let instance_id = bus.instance_id();
+    // The parameter protocol: a set is a hot-swap of its process onto a new config directory,
+    // asked of the supervisor (`voliro launch`, `voliro sim --realtime`).
+    let mut params = ParamProtocol::new(
+        Params::load(&args.service.config_dir).context("the parameters in the config")?,
+        &std::env::temp_dir().join(format!(
+            "voliro-params-{}-{}",
+            args.service.namespace,
+            std::process::id()
+        )),
+        u64::from(std::process::id()) << 32,
+    );
+    let mut swap_requests = bus.status_publisher(interfaces::SUPERVISOR_REQUEST)?;
+    let mut supervisor_events = bus.subscriber(interfaces::SUPERVISOR_EVENT, 64)?;
     // MAV_CMD_INJECT_FAILURE through the fault tool's client: sent in the cycle the command
     // arrives, answered in the cycle the applier's FaultStatus does; the loop never waits.
     let mut faults = FaultClient::new(&bus)?;
@@ -240,6 +256,64 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                             }
                         }
                     }
+                    Inbound::Command(request)
+                        if request.command == MavCmd::MAV_CMD_PREFLIGHT_STORAGE =>
+                    {
+                        // param1 = 1: write the parameters in effect to the stack's config.
+                        let (result, text) = if request.params[0] == 1.0 {
+                            params.save()
+                        } else {
+                            (
+                                MavResult::MAV_RESULT_UNSUPPORTED,
+                                "PREFLIGHT_STORAGE: only param1 = 1 (save) is supported".into(),
+                            )
+                        };
+                        out.push(commands::ack(&request, result));
+                        out.extend(telemetry::status_text(
+                            MavSeverity::MAV_SEVERITY_INFO,
+                            &text,
+                        ));
+                    }
+                    Inbound::Mission {
+                        request,
+                        system_id,
+                        component_id,
+                    } => {
+                        let (answer, why) = voliro_gcs_bridge::missions::answer(
+                            &request,
+                            (system_id, component_id),
+                        );
+                        out.push(answer);
+                        if let Some(why) = why {
+                            tracing::info!(?request, %why, "mission request refused");
+                            out.extend(telemetry::status_text(
+                                MavSeverity::MAV_SEVERITY_INFO,
+                                &why,
+                            ));
+                        }
+                    }
+                    Inbound::Param {
+                        request,
+                        system_id,
+                        component_id,
+                    } => {
+                        let from = (system_id, component_id);
+                        if let Some(order) = params.on_request(&request, from, now_ns, &mut out) {
+                            swap_requests.publish(
+                                SupervisorRequest {
+                                    request_id: order.request_id,
+                                    kind: SupervisorRequestKind::Swap,
+                                    process: voliro_runtime::text::fixed(order.process),
+                                    config_dir: voliro_runtime::text::fixed(
+                                        &order.config_dir.display().to_string(),
+                                    ),
+                                    ..Default::default()
+                                },
+                                now_ns,
+                                0,
+                            )?;
+                        }
+                    }
                     Inbound::Command(request) => {
                         let known = Known {
                             home_m: latest_status
@@ -340,6 +414,16 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 }
             })?;
             commander_status.receive_each(|s: &CommanderStatus| latest_status = Some(*s))?;
+            supervisor_events.receive_each(|e: &SupervisorEvent| {
+                let done = match e.kind {
+                    SupervisorEventKind::SwapDone => true,
+                    SupervisorEventKind::SwapRefused => false,
+                    _ => return,
+                };
+                let detail = voliro_runtime::text::text(&e.detail);
+                params.on_swap_answer(e.request_id, done, &detail, &mut out);
+            })?;
+            params.poll(now_ns, &mut out);
             for answer in faults.poll()? {
                 let Some(outcome) = injections.on_answer(&answer) else {
                     continue;
@@ -447,11 +531,22 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     .checked_div(arrived)
                     .unwrap_or(0)
                     .min(10_000) as u16;
+                let (fence_min, fence_max) = params.params().fence_m();
+                let estimate = estimates.latest().copied();
                 let vehicle = VehicleChecks {
                     prearm_ok: latest_status.map(|s| s.prearm_ok == 1),
-                    position_tracking: estimates
-                        .latest()
-                        .map(|e: &StateEstimate| e.status == EstimatorStatus::Tracking),
+                    position_tracking: estimate
+                        .map(|e: StateEstimate| e.status == EstimatorStatus::Tracking),
+                    // The fence is configured from the start; it is breached by a vehicle seen
+                    // in the air beside the box or above its ceiling. Its floor binds setpoints
+                    // (none is flown below it), not the vehicle, which passes below it at every
+                    // take-off and landing; and no estimate shows no breach.
+                    inside_fence: Some(estimate.is_none_or(|e| {
+                        let in_air = latest_status.is_some_and(|s| s.in_air == 1);
+                        let p = e.position_m;
+                        let beside = (0..2).any(|k| p[k] < fence_min[k] || p[k] > fence_max[k]);
+                        !(in_air && (beside || p[2] < fence_min[2]))
+                    })),
                 };
                 out.push(telemetry::sys_status(
                     &health,

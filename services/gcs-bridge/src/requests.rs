@@ -38,12 +38,14 @@ pub fn home_position(home_m: [f64; 3], time_usec: u64) -> MavMessage {
     })
 }
 
-/// What the link can do, and only that: MAVLink 2 (signed or not), COMMAND_INT, and the two
-/// offboard setpoints it pairs into a pose. No parameter, mission, FTP or termination protocol
-/// is served yet, so none of their bits is set.
+/// What the link can do, and only that: MAVLink 2 (signed or not), COMMAND_INT, the two
+/// offboard setpoints it pairs into a pose, and the parameter protocol ([`crate::params`]; its
+/// values are REAL32, for which PX4's bytewise encoding and the C cast agree, so the bit is
+/// PX4's). No mission, FTP or termination protocol is served yet, so none of their bits is set.
 pub fn capabilities() -> MavProtocolCapability {
     MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
         | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
         | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
         | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
 }
@@ -142,11 +144,13 @@ mod tests {
             assert!(v
                 .capabilities
                 .contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT));
-            // No parameter or mission protocol yet: a ground station must not expect one.
-            assert!(!v.capabilities.intersects(
-                MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT
-            ));
+            // Parameters; no mission protocol yet: a ground station must not expect one.
+            assert!(v
+                .capabilities
+                .contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE));
+            assert!(!v
+                .capabilities
+                .intersects(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT));
             let [major, minor, patch] =
                 [24, 16, 8].map(|shift| (v.flight_sw_version >> shift) & 0xFF);
             assert_eq!(

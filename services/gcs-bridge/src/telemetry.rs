@@ -11,11 +11,13 @@
 //! - SYS_STATUS: one sensor bit per service (below): present once heard, enabled while it
 //!   runs, healthy unless it reports Degraded or has fallen silent; `errors_comm` is what the
 //!   bridge refused (saturating), `drop_rate_comm` the share of datagrams the flood guard
-//!   dropped in the last report period, in 0.01 %. Two bits are the vehicle's, not a
+//!   dropped in the last report period, in 0.01 %. Three bits are the vehicle's, not a
 //!   service's: PREARM_CHECK, healthy exactly while the commander's pre-arm checks pass (an arm
 //!   would be accepted; MAVSDK's `health().is_armable`), and VISION_POSITION, healthy while the
-//!   estimate is Tracking (mocap fused, no IMU stand-in; MAVSDK's `is_local_position_ok`). Both
-//!   are present and enabled once their source has been heard.
+//!   estimate is Tracking (mocap fused, no IMU stand-in; MAVSDK's `is_local_position_ok`), and
+//!   GEOFENCE, healthy unless the vehicle is in the air beside the geofence box or above its
+//!   ceiling (the commander's box, as the parameters say; its floor binds setpoints, and the
+//!   vehicle passes below it at every take-off and landing). Each is present and enabled once its source has been heard.
 //! - ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY (LOCAL_NED / BODY_FRD, velocity in the
 //!   body frame, the position and attitude variances on the pose covariance's diagonal): the
 //!   estimator's state.
@@ -80,6 +82,9 @@ pub struct VehicleChecks {
     pub prearm_ok: Option<bool>,
     /// The estimate is Tracking.
     pub position_tracking: Option<bool>,
+    /// No breach of the geofence box is seen: false only while the vehicle is in the air beside
+    /// the box or above its ceiling (its floor binds setpoints, not the vehicle).
+    pub inside_fence: Option<bool>,
 }
 
 /// Encodes frames in one sequence, signed when a key is configured.
@@ -271,6 +276,10 @@ pub fn sys_status(
         (
             MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_VISION_POSITION,
             vehicle.position_tracking,
+        ),
+        (
+            MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE,
+            vehicle.inside_fence,
         ),
     ];
     let service_bits = SERVICE_BITS.iter().zip(services).map(|((_, bit), s)| {

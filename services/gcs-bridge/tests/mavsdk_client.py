@@ -19,6 +19,7 @@ import time
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.offboard import Offboard, PositionNedYaw
+from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import Telemetry
 
 
@@ -51,6 +52,9 @@ def main():
     parser.add_argument("--north-m", type=float, default=0.5)
     parser.add_argument("--settle-s", type=float, default=5.0)
     parser.add_argument("--finish", choices=["land", "rtl"], default="land")
+    parser.add_argument("--set-param", nargs=2, metavar=("NAME", "VALUE"),
+                        help="in the hover after the take-off: get it, set it, get it again, "
+                             "and set it out of its range")
     args = parser.parse_args()
 
     steps = Steps()
@@ -66,6 +70,7 @@ def main():
             raise TimeoutError("no autopilot discovered within 15 s")
         steps.ran("discovered")
         telemetry, action, offboard = Telemetry(system), Action(system), Offboard(system)
+        param = Param(system)
 
         def on_mode(mode, _):
             with lock:
@@ -96,6 +101,22 @@ def main():
                  < ground_down_m - 0.95, 20.0)
         steps.ran("climbed", ground_down_m=ground_down_m)
         time.sleep(1.0)
+        if args.set_param:
+            name, value = args.set_param[0], float(args.set_param[1])
+            before = param.get_param_float(name)
+            param.set_param_float(name, value)
+            steps.ran("param set")
+            after = param.get_param_float(name)
+            try:
+                param.set_param_float(name, 1000.0)
+                refused = None
+            except ParamError as e:
+                refused = e.result.name
+            result["param"] = {"name": name, "before": before, "after": after,
+                               "out_of_range_refused": refused,
+                               "after_refusal": param.get_param_float(name)}
+            steps.ran("param checked")
+            time.sleep(1.0)
         here = telemetry.position_velocity_ned().position
         target = PositionNedYaw(here.north_m + args.north_m, here.east_m, here.down_m, 0.0)
         offboard.set_position_ned(target)

@@ -58,7 +58,8 @@ enum Command {
         /// does (a ground station's arm or take-off, `voliro arm`, `voliro takeoff`), as on the
         /// vehicle. The run ends at the first touchdown after a flight, or at its time limit,
         /// which grows by the operator's time to arm (60 s); it is scored where the vehicle held
-        /// what the operator set (Hold, Offboard). Real time only.
+        /// what the operator set (Hold, Offboard; if it never held, wherever it was armed). Real
+        /// time only.
         #[arg(long)]
         operator_arms: bool,
         /// `emulated`: the simulator runs behind an emulated flight controller (MAVLink over

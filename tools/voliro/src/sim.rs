@@ -154,14 +154,20 @@ pub fn flight_time_limit_s(scenario: &Scenario, flight: &voliro_commander::Fligh
 
 /// An operator's flight has no scored window of the scenario's (its mission clock stops at the
 /// first take-off or offboard command): it is scored where the vehicle holds what the
-/// operator set, in Hold and in Offboard.
+/// operator set, in Hold and in Offboard, or, if it never held, wherever it was armed.
 fn score_the_operators_holds(log: &mut FlightLog) {
     let held = [
         interfaces::FlightPhase::Hold as u32,
         interfaces::FlightPhase::Offboard as u32,
     ];
+    let disarmed = interfaces::FlightPhase::Disarmed as u32;
+    let ever_held = log.setpoint.iter().any(|r| held.contains(&r.phase));
     for row in &mut log.setpoint {
-        row.scored = held.contains(&row.phase);
+        row.scored = if ever_held {
+            held.contains(&row.phase)
+        } else {
+            row.phase != disarmed
+        };
     }
 }
 

@@ -64,6 +64,14 @@ fn phase_stretches(log: &Path, phase: u32) -> Vec<(f64, f64)> {
 
 const OFFBOARD: u32 = 4;
 
+/// The flight ended as every flight must: no crash, down on the ground, and never a cycle of
+/// zero thrust in the air.
+fn landed_safely(sim: &serde_json::Value) {
+    assert_eq!(sim["crashed"], false, "{sim}");
+    assert_eq!(sim["ended_on_ground"], true, "{sim}");
+    assert_eq!(sim["zero_thrust_cycles_in_air"], 0, "{sim}");
+}
+
 /// MAVSDK with its defaults: it connects, waits until `health()` says armable and home is
 /// known, arms, takes off (to the bridge's 1 m: MAVSDK's `takeoff()` names no height), sets a
 /// position gain in the hover, flies 0.5 m north offboard with `set_position_ned`, holds and
@@ -152,9 +160,7 @@ fn check_the_offboard_flight(
     finish: &str,
 ) {
     println!("MAVSDK steps: {}", client["steps"]);
-    assert_eq!(sim["crashed"], false, "{sim}");
-    assert_eq!(sim["ended_on_ground"], true, "{sim}");
-    assert_eq!(sim["zero_thrust_cycles_in_air"], 0, "{sim}");
+    landed_safely(sim);
 
     // What MAVSDK decoded on the way: each mode named (none UNKNOWN), in the order flown.
     let modes: Vec<&str> = client["flight_modes"]
@@ -224,9 +230,7 @@ fn mavproxy_at_its_console_arms_takes_off_holds_and_lands() {
     let client = client_result("mavproxy_client.py", &run, &[]);
     let sim = stack_result(stack);
     println!("MAVProxy steps: {}", client["steps"]);
-    assert_eq!(sim["crashed"], false, "{sim}");
-    assert_eq!(sim["ended_on_ground"], true, "{sim}");
-    assert_eq!(sim["zero_thrust_cycles_in_air"], 0, "{sim}");
+    landed_safely(&sim);
     for step in client["steps"].as_array().unwrap() {
         if let Some(ack) = step["ack"].as_str() {
             assert!(ack.contains("ACCEPTED"), "{step}");
@@ -258,8 +262,7 @@ fn qgroundcontrols_connection_sequence_completes_then_its_operator_flies() {
     let client = client_result("qgc_sequence.py", &run, &[]);
     let sim = stack_result(stack);
     println!("QGroundControl's sequence: {}", client["steps"]);
-    assert_eq!(sim["crashed"], false, "{sim}");
-    assert_eq!(sim["ended_on_ground"], true, "{sim}");
+    landed_safely(&sim);
     // Every parameter, with its shipped value; the plan lists empty.
     let parameters = client["parameters"].as_object().unwrap();
     let count = client["steps"]

@@ -447,25 +447,25 @@ impl InboundSide {
             }
             MavMessage::MISSION_REQUEST_LIST(r) if from_ground_station => {
                 let request = MissionRequest::List(r.mission_type);
-                self.mission(r.target_system, request, from, out);
+                self.mission_or_param(r.target_system, Ok(request), from, out);
             }
             MavMessage::MISSION_COUNT(r) if from_ground_station => {
                 let request = MissionRequest::Upload(r.mission_type);
-                self.mission(r.target_system, request, from, out);
+                self.mission_or_param(r.target_system, Ok(request), from, out);
             }
             MavMessage::MISSION_CLEAR_ALL(r) if from_ground_station => {
                 let request = MissionRequest::Clear(r.mission_type);
-                self.mission(r.target_system, request, from, out);
+                self.mission_or_param(r.target_system, Ok(request), from, out);
             }
             MavMessage::PARAM_REQUEST_LIST(r) if from_ground_station => {
-                self.param(r.target_system, ParamRequest::List, from, out);
+                self.mission_or_param(r.target_system, Err(ParamRequest::List), from, out);
             }
             MavMessage::PARAM_REQUEST_READ(r) if from_ground_station => {
                 let request = ParamRequest::Read {
                     name: *r.param_id,
                     index: r.param_index,
                 };
-                self.param(r.target_system, request, from, out);
+                self.mission_or_param(r.target_system, Err(request), from, out);
             }
             MavMessage::PARAM_SET(r) if from_ground_station => {
                 let request = ParamRequest::Set {
@@ -473,7 +473,7 @@ impl InboundSide {
                     value: r.param_value,
                     param_type: r.param_type,
                 };
-                self.param(r.target_system, request, from, out);
+                self.mission_or_param(r.target_system, Err(request), from, out);
             }
             // Requests only: a TIMESYNC with tc1 set, or a PING addressed to someone, is an
             // answer (to another system's request) and needs none.
@@ -523,11 +523,9 @@ impl InboundSide {
         (system_id, component_id): (u8, u8),
         out: &mut impl FnMut(Inbound),
     ) {
-        if !(target_system == self.settings.own_system_id || target_system == 0) {
-            self.counters.other_target += 1;
+        if !self.addressed_to_us(target_system) {
             return;
         }
-        self.counters.commands += 1;
         out(Inbound::Command(CommandRequest {
             command,
             kind: command_kind(command, &params),
@@ -538,42 +536,40 @@ impl InboundSide {
         }));
     }
 
-    fn mission(
+    /// A mission (`Ok`) or parameter (`Err`) request, passed on if it is for this vehicle.
+    fn mission_or_param(
         &mut self,
         target_system: u8,
-        request: MissionRequest,
+        request: Result<MissionRequest, ParamRequest>,
         (system_id, component_id): (u8, u8),
         out: &mut impl FnMut(Inbound),
     ) {
-        if !(target_system == self.settings.own_system_id || target_system == 0) {
-            self.counters.other_target += 1;
+        if !self.addressed_to_us(target_system) {
             return;
         }
-        self.counters.commands += 1;
-        out(Inbound::Mission {
-            request,
-            system_id,
-            component_id,
+        out(match request {
+            Ok(request) => Inbound::Mission {
+                request,
+                system_id,
+                component_id,
+            },
+            Err(request) => Inbound::Param {
+                request,
+                system_id,
+                component_id,
+            },
         });
     }
 
-    fn param(
-        &mut self,
-        target_system: u8,
-        request: ParamRequest,
-        (system_id, component_id): (u8, u8),
-        out: &mut impl FnMut(Inbound),
-    ) {
+    /// Whether a request to `target_system` is for this vehicle (or all): counted as a
+    /// command if so, as another's if not.
+    fn addressed_to_us(&mut self, target_system: u8) -> bool {
         if !(target_system == self.settings.own_system_id || target_system == 0) {
             self.counters.other_target += 1;
-            return;
+            return false;
         }
         self.counters.commands += 1;
-        out(Inbound::Param {
-            request,
-            system_id,
-            component_id,
-        });
+        true
     }
 
     fn mocap(

@@ -311,7 +311,9 @@ pub struct EstimatorState {
     pub noise_weight: f64,
     pub last_fused_capture_ns: u64,
     pub has_last_fused_capture: u32,
-    pub reserved: u32,
+    /// The IMU's trust after a refusal (`imu_trust`): 0 trusted, else 1 + the in-range samples
+    /// in a row since the last refused one.
+    pub imu_trust_count: u32,
     pub timeout_reference_ns: u64,
     pub fused_count: u64,
     pub rejected_count: u64,
@@ -362,7 +364,7 @@ impl Default for EstimatorState {
             noise_weight: 0.0,
             last_fused_capture_ns: 0,
             has_last_fused_capture: 0,
-            reserved: 0,
+            imu_trust_count: 0,
             timeout_reference_ns: 0,
             fused_count: 0,
             rejected_count: 0,

@@ -340,7 +340,7 @@ fn every_payload() -> Vec<(String, String)> {
             noise_weight,
             last_fused_capture_ns,
             has_last_fused_capture,
-            reserved,
+            imu_trust_count,
             timeout_reference_ns,
             fused_count,
             rejected_count,

@@ -71,7 +71,7 @@ pub struct Estimator {
     pub(crate) rejected_count: u64,
     pub(crate) refused_imu_count: u64,
     /// Whether in-range samples may be integrated after a refusal (see `imu_trust`).
-    imu_trust: ImuTrust,
+    pub(crate) imu_trust: ImuTrust,
     /// Poses in a row the candidate filter has taken (Acquiring).
     pub(crate) acquired_poses: u32,
     /// While IMU samples are refused or missing: the stamp of the last good one.

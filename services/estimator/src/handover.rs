@@ -57,6 +57,7 @@ impl Estimator {
             latest_imu: reading_out(self.latest_imu),
             last_fused_capture_ns: self.last_fused_capture_ns.unwrap_or(0),
             has_last_fused_capture: self.last_fused_capture_ns.is_some() as u32,
+            imu_trust_count: self.imu_trust.since_refusal().map_or(0, |n| n + 1),
             timeout_reference_ns: self.timeout_reference_ns,
             fused_count: self.fused_count,
             rejected_count: self.rejected_count,
@@ -221,6 +222,7 @@ impl Estimator {
         self.fused_count = state.fused_count;
         self.rejected_count = state.rejected_count;
         self.refused_imu_count = state.refused_imu_count;
+        self.imu_trust.resume(state.imu_trust_count.checked_sub(1));
         self.acquired_poses = state.acquired_poses;
         self.imu_outage_since_ns =
             (state.imu_outage_flags & 1 != 0).then_some(state.imu_outage_since_ns);

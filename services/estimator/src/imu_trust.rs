@@ -43,6 +43,17 @@ impl ImuTrust {
         self.required
     }
 
+    /// For the handover: in-range samples since the last refusal, None while trusted.
+    pub fn since_refusal(&self) -> Option<u32> {
+        self.since_refusal
+    }
+
+    /// Continues a predecessor's trust (a restart or a swap amid a refused stream must not
+    /// trust the next in-range sample by default). A count at or past `required` is trust.
+    pub fn resume(&mut self, since_refusal: Option<u32>) {
+        self.since_refusal = since_refusal.filter(|&n| n < self.required);
+    }
+
     /// A sample was refused (non-finite, beyond full scale).
     pub fn refused(&mut self) {
         self.since_refusal = Some(0);
@@ -93,6 +104,21 @@ mod tests {
             assert_ne!(t.in_range(), Trust::Trusted);
             assert_ne!(t.in_range(), Trust::Trusted);
         }
+    }
+
+    #[test]
+    fn a_resumed_trust_goes_on_counting_where_its_predecessor_stopped() {
+        let mut before = ImuTrust::new(5);
+        before.refused();
+        before.in_range();
+        before.in_range();
+        let mut after = ImuTrust::new(5);
+        after.resume(before.since_refusal());
+        assert_eq!(after.in_range(), Trust::NotYet { in_a_row: 3 });
+        assert_eq!(after.in_range(), Trust::NotYet { in_a_row: 4 });
+        assert_eq!(after.in_range(), Trust::Trusted);
+        after.resume(Some(99));
+        assert_eq!(after.in_range(), Trust::Trusted);
     }
 
     #[test]

@@ -153,6 +153,40 @@ fn a_refused_imu_sample_is_carried_over_and_degrades_the_status() {
     assert_eq!(e.estimate().imu_refused_count, 7);
 }
 
+/// A successor (a restart or a swap) in the middle of a refused stream takes over the trust
+/// where its predecessor left it: the predecessor saw two in-range samples after the refusal,
+/// so its successor refuses two more and trusts the fifth, as the predecessor would have.
+/// A successor that started out trusting would integrate the first in-range sample of garbage.
+#[test]
+fn the_imu_trust_is_handed_over_to_a_successor() {
+    let mut e = resting_filter(200);
+    let mut bad = level_imu(201 * MS);
+    bad.gyro_rad_s.x = 40.0;
+    assert!(e.on_imu(bad).is_err());
+    for t in 202..=203 {
+        assert!(matches!(
+            e.on_imu(level_imu(t * MS)),
+            Err(ImuError::NotYetTrusted { .. })
+        ));
+    }
+    let mut successor = Estimator::new(&EstimatorConfig::default()).expect("valid");
+    successor.restore(&e.snapshot()).expect("a usable state");
+    for (t, in_a_row) in [(204, 3), (205, 4)] {
+        let refused = successor.on_imu(level_imu(t * MS));
+        assert!(
+            matches!(refused, Err(ImuError::NotYetTrusted { in_a_row: n, .. }) if n == in_a_row),
+            "{refused:?}"
+        );
+    }
+    assert_eq!(successor.on_imu(level_imu(206 * MS)), Ok(()));
+    // A trusting predecessor hands over trust.
+    let mut trusting = Estimator::new(&EstimatorConfig::default()).expect("valid");
+    trusting
+        .restore(&resting_filter(200).snapshot())
+        .expect("a usable state");
+    assert_eq!(trusting.on_imu(level_imu(201 * MS)), Ok(()));
+}
+
 /// Garbage's pattern: a sample within range now and then amid refused ones is never
 /// integrated, and never restarts the outage's clock.
 #[test]

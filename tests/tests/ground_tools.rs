@@ -227,7 +227,9 @@ fn mavproxy_at_its_console_arms_takes_off_holds_and_lands() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let run = prepare("mavproxy", |_, _| {});
     let stack = start_stack(&run, &["--operator-arms"]);
-    let client = client_result("mavproxy_client.py", &run, &[]);
+    // MAVProxy's own logs (mav.tlog, mav.parm) go with the run's.
+    let logs = run.log.display().to_string();
+    let client = client_result("mavproxy_client.py", &run, &["--logs", &logs]);
     let sim = stack_result(stack);
     println!("MAVProxy steps: {}", client["steps"]);
     landed_safely(&sim);

@@ -14,6 +14,7 @@ simulator's ground truth.
 
 import argparse
 import json
+import os
 import queue
 import re
 import subprocess
@@ -23,12 +24,13 @@ import time
 
 
 class Console:
-    def __init__(self, listen):
+    def __init__(self, listen, logs):
+        # MAVProxy writes its telemetry log and parameters (mav.tlog, mav.parm) where it runs.
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{listen}",
              "--source-system=255", "--source-component=230", "--nowait", "--streamrate=-1"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, bufsize=1)
+            text=True, bufsize=1, cwd=logs)
         self.lines = queue.Queue()
         self.seen = []
         threading.Thread(target=self.read, daemon=True).start()
@@ -67,6 +69,8 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--listen", type=int, required=True,
                         help="the UDP port the bridge sends telemetry to")
+    parser.add_argument("--logs", required=True,
+                        help="the directory MAVProxy runs in and writes its logs to")
     args = parser.parse_args()
     start = time.monotonic()
     steps = []
@@ -78,7 +82,8 @@ def main():
         print(json.dumps(step), file=sys.stderr, flush=True)
 
     result = {"steps": steps}
-    console = Console(args.listen)
+    os.makedirs(args.logs, exist_ok=True)
+    console = Console(args.listen, args.logs)
     try:
         console.wait_for("the vehicle", r"Detected vehicle|online system", 20.0)
         ran("detected")

@@ -41,21 +41,8 @@ pub fn scratch_dir(name: &str) -> PathBuf {
 /// A copy of the checkout's config directory that a test may change, in its scratch directory.
 pub fn config_copy(name: &str) -> PathBuf {
     let dir = scratch_dir(name).join("config");
-    copy_dir(&config_dir(), &dir);
+    voliro_runtime::config::copy_dir(&config_dir(), &dir).expect("copy the config");
     dir
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).expect("create config copy");
-    for entry in std::fs::read_dir(from).expect("read config dir") {
-        let entry = entry.expect("config entry");
-        let target = to.join(entry.file_name());
-        if entry.file_type().expect("file type").is_dir() {
-            copy_dir(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), target).expect("copy config file");
-        }
-    }
 }
 
 /// Runs `voliro` with `args` and the checkout's config.

@@ -63,6 +63,32 @@ where
     Ok(value)
 }
 
+/// Copies the config directory `from` (and its subdirectories) into `to`, which is created:
+/// the copies a run, a Monte-Carlo draw, a bench or a parameter change edits, never the
+/// original. An error names the file that failed.
+pub fn copy_dir(from: &Path, to: &Path) -> std::io::Result<()> {
+    let named = |path: &Path, what: &str| {
+        let path = path.display().to_string();
+        let what = what.to_string();
+        move |e: std::io::Error| std::io::Error::new(e.kind(), format!("cannot {what} {path}: {e}"))
+    };
+    std::fs::create_dir_all(to).map_err(named(to, "create"))?;
+    for entry in std::fs::read_dir(from).map_err(named(from, "list"))? {
+        let entry = entry.map_err(named(from, "list"))?;
+        let target = to.join(entry.file_name());
+        if entry
+            .file_type()
+            .map_err(named(&entry.path(), "read"))?
+            .is_dir()
+        {
+            copy_dir(&entry.path(), &target)?;
+        } else {
+            std::fs::copy(entry.path(), &target).map_err(named(&entry.path(), "copy"))?;
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -78,7 +78,7 @@ pub fn prepare(source: &Path, work_dir: &Path) -> anyhow::Result<RunDirs> {
     .with_context(|| format!("cannot write into {}", run_dir.display()))?;
     let config_dir = run_dir.join("config");
     let hardware_dir = run_dir.join("hardware");
-    copy_dir(source, &config_dir)?;
+    voliro_runtime::config::copy_dir(source, &config_dir)?;
     std::fs::create_dir_all(&hardware_dir)
         .with_context(|| format!("cannot create {}", hardware_dir.display()))?;
     let hardware_dir = hardware_dir
@@ -94,28 +94,6 @@ pub fn prepare(source: &Path, work_dir: &Path) -> anyhow::Result<RunDirs> {
         config_dir,
         hardware_dir,
     })
-}
-
-pub fn copy_dir(from: &Path, to: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(to).with_context(|| format!("cannot create {}", to.display()))?;
-    for entry in
-        std::fs::read_dir(from).with_context(|| format!("cannot list {}", from.display()))?
-    {
-        let entry = entry?;
-        let target = to.join(entry.file_name());
-        if entry.file_type()?.is_dir() {
-            copy_dir(&entry.path(), &target)?;
-        } else {
-            std::fs::copy(entry.path(), &target).with_context(|| {
-                format!(
-                    "cannot copy {} to {}",
-                    entry.path().display(),
-                    target.display()
-                )
-            })?;
-        }
-    }
-    Ok(())
 }
 
 fn write_atomically(file: &Path, text: &str) -> anyhow::Result<()> {

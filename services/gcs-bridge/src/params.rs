@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 
 use mavlink::dialects::common::{MavMessage, MavParamType, PARAM_VALUE_DATA};
 use mavlink::types::CharArray;
+use voliro_runtime::config::copy_dir;
 
 /// One parameter: its MAVLink name (at most 16 characters), where it lives, and its range.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -368,7 +369,11 @@ impl Params {
     /// A new config directory `into`: the running one with parameter `index` set to `value`.
     /// The stack's directory is never written here.
     pub fn prepare(&self, index: usize, value: f64, into: &Path) -> Result<PathBuf, ParamError> {
-        copy_dir(&self.running_dir, into)?;
+        copy_dir(&self.running_dir, into).map_err(|source| ParamError::Copy {
+            from: self.running_dir.clone(),
+            to: into.into(),
+            source,
+        })?;
         let spec = &PARAMS[index];
         let path = into.join(spec.file);
         let mut doc = read_doc(&path)?;
@@ -423,25 +428,6 @@ impl Params {
         }
         Ok(written)
     }
-}
-
-fn copy_dir(from: &Path, to: &Path) -> Result<(), ParamError> {
-    let fail = |source| ParamError::Copy {
-        from: from.into(),
-        to: to.into(),
-        source,
-    };
-    std::fs::create_dir_all(to).map_err(fail)?;
-    for entry in std::fs::read_dir(from).map_err(fail)? {
-        let entry = entry.map_err(fail)?;
-        let target = to.join(entry.file_name());
-        if entry.file_type().map_err(fail)?.is_dir() {
-            copy_dir(&entry.path(), &target)?;
-        } else {
-            std::fs::copy(entry.path(), target).map_err(fail)?;
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -579,3 +579,45 @@ fn return_to_launch_flies_level_at_its_height_to_above_home_then_lands_there() {
     assert_eq!((out.phase, out.armed), (Phase::Disarmed, false));
     assert!((out.sample.position_m.xy() - ground.xy()).norm() < 1e-9);
 }
+
+/// Two faults on the way home: the mocap goes (dead reckoning), then the estimate is lost. The
+/// return is interrupted like a mission (a hold, then a blind landing), and the vehicle stays
+/// armed, with thrust, until it is down.
+#[test]
+fn a_return_to_launch_interrupted_by_two_faults_holds_then_lands_armed() {
+    let mut f = operated();
+    let ground = Vector3::new(0.0, 0.0, -0.15);
+    fly(&mut f, 0, 2_000 * MS, |_| EstimateQuality::Usable);
+    let c = OperatorCommand {
+        altitude_m: 1.0,
+        ..OperatorCommand::new(GcsCommandKind::Takeoff)
+    };
+    command_with(&mut f, 2_001 * MS, c, ground);
+    fly(&mut f, 2_002 * MS, 10_000 * MS, |_| EstimateQuality::Usable);
+    let away = Vector3::new(0.8, -0.6, -1.15);
+    let mut state = *f.state();
+    state.pose.position_m = away;
+    f.restore(state);
+    let answer = command(&mut f, 10_001 * MS, GcsCommandKind::ReturnToLaunch, away);
+    assert_eq!(answer.result, GcsCommandResult::Accepted, "{answer:?}");
+    fly(&mut f, 10_002 * MS, 10_500 * MS, |_| {
+        EstimateQuality::Usable
+    });
+    assert_eq!(f.state().phase, Phase::Return);
+    let quality = |now: u64| {
+        if now < 11_500 * MS {
+            EstimateQuality::DeadReckoning
+        } else {
+            EstimateQuality::Unusable
+        }
+    };
+    let out = fly(&mut f, 10_501 * MS, 11_400 * MS, quality);
+    assert_eq!((out.phase, out.cause), (Phase::Hold, Cause::MocapLost));
+    assert!(out.armed && out.in_air);
+    let out = fly(&mut f, 11_401 * MS, 11_600 * MS, quality);
+    assert_eq!(
+        (out.phase, out.cause),
+        (Phase::Land, Cause::EstimateUnusable)
+    );
+    assert!(out.armed, "never disarmed in the air");
+}

@@ -210,7 +210,7 @@ impl Sims<'_> {
             realtime_s.map_or(0, |s| (s * 1000.0) as u64)
         ));
         if !dir.is_dir() {
-            copy_dir(self.config_dir, &dir)?;
+            voliro_runtime::config::copy_dir(self.config_dir, &dir)?;
             std::fs::write(
                 dir.join("scenarios").join(format!("{SHORT_SCENARIO}.toml")),
                 scenario_text(None),
@@ -533,20 +533,4 @@ fn scenario_text(seconds: Option<f64>) -> String {
          [[keyframe]]\nt_s = {climb_s:.3}\nposition_m = [0.0, 0.0, -{height_m:.3}]\nyaw_roll_pitch_deg = [0.0, 0.0, 0.0]\n\n\
          [[keyframe]]\nt_s = {end_s:.3}\nposition_m = [0.0, 0.0, -{height_m:.3}]\nyaw_roll_pitch_deg = [0.0, 0.0, 0.0]\n"
     )
-}
-
-fn copy_dir(from: &Path, to: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(to)?;
-    for entry in
-        std::fs::read_dir(from).with_context(|| format!("cannot read {}", from.display()))?
-    {
-        let entry = entry?;
-        let target = to.join(entry.file_name());
-        if entry.file_type()?.is_dir() {
-            copy_dir(&entry.path(), &target)?;
-        } else {
-            std::fs::copy(entry.path(), &target)?;
-        }
-    }
-    Ok(())
 }

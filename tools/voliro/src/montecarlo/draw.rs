@@ -259,7 +259,7 @@ pub fn prepare_config_dir(
     if dir.exists() {
         std::fs::remove_dir_all(&dir).with_context(|| format!("cannot clear {}", dir.display()))?;
     }
-    voliro_supervisor::hardware::copy_dir(config_dir, &dir)?;
+    voliro_runtime::config::copy_dir(config_dir, &dir)?;
     let path = dir.join("simulator.toml");
     let base = std::fs::read_to_string(&path)
         .with_context(|| format!("cannot read {}", path.display()))?;

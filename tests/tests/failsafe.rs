@@ -340,6 +340,61 @@ fn garbage_wrench_setpoints_for_one_second_crash_nothing() {
     }
 }
 
+/// Five seconds of garbage wrenches still crash the hover: the allocator holds its last command
+/// open-loop, the vehicle drifts out of the mocap volume and falls on a dead-reckoned estimate
+/// (ARCHITECTURE.md, "Garbage refused by physics"). What must not follow is the rotors running on
+/// the ground: the estimate cannot see the touchdown (it drifts tens of metres), so the IMU and
+/// the rotors' measured force do (`services/commander/src/flight/ground_contact.rs`). Before,
+/// seed 7 ran them at 600-1050 rad/s on the floor for the remaining 33 s of the run.
+#[test]
+fn a_fall_on_dead_reckoning_stops_the_rotors_on_the_ground_within_two_seconds() {
+    let config = config_copy("garbage-wrench-5s");
+    let name = "hover-garbage-wrench-5s";
+    hover_with_garbage(&config, name, "allocator:control/wrench_setpoint", 5.0);
+    for seed in SEEDS {
+        let dir = scratch_dir(&format!("{name}-{seed}"));
+        let json = fly_with(&config, name, seed, &dir);
+        let truth = Table::read(&dir.join("ground_truth.csv"));
+        let (t, crashed) = (truth.column("t_s"), truth.column("crashed"));
+        let fell_s = truth.rows.iter().find(|r| r[crashed] != 0.0).map(|r| r[t]);
+        let commands = Table::read(&dir.join("actuators.csv"));
+        let t_cmd = commands.column("t_s");
+        let rotors: Vec<usize> = (1..=6)
+            .map(|i| commands.column(&format!("n_cmd_{i}_rad_s")))
+            .collect();
+        let last_turning_s = commands
+            .rows
+            .iter()
+            .filter(|r| rotors.iter().any(|&c| r[c] > 1.0))
+            .map(|r| r[t_cmd])
+            .fold(f64::NAN, f64::max);
+        eprintln!(
+            "{name} seed {seed}: fell at {fell_s:?} s, rotors turned until {last_turning_s} s: {}",
+            json["faults"]
+        );
+        let Some(fell_s) = fell_s else {
+            // It did not fall on this seed: then it must have landed.
+            assert_eq!(json["ended_on_ground"], true, "{name} seed {seed}: {json}");
+            continue;
+        };
+        assert!(
+            last_turning_s - fell_s < 2.0,
+            "{name} seed {seed}: the rotors turned {:.2} s after the fall",
+            last_turning_s - fell_s
+        );
+        let commander = std::fs::read_to_string(dir.join("commander.log")).unwrap();
+        assert!(
+            commander.contains("seen on the IMU and the rotors"),
+            "{name} seed {seed}: the disarm was not the inertial detector's"
+        );
+        assert_eq!(
+            number(&json, "zero_thrust_cycles_in_air"),
+            0.0,
+            "{name} seed {seed}: {json}"
+        );
+    }
+}
+
 /// Finite garbage on the estimator's IMU samples for 1 s, on three seeds. About one garbage
 /// sample in 64 lies within full scale by chance (mostly near zero: free fall); such samples are
 /// not trusted until five in range come in a row, so the stand-in is never a garbage one. The

@@ -1,8 +1,19 @@
-//! What the pre-arm checks read off the bus besides health: the newest tilt-drive readings and
-//! the ESC bridge's view of the flight-controller link, judged into a reason or none
-//! ([`crate::StackFacts`]). Only with hardware: a stack without the drivers never asks.
+//! What the commander reads off the bus besides the estimate and health: the newest tilt-drive
+//! readings and the ESC bridge's view of the flight-controller link for the pre-arm checks,
+//! judged into a reason or none ([`crate::StackFacts`]; only with hardware: a stack without the
+//! drivers never asks), and the IMU with the rotors' measured force for the ground-contact
+//! detector ([`crate::InertialView`]).
 
-use voliro_runtime::prelude::interfaces::{ActuatorCommand, DriveFault, EscStatus, TiltState};
+use nalgebra::Vector3;
+use voliro_runtime::prelude::interfaces::{
+    ActuatorCommand, DriveFault, EscStatus, ImuSample, TiltState,
+};
+
+use crate::InertialView;
+
+/// A measured rotor force older than this is not paired with an IMU sample, s: the allocator
+/// measures every 1 ms cycle.
+pub const MAX_MEASURED_FORCE_AGE_S: f64 = 0.05;
 
 /// A driver's newest status older than this (on the stack clock) is not trusted, s: both
 /// publish at tens of Hz.
@@ -59,6 +70,21 @@ pub fn rotors_turning(newest: Option<&ActuatorCommand>, now_ns: u64) -> bool {
     newest.is_some_and(|c| {
         age_s(now_ns, c.header.cycle_stamp_ns) <= MAX_COMMAND_AGE_S
             && c.rotor_speed_rad_s.iter().any(|n| *n > TURNING_RAD_S)
+    })
+}
+
+/// The IMU's `sample` with the rotors' force as the newest command measured it, if that
+/// measurement is fresh at the sample's instant.
+pub fn inertial_view(sample: &ImuSample, newest: Option<&ActuatorCommand>) -> Option<InertialView> {
+    let c = newest?;
+    let stamp_ns = sample.sample_stamp_ns;
+    let fresh = c.measured_wrench_stamp_ns != 0
+        && age_s(stamp_ns, c.measured_wrench_stamp_ns) <= MAX_MEASURED_FORCE_AGE_S;
+    fresh.then(|| InertialView {
+        stamp_ns,
+        specific_force_body_m_s2: Vector3::from(sample.accel_m_s2),
+        rate_body_rad_s: Vector3::from(sample.gyro_rad_s),
+        rotor_force_body_n: Vector3::from(c.measured_force_body_n),
     })
 }
 

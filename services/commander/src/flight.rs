@@ -2,6 +2,8 @@
 //! mission or take-off → land → disarmed, with a hold between. Its parts each have a file:
 //! - here: the state, the phases and the step that runs them each cycle;
 //! - [`failsafe`]: the policy, what the vehicle does about each thing that goes wrong;
+//! - [`ground_contact`]: the touchdown and the crash seen on the IMU and the rotors alone, where
+//!   the estimate cannot see them;
 //! - [`operator`]: the operator's commands (the ground station's and the command line's);
 //! - [`prearm`]: the checks an arm must pass, each with its reason;
 //! - [`profiles`]: the landing's and the take-off's setpoint profiles.
@@ -23,6 +25,7 @@
 //! from the first cycle.
 
 mod failsafe;
+pub mod ground_contact;
 mod operator;
 pub mod prearm;
 pub mod profiles;
@@ -34,6 +37,7 @@ use serde::Deserialize;
 
 use crate::offboard::Offboard;
 use crate::trajectory::{PoseSample, Trajectory};
+pub use ground_contact::{Contact, GroundContact, GroundContactConfig, InertialView};
 pub use operator::{Answer, OperatorCommand};
 pub use prearm::{ArmSource, PrearmConfig, StackFacts};
 pub use profiles::{climb_sample, descent_profile, landing_sample, level_attitude, line_sample};
@@ -213,6 +217,8 @@ pub struct Observation {
     pub stack: StackFacts,
     /// The newest actuator command has a rotor turning: the vehicle may be flying.
     pub rotors_turning: bool,
+    /// This cycle's IMU sample with the rotors' newest measured force; None without one.
+    pub inertial: Option<InertialView>,
 }
 
 /// The commander's phase.
@@ -361,6 +367,11 @@ pub struct Flight {
     /// Since when the vehicle has lain on the ground like a crashed one (not handed over: a
     /// successor starts the count again).
     lying_since_ns: Option<u64>,
+    /// The IMU's and the rotors' view of ground contact; None: not configured.
+    ground_contact: Option<GroundContact>,
+    /// Since when the inertial view has shown the vehicle resting on something, with no
+    /// estimate to judge it by, ns (not handed over either).
+    resting_since_ns: Option<u64>,
     /// The first pre-arm check that failed at the last look, for the status and the log.
     prearm_failure: Option<String>,
     /// The previous cycle's stack time, ns.
@@ -406,12 +417,25 @@ impl Flight {
             restored: false,
             tracking_since_ns: None,
             lying_since_ns: None,
+            ground_contact: None,
+            resting_since_ns: None,
             prearm_failure: Some("no cycle has run yet".into()),
             last_step_ns: None,
             offboard: None,
             operator_flown: false,
             ground_fix_m: None,
         }
+    }
+
+    /// Lets the IMU and the rotors see a touchdown or a crash where the estimate cannot.
+    pub fn with_ground_contact(mut self, ground_contact: GroundContact) -> Self {
+        self.ground_contact = Some(ground_contact);
+        self
+    }
+
+    /// The mass the ground-contact detector has learned, kg (None: not configured).
+    pub fn effective_mass_kg(&self) -> Option<f64> {
+        self.ground_contact.as_ref().map(|g| g.effective_mass_kg())
     }
 
     /// Lets the ground station fly the vehicle (`offboard`).
@@ -470,6 +494,7 @@ impl Flight {
         self.state.cause = cause;
         self.state.phase_start_ns = now_ns;
         self.state.touchdown_since_ns = None;
+        self.resting_since_ns = None;
         Transition {
             from,
             to: phase,
@@ -633,11 +658,14 @@ impl Flight {
             self.fly_return(now_ns, &mut transitions);
             self.failsafe(now_ns, quality, seen, &mut transitions);
         }
+        let contact = self.observe_contact(now_ns, estimate.as_ref(), quality, seen);
         if self.state.phase == Phase::Land {
             self.wait_for_the_vehicle(now_ns, estimate.as_ref());
             self.watch_touchdown(now_ns, estimate, quality, &mut transitions);
+            self.watch_blind_touchdown(now_ns, quality, contact, &mut transitions);
         } else {
             self.watch_for_a_crash(now_ns, estimate, quality, &mut transitions);
+            self.watch_for_a_blind_crash(now_ns, quality, contact, &mut transitions);
         }
         self.last_step_ns = Some(now_ns);
 

@@ -19,9 +19,9 @@ pub mod scenario;
 pub mod trajectory;
 
 pub use flight::{
-    Answer, ArmSource, Arming, Cause, EstimateQuality, EstimateView, Flight, FlightConfig,
-    FlightOutput, FlightState, Observation, OperatorCommand, Phase, Pose, PrearmConfig, StackFacts,
-    Transition,
+    Answer, ArmSource, Arming, Cause, Contact, EstimateQuality, EstimateView, Flight, FlightConfig,
+    FlightOutput, FlightState, GroundContact, GroundContactConfig, InertialView, Observation,
+    OperatorCommand, Phase, Pose, PrearmConfig, StackFacts, Transition,
 };
 pub use health::{HealthWatch, HealthWatchConfig, Report, Verdict};
 pub use offboard::{Offboard, OffboardConfig, OffboardCounters, Refusal};
@@ -34,6 +34,7 @@ pub use trajectory::{euler_zxy_to_quaternion, PoseSample, Trajectory};
 pub struct CommanderConfig {
     pub flight: FlightConfig,
     pub prearm: PrearmConfig,
+    pub ground_contact: GroundContactConfig,
     pub health: HealthWatchConfig,
     pub offboard: OffboardConfig,
 }
@@ -42,6 +43,7 @@ impl CommanderConfig {
     pub fn validate(&self) -> Result<(), flight::FlightConfigError> {
         self.flight.validate()?;
         self.prearm.validate()?;
+        self.ground_contact.validate()?;
         self.offboard.validate()?;
         let silent_after_s = self.health.silent_after_s;
         if !(silent_after_s.is_finite() && silent_after_s > 0.0) {

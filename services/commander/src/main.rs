@@ -8,11 +8,12 @@ use std::time::Duration;
 use anyhow::Context;
 use voliro_commander::{
     facts, Arming, Cause, CommanderConfig, EstimateQuality, EstimateView, Flight, FlightState,
-    HealthWatch, Observation, Offboard, OperatorCommand, Phase, Pose, Report, Scenario, StackFacts,
-    Trajectory,
+    GroundContact, HealthWatch, Observation, Offboard, OperatorCommand, Phase, Pose, Report,
+    Scenario, StackFacts, Trajectory,
 };
 use voliro_runtime::convert::{array, is_unit_quaternion, quaternion, vector, wxyz};
 use voliro_runtime::prelude::*;
+use voliro_vehicle::VehicleParams;
 
 use interfaces::{
     ActuatorCommand, CommanderState, CommanderStatus, EscStatus, EstimatorStatus, FailsafeCause,
@@ -363,10 +364,14 @@ impl Task for Commander {
             None => None,
         };
         let verdict = self.health.verdict(now_ns, applied_up_to_ns);
-        // The newest actuator command matters only to a fresh instance's first cycle (is the
-        // vehicle flying?): no receive on the other cycles.
+        // The newest actuator command matters to a fresh instance's first cycle (is the
+        // vehicle flying?) and, armed, to the ground-contact detector (the rotors' measured
+        // force): no receive on the ground. In lockstep the newest is the previous cycle's: the
+        // simulator took it before it sampled this IMU sample, and this cycle's needs this
+        // cycle's setpoint.
         let first_cycle = self.flight.state().stack_start_ns.is_none();
-        if first_cycle {
+        let armed = self.flight.state().armed;
+        if first_cycle || armed {
             self.commands_out.receive()?;
         }
         let seen = Observation {
@@ -381,6 +386,10 @@ impl Task for Commander {
             },
             rotors_turning: first_cycle
                 && facts::rotors_turning(self.commands_out.latest(), now_ns),
+            inertial: match armed {
+                true => facts::inertial_view(imu, self.commands_out.latest()),
+                false => None,
+            },
         };
         let mut transitions = self.take_operators(now_ns, &seen)?;
         let (output, stepped) = self.flight.step(now_ns, &seen);
@@ -512,6 +521,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     let file = format!("scenarios/{}.toml", args.scenario);
     let scenario: Scenario = load_config(dir, &file, Scenario::validate)?;
     let config: CommanderConfig = load_config(dir, "commander.toml", CommanderConfig::validate)?;
+    let vehicle: VehicleParams = load_config(dir, "vehicle.toml", VehicleParams::validate)?;
     for name in &args.require {
         if !config.health.watched.contains(name) {
             anyhow::bail!(
@@ -544,7 +554,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             Trajectory::new(scenario),
             arming,
         )
-        .with_offboard(Offboard::new(config.offboard)),
+        .with_offboard(Offboard::new(config.offboard))
+        .with_ground_contact(GroundContact::new(config.ground_contact, vehicle.mass_kg)),
         health: HealthWatch::new(config.health),
         estimates: bus.waking_subscriber(interfaces::STATE_ESTIMATE, 8)?,
         recent_estimates: VecDeque::new(),

@@ -6,7 +6,7 @@
 //! here is on the ground, where the vehicle rests.
 
 use super::{
-    seconds, Cause, EstimateQuality, EstimateView, Flight, Observation, Phase, Transition,
+    seconds, Cause, Contact, EstimateQuality, EstimateView, Flight, Observation, Phase, Transition,
 };
 
 /// The phases in which the vehicle follows a reference that a failsafe interrupts with a hold.
@@ -295,6 +295,110 @@ impl Flight {
             let why = format!(
                 "crashed: on the ground ({height_m:.2} m up, tilted {tilt_deg:.0}°, {below_setpoint_m:.2} m below its setpoint) for {:.1} s: disarmed",
                 self.config.crash_detect_s
+            );
+            tracing::error!(%why, "crash detected");
+            transitions.push(self.disarm(now_ns, Cause::Crashed, why));
+        }
+    }
+
+    /// This cycle's inertial view of ground contact ([`super::ground_contact`]). The mass is
+    /// learned only in free flight: armed, clear of the ground on a usable estimate, not
+    /// landing, and flying no contact task.
+    pub(super) fn observe_contact(
+        &mut self,
+        now_ns: u64,
+        estimate: Option<&EstimateView>,
+        quality: EstimateQuality,
+        seen: &Observation,
+    ) -> Option<Contact> {
+        self.ground_contact.as_ref()?;
+        let clear_of_the_ground = estimate.is_some_and(|e| {
+            self.state.armed_position_m.z - e.position_m.z > self.config.touchdown_max_height_m
+        });
+        let free_flight = self.state.armed
+            && self.state.in_air
+            && quality == EstimateQuality::Usable
+            && clear_of_the_ground
+            && !matches!(self.state.phase, Phase::Land | Phase::Disarmed)
+            && self.sample(now_ns).contact.is_none();
+        self.ground_contact
+            .as_mut()?
+            .observe(seen.inertial.as_ref(), free_flight)
+    }
+
+    /// A landing the estimate cannot judge (dead reckoning, a stall, no estimate: the blind
+    /// descent) has touched down when the IMU and the rotors show the vehicle at rest with
+    /// something carrying `touchdown_support_fraction` of its weight, for `touchdown_s`. Before,
+    /// a blind landing never ended: the rotors ran on the ground until the operator disarmed.
+    pub(super) fn watch_blind_touchdown(
+        &mut self,
+        now_ns: u64,
+        quality: EstimateQuality,
+        contact: Option<Contact>,
+        transitions: &mut Vec<Transition>,
+    ) {
+        let Some(threshold) = self
+            .ground_contact
+            .as_ref()
+            .map(|g| g.config().touchdown_support_fraction)
+        else {
+            return;
+        };
+        let judged = self.state.armed && quality != EstimateQuality::Usable;
+        let resting = contact.filter(|c| judged && c.at_rest && c.support_fraction >= threshold);
+        let Some(c) = resting else {
+            self.resting_since_ns = None;
+            return;
+        };
+        let since_ns = *self.resting_since_ns.get_or_insert(now_ns);
+        let resting_s = seconds(now_ns - since_ns);
+        if resting_s >= self.config.touchdown_s {
+            self.resting_since_ns = None;
+            let why = format!(
+                "touchdown seen on the IMU and the rotors ({quality:?} estimate): at rest, the ground carrying {:.0} % of the weight for {resting_s:.1} s: disarmed",
+                100.0 * c.support_fraction
+            );
+            let cause = self.state.cause;
+            transitions.push(self.disarm(now_ns, cause, why));
+        }
+    }
+
+    /// Outside a landing, with no estimate to judge it by ([`Self::watch_for_a_crash`] needs a
+    /// mocap-fused one): lying at rest with `crash_support_fraction` of the weight carried by the
+    /// ground for `crash_detect_s` is a crash, and it is disarmed. Before, a fall on dead
+    /// reckoning left the rotors at 600-1050 rad/s on the ground for 30 s. A quarter of the
+    /// weight is more than one rotor's share (a sixth), so one actuator misread in flight does
+    /// not make a hover look supported.
+    pub(super) fn watch_for_a_blind_crash(
+        &mut self,
+        now_ns: u64,
+        quality: EstimateQuality,
+        contact: Option<Contact>,
+        transitions: &mut Vec<Transition>,
+    ) {
+        let Some(threshold) = self
+            .ground_contact
+            .as_ref()
+            .map(|g| g.config().crash_support_fraction)
+        else {
+            return;
+        };
+        let judged = self.state.armed
+            && self.state.in_air
+            && self.state.phase != Phase::Takeoff
+            && quality != EstimateQuality::Usable;
+        let lying = contact.filter(|c| judged && c.at_rest && c.support_fraction >= threshold);
+        let Some(c) = lying else {
+            self.resting_since_ns = None;
+            return;
+        };
+        let since_ns = *self.resting_since_ns.get_or_insert(now_ns);
+        let lying_s = seconds(now_ns - since_ns);
+        if lying_s >= self.config.crash_detect_s {
+            self.resting_since_ns = None;
+            let why = format!(
+                "crashed, seen on the IMU and the rotors ({quality:?} estimate): at rest, the ground carrying {:.0} % of the weight for {lying_s:.1} s: disarmed",
+                100.0 * c.support_fraction
             );
             tracing::error!(%why, "crash detected");
             transitions.push(self.disarm(now_ns, Cause::Crashed, why));

@@ -621,3 +621,129 @@ fn a_return_to_launch_interrupted_by_two_faults_holds_then_lands_armed() {
     );
     assert!(out.armed, "never disarmed in the air");
 }
+
+/// The IMU and the rotors of a level vehicle: specific force `specific_up_m_s2` and rotor
+/// force `rotor_up_n`, both straight up (−z in the body).
+fn inertial(now_ns: u64, specific_up_m_s2: f64, rotor_up_n: f64) -> InertialView {
+    InertialView {
+        stamp_ns: now_ns,
+        specific_force_body_m_s2: Vector3::new(0.0, 0.0, -specific_up_m_s2),
+        rate_body_rad_s: Vector3::zeros(),
+        rotor_force_body_n: Vector3::new(0.0, 0.0, -rotor_up_n),
+    }
+}
+
+const MASS_KG: f64 = 3.2;
+const G: f64 = voliro_vehicle::GRAVITY_M_S2;
+
+/// Flies the mission to its hold at 1.5 m with the ground-contact detector fed a hover
+/// (the rotors carrying the weight of `true_mass_kg`), so that it has learned that mass.
+fn hovering_with_ground_contact(true_mass_kg: f64) -> (Flight, u64) {
+    let mut f =
+        flight(0.0).with_ground_contact(GroundContact::new(shipped().ground_contact, MASS_KG));
+    let mut now = 0;
+    while now <= 9_000 * MS {
+        let at = f.sample(now.saturating_sub(MS)).position_m;
+        let mut seen = on_track(
+            Vector3::new(at.x, at.y, at.z.min(-0.15)),
+            now.saturating_sub(MS),
+            EstimateQuality::Usable,
+        );
+        seen.inertial = Some(inertial(now, G, true_mass_kg * G));
+        f.step(now, &seen);
+        now += MS;
+    }
+    assert!(f.state().in_air);
+    let learned = f.effective_mass_kg().unwrap();
+    assert!((learned / true_mass_kg - 1.0).abs() < 0.01, "{learned}");
+    (f, now)
+}
+
+#[test]
+fn a_blind_landing_is_disarmed_once_the_imu_and_rotors_show_it_resting_and_not_before() {
+    // 4 % heavier than configured: without the learned mass the touchdown's 5 % of the weight
+    // would read as 1 %.
+    let true_kg = MASS_KG * 1.04;
+    let (mut f, mut now) = hovering_with_ground_contact(true_kg);
+    let blind_n = 0.95 * MASS_KG * G;
+    // No estimate at all: a blind landing. For 2 s it descends at 0.95 of the nominal
+    // weight: not at rest, and nothing carries it. It stays armed.
+    let until = now + 2_000 * MS;
+    while now < until {
+        let seen = Observation {
+            inertial: Some(inertial(now, blind_n / true_kg, blind_n)),
+            ..Default::default()
+        };
+        let (out, _) = f.step(now, &seen);
+        assert!(out.armed, "disarmed in the air");
+        now += MS;
+    }
+    assert_eq!(
+        (f.state().phase, f.state().cause),
+        (Phase::Land, Cause::EstimateUnusable)
+    );
+    // On the ground: at rest, the ground carrying 9 % of the weight.
+    let landed_ns = now;
+    let mut disarmed = None;
+    while now < landed_ns + 2_000 * MS && disarmed.is_none() {
+        let seen = Observation {
+            inertial: Some(inertial(now, G, blind_n)),
+            ..Default::default()
+        };
+        let (out, transitions) = f.step(now, &seen);
+        if !out.armed {
+            disarmed = Some((now, out, transitions));
+        }
+        now += MS;
+    }
+    let (at_ns, out, transitions) = disarmed.expect("a blind touchdown never disarmed");
+    assert!(!out.in_air, "the rotors stop only with in_air cleared");
+    let after_s = (at_ns - landed_ns) as f64 * 1e-9;
+    // The filter's settling to within the rest tolerance, then touchdown_s.
+    assert!(after_s > 0.5 && after_s < 1.0, "{after_s} s");
+    assert!(
+        transitions
+            .iter()
+            .any(|t| t.why.contains("touchdown seen on the IMU")),
+        "{transitions:?}"
+    );
+}
+
+#[test]
+fn a_fall_on_dead_reckoning_is_a_crash_seen_on_the_imu_but_a_dead_reckoned_hover_is_not() {
+    let (mut f, mut now) = hovering_with_ground_contact(MASS_KG);
+    let up = Vector3::new(0.0, 0.0, -1.5);
+    // Dead reckoning: a hold (a landing after mocap_loss_hold_s, 3 s). Hovering still, the
+    // rotors carrying all of the weight, for 1 s: at rest, but supported by nothing.
+    let until = now + 1_000 * MS;
+    while now < until {
+        let mut seen = on_track(up, now - MS, EstimateQuality::DeadReckoning);
+        seen.inertial = Some(inertial(now, G, MASS_KG * G));
+        let (out, _) = f.step(now, &seen);
+        assert!(out.armed, "a still hover on dead reckoning disarmed");
+        now += MS;
+    }
+    assert_eq!(f.state().phase, Phase::Hold);
+    // It fell and lies on its side, its dead-reckoned estimate still 1.5 m up; its rotors push
+    // 20 N sideways into the floor. The ground carries all of the weight.
+    let fell_ns = now;
+    let mut disarmed = None;
+    while now < fell_ns + 3_000 * MS && disarmed.is_none() {
+        let mut seen = on_track(up, now - MS, EstimateQuality::DeadReckoning);
+        seen.inertial = Some(InertialView {
+            stamp_ns: now,
+            specific_force_body_m_s2: Vector3::new(0.0, -G, 0.0),
+            rate_body_rad_s: Vector3::zeros(),
+            rotor_force_body_n: Vector3::new(20.0, 0.0, 0.0),
+        });
+        let (out, _) = f.step(now, &seen);
+        if !out.armed {
+            disarmed = Some((now, out));
+        }
+        now += MS;
+    }
+    let (at_ns, out) = disarmed.expect("the fall was never seen");
+    assert_eq!(out.cause, Cause::Crashed);
+    let after_s = (at_ns - fell_ns) as f64 * 1e-9;
+    assert!((1.0..1.7).contains(&after_s), "{after_s} s");
+}

@@ -8,7 +8,7 @@ use crate::ROTOR_COUNT;
 /// What is wrong with one tilt drive, if anything.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::DriveFault::v7")]
+#[type_name("voliro::DriveFault::v8")]
 pub enum DriveFault {
     /// Answering and enabled.
     #[default]
@@ -38,7 +38,7 @@ pub enum DriveFault {
 /// The tilt drives' measured state, published by the tilt-driver.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::TiltState::v7")]
+#[type_name("voliro::TiltState::v8")]
 pub struct TiltState {
     pub header: Header,
     /// Output-shaft angle of each tilt from its cable-neutral home, rad.
@@ -57,7 +57,7 @@ pub struct TiltState {
 /// The ESC bridge's view of the flight-controller link.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::EscStatus::v7")]
+#[type_name("voliro::EscStatus::v8")]
 pub struct EscStatus {
     pub header: Header,
     /// 1 once the flight controller reports armed.

@@ -13,7 +13,7 @@ pub const FAULT_PARAMS: usize = 6;
 /// One named parameter, its unit in its name (`thrust_scale`, `extra_s`, `offset_rad`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::FaultParam::v7")]
+#[type_name("voliro::FaultParam::v8")]
 pub struct FaultParam {
     /// NUL-padded ASCII; empty: unused.
     pub key: [u8; 24],
@@ -23,7 +23,7 @@ pub struct FaultParam {
 /// Start or end a fault.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::FaultAction::v7")]
+#[type_name("voliro::FaultAction::v8")]
 pub enum FaultAction {
     #[default]
     Start,
@@ -33,7 +33,7 @@ pub enum FaultAction {
 /// A fault to apply, on [`crate::FAULT_REQUEST`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::FaultRequest::v7")]
+#[type_name("voliro::FaultRequest::v8")]
 pub struct FaultRequest {
     pub header: Header,
     /// Chosen by the requester; every answer carries it.
@@ -68,7 +68,7 @@ impl Default for FaultRequest {
 /// Where a fault is.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::FaultState::v7")]
+#[type_name("voliro::FaultState::v8")]
 pub enum FaultState {
     /// In effect from `start_cycle_ns`.
     #[default]
@@ -83,7 +83,7 @@ pub enum FaultState {
 /// `[[fault]]`) are answered the same way when they take effect and when they end.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::FaultStatus::v7")]
+#[type_name("voliro::FaultStatus::v8")]
 pub struct FaultStatus {
     pub header: Header,
     pub fault_id: u64,

@@ -11,7 +11,7 @@ use crate::messages::{FlightPhase, Header};
 /// rate limiter.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::OffboardSetpoint::v7")]
+#[type_name("voliro::OffboardSetpoint::v8")]
 pub struct OffboardSetpoint {
     pub header: Header,
     /// The ground station's `time_boot_ms` of the position half, ms.
@@ -28,7 +28,7 @@ pub struct OffboardSetpoint {
 /// command line (`voliro arm`, ...). Both take the commander's one path for operator commands.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::GcsCommandKind::v7")]
+#[type_name("voliro::GcsCommandKind::v8")]
 pub enum GcsCommandKind {
     /// Nothing (never sent).
     #[default]
@@ -59,7 +59,7 @@ pub enum GcsCommandKind {
 /// A command from the ground station (COMMAND_LONG), forwarded by the gcs-bridge.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::GcsCommand::v7")]
+#[type_name("voliro::GcsCommand::v8")]
 pub struct GcsCommand {
     pub header: Header,
     /// Increasing per bridge instance; the commander answers it in `CommanderStatus`.
@@ -77,7 +77,7 @@ pub struct GcsCommand {
 /// The commander's answer to a [`GcsCommand`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::GcsCommandResult::v7")]
+#[type_name("voliro::GcsCommandResult::v8")]
 pub enum GcsCommandResult {
     /// No command answered yet.
     #[default]
@@ -92,7 +92,7 @@ pub enum GcsCommandResult {
 /// Read by the gcs-bridge (COMMAND_ACK, STATUSTEXT, SYS_STATUS), the command line and tests.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CommanderStatus::v7")]
+#[type_name("voliro::CommanderStatus::v8")]
 pub struct CommanderStatus {
     pub header: Header,
     /// The last command answered, and how.

@@ -28,7 +28,7 @@ use crate::ROTOR_COUNT;
 /// What one handover message says.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::HandoverKind::v7")]
+#[type_name("voliro::HandoverKind::v8")]
 pub enum HandoverKind {
     /// A new instance has restored the state of `cycle_stamp_ns` and runs in shadow.
     #[default]
@@ -56,7 +56,7 @@ pub enum HandoverKind {
 /// One step of the handover protocol, on [`HANDOVER`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::HandoverMessage::v7")]
+#[type_name("voliro::HandoverMessage::v8")]
 pub struct HandoverMessage {
     pub header: Header,
     /// The process both instances are of, NUL-padded ASCII.
@@ -93,7 +93,7 @@ impl Default for HandoverMessage {
 /// last attitude it knew.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::PositionControlState::v7")]
+#[type_name("voliro::PositionControlState::v8")]
 pub struct PositionControlState {
     /// `cycle_stamp_ns`: the cycle this state follows (0: never written).
     pub header: Header,
@@ -123,7 +123,7 @@ pub struct PositionControlState {
 /// detector), so that a successor neither restarts the mission nor forgets a failsafe.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CommanderState::v7")]
+#[type_name("voliro::CommanderState::v8")]
 pub struct CommanderState {
     pub header: Header,
     /// Stack time of the first cycle, ns; valid if `has_stack_start`.
@@ -159,7 +159,7 @@ pub struct CommanderState {
 /// it last answered, so that a successor neither answers it again nor skips the next.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::CycleOnlyState::v7")]
+#[type_name("voliro::CycleOnlyState::v8")]
 pub struct CycleOnlyState {
     pub header: Header,
 }
@@ -168,7 +168,7 @@ pub struct CycleOnlyState {
 /// that a successor estimates on from where it left off. All in B.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::AttitudeControlState::v7")]
+#[type_name("voliro::AttitudeControlState::v8")]
 pub struct AttitudeControlState {
     pub header: Header,
     /// The observer's angular-momentum integral, N m s.
@@ -196,7 +196,7 @@ pub const ALLOCATOR_FLOOR_HISTORY: usize = 64;
 /// have. Stamps are on the stack clock, ns; `u64::MAX` means "none".
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::AllocatorState::v7")]
+#[type_name("voliro::AllocatorState::v8")]
 pub struct AllocatorState {
     pub header: Header,
     /// 0: no command sent yet.
@@ -271,7 +271,7 @@ impl Default for AllocatorState {
 /// One IMU reading inside the estimator's state.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ImuReadingState::v7")]
+#[type_name("voliro::ImuReadingState::v8")]
 pub struct ImuReadingState {
     pub stamp_ns: u64,
     pub gyro_rad_s: [f64; 3],
@@ -287,7 +287,7 @@ pub struct ImuReadingState {
 /// state, so a pose captured before it is fused at that state instead.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::EstimatorState::v7")]
+#[type_name("voliro::EstimatorState::v8")]
 pub struct EstimatorState {
     pub header: Header,
     /// 0 initializing, 1 running, 2 fault, 3 acquiring (a candidate filter, gated

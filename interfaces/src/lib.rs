@@ -31,7 +31,7 @@ pub use supervisor::*;
 pub use iceoryx2::prelude::ZeroCopySend;
 
 /// Bumped whenever the layout or meaning of any message changes.
-pub const INTERFACE_VERSION: u32 = 7;
+pub const INTERFACE_VERSION: u32 = 8;
 
 /// Number of rotor units (each one a rotor speed and a tilt angle).
 pub const ROTOR_COUNT: usize = 6;

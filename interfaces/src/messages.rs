@@ -7,7 +7,7 @@ use crate::ROTOR_COUNT;
 /// Common header of every message.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Header::v7")]
+#[type_name("voliro::Header::v8")]
 pub struct Header {
     /// When this message was published, on the stack clock.
     pub stamp_ns: u64,
@@ -28,7 +28,7 @@ pub struct Header {
 /// One IMU sample, in the body frame.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ImuSample::v7")]
+#[type_name("voliro::ImuSample::v8")]
 pub struct ImuSample {
     pub header: Header,
     /// When the sensor sampled.
@@ -44,7 +44,7 @@ pub struct ImuSample {
 /// cameras saw it, `header.stamp_ns` when it was published.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::MocapPose::v7")]
+#[type_name("voliro::MocapPose::v8")]
 pub struct MocapPose {
     pub header: Header,
     pub capture_stamp_ns: u64,
@@ -57,7 +57,7 @@ pub struct MocapPose {
 /// Health of an estimate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::EstimatorStatus::v7")]
+#[type_name("voliro::EstimatorStatus::v8")]
 pub enum EstimatorStatus {
     /// No mocap fix yet: the state is not usable for control.
     #[default]
@@ -80,7 +80,7 @@ pub enum EstimatorStatus {
 /// The estimator's state, published once per IMU sample.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::StateEstimate::v7")]
+#[type_name("voliro::StateEstimate::v8")]
 pub struct StateEstimate {
     pub header: Header,
     pub status: EstimatorStatus,
@@ -119,7 +119,7 @@ pub struct StateEstimate {
 /// The pose the commander wants, with its derivatives as feed-forward.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::PoseSetpoint::v7")]
+#[type_name("voliro::PoseSetpoint::v8")]
 pub struct PoseSetpoint {
     pub header: Header,
     /// In W (NED), m, m/s, m/s².
@@ -156,7 +156,7 @@ pub struct PoseSetpoint {
 /// The commander's flight state machine (after PX4's commander and navigator).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::FlightPhase::v7")]
+#[type_name("voliro::FlightPhase::v8")]
 pub enum FlightPhase {
     /// The rotors are stopped. Zero force is commanded, and only here: before lift-off or
     /// after a touchdown.
@@ -182,7 +182,7 @@ pub enum FlightPhase {
 /// Why the commander left the mission.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::FailsafeCause::v7")]
+#[type_name("voliro::FailsafeCause::v8")]
 pub enum FailsafeCause {
     #[default]
     None,
@@ -217,7 +217,7 @@ pub enum FailsafeCause {
 /// The position controller's output: the force the body must produce.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ForceSetpoint::v7")]
+#[type_name("voliro::ForceSetpoint::v8")]
 pub struct ForceSetpoint {
     pub header: Header,
     /// Total force on the body, in B, N (gravity compensation included).
@@ -230,7 +230,7 @@ pub struct ForceSetpoint {
 /// `r_off × F` term).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::WrenchSetpoint::v7")]
+#[type_name("voliro::WrenchSetpoint::v8")]
 pub struct WrenchSetpoint {
     pub header: Header,
     /// In B, N.
@@ -242,7 +242,7 @@ pub struct WrenchSetpoint {
 /// The allocator's output: what the twelve actuators must do.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorCommand::v7")]
+#[type_name("voliro::ActuatorCommand::v8")]
 pub struct ActuatorCommand {
     pub header: Header,
     /// Rotor speeds, rad/s, in the paper's rotor order 1..6, within [0, n_max].
@@ -275,7 +275,7 @@ pub struct ActuatorCommand {
 /// The actuators' measured state (from the simulator or the drivers).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ActuatorState::v7")]
+#[type_name("voliro::ActuatorState::v8")]
 pub struct ActuatorState {
     pub header: Header,
     /// When the actuators were read.
@@ -288,7 +288,7 @@ pub struct ActuatorState {
 /// The simulator's true state, for scoring and logging only. No controller may read it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::GroundTruth::v7")]
+#[type_name("voliro::GroundTruth::v8")]
 pub struct GroundTruth {
     pub header: Header,
     /// Position of the centre of gravity in W (NED), m.
@@ -317,7 +317,7 @@ pub struct GroundTruth {
 /// `header.instance_id` tells two instances of one process apart (a hot-swap runs two).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::Health::v7")]
+#[type_name("voliro::Health::v8")]
 pub struct Health {
     pub header: Header,
     /// Process name, NUL-padded ASCII.
@@ -345,14 +345,14 @@ pub struct Health {
     /// The cycle this instance resumed after (the handover state it restored), 0 if it
     /// started from its initial state.
     pub resumed_after_cycle_ns: u64,
-    /// Why the state is `Degraded`, NUL-padded ASCII; empty otherwise.
+    /// Why the state is `Degraded` or `InputRefused`, NUL-padded ASCII; empty otherwise.
     pub detail: [u8; 32],
 }
 
 /// An instance's part in its process's output.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::InstanceRole::v7")]
+#[type_name("voliro::InstanceRole::v8")]
 pub enum InstanceRole {
     /// It publishes: the process's outputs are its outputs.
     #[default]
@@ -367,15 +367,20 @@ pub enum InstanceRole {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::HealthState::v7")]
+#[type_name("voliro::HealthState::v8")]
 pub enum HealthState {
     #[default]
     Starting,
     Running,
     /// The trigger input is late.
     DeadlineMissed,
-    /// Running, but the process works around something it has found wrong (an input
-    /// refused, a sensor or actuator given up): `Health.detail` says what.
+    /// Running, but the process works around something of its own it has found wrong (a
+    /// sensor or an actuator given up, a fallback flown): `Health.detail` says what.
     Degraded,
     Stopping,
+    /// Running, but refusing an input for longer than it can hold over (a setpoint beyond what
+    /// the vehicle can do): `Health.detail` says which. The fault is the input's producer's,
+    /// not this process's, and not an actuator's. `Degraded` takes precedence when both hold:
+    /// an actuator given up outlasts a refusal.
+    InputRefused,
 }

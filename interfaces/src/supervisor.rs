@@ -12,7 +12,7 @@ pub const MAX_STACK_PROCESSES: usize = 16;
 /// What the supervisor is asked to do.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::SupervisorRequestKind::v7")]
+#[type_name("voliro::SupervisorRequestKind::v8")]
 pub enum SupervisorRequestKind {
     /// Replace the running instance of `process` by a new one (hot-swap).
     #[default]
@@ -22,7 +22,7 @@ pub enum SupervisorRequestKind {
 /// A request to the supervisor, on [`crate::SUPERVISOR_REQUEST`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::SupervisorRequest::v7")]
+#[type_name("voliro::SupervisorRequest::v8")]
 pub struct SupervisorRequest {
     pub header: Header,
     /// Chosen by the requester; the supervisor's answer carries it.
@@ -54,7 +54,7 @@ impl Default for SupervisorRequest {
 /// What happened.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::SupervisorEventKind::v7")]
+#[type_name("voliro::SupervisorEventKind::v8")]
 pub enum SupervisorEventKind {
     /// A process was started.
     #[default]
@@ -78,7 +78,7 @@ pub enum SupervisorEventKind {
 /// One supervisor event, on [`crate::SUPERVISOR_EVENT`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("voliro::SupervisorEvent::v7")]
+#[type_name("voliro::SupervisorEvent::v8")]
 pub struct SupervisorEvent {
     pub header: Header,
     /// The request this answers, 0 for events nobody asked for.
@@ -120,7 +120,7 @@ impl Default for SupervisorEvent {
 /// Where a supervised process is in its life.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::ProcessRunState::v7")]
+#[type_name("voliro::ProcessRunState::v8")]
 pub enum ProcessRunState {
     #[default]
     Starting,
@@ -138,7 +138,7 @@ pub enum ProcessRunState {
 /// One process in [`StackStatus`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::ProcessStatus::v7")]
+#[type_name("voliro::ProcessStatus::v8")]
 pub struct ProcessStatus {
     pub name: [u8; 32],
     pub pid: u32,
@@ -157,7 +157,7 @@ pub struct ProcessStatus {
 /// [`crate::STACK_STATUS`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::StackStatus::v7")]
+#[type_name("voliro::StackStatus::v8")]
 pub struct StackStatus {
     pub header: Header,
     /// The supervisor's process id.
@@ -170,7 +170,7 @@ pub struct StackStatus {
 /// The lockstep pause.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("voliro::LockstepPhase::v7")]
+#[type_name("voliro::LockstepPhase::v8")]
 pub enum LockstepPhase {
     /// The simulator has applied the command of `cycle_stamp_ns` and waits before the next
     /// step: every stage is idle.
@@ -183,7 +183,7 @@ pub enum LockstepPhase {
 /// On [`crate::LOCKSTEP_CONTROL`]: the simulator (Paused) and the supervisor (Resume).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("voliro::LockstepControl::v7")]
+#[type_name("voliro::LockstepControl::v8")]
 pub struct LockstepControl {
     pub header: Header,
     pub phase: LockstepPhase,

@@ -258,6 +258,76 @@ fn garbage_never_reaches_the_actuators(
     }
 }
 
+/// A clock skewed by 1 s on every input port, one after another, each for 1 s, on three seeds:
+/// the stamps a consumer takes time from (the publication stamp, and a sensor's sampling
+/// stamp) jump a second ahead while the cycle stamps stay. Every stage takes its time from the
+/// cycle, and the estimator refuses an IMU sample whose sampling stamp is off its cycle
+/// (`imu.max_stamp_offset_s`) and carries the state to the cycle's instant, then descends
+/// blind once the refusals outlast `imu_refused_timeout_s`, and lands once samples are back.
+/// Before, the estimator integrated the first skewed sample over a 1 s "gap", re-initialised
+/// 1 s out of step with the poses, and explained the innovations as mocap noise (24,000x its
+/// configured value): the vehicle flew 86.7 m away and climbed to 57 m (seed 7).
+#[test]
+fn clocks_skewed_by_a_second_on_every_input_never_fly_the_vehicle_away() {
+    let config = config_copy("skew");
+    let hover = std::fs::read_to_string(config.join("scenarios/hover.toml")).unwrap();
+    let skew = |at_s: f64, target: &str| {
+        format!("\n[[fault]]\nat_s = {at_s:.1}\nfor_s = 1.0\ntarget = \"{target}\"\nkind = \"skew\"\nparams = {{ skew_s = 1.0 }}\n")
+    };
+    let others = [
+        "estimator:sensors/mocap",
+        "commander:estimation/state",
+        "position-control:estimation/state",
+        "position-control:control/pose_setpoint",
+        "attitude-control:control/force_setpoint",
+        "attitude-control:estimation/state",
+        "attitude-control:control/pose_setpoint",
+        "allocator:control/wrench_setpoint",
+        "simulator:actuators/command",
+    ];
+    let mut scenario = hover.clone();
+    for (i, target) in others.iter().enumerate() {
+        scenario.push_str(&skew(6.0 + 1.5 * i as f64, target));
+    }
+    std::fs::write(config.join("scenarios/hover-skew.toml"), scenario).unwrap();
+    std::fs::write(
+        config.join("scenarios/hover-skew-imu.toml"),
+        format!("{hover}{}", skew(10.0, "estimator:sensors/imu")),
+    )
+    .unwrap();
+    for seed in SEEDS {
+        let dir = scratch_dir(&format!("skew-{seed}"));
+        let json = fly_with(&config, "hover-skew", seed, &dir);
+        check_safe(&format!("hover-skew seed {seed}"), &json);
+        let error_m = number(&json, "in_air_max_position_error_m");
+        assert!(
+            error_m < 0.05,
+            "hover-skew seed {seed}: {error_m} m: {json}"
+        );
+        assert_eq!(json["ended_on_ground"], true, "hover-skew seed {seed}");
+
+        let dir = scratch_dir(&format!("skew-imu-{seed}"));
+        let json = fly_with(&config, "hover-skew-imu", seed, &dir);
+        check_safe(&format!("hover-skew-imu seed {seed}"), &json);
+        // The blind descent's drift over 0.9 s: decimetres at most.
+        let error_m = number(&json, "in_air_max_position_error_m");
+        assert!(
+            error_m < 0.3,
+            "hover-skew-imu seed {seed}: {error_m} m: {json}"
+        );
+        assert_eq!(json["ended_on_ground"], true, "hover-skew-imu seed {seed}");
+        let log = std::fs::read_to_string(dir.join("estimator.log")).unwrap();
+        assert!(
+            log.contains("off its cycle's"),
+            "seed {seed}: no refusal logged"
+        );
+        assert!(
+            !log.contains("IMU gap bridged"),
+            "seed {seed}: a skewed sample was integrated over its gap"
+        );
+    }
+}
+
 /// Writes scenario `name` into `config`: the hover with garbage on `target` (a
 /// `<process>:<topic>` port) from 10 s on, for `for_s`.
 fn hover_with_garbage(config: &Path, name: &str, target: &str, for_s: f64) {
@@ -309,9 +379,11 @@ fn garbage_force_setpoints_for_one_and_five_seconds_crash_nothing() {
 
 /// Finite garbage on attitude-control's wrench for 1 s, on three seeds: refused by physics (the
 /// allocator's wrench guard: beyond twice the actuators' reach) and answered with the last
-/// command, open-loop, for the whole second; after 0.5 s the allocator is Degraded, which the
-/// commander takes as an actuator failure: it holds (and lands if that lasts 5 s; one that
-/// clears leaves it holding for the operator). Before, the allocation flew the garbage it
+/// command, open-loop, for the whole second; after 0.5 s the allocator reports `InputRefused`,
+/// which the commander takes as a process unhealthy (the wrench's producer), not as an actuator
+/// failure: it holds, and resumes the mission once the wrenches are plausible again (it lands if
+/// that lasts `unhealthy_hold_s`). Before interface v8 the refusal read as an actuator failure,
+/// and a refusal that cleared left the vehicle holding. Before that, the allocation flew the garbage it
 /// saturated: 1.35 m off and a crash (seed 7). Five seconds of it still crash: the last command
 /// held open-loop for 5 s is not flight (ARCHITECTURE.md, "Garbage refused by physics").
 #[test]
@@ -334,7 +406,7 @@ fn garbage_wrench_setpoints_for_one_second_crash_nothing() {
         );
         let reaction = json["faults"][0]["reaction"].as_str().unwrap_or("");
         assert!(
-            reaction.contains("Hold (actuator failed)"),
+            reaction.contains("Hold (process unhealthy)") && !reaction.contains("actuator"),
             "{name}: {reaction}"
         );
     }

@@ -78,6 +78,25 @@ pub trait Task {
     fn degraded(&self) -> Option<String> {
         None
     }
+
+    /// An input the task has refused for longer than it can hold over, if any: which, and why.
+    /// While this is `Some` (and nothing is [`Task::degraded`]), health reports `InputRefused`:
+    /// the commander then blames the input's producer, not an actuator. Asked after every
+    /// cycle.
+    fn refusing_input(&self) -> Option<String> {
+        None
+    }
+}
+
+/// What a task works around this cycle, as its health says it: `Degraded` before
+/// `InputRefused` (an actuator given up outlasts a refusal).
+fn condition(task: &impl Task) -> Option<(HealthState, String)> {
+    task.degraded()
+        .map(|reason| (HealthState::Degraded, reason))
+        .or_else(|| {
+            task.refusing_input()
+                .map(|reason| (HealthState::InputRefused, reason))
+        })
 }
 
 /// Which trigger samples run a cycle.
@@ -338,10 +357,15 @@ pub(crate) fn run_with_hook<T: Task, H: CycleHook<T>>(
             };
             hook.after_cycle(task, sample, &outcome, &mut health)?;
             health.last_cycle_ns = cycle_ns;
-            let degraded = task.degraded();
-            if health.set_degraded(degraded.as_deref()) {
-                match &degraded {
-                    Some(reason) => tracing::warn!(cycle_stamp_ns = cycle_ns, %reason, "degraded"),
+            let condition = condition(task);
+            if health.set_condition(condition.as_ref().map(|(s, r)| (*s, r.as_str()))) {
+                match &condition {
+                    Some((HealthState::InputRefused, reason)) => {
+                        tracing::warn!(cycle_stamp_ns = cycle_ns, %reason, "input refused")
+                    }
+                    Some((_, reason)) => {
+                        tracing::warn!(cycle_stamp_ns = cycle_ns, %reason, "degraded")
+                    }
                     None => tracing::info!(cycle_stamp_ns = cycle_ns, "no longer degraded"),
                 }
                 health.publish()?;
@@ -557,6 +581,22 @@ fn paced(
     result.map(|()| summary)
 }
 
+/// Whether an instance that reports this state runs its cycles: `Running`, or running while
+/// it works around something (`Degraded`, `InputRefused`): an allocator flying without a
+/// failed rotor is up, may be swapped, and a restart of it has come up.
+pub trait Runs {
+    fn runs(&self) -> bool;
+}
+
+impl Runs for HealthState {
+    fn runs(&self) -> bool {
+        matches!(
+            self,
+            HealthState::Running | HealthState::Degraded | HealthState::InputRefused
+        )
+    }
+}
+
 /// Publishes this process's [`Health`].
 pub struct HealthReporter {
     publisher: Publisher<Health>,
@@ -570,8 +610,10 @@ pub struct HealthReporter {
     pub skipped_triggers: u64,
     pub duplicate_inputs: u64,
     pub resumed_after_cycle_ns: u64,
-    /// Why the task is degraded (NUL-padded); all zero while it is not.
+    /// Why the task is degraded or refusing an input (NUL-padded); all zero while it is not.
     detail: [u8; 32],
+    /// Which of the two `detail` is: `Degraded` or `InputRefused`.
+    condition: HealthState,
     /// The cycle the report is as of: its `cycle_stamp_ns`. In lockstep a report of cycle k
     /// is out before anything of cycle k + 2 runs, so a reader can act on it deterministically.
     pub last_cycle_ns: u64,
@@ -594,35 +636,39 @@ impl HealthReporter {
             duplicate_inputs: 0,
             resumed_after_cycle_ns: 0,
             detail: [0; 32],
+            condition: HealthState::Degraded,
             last_cycle_ns: 0,
             max_cycle_compute: Duration::ZERO,
             started: Instant::now(),
         })
     }
 
-    /// `Running`, or `Degraded` while the task says it works around something.
+    /// `Running`, or `Degraded` / `InputRefused` while the task says it works around
+    /// something.
     pub fn running_state(&self) -> HealthState {
         if self.detail == [0; 32] {
             HealthState::Running
         } else {
-            HealthState::Degraded
+            self.condition
         }
     }
 
-    /// Records the task's degraded reason; true if that changed what health reports. A
-    /// missed deadline keeps precedence until the trigger is back.
-    pub fn set_degraded(&mut self, reason: Option<&str>) -> bool {
-        let detail = match reason {
+    /// Records what the task works around (`Degraded` or `InputRefused`, and why); true if
+    /// that changed what health reports. A missed deadline keeps precedence until the trigger
+    /// is back.
+    pub fn set_condition(&mut self, condition: Option<(HealthState, &str)>) -> bool {
+        let (state, detail) = match condition {
             // A reason that is empty still means degraded.
-            Some("") => crate::text::fixed("degraded"),
-            Some(reason) => crate::text::fixed(reason),
-            None => [0; 32],
+            Some((state, "")) => (state, crate::text::fixed("degraded")),
+            Some((state, reason)) => (state, crate::text::fixed(reason)),
+            None => (HealthState::Degraded, [0; 32]),
         };
-        if detail == self.detail {
+        if detail == self.detail && (detail == [0; 32] || state == self.condition) {
             return false;
         }
         self.detail = detail;
-        if matches!(self.state, HealthState::Running | HealthState::Degraded) {
+        self.condition = state;
+        if self.state.runs() {
             self.state = self.running_state();
         }
         true

@@ -8,23 +8,11 @@ use std::path::PathBuf;
 use std::process::Child;
 use std::time::Instant;
 
-use voliro_interfaces::{Health, HealthState, ProcessRunState};
+use voliro_interfaces::{Health, ProcessRunState};
+pub(crate) use voliro_runtime::task::Runs;
 
 use crate::child::{Ending, ProcessSpec, Start};
 use crate::config::ProcessConfig;
-
-/// Whether an instance that reports this state runs its cycles: `Running`, or `Degraded`
-/// (running while it works around a fault it found: an allocator flying without a failed
-/// rotor is up, may be swapped, and a restart of it has come up).
-pub(crate) trait Runs {
-    fn runs(&self) -> bool;
-}
-
-impl Runs for HealthState {
-    fn runs(&self) -> bool {
-        matches!(self, HealthState::Running | HealthState::Degraded)
-    }
-}
 
 /// One running instance of a process.
 pub(crate) struct Instance {

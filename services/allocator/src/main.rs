@@ -201,10 +201,11 @@ impl Task for AllocatorTask {
     }
 
     fn degraded(&self) -> Option<String> {
-        self.wrench_guard
-            .degraded()
-            .map(str::to_string)
-            .or_else(|| self.monitor.degraded_reason())
+        self.monitor.degraded_reason()
+    }
+
+    fn refusing_input(&self) -> Option<String> {
+        self.wrench_guard.degraded().map(str::to_string)
     }
 }
 

@@ -8,7 +8,8 @@
 //!
 //! A refused wrench is answered with the last command (the allocator's `hold`): the actuators
 //! keep doing what they did, never zero thrust. After `refused_wrench_hold_s` of refusals the
-//! allocator reports itself Degraded with the reason, and the commander holds, then lands;
+//! allocator reports `InputRefused` with the reason (the wrench's producer is at fault, not an
+//! actuator), and the commander holds, then lands;
 //! the last command is held all along, as the allocator has nothing better to fly. After
 //! refusals a wrench is allocated again only once enough plausible ones came in a row
 //! (`voliro_runtime::plausibility`).
@@ -157,7 +158,7 @@ mod tests {
             );
             assert!(g.degraded().is_none());
         }
-        // Refused for longer than the hold: Degraded, still held.
+        // Refused for longer than the hold: refusing (health's InputRefused), still held.
         assert_eq!(
             g.check(
                 &l,

@@ -12,7 +12,7 @@
 //! it pointed while the attitude moves), for `refused_force_hold_s`: a short burst is held
 //! over, as every port holds over a refused sample, and needs no failsafe. After that the
 //! weight alone, straight up, stands in until good forces come back, and the process reports
-//! itself Degraded with the reason, which the commander takes as a process unhealthy: hold,
+//! `InputRefused` with the reason, which the commander takes as a process unhealthy: hold,
 //! then land (the landing waits for a vehicle that does not follow).
 
 use nalgebra::{UnitQuaternion, Vector3};

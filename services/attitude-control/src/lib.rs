@@ -37,6 +37,7 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 
 pub mod force_guard;
+pub mod setpoint_guard;
 pub use force_guard::{ForceGuard, ForceLimits, Guarded};
 
 /// Gains, from `config/attitude-control.toml`.
@@ -49,6 +50,10 @@ pub struct AttitudeControlConfig {
     pub k_rate_per_s: [f64; 3],
     /// Largest body rate the attitude loop may ask for, rad/s.
     pub max_body_rate_rad_s: f64,
+    /// A pose setpoint whose feed-forward body rate is beyond this is implausible and refused,
+    /// rad/s: no reference the commander flies turns that fast, and the loop could not follow
+    /// it anyway (`max_body_rate_rad_s`).
+    pub setpoint_max_rate_rad_s: f64,
     /// Deadline on the force setpoint (the trigger), s.
     pub force_deadline_s: f64,
     /// A pose setpoint older than this (against the force's cycle) is not flown: the vehicle
@@ -156,6 +161,7 @@ impl AttitudeControlConfig {
         positive("k_attitude_per_s", &self.k_attitude_per_s)?;
         positive("k_rate_per_s", &self.k_rate_per_s)?;
         positive("max_body_rate_rad_s", &[self.max_body_rate_rad_s])?;
+        positive("setpoint_max_rate_rad_s", &[self.setpoint_max_rate_rad_s])?;
         positive("force_deadline_s", &[self.force_deadline_s])?;
         positive("setpoint_max_age_s", &[self.setpoint_max_age_s])?;
         positive("estimate_max_age_s", &[self.estimate_max_age_s])?;
@@ -530,6 +536,7 @@ mod tests {
             k_attitude_per_s: [6.0, 6.0, 4.0],
             k_rate_per_s: [25.0, 25.0, 15.0],
             max_body_rate_rad_s: 3.0,
+            setpoint_max_rate_rad_s: 3.0,
             setpoint_max_age_s: 0.5,
             estimate_max_age_s: 0.02,
             refused_force_hold_s: 0.5,

@@ -4,6 +4,7 @@
 use std::time::Duration;
 
 use anyhow::Context;
+use voliro_attitude_control::setpoint_guard::{Judged, SetpointGuard};
 use voliro_attitude_control::{
     force_guard, reference_for_age, AttitudeControlConfig, AttitudeController, AttitudeReference,
     AttitudeState, ForceGuard, ForceLimits, Guarded, MeasuredWrench, MomentObserverState,
@@ -41,6 +42,10 @@ struct AttitudeControl {
     last_moment_body_n_m: [f64; 3],
     /// Cycles whose result was refused.
     refused_cycles: u64,
+    /// A pose setpoint turning faster than this is implausible, rad/s.
+    setpoint_max_rate_rad_s: f64,
+    /// Pose setpoints judged by physics before they are flown.
+    setpoint_guard: SetpointGuard,
     /// Whether the last cycle held the observer's estimate at its limit (for the log).
     observer_limited: bool,
     estimates: Subscriber<StateEstimate>,
@@ -67,6 +72,7 @@ impl Task for AttitudeControl {
         let cycle = force.header.cycle_stamp_ns;
         let estimate = self.estimates.cycle_input(cycle, self.lockstep_timeout)?;
         let setpoint = self.setpoints.cycle_input(cycle, self.lockstep_timeout)?;
+        let (setpoint, setpoint_refused) = self.judge_setpoint(cycle, setpoint);
         // Only a current, usable estimate is flown on: without one the moment is zero (the
         // position loop then descends blind, level in the last attitude known).
         let estimate = estimate.filter(|e| {
@@ -93,8 +99,8 @@ impl Task for AttitudeControl {
         // it reaches the controller (its observer would carry the garbage on for many cycles),
         // and the last moment holds for this cycle (the allocator refuses what is finite but
         // absurd).
-        let malformed = estimate.is_some_and(|e| !is_unit_quaternion(&e.attitude_q_wxyz))
-            || setpoint.is_some_and(|sp| !is_unit_quaternion(&sp.attitude_q_wxyz));
+        let malformed =
+            estimate.is_some_and(|e| !is_unit_quaternion(&e.attitude_q_wxyz)) || setpoint_refused;
         let moment_body_n_m = match (estimate, setpoint) {
             _ if malformed => [f64::NAN; 3],
             // Zero force means the position loop wants the rotors idle: no moment either.
@@ -123,7 +129,10 @@ impl Task for AttitudeControl {
                 }
                 // The observer runs in the air only (on the ground the ground's reaction
                 // holds the attitude, and is no moment to push against at lift-off).
-                let observe = (setpoint.in_air != 0).then_some(estimate.header.stamp_ns);
+                // The observer's time is the estimate's cycle (its IMU sample's instant), not a
+                // publication stamp a skewed clock could move: a step 1 s into the future once
+                // made it wait for an actuator command of that cycle, and the lockstep stalled.
+                let observe = (setpoint.in_air != 0).then_some(estimate.header.cycle_stamp_ns);
                 let measured = match observe {
                     Some(stamp_ns) => self.measured_wrench(cycle, stamp_ns)?,
                     None => None,
@@ -187,18 +196,53 @@ impl Task for AttitudeControl {
             + self.setpoints.rejected()
             + self.commands.as_ref().map_or(0, |c| c.rejected())
             + self.refused_cycles
+            + self.setpoint_guard.refused
             + self.force_guard.streak.refused
     }
 
     fn degraded(&self) -> Option<String> {
-        self.force_guard.degraded().map(str::to_string).or_else(|| {
-            self.without_estimate
-                .then(|| "no usable estimate".to_string())
-        })
+        self.without_estimate
+            .then(|| "no usable estimate".to_string())
+    }
+
+    fn refusing_input(&self) -> Option<String> {
+        self.force_guard.degraded().map(str::to_string)
     }
 }
 
 impl AttitudeControl {
+    /// The pose setpoint this cycle flies (`setpoint_guard`), and whether it is refused with
+    /// nothing to stand in for it.
+    fn judge_setpoint(
+        &mut self,
+        cycle: u64,
+        setpoint: Option<PoseSetpoint>,
+    ) -> (Option<PoseSetpoint>, bool) {
+        let Some(sp) = setpoint else {
+            return (None, false);
+        };
+        let (judged, changed) = self.setpoint_guard.judge(&sp, self.setpoint_max_rate_rad_s);
+        if changed && self.setpoint_guard.refusing {
+            tracing::warn!(
+                cycle_ns = cycle,
+                attitude_q_wxyz = ?sp.attitude_q_wxyz,
+                body_rate_rad_s = ?sp.body_rate_rad_s,
+                max_rate_rad_s = self.setpoint_max_rate_rad_s,
+                "pose setpoint refused (not a unit quaternion, or turning faster than the envelope): flying the last plausible one"
+            );
+        } else if changed {
+            tracing::info!(
+                cycle_ns = cycle,
+                refused = self.setpoint_guard.refused,
+                "pose setpoints plausible again"
+            );
+        }
+        match judged {
+            Judged::Fly(sp) | Judged::StandIn(sp) => (Some(sp), false),
+            Judged::Refused => (Some(sp), true),
+        }
+    }
+
     /// The force of this cycle as it is flown: position-control's, unless physics refuses it
     /// (`force_guard`); said once when refusals begin and once when they end.
     fn guard_force(
@@ -371,6 +415,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         without_estimate: false,
         last_moment_body_n_m: [0.0; 3],
         refused_cycles: 0,
+        setpoint_max_rate_rad_s: config.setpoint_max_rate_rad_s,
+        setpoint_guard: SetpointGuard::default(),
         observer_limited: false,
         holding: false,
         controller: AttitudeController::new(

@@ -2,8 +2,9 @@
 //!
 //! - The allocator reporting `Degraded` flies without an actuator it has found failed: that is
 //!   an actuator failure (hold, then land).
-//! - Another watched process reporting `Degraded` is unhealthy (hold, then land, unless it
-//!   recovers).
+//! - Another watched process reporting `Degraded`, or any reporting `InputRefused` (the
+//!   allocator refusing its wrenches among them: the fault is their producer's, not an
+//!   actuator's), is unhealthy (hold, then land, unless it recovers).
 //! - The estimator's degradations are not read here: the estimate's own status carries them
 //!   to the commander a cycle earlier.
 //! - In real time, a process whose reports stop for `silent_after_s` after it has been heard
@@ -40,8 +41,10 @@ pub struct Report {
     pub process: String,
     /// Whether it comes from the instance whose outputs count (not a swap's standby).
     pub active: bool,
-    /// The reason while the process is `Degraded`.
+    /// The reason while the process is `Degraded` or `InputRefused`.
     pub degraded: Option<String>,
+    /// The reason is an input refused (`InputRefused`), not something of its own.
+    pub input_refused: bool,
     /// What it reports itself as (`Running`, `Starting`, ...), for the pre-arm checks.
     pub state: String,
     /// The cycle the report is as of, ns.
@@ -53,6 +56,7 @@ struct Watched {
     /// Reports not yet applied (lockstep: too recent), in arrival order.
     pending: VecDeque<Report>,
     degraded: Option<String>,
+    input_refused: bool,
     /// The state of the newest report applied.
     state: Option<String>,
     /// Stack time the commander last heard it, ns.
@@ -103,6 +107,7 @@ impl HealthWatch {
                     break;
                 }
                 entry.degraded = report.degraded.clone();
+                entry.input_refused = report.input_refused;
                 entry.state = Some(report.state.clone());
                 entry.pending.pop_front();
             }
@@ -120,7 +125,7 @@ impl HealthWatch {
                     .unhealthy
                     .get_or_insert_with(|| format!("{name}: no health for {silent_s:.1} s"));
             } else if let Some(reason) = &entry.degraded {
-                let slot = if name == ALLOCATOR {
+                let slot = if name == ALLOCATOR && !entry.input_refused {
                     &mut verdict.actuator_failed
                 } else {
                     &mut verdict.unhealthy
@@ -173,6 +178,7 @@ mod tests {
             process: process.into(),
             active: true,
             degraded: degraded.map(str::to_string),
+            input_refused: false,
             state: if degraded.is_some() {
                 "Degraded"
             } else {
@@ -201,6 +207,26 @@ mod tests {
         assert_eq!(
             v.unhealthy.as_deref(),
             Some("attitude-control: estimate stale")
+        );
+    }
+
+    #[test]
+    fn an_allocator_refusing_its_wrenches_is_unhealthy_not_an_actuator_failure() {
+        let mut w = watch();
+        let mut refusing = report("allocator", Some("wrench setpoints refused"), 10);
+        refusing.input_refused = true;
+        refusing.state = "InputRefused".into();
+        w.hear(refusing, 10 * MS);
+        let v = w.verdict(12 * MS, None);
+        assert_eq!(v.actuator_failed, None);
+        assert_eq!(
+            v.unhealthy.as_deref(),
+            Some("allocator: wrench setpoints refused")
+        );
+        // An arm waits for it to run again.
+        assert_eq!(
+            w.not_running(&["allocator".to_string()]).as_deref(),
+            Some("allocator is InputRefused")
         );
     }
 

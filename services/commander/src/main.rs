@@ -351,8 +351,9 @@ impl Task for Commander {
                 Report {
                     process: voliro_runtime::text::text(&h.name),
                     active: h.role == InstanceRole::Active,
-                    degraded: (h.state == HealthState::Degraded)
+                    degraded: matches!(h.state, HealthState::Degraded | HealthState::InputRefused)
                         .then(|| voliro_runtime::text::text(&h.detail)),
+                    input_refused: h.state == HealthState::InputRefused,
                     state: flight_state_name(h.state),
                     cycle_stamp_ns: h.header.cycle_stamp_ns,
                 },

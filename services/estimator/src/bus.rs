@@ -11,6 +11,7 @@ use crate::{Estimate, EstimatorStatus, ImuInput, MocapInput};
 pub fn imu_input(sample: &ifc::ImuSample) -> ImuInput {
     ImuInput {
         stamp_ns: sample.sample_stamp_ns,
+        cycle_stamp_ns: sample.header.cycle_stamp_ns,
         gyro_rad_s: vector(&sample.gyro_rad_s),
         accel_m_s2: vector(&sample.accel_m_s2),
     }

@@ -43,6 +43,10 @@ pub struct ImuNoiseConfig {
     pub adaptive_noise: bool,
     /// Averaging window of that measurement, s.
     pub adaptive_noise_window_s: f64,
+    /// A sample whose own stamp is further than this from its cycle's is refused, s: every
+    /// producer of the chain stamps the IMU's cycle with the sample's instant, so a sampling
+    /// stamp off its cycle is a corrupt or skewed clock, and time is not taken from it.
+    pub max_stamp_offset_s: f64,
     /// 1σ of the angular acceleration that a held stand-in reading misses, rad/s²: while
     /// samples are refused or missing, the attitude error of the stand-in grows as σ τ²/2.
     pub stand_in_angular_acceleration_rad_s2: f64,
@@ -66,6 +70,9 @@ pub struct MocapNoiseConfig {
     pub adaptive_noise_poses: u32,
     /// A measured 1σ this many times the configured one is reported as degraded health.
     pub degraded_noise_ratio: f64,
+    /// A measured 1σ this many times the configured one is no noise: the filter has diverged
+    /// (Fault, and a re-initialisation from the poses).
+    pub diverged_noise_ratio: f64,
 }
 
 /// Pose of the mocap marker frame M in the body frame B.
@@ -199,6 +206,7 @@ impl Default for EstimatorConfig {
                 trusted_after_samples: 5,
                 adaptive_noise: true,
                 adaptive_noise_window_s: 1.0,
+                max_stamp_offset_s: 0.001,
                 stand_in_angular_acceleration_rad_s2: 20.0,
                 stand_in_jerk_m_s3: 30.0,
             },
@@ -208,6 +216,7 @@ impl Default for EstimatorConfig {
                 adaptive_noise: true,
                 adaptive_noise_poses: 20,
                 degraded_noise_ratio: 2.0,
+                diverged_noise_ratio: 10.0,
             },
             marker: MarkerConfig {
                 rotation_wxyz: [1.0, 0.0, 0.0, 0.0],
@@ -291,6 +300,13 @@ impl EstimatorConfig {
                 ),
             });
         }
+        let diverged = self.mocap.diverged_noise_ratio;
+        if !(diverged.is_finite() && diverged > self.mocap.degraded_noise_ratio) {
+            return Err(ConfigError::Invalid {
+                key: "mocap.diverged_noise_ratio",
+                reason: format!("must be finite and > mocap.degraded_noise_ratio, got {diverged}"),
+            });
+        }
         if self.max_buffer_samples < 2 {
             return Err(ConfigError::Invalid {
                 key: "max_buffer_samples",
@@ -323,6 +339,7 @@ impl EstimatorConfig {
             });
         }
         positive("imu.adaptive_noise_window_s", imu.adaptive_noise_window_s)?;
+        positive("imu.max_stamp_offset_s", imu.max_stamp_offset_s)?;
         positive(
             "imu.stand_in_angular_acceleration_rad_s2",
             imu.stand_in_angular_acceleration_rad_s2,

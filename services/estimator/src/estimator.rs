@@ -179,10 +179,23 @@ impl Estimator {
     /// answered with its error, but the state is still carried to its stamp on the stand-in
     /// (see the crate docs). On `Err(Gap)` the sample was used.
     pub fn on_imu(&mut self, input: ImuInput) -> Result<(), ImuError> {
-        let stamp_ns = input.stamp_ns;
+        let off_cycle_ns = input.stamp_ns.abs_diff(input.cycle_stamp_ns);
+        let off_cycle = off_cycle_ns > seconds_to_ns(self.config.imu.max_stamp_offset_s);
+        // Time is taken from the chain's clock when the sample's own is not to be trusted.
+        let stamp_ns = if off_cycle {
+            input.cycle_stamp_ns
+        } else {
+            input.stamp_ns
+        };
         let finite = input.gyro_rad_s.iter().all(|c| c.is_finite())
             && input.accel_m_s2.iter().all(|c| c.is_finite());
-        let refusal = if !finite {
+        let refusal = if off_cycle {
+            Some(ImuError::StampOffCycle {
+                stamp_ns: input.stamp_ns,
+                cycle_stamp_ns: input.cycle_stamp_ns,
+                offset_s: (input.stamp_ns as f64 - input.cycle_stamp_ns as f64) * 1e-9,
+            })
+        } else if !finite {
             Some(ImuError::NonFinite { stamp_ns })
         } else {
             let gyro_max = input.gyro_rad_s.amax();
@@ -242,18 +255,22 @@ impl Estimator {
         let outage_ns = last_good_ns.map_or(0, |g| stamp_ns.saturating_sub(g));
         let bridged = self.imu_outage_since_ns.is_some() || gap_ns > max_gap_ns;
         self.imu_outage_since_ns = None;
+        let mut propagated = false;
         if self.mode.propagates() {
             if outage_ns > seconds_to_ns(self.config.imu_timeout_s) {
                 self.lose_imu(outage_ns);
             } else {
                 let stand_in_from = if bridged { last_good_ns } else { None };
                 self.step(&reading, stand_in_from)?;
+                propagated = true;
                 if bridged {
                     self.uncorrected_since_ns = Some(stamp_ns);
                 }
             }
         }
-        if gap_ns > max_gap_ns {
+        // A gap is reported only where it was propagated over; a lost state (frozen until a
+        // pose restarts it) bridges nothing.
+        if propagated && gap_ns > max_gap_ns {
             return Err(ImuError::Gap {
                 gap_s: gap_ns as f64 * 1e-9,
                 max_s: self.config.max_imu_gap_s,
@@ -326,6 +343,39 @@ impl Estimator {
             self.keep_bias_prior();
             self.mode = Mode::Fault;
         }
+    }
+
+    /// A measured mocap noise beyond `diverged_noise_ratio` times the configured one is no
+    /// noise: it is the innovations of a filter far from the truth, which the adaptive noise
+    /// would otherwise explain away, weighting out the very poses that should pull the state
+    /// back (IMU stamps skewed by 1 s once grew it to 24,000x while the vehicle flew 86 m off on
+    /// a drifting estimate). Fault, and a re-initialisation from the poses without the biases
+    /// it had learned; the noise measurement starts again from the configured values.
+    fn fault_if_noise_diverged(&mut self) {
+        if self.mode != Mode::Running {
+            return;
+        }
+        let ratio = self.mocap_noise_ratio();
+        if ratio <= self.config.mocap.diverged_noise_ratio {
+            return;
+        }
+        tracing::warn!(
+            ratio,
+            diverged_noise_ratio = self.config.mocap.diverged_noise_ratio,
+            "the mocap innovations are far beyond any noise: the filter has diverged: Fault, re-initialising from the poses"
+        );
+        self.bias_prior = None;
+        self.mode = Mode::Fault;
+        if let Some(monitor) = &mut self.mocap_noise {
+            monitor.restart();
+        }
+    }
+
+    /// The measured mocap noise over the configured one, the larger of the two blocks (1σ).
+    fn mocap_noise_ratio(&self) -> f64 {
+        let [p, a] = self.mocap_variances();
+        (p.sqrt() / self.config.mocap.position_std_m)
+            .max(a.sqrt() / self.config.mocap.attitude_std_rad)
     }
 
     /// Remembers the biases of a tracking state that is about to be given up.
@@ -686,6 +736,9 @@ impl Estimator {
                         }
                     }
                 }
+                // After the acquisition too: a candidate may complete on poses noisier than
+                // any that could be flown on.
+                self.fault_if_noise_diverged();
                 Ok(MocapOutcome::Fused(FusedPose {
                     mahalanobis_sq,
                     position_residual_m: residual.fixed_rows::<3>(0).into_owned(),
@@ -702,6 +755,7 @@ impl Estimator {
                 if let Some(monitor) = &mut self.mocap_noise {
                     monitor.observe(&stats);
                 }
+                self.fault_if_noise_diverged();
                 if self.mode == Mode::Acquiring {
                     // Not consistent with the candidate: start again from this pose.
                     tracing::info!(
@@ -798,9 +852,7 @@ impl Estimator {
             EstimatorStatus::Fault => Some("filter fault".to_string()),
         };
         reason.or_else(|| {
-            let [p, a] = self.mocap_variances();
-            let ratio = (p.sqrt() / self.config.mocap.position_std_m)
-                .max(a.sqrt() / self.config.mocap.attitude_std_rad);
+            let ratio = self.mocap_noise_ratio();
             (ratio > self.config.mocap.degraded_noise_ratio)
                 .then(|| format!("mocap noise {ratio:.1}x config"))
         })

@@ -64,9 +64,14 @@ impl Task for EstimatorTask {
                 }
             }
         })?;
+        // Stamped at the cycle's instant (the IMU sample's, on the chain's clock), not with the
+        // sample's own stamps: a skewed sensor clock, which the estimator refuses, must not
+        // reach the consumers' time either (attitude-control's observer once waited 5 s for
+        // an actuator command of a cycle 1 s in the future, and stalled the lockstep). In
+        // lockstep the two are the same.
         self.state.publish(
             bus::state_estimate(&self.estimator.estimate()),
-            imu.header.stamp_ns,
+            imu.header.cycle_stamp_ns,
             imu.header.cycle_stamp_ns,
         )?;
         Ok(Flow::Continue)

@@ -7,6 +7,10 @@ use nalgebra::{UnitQuaternion, Vector3};
 pub struct ImuInput {
     /// Sample stamp, ns. Must increase strictly from sample to sample.
     pub stamp_ns: u64,
+    /// The stamp of the cycle the sample runs, ns: the sample's instant as the chain's clock
+    /// has it. Off the sample's own by more than `imu.max_stamp_offset_s`, the sample is
+    /// refused and the state carried to this instant instead.
+    pub cycle_stamp_ns: u64,
     /// Gyro reading: ω + b_g + noise, rad/s.
     pub gyro_rad_s: Vector3<f64>,
     /// Accelerometer reading (specific force): R^T (a_W − g_W) + b_a + noise, m/s².
@@ -115,6 +119,15 @@ pub enum ImuError {
         in_a_row: u32,
         /// How many restore trust (`imu.trusted_after_samples`).
         required: u32,
+    },
+    /// The sample's own stamp is off its cycle's by more than `imu.max_stamp_offset_s`: its
+    /// clock is corrupt or skewed. Refused; the state is carried to the cycle's instant.
+    #[error("IMU sample stamp {stamp_ns} ns is {offset_s} s off its cycle's {cycle_stamp_ns} ns")]
+    StampOffCycle {
+        stamp_ns: u64,
+        cycle_stamp_ns: u64,
+        /// stamp − cycle, s.
+        offset_s: f64,
     },
     /// The stamp is not after the previous accepted one (duplicate or reordered). Refused.
     #[error("IMU stamp {stamp_ns} ns is not after the previous {previous_ns} ns")]

@@ -9,6 +9,7 @@ const MS: u64 = 1_000_000;
 fn level_imu(stamp_ns: u64) -> ImuInput {
     ImuInput {
         stamp_ns,
+        cycle_stamp_ns: stamp_ns,
         gyro_rad_s: Vector3::zeros(),
         accel_m_s2: Vector3::new(0.0, 0.0, -9.80665),
     }
@@ -611,4 +612,92 @@ fn imu_refused_for_1_s_is_lost_then_reinitialised() {
         "tracking again after {back} samples"
     );
     assert!(worst_m < 0.01, "{worst_m} m");
+}
+
+#[test]
+fn an_imu_stamp_off_its_cycle_is_refused_and_time_comes_from_the_cycle() {
+    let mut e = resting_filter(200);
+    // Skewed 1 s ahead: before, this sample was integrated over the 1 s "gap".
+    let mut skewed = level_imu(1_201 * MS);
+    skewed.cycle_stamp_ns = 201 * MS;
+    assert!(matches!(
+        e.on_imu(skewed),
+        Err(ImuError::StampOffCycle { stamp_ns, cycle_stamp_ns, .. })
+            if stamp_ns == 1_201 * MS && cycle_stamp_ns == 201 * MS
+    ));
+    let carried = e.estimate();
+    assert_eq!(carried.status, EstimatorStatus::ImuDegraded);
+    assert_eq!(carried.stamp_ns, 201 * MS, "carried to the cycle's instant");
+    // Within the tolerance (1 ms) the sample's own stamp is used; the next samples on the
+    // chain's clock are not "before" the skewed one.
+    let mut late = level_imu(202 * MS + 500_000);
+    late.cycle_stamp_ns = 202 * MS;
+    let refused = e.on_imu(late);
+    assert!(
+        matches!(refused, Err(ImuError::NotYetTrusted { .. })),
+        "{refused:?}"
+    );
+    for t in 203..=210 {
+        let _ = e.on_imu(level_imu(t * MS));
+    }
+    // Carried samples clear once a pose has corrected them.
+    assert!(matches!(
+        e.on_mocap(pose(210 * MS, Vector3::zeros())),
+        Ok(MocapOutcome::Fused(_))
+    ));
+    let _ = e.on_imu(level_imu(211 * MS));
+    assert_eq!(e.estimate().status, EstimatorStatus::Tracking);
+    assert_eq!(e.estimate().stamp_ns, 211 * MS);
+}
+
+/// Deterministic Gaussian noise (xorshift64 and Box-Muller), for poses noisier than configured.
+fn gaussian(state: &mut u64) -> f64 {
+    let mut uniform = || {
+        *state ^= *state << 13;
+        *state ^= *state >> 7;
+        *state ^= *state << 17;
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (u1, u2) = (uniform().max(1e-12), uniform());
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A resting filter fed 20 s of 10 Hz poses whose position noise is `times` the configured
+/// one: the largest measured noise ratio while it was Tracking, and whether it gave itself up.
+fn rest_with_mocap_noise(times: f64) -> (f64, bool) {
+    let config = EstimatorConfig::default();
+    let std_m = times * config.mocap.position_std_m;
+    let mut e = resting_filter(200);
+    let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+    let (mut max_tracking_ratio, mut gave_up) = (0.0f64, false);
+    for k in 1..=200u64 {
+        for t in 0..100 {
+            let _ = e.on_imu(level_imu((200 + (k - 1) * 100 + t + 1) * MS));
+        }
+        let noise = Vector3::new(gaussian(&mut rng), gaussian(&mut rng), gaussian(&mut rng));
+        let _ = e.on_mocap(pose((200 + k * 100) * MS, noise * std_m));
+        let est = e.estimate();
+        if est.status == EstimatorStatus::Tracking {
+            let ratio = est.mocap_position_std_m / config.mocap.position_std_m;
+            max_tracking_ratio = max_tracking_ratio.max(ratio);
+        } else {
+            gave_up = true;
+        }
+    }
+    (max_tracking_ratio, gave_up)
+}
+
+#[test]
+fn innovations_far_beyond_any_noise_are_a_divergence_not_a_noisy_mocap() {
+    // The adaptive noise explains a mocap a few times noisier than configured, and the filter
+    // tracks on. Innovations beyond `diverged_noise_ratio` (10x) are what a filter far from
+    // the truth sees (IMU stamps skewed by 1 s once grew the measured noise to 24,000x while
+    // the vehicle flew 86 m away on its estimate): the filter gives itself up and
+    // re-initialises instead of weighting the poses away.
+    let limit = EstimatorConfig::default().mocap.diverged_noise_ratio;
+    let (ratio, gave_up) = rest_with_mocap_noise(4.0);
+    assert!(!gave_up && ratio > 2.5 && ratio < limit, "4x: {ratio:.1}x");
+    let (ratio, gave_up) = rest_with_mocap_noise(30.0);
+    assert!(gave_up, "30x: never gave itself up");
+    assert!(ratio <= limit, "30x: tracked with the noise at {ratio:.1}x");
 }

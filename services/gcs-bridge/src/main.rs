@@ -30,6 +30,7 @@ use voliro_gcs_bridge::{
 };
 use voliro_runtime::faults::client::{new_fault_id, FaultClient};
 use voliro_runtime::prelude::*;
+use voliro_runtime::task::Runs;
 
 use interfaces::{
     ActuatorState, CommanderStatus, EstimatorStatus, FlightPhase, Health, HealthState, MocapPose,
@@ -405,7 +406,9 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     heard_ns: now_ns,
                     state: h.state,
                 };
-                if before.state != h.state && h.state == HealthState::Degraded {
+                if before.state != h.state
+                    && matches!(h.state, HealthState::Degraded | HealthState::InputRefused)
+                {
                     let detail = voliro_runtime::text::text(&h.detail);
                     out.extend(telemetry::status_text(
                         MavSeverity::MAV_SEVERITY_WARNING,
@@ -514,7 +517,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                     let present = s.heard_ns > 0;
                     let running = present
                         && now_ns.saturating_sub(s.heard_ns) < SILENT_AFTER_NS
-                        && matches!(s.state, HealthState::Running | HealthState::Degraded);
+                        && s.state.runs();
                     ServiceHealth {
                         present,
                         running,

@@ -9,7 +9,7 @@
 //!   taking off, in the air, landing).
 //! - TIMESYNC and PING: answers to the ground station's requests.
 //! - SYS_STATUS: one sensor bit per service (below): present once heard, enabled while it
-//!   runs, healthy unless it reports Degraded or has fallen silent; `errors_comm` is what the
+//!   runs, healthy unless it reports Degraded or InputRefused or has fallen silent; `errors_comm` is what the
 //!   bridge refused (saturating), `drop_rate_comm` the share of datagrams the flood guard
 //!   dropped in the last report period, in 0.01 %. Three bits are the vehicle's, not a
 //!   service's: PREARM_CHECK, healthy exactly while the commander's pre-arm checks pass (an arm

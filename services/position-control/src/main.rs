@@ -242,7 +242,9 @@ impl Task for PositionControl {
             (Some(sp), true) => {
                 self.report_blind(false, cycle, estimate.status);
                 let state = PositionState {
-                    stamp_ns: estimate.header.stamp_ns,
+                    // The integrator's time is the estimate's cycle, not a publication stamp
+                    // that a skewed clock could move.
+                    stamp_ns: estimate.header.cycle_stamp_ns,
                     position_m: vector(&estimate.position_m),
                     velocity_m_s: vector(&estimate.velocity_m_s),
                     attitude: quaternion(&estimate.attitude_q_wxyz),

@@ -235,6 +235,7 @@ pub fn generate(
         imu.push(ImuRecord {
             input: ImuInput {
                 stamp_ns: config.start_stamp_ns + offset_ns,
+                cycle_stamp_ns: config.start_stamp_ns + offset_ns,
                 gyro_rad_s: gyro,
                 accel_m_s2: accel,
             },

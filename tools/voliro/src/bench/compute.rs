@@ -111,6 +111,7 @@ fn estimator(config_dir: &Path, iterations: usize) -> anyhow::Result<Vec<Compute
     let level = UnitQuaternion::identity();
     let imu = |stamp_ns: u64| ImuInput {
         stamp_ns,
+        cycle_stamp_ns: stamp_ns,
         gyro_rad_s: Vector3::new(1e-4, -2e-4, 5e-5),
         accel_m_s2: Vector3::new(0.01, -0.02, -9.81),
     };

@@ -135,6 +135,8 @@ impl ImuReader {
                 line: row.line,
                 input: ImuInput {
                     stamp_ns,
+                    // A recording has no chain: each sample is its own cycle.
+                    cycle_stamp_ns: stamp_ns,
                     gyro_rad_s: Vector3::from(gyro),
                     accel_m_s2: Vector3::from(accel),
                 },

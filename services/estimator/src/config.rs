@@ -70,9 +70,6 @@ pub struct MocapNoiseConfig {
     pub adaptive_noise_poses: u32,
     /// A measured 1σ this many times the configured one is reported as degraded health.
     pub degraded_noise_ratio: f64,
-    /// A measured 1σ this many times the configured one is no noise: the filter has diverged
-    /// (Fault, and a re-initialisation from the poses).
-    pub diverged_noise_ratio: f64,
 }
 
 /// Pose of the mocap marker frame M in the body frame B.
@@ -216,7 +213,6 @@ impl Default for EstimatorConfig {
                 adaptive_noise: true,
                 adaptive_noise_poses: 20,
                 degraded_noise_ratio: 2.0,
-                diverged_noise_ratio: 10.0,
             },
             marker: MarkerConfig {
                 rotation_wxyz: [1.0, 0.0, 0.0, 0.0],
@@ -298,13 +294,6 @@ impl EstimatorConfig {
                     "must be finite and >= 1, got {}",
                     self.mocap.degraded_noise_ratio
                 ),
-            });
-        }
-        let diverged = self.mocap.diverged_noise_ratio;
-        if !(diverged.is_finite() && diverged > self.mocap.degraded_noise_ratio) {
-            return Err(ConfigError::Invalid {
-                key: "mocap.diverged_noise_ratio",
-                reason: format!("must be finite and > mocap.degraded_noise_ratio, got {diverged}"),
             });
         }
         if self.max_buffer_samples < 2 {

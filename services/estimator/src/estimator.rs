@@ -345,32 +345,6 @@ impl Estimator {
         }
     }
 
-    /// A measured mocap noise beyond `diverged_noise_ratio` times the configured one is no
-    /// noise: it is the innovations of a filter far from the truth, which the adaptive noise
-    /// would otherwise explain away, weighting out the very poses that should pull the state
-    /// back (IMU stamps skewed by 1 s once grew it to 24,000x while the vehicle flew 86 m off on
-    /// a drifting estimate). Fault, and a re-initialisation from the poses without the biases
-    /// it had learned; the noise measurement starts again from the configured values.
-    fn fault_if_noise_diverged(&mut self) {
-        if self.mode != Mode::Running {
-            return;
-        }
-        let ratio = self.mocap_noise_ratio();
-        if ratio <= self.config.mocap.diverged_noise_ratio {
-            return;
-        }
-        tracing::warn!(
-            ratio,
-            diverged_noise_ratio = self.config.mocap.diverged_noise_ratio,
-            "the mocap innovations are far beyond any noise: the filter has diverged: Fault, re-initialising from the poses"
-        );
-        self.bias_prior = None;
-        self.mode = Mode::Fault;
-        if let Some(monitor) = &mut self.mocap_noise {
-            monitor.restart();
-        }
-    }
-
     /// The measured mocap noise over the configured one, the larger of the two blocks (1σ).
     fn mocap_noise_ratio(&self) -> f64 {
         let [p, a] = self.mocap_variances();
@@ -736,9 +710,6 @@ impl Estimator {
                         }
                     }
                 }
-                // After the acquisition too: a candidate may complete on poses noisier than
-                // any that could be flown on.
-                self.fault_if_noise_diverged();
                 Ok(MocapOutcome::Fused(FusedPose {
                     mahalanobis_sq,
                     position_residual_m: residual.fixed_rows::<3>(0).into_owned(),
@@ -755,7 +726,6 @@ impl Estimator {
                 if let Some(monitor) = &mut self.mocap_noise {
                     monitor.observe(&stats);
                 }
-                self.fault_if_noise_diverged();
                 if self.mode == Mode::Acquiring {
                     // Not consistent with the candidate: start again from this pose.
                     tracing::info!(

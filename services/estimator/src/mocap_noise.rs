@@ -71,15 +71,6 @@ impl MocapNoiseMonitor {
         }
     }
 
-    /// Forgets every pose: the configured values again (after a divergence, whose
-    /// innovations were the filter's error, not the mocap's noise).
-    pub fn restart(&mut self) {
-        for block in &mut self.recent {
-            block.clear();
-        }
-        self.estimate = self.floor_var;
-    }
-
     /// The variances to use: the measured ones, not below the configured ones.
     pub fn variances(&self) -> [f64; 2] {
         self.estimate

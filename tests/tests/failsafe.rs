@@ -379,48 +379,82 @@ fn garbage_force_setpoints_for_one_and_five_seconds_crash_nothing() {
 
 /// Finite garbage on attitude-control's wrench for 1 s, on three seeds: refused by physics (the
 /// allocator's wrench guard: beyond twice the actuators' reach) and answered with the last
-/// command, open-loop, for the whole second; after 0.5 s the allocator reports `InputRefused`,
-/// which the commander takes as a process unhealthy (the wrench's producer), not as an actuator
-/// failure: it holds, and resumes the mission once the wrenches are plausible again (it lands if
-/// that lasts `unhealthy_hold_s`). Before interface v8 the refusal read as an actuator failure,
-/// and a refusal that cleared left the vehicle holding. Before that, the allocation flew the garbage it
-/// saturated: 1.35 m off and a crash (seed 7). Five seconds of it still crash: the last command
-/// held open-loop for 5 s is not flight (ARCHITECTURE.md, "Garbage refused by physics").
+/// command, open-loop, for 0.5 s; then the allocator reports `InputRefused`, which the
+/// commander takes as a process unhealthy (the wrench's producer), not as an actuator failure:
+/// it holds, and resumes the mission once the wrenches are plausible again (it lands if that
+/// lasts `unhealthy_hold_s`). Before interface v8 the refusal read as an actuator failure, and a
+/// refusal that cleared left the vehicle holding. Before that, the allocation flew the garbage it
+/// saturated: 1.35 m off and a crash (seed 7).
+///
+/// From the hold on, the allocator flies the commander's setpoint itself (`fallback.rs`): the
+/// last command held open-loop for 5 s had drifted the vehicle out of the mocap volume and
+/// crashed it (3 of 3 seeds); with the fallback the same 5 s hold within centimetres, and land.
 #[test]
-fn garbage_wrench_setpoints_for_one_second_crash_nothing() {
+fn garbage_wrench_setpoints_for_one_and_five_seconds_crash_nothing() {
     let config = config_copy("garbage-wrench");
-    let name = "hover-garbage-wrench-1s";
-    hover_with_garbage(&config, name, "allocator:control/wrench_setpoint", 1.0);
-    for seed in SEEDS {
-        let dir = scratch_dir(&format!("{name}-{seed}"));
-        let json = fly_with(&config, name, seed, &dir);
-        check_safe(name, &json);
-        // The drift of a second of the last command, open-loop: 0.11-0.25 m on these seeds.
-        let error_m = number(&json, "in_air_max_position_error_m");
-        eprintln!("{name} seed {seed}: {error_m} m");
-        assert!(error_m < 0.4, "{name} seed {seed}: {error_m} m: {json}");
-        let log = std::fs::read_to_string(dir.join("allocator.log")).unwrap();
-        assert!(
-            log.contains("far beyond what the actuators produce"),
-            "{name}"
-        );
-        let reaction = json["faults"][0]["reaction"].as_str().unwrap_or("");
-        assert!(
-            reaction.contains("Hold (process unhealthy)") && !reaction.contains("actuator"),
-            "{name}: {reaction}"
-        );
+    for for_s in [1.0, 5.0] {
+        let name = &format!("hover-garbage-wrench-{for_s}s");
+        hover_with_garbage(&config, name, "allocator:control/wrench_setpoint", for_s);
+        for seed in SEEDS {
+            garbage_wrenches_are_survived(&config, name, for_s, seed);
+        }
     }
 }
 
-/// Five seconds of garbage wrenches still crash the hover: the allocator holds its last command
-/// open-loop, the vehicle drifts out of the mocap volume and falls on a dead-reckoned estimate
-/// (ARCHITECTURE.md, "Garbage refused by physics"). What must not follow is the rotors running on
-/// the ground: the estimate cannot see the touchdown (it drifts tens of metres), so the IMU and
-/// the rotors' measured force do (`services/commander/src/flight/ground_contact.rs`). Before,
-/// seed 7 ran them at 600-1050 rad/s on the floor for the remaining 33 s of the run.
+fn garbage_wrenches_are_survived(config: &Path, name: &str, for_s: f64, seed: u64) {
+    let dir = scratch_dir(&format!("{name}-{seed}"));
+    let json = fly_with(config, name, seed, &dir);
+    check_safe(name, &json);
+    // Mostly the drift of the 0.5 s of the last command held open-loop before the fallback
+    // flies: 10-23 mm for 1 s, 13-30 mm for 5 s on these seeds (held open-loop for the whole
+    // second it was 0.11-0.25 m; for 5 s, a crash).
+    let error_m = number(&json, "in_air_max_position_error_m");
+    eprintln!("{name} seed {seed}: {error_m} m: {}", json["faults"]);
+    assert!(error_m < 0.06, "{name} seed {seed}: {error_m} m: {json}");
+    let log = std::fs::read_to_string(dir.join("allocator.log")).unwrap();
+    assert!(
+        log.contains("far beyond what the actuators produce"),
+        "{name}"
+    );
+    assert!(
+        log.contains("the allocator flies the commander's setpoint itself")
+            && log.contains("the fallback gives control back"),
+        "{name} seed {seed}: the fallback did not fly"
+    );
+    let reaction = json["faults"][0]["reaction"].as_str().unwrap_or("");
+    assert!(
+        reaction.contains("Hold (process unhealthy)") && !reaction.contains("actuator"),
+        "{name}: {reaction}"
+    );
+    if for_s > 2.0 {
+        // Longer than the commander's `unhealthy_hold_s`: it lands, and the fallback flies
+        // the landing.
+        assert!(
+            reaction.contains("Land (process unhealthy)"),
+            "{name}: {reaction}"
+        );
+        assert_eq!(json["ended_on_ground"], true, "{name} seed {seed}: {json}");
+    }
+}
+
+/// A fall on a dead-reckoned estimate: five seconds of garbage wrenches with the allocator's
+/// fallback switched off, so that it holds its last command open-loop, the vehicle drifts out
+/// of the mocap volume and falls (as it did before the fallback). What must not follow is the
+/// rotors running on the ground: the estimate cannot see the touchdown (it drifts tens of
+/// metres), so the IMU and the rotors' measured force do
+/// (`services/commander/src/flight/ground_contact.rs`). Before, seed 7 ran them at
+/// 600-1050 rad/s on the floor for the remaining 33 s of the run.
 #[test]
 fn a_fall_on_dead_reckoning_stops_the_rotors_on_the_ground_within_two_seconds() {
     let config = config_copy("garbage-wrench-5s");
+    let allocator = config.join("allocator.toml");
+    let text = std::fs::read_to_string(&allocator).unwrap();
+    assert!(text.contains("[fallback]\nenabled = true"));
+    std::fs::write(
+        &allocator,
+        text.replace("[fallback]\nenabled = true", "[fallback]\nenabled = false"),
+    )
+    .unwrap();
     let name = "hover-garbage-wrench-5s";
     hover_with_garbage(&config, name, "allocator:control/wrench_setpoint", 5.0);
     for seed in SEEDS {
@@ -444,11 +478,8 @@ fn a_fall_on_dead_reckoning_stops_the_rotors_on_the_ground_within_two_seconds() 
             "{name} seed {seed}: fell at {fell_s:?} s, rotors turned until {last_turning_s} s: {}",
             json["faults"]
         );
-        let Some(fell_s) = fell_s else {
-            // It did not fall on this seed: then it must have landed.
-            assert_eq!(json["ended_on_ground"], true, "{name} seed {seed}: {json}");
-            continue;
-        };
+        // Without the fallback it falls on every seed: a test of the detector must have a fall.
+        let fell_s = fell_s.unwrap_or_else(|| panic!("{name} seed {seed}: no fall: {json}"));
         assert!(
             last_turning_s - fell_s < 2.0,
             "{name} seed {seed}: the rotors turned {:.2} s after the fall",

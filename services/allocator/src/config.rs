@@ -56,6 +56,8 @@ pub struct AllocatorConfig {
     /// Refused wrenches are answered with the last command; after this long the allocator
     /// reports itself Degraded (the commander holds, then lands), s. > 0.
     pub refused_wrench_hold_s: f64,
+    /// What flies once wrenches have been refused that long (`fallback.rs`).
+    pub fallback: crate::fallback::FallbackConfig,
 }
 
 /// The allocation method (`method` in allocator.toml).
@@ -141,6 +143,7 @@ impl AllocatorConfig {
                 "must be finite and ≥ 1",
             ));
         }
+        self.fallback.validate()?;
         let h = self.refused_wrench_hold_s;
         if !(h.is_finite() && h > 0.0) {
             return Err(refuse("refused_wrench_hold_s", h, "must be finite and > 0"));

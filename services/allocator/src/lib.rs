@@ -10,6 +10,7 @@ pub mod bench;
 pub mod config;
 pub mod differential;
 pub mod effectiveness;
+pub mod fallback;
 pub mod monitor;
 pub mod produced;
 pub mod solver;

@@ -4,22 +4,27 @@
 //! judges the actuators (`monitor`): the rotor speeds the ESCs measure (`EscStatus`, once its
 //! telemetry stamp is set; else the simulator's `ActuatorState`) against the commands, and each
 //! tilt's fault flag, reading age and angle against its command; the allocation then goes
-//! without a failed rotor, and treats a stuck or faulted tilt as fixed.
+//! without a failed rotor, and treats a stuck or faulted tilt as fixed. Wrenches refused by
+//! physics for longer than the hold are replaced by the fallback's (`fallback.rs`): the
+//! commander's setpoint flown on the estimate.
 
 use std::time::Duration;
 
 use anyhow::Context;
+use nalgebra::Vector3;
+use voliro_allocator::fallback::{self, FallbackConfig, FallbackWrench, Plant};
 use voliro_allocator::{
-    produced_wrench, wrench_guard, Allocator, AllocatorConfig, Availability, DriveReport, Monitor,
-    MonitorState, ProducedWrench, RotorSpeeds, TiltReadings, WrenchGuard, WrenchLimits,
+    produced_wrench, wrench_guard, Allocation, Allocator, AllocatorConfig, Availability,
+    DriveReport, Monitor, MonitorState, ProducedWrench, RotorSpeeds, TiltReadings, WrenchGuard,
+    WrenchLimits,
 };
-use voliro_runtime::convert::{array, vector};
+use voliro_runtime::convert::{array, is_unit_quaternion, quaternion, vector};
 use voliro_runtime::prelude::*;
 use voliro_vehicle::{RotorGeometry, VehicleParams};
 
 use interfaces::{
-    ActuatorCommand, ActuatorState, AllocatorState, DriveFault, EscStatus, TiltState, Topic,
-    WrenchSetpoint, ALLOCATOR_FLOOR_HISTORY,
+    ActuatorCommand, ActuatorState, AllocatorState, DriveFault, EscStatus, EstimatorStatus,
+    PoseSetpoint, StateEstimate, TiltState, Topic, WrenchSetpoint, ALLOCATOR_FLOOR_HISTORY,
 };
 
 #[derive(clap::Parser)]
@@ -54,6 +59,14 @@ struct AllocatorTask {
     /// Refuses wrenches beyond the actuators' reach (`wrench_guard`).
     wrench_guard: WrenchGuard,
     wrench_limits: WrenchLimits,
+    /// What flies once wrenches have been refused for the hold (`fallback.rs`), on the
+    /// estimate and the commander's setpoint.
+    fallback: FallbackConfig,
+    plant: Plant,
+    estimates: Subscriber<StateEstimate>,
+    setpoints: Subscriber<PoseSetpoint>,
+    /// Whether the last cycle flew the fallback (for the log and health).
+    flying_fallback: bool,
 }
 
 impl Task for AllocatorTask {
@@ -63,6 +76,10 @@ impl Task for AllocatorTask {
         let cycle = wrench.header.cycle_stamp_ns;
         self.tilt_state.receive()?;
         self.esc_status.receive()?;
+        // Drained every cycle, so that the fallback finds this cycle's (published before the
+        // wrench it caused) when it is needed.
+        self.estimates.receive()?;
+        self.setpoints.receive()?;
         let drives = self.tilt_state.latest().copied();
         let measured = if drives.is_some() {
             // On hardware nobody publishes it; in a simulation with drivers it has the rotors.
@@ -147,8 +164,25 @@ impl Task for AllocatorTask {
                 .streak
                 .last_refusal
                 .unwrap_or("refused by physics");
-            return self.hold(wrench, &tilt, reason);
+            let fallback = self.fallback_wrench(cycle);
+            self.note_fallback(cycle, fallback.is_some());
+            let Some(fallback) = fallback else {
+                return self.hold(wrench, &tilt, reason);
+            };
+            return match self.allocator.allocate_next(
+                fallback.force_body_n,
+                fallback.moment_body_n_m,
+                &tilt,
+                self.last_command.as_ref(),
+            ) {
+                Ok(allocation) => {
+                    self.refused_wrenches += 1;
+                    self.publish(wrench, &allocation)
+                }
+                Err(e) => self.hold(wrench, &tilt, &e.to_string()),
+            };
         }
+        self.note_fallback(cycle, false);
         // The differential allocation starts from the last command (handed over on a swap or
         // restart with the rest of the state, so a successor computes the same increment).
         let allocation = match self.allocator.allocate_next(
@@ -160,6 +194,48 @@ impl Task for AllocatorTask {
             Ok(allocation) => allocation,
             Err(e) => return self.hold(wrench, &tilt, &e.to_string()),
         };
+        self.publish(wrench, &allocation)
+    }
+
+    /// A restarted attitude-control waits in lockstep for the last command (its measured
+    /// wrench): iceoryx2 delivers a topic's history only from inside the publisher.
+    fn on_idle(&mut self) -> Result<(), TaskError> {
+        self.command.update_connections()?;
+        Ok(())
+    }
+
+    fn rejected_inputs(&self) -> u64 {
+        self.measured.rejected()
+            + self.tilt_state.rejected()
+            + self.esc_status.rejected()
+            + self.estimates.rejected()
+            + self.setpoints.rejected()
+            + self.refused_wrenches
+    }
+
+    fn degraded(&self) -> Option<String> {
+        self.monitor.degraded_reason()
+    }
+
+    fn refusing_input(&self) -> Option<String> {
+        if self.flying_fallback {
+            return Some(format!(
+                "wrench setpoints refused by physics for longer than {} s: the allocator flies the commander's setpoint itself",
+                self.wrench_limits.hold_s
+            ));
+        }
+        self.wrench_guard.degraded().map(str::to_string)
+    }
+}
+
+impl AllocatorTask {
+    /// Publishes `allocation` as this cycle's command, and keeps it as the last.
+    fn publish(
+        &mut self,
+        wrench: &WrenchSetpoint,
+        allocation: &Allocation,
+    ) -> Result<Flow, TaskError> {
+        let cycle = wrench.header.cycle_stamp_ns;
         if allocation.wrench_saturated {
             tracing::debug!(
                 cycle_ns = cycle,
@@ -186,30 +262,77 @@ impl Task for AllocatorTask {
         Ok(Flow::Continue)
     }
 
-    /// A restarted attitude-control waits in lockstep for the last command (its measured
-    /// wrench): iceoryx2 delivers a topic's history only from inside the publisher.
-    fn on_idle(&mut self) -> Result<(), TaskError> {
-        self.command.update_connections()?;
-        Ok(())
+    /// The fallback's wrench for this cycle, once wrenches have been refused for the hold and
+    /// if the estimate and the commander's setpoint are current and usable; else None (the
+    /// last command is held). A disarmed setpoint (the commander disarms after a touchdown
+    /// or on the operator's kill, never otherwise) asks for no wrench: the rotors stop.
+    fn fallback_wrench(&self, cycle: u64) -> Option<FallbackWrench> {
+        if !self.fallback.enabled || self.wrench_guard.degraded().is_none() {
+            return None;
+        }
+        let max_age_ns = (self.fallback.input_max_age_s * 1e9) as u64;
+        let current = |stamp_ns: u64| cycle.saturating_sub(stamp_ns) <= max_age_ns;
+        let setpoint = self.setpoints.latest().filter(|s| {
+            current(s.header.cycle_stamp_ns) && is_unit_quaternion(&s.attitude_q_wxyz)
+        })?;
+        if setpoint.armed == 0 {
+            return Some(FallbackWrench {
+                force_body_n: Vector3::zeros(),
+                moment_body_n_m: Vector3::zeros(),
+            });
+        }
+        let estimate = self.estimates.latest().filter(|e| {
+            matches!(
+                e.status,
+                EstimatorStatus::Tracking
+                    | EstimatorStatus::MocapTimeout
+                    | EstimatorStatus::ImuDegraded
+            ) && current(e.header.cycle_stamp_ns)
+                && is_unit_quaternion(&e.attitude_q_wxyz)
+        })?;
+        let state = fallback::State {
+            position_m: vector(&estimate.position_m),
+            velocity_m_s: vector(&estimate.velocity_m_s),
+            attitude: quaternion(&estimate.attitude_q_wxyz),
+            body_rate_rad_s: vector(&estimate.body_rate_rad_s),
+        };
+        let reference = fallback::Reference {
+            position_m: vector(&setpoint.position_m),
+            velocity_m_s: vector(&setpoint.velocity_m_s),
+            acceleration_m_s2: vector(&setpoint.acceleration_m_s2),
+            attitude: quaternion(&setpoint.attitude_q_wxyz),
+            body_rate_rad_s: vector(&setpoint.body_rate_rad_s),
+        };
+        let wrench = fallback::wrench(&self.fallback, &self.plant, &state, &reference);
+        // Finite garbage in the setpoint or the estimate asks for a wrench beyond the
+        // actuators' reach, as garbage wrenches do: not flown either.
+        wrench_guard::within_reach(
+            &self.wrench_limits,
+            &wrench.force_body_n,
+            &wrench.moment_body_n_m,
+        )
+        .then_some(wrench)
     }
 
-    fn rejected_inputs(&self) -> u64 {
-        self.measured.rejected()
-            + self.tilt_state.rejected()
-            + self.esc_status.rejected()
-            + self.refused_wrenches
+    /// Logs the fallback's taking over and giving back.
+    fn note_fallback(&mut self, cycle: u64, flying: bool) {
+        if flying == std::mem::replace(&mut self.flying_fallback, flying) {
+            return;
+        }
+        if flying {
+            tracing::warn!(
+                cycle_ns = cycle,
+                refused_so_far = self.refused_wrenches,
+                "wrenches refused for longer than the hold: the allocator flies the commander's setpoint itself (fallback)"
+            );
+        } else {
+            tracing::info!(
+                cycle_ns = cycle,
+                refused_so_far = self.refused_wrenches,
+                "the fallback gives control back"
+            );
+        }
     }
-
-    fn degraded(&self) -> Option<String> {
-        self.monitor.degraded_reason()
-    }
-
-    fn refusing_input(&self) -> Option<String> {
-        self.wrench_guard.degraded().map(str::to_string)
-    }
-}
-
-impl AllocatorTask {
     /// A command carrying only this cycle's measured wrench (0 stamp: none).
     fn with_produced_wrench(&self) -> ActuatorCommand {
         match &self.produced {
@@ -409,6 +532,16 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             config.refused_wrench_hold_s,
         ),
         produced: None,
+        fallback: config.fallback.clone(),
+        plant: Plant {
+            mass_kg: vehicle.mass_kg,
+            inertia_kg_m2: vehicle.inertia(),
+            com_offset_m: vector(&vehicle.com_offset_m),
+            gravity_m_s2: voliro_vehicle::GRAVITY_M_S2,
+        },
+        estimates: bus.subscriber(interfaces::STATE_ESTIMATE, 4)?,
+        setpoints: bus.subscriber(interfaces::POSE_SETPOINT, 4)?,
+        flying_fallback: false,
     };
     run_swappable(
         &bus,

@@ -9,8 +9,8 @@
 //! A refused wrench is answered with the last command (the allocator's `hold`): the actuators
 //! keep doing what they did, never zero thrust. After `refused_wrench_hold_s` of refusals the
 //! allocator reports `InputRefused` with the reason (the wrench's producer is at fault, not an
-//! actuator), and the commander holds, then lands;
-//! the last command is held all along, as the allocator has nothing better to fly. After
+//! actuator), and the commander holds, then lands; the allocator flies that hold and landing
+//! itself, on the estimate (`fallback.rs`), since holding the last command is open-loop. After
 //! refusals a wrench is allocated again only once enough plausible ones came in a row
 //! (`voliro_runtime::plausibility`).
 
@@ -86,6 +86,15 @@ impl WrenchGuard {
             }
         }
     }
+}
+
+/// Whether a wrench is of the actuators' order (what the guard takes, cycle by cycle).
+pub fn within_reach(
+    limits: &WrenchLimits,
+    force_body_n: &Vector3<f64>,
+    moment_body_n_m: &Vector3<f64>,
+) -> bool {
+    refusal(limits, force_body_n, moment_body_n_m).is_none()
 }
 
 /// Why a wrench cannot be what attitude control meant, if it cannot.

@@ -10,6 +10,10 @@ last whole record: `--allow-cut` accepts that, otherwise a cut is an error.
 `--instances`: prints instead, for each channel, who published it in log order: one run per
 change of (instance_id, epoch), with its first and last cycle stamp and its message count, and
 for the health channel each reporting pid's last stamp (when each instance was last alive).
+
+`--health`: prints instead, for each process that reported health, the largest value each of its
+counters reached (rejected_inputs, duplicate_inputs, max_cycle_compute_us, ...), over all its
+instances.
 """
 import json
 import sys
@@ -45,10 +49,26 @@ def instances(path):
     print(json.dumps({"runs": runs, "last_health": last_health}))
 
 
+def health(path):
+    largest = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            decoded = json.loads(message.data)
+            if not ("pid" in decoded and "name" in decoded and "rejected_inputs" in decoded):
+                continue
+            counters = largest.setdefault(decoded["name"], {})
+            for key, value in decoded.items():
+                if isinstance(value, (int, float)) and not isinstance(value, bool) and key != "pid":
+                    counters[key] = max(counters.get(key, value), value)
+    print(json.dumps(largest))
+
+
 def main():
     path = sys.argv[1]
     if "--instances" in sys.argv[2:]:
         return instances(path)
+    if "--health" in sys.argv[2:]:
+        return health(path)
     allow_cut = "--allow-cut" in sys.argv[2:]
     counts = {}
     schemas = {}

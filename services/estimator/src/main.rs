@@ -22,6 +22,9 @@ struct EstimatorTask {
     /// A stream of refusals (a sensor fault, garbage) is logged once a second, with the count.
     imu_refusal_log: Throttle,
     refused_mocap: u64,
+    /// Lockstep: the stack clock is simulated time, and a message's publication stamp is its
+    /// cycle's. In real time it is `CLOCK_MONOTONIC` at publication.
+    lockstep: bool,
 }
 
 impl Task for EstimatorTask {
@@ -64,14 +67,22 @@ impl Task for EstimatorTask {
                 }
             }
         })?;
-        // Stamped at the cycle's instant (the IMU sample's, on the chain's clock), not with the
-        // sample's own stamps: a skewed sensor clock, which the estimator refuses, must not
-        // reach the consumers' time either (attitude-control's observer once waited 5 s for
-        // an actuator command of a cycle 1 s in the future, and stalled the lockstep). In
-        // lockstep the two are the same.
+        // Stamped when it is published, on the stack clock, never with the sample's own
+        // stamps: a skewed sensor clock, which the estimator refuses, must not reach the
+        // consumers' time (attitude-control's observer once waited 5 s for an actuator command
+        // of a cycle 1 s in the future, and stalled the lockstep). Nor with the cycle's
+        // instant in real time: on hardware that is the FC's sampling instant, tens of ms
+        // before the stack publishes, and the ESC bridge, which judges a command's age by the
+        // stamp the chain forwards, then refused every command as stale and the rotors never
+        // spun (every emulated-hardware flight of `tests/tests/hardware.rs`).
+        let stamp_ns = if self.lockstep {
+            imu.header.cycle_stamp_ns
+        } else {
+            voliro_runtime::clock::monotonic_ns()
+        };
         self.state.publish(
             bus::state_estimate(&self.estimator.estimate()),
-            imu.header.cycle_stamp_ns,
+            stamp_ns,
             imu.header.cycle_stamp_ns,
         )?;
         Ok(Flow::Continue)
@@ -123,6 +134,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
         refused_imu: 0,
         imu_refusal_log: Throttle::default(),
         refused_mocap: 0,
+        lockstep: args.service.lockstep_wait().is_some(),
     };
     // Every IMU sample is integrated: a skipped one would be a gap in the state.
     let options = RunOptions {

@@ -385,6 +385,9 @@ pub struct Flight {
     /// Before the first arm, where the vehicle would arm: the newest Tracking estimate on the
     /// ground (not handed over: a successor finds it again within a cycle, or has armed).
     ground_fix_m: Option<Vector3<f64>>,
+    /// Actuator failures this instance has seen clear in a failsafe hold and resumed from (not
+    /// handed over: a successor counts again). Beyond `MAX_ACTUATOR_RESUMES` it lands.
+    actuator_resumes: u32,
 }
 
 /// The pre-arm verdict while armed.
@@ -423,6 +426,7 @@ impl Flight {
             last_step_ns: None,
             offboard: None,
             operator_flown: false,
+            actuator_resumes: 0,
             ground_fix_m: None,
         }
     }

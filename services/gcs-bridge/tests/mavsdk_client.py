@@ -100,6 +100,10 @@ def main():
         wait_for("1 m up", lambda: telemetry.position_velocity_ned().position.down_m
                  < ground_down_m - 0.95, 20.0)
         steps.ran("climbed", ground_down_m=ground_down_m)
+        # The take-off ends in a hold once its profile is flown (the last centimetres come
+        # slowly): wait for it, as a MAVSDK user would, rather than for a fixed time (a second
+        # once fell short under load, and offboard then started from TAKEOFF).
+        wait_for("hold after the take-off", lambda: telemetry.flight_mode().name == "HOLD", 10.0)
         time.sleep(1.0)
         if args.set_param:
             name, value = args.set_param[0], float(args.set_param[1])

@@ -9,6 +9,10 @@ use super::{
     seconds, Cause, Contact, EstimateQuality, EstimateView, Flight, Observation, Phase, Transition,
 };
 
+/// How many times in a flight an actuator failure that cleared in its failsafe hold resumes
+/// the mission; the next one lands, as one that does not clear within `actuator_failure_hold_s`.
+pub(super) const MAX_ACTUATOR_RESUMES: u32 = 3;
+
 /// The phases in which the vehicle follows a reference that a failsafe interrupts with a hold.
 fn flying_a_reference(phase: Phase) -> bool {
     matches!(
@@ -130,10 +134,32 @@ impl Flight {
         seen: &Observation,
         transitions: &mut Vec<Transition>,
     ) {
+        let (phase, cause) = (self.state.phase, self.state.cause);
         let Some(what) = &seen.actuator_failed else {
+            // The allocator uses an actuator again only after it has been healthy for its
+            // readmission time (a tilt drive that lost one answer to a latency spike, a rotor
+            // whose speed came back). Holding on for ever after that ended the flight in a
+            // hold: every emulated-hardware hover that lost one serial answer. A vehicle whose
+            // actuators keep failing lands instead.
+            if phase == Phase::Hold && cause == Cause::ActuatorFailed {
+                if self.actuator_resumes < MAX_ACTUATOR_RESUMES {
+                    self.actuator_resumes += 1;
+                    transitions.push(self.resume(
+                        now_ns,
+                        "the actuators are healthy again: the mission resumes".into(),
+                    ));
+                } else {
+                    transitions.push(self.land(
+                        now_ns,
+                        Cause::ActuatorFailed,
+                        format!(
+                            "the actuators failed and recovered {MAX_ACTUATOR_RESUMES} times: landing"
+                        ),
+                    ));
+                }
+            }
             return;
         };
-        let (phase, cause) = (self.state.phase, self.state.cause);
         let in_phase_s = seconds(now_ns.saturating_sub(self.state.phase_start_ns));
         match phase {
             p if flying_a_reference(p) => transitions.push(self.hold(

@@ -259,6 +259,35 @@ fn an_actuator_failure_holds_then_lands() {
     assert_eq!((out.phase, out.cause), (Phase::Land, Cause::ActuatorFailed));
 }
 
+/// An actuator failure that clears (the allocator uses it again) resumes the mission from its
+/// hold, three times in a flight; the fourth lands.
+#[test]
+fn an_actuator_failure_that_clears_resumes_the_mission_three_times_then_lands() {
+    let mut f = flight(0.0);
+    fly(&mut f, 0, 6_000 * MS, |_| EstimateQuality::Usable);
+    let mut now = 6_000 * MS;
+    for round in 0..4 {
+        let mut seen = on_track(f.sample(now).position_m, now, EstimateQuality::Usable);
+        seen.actuator_failed = Some("allocator: tilt 1 fixed".into());
+        now += MS;
+        let (out, _) = f.step(now, &seen);
+        assert_eq!((out.phase, out.cause), (Phase::Hold, Cause::ActuatorFailed));
+        seen.actuator_failed = None;
+        seen.estimate.as_mut().unwrap().cycle_stamp_ns = now + 1_000 * MS;
+        now += 1_001 * MS;
+        let (out, _) = f.step(now, &seen);
+        if round < 3 {
+            assert_eq!(
+                (out.phase, out.cause),
+                (Phase::Mission, Cause::None),
+                "{round}"
+            );
+        } else {
+            assert_eq!((out.phase, out.cause), (Phase::Land, Cause::ActuatorFailed));
+        }
+    }
+}
+
 fn command(f: &mut Flight, now_ns: u64, kind: GcsCommandKind, at: Vector3<f64>) -> Answer {
     command_with(f, now_ns, OperatorCommand::new(kind), at)
 }

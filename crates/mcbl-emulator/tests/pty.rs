@@ -125,7 +125,16 @@ fn a_late_answer_holds_the_line_and_every_answer_is_recorded_with_its_timing() {
     port.write_all(b"POS\rGTYP\r").unwrap();
     assert_eq!(read_lines(&mut port, 2), vec!["0", "MCBL 3002 S RS"]);
     assert!(!emulator.has_fault("solo", FaultKind::LateAnswer).unwrap());
-    let answers = emulator.answers("solo").unwrap();
+    // The emulator records an answer once it has written it: the host may read the bytes
+    // before the record is in. Wait for it (a condition, not a time).
+    let start = Instant::now();
+    let answers = loop {
+        let answers = emulator.answers("solo").unwrap();
+        if answers.len() >= 2 || start.elapsed() > Duration::from_secs(10) {
+            break answers;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
     let requests: Vec<_> = answers
         .iter()
         .map(|a| a.request.as_ref().map(|f| f.command.clone()))

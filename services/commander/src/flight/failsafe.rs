@@ -352,6 +352,26 @@ impl Flight {
             .observe(seen.inertial.as_ref(), free_flight)
     }
 
+    /// While `judged`, how long the inertial view has shown the vehicle at rest with at least
+    /// `threshold` of its weight carried by something, s; None, and the count restarts,
+    /// otherwise. One count serves the blind touchdown and the blind crash: a step watches
+    /// one or the other (Land or not).
+    fn resting_for(
+        &mut self,
+        now_ns: u64,
+        judged: bool,
+        contact: Option<Contact>,
+        threshold: f64,
+    ) -> Option<(Contact, f64)> {
+        let resting = contact.filter(|c| judged && c.at_rest && c.support_fraction >= threshold);
+        let Some(c) = resting else {
+            self.resting_since_ns = None;
+            return None;
+        };
+        let since_ns = *self.resting_since_ns.get_or_insert(now_ns);
+        Some((c, seconds(now_ns - since_ns)))
+    }
+
     /// A landing the estimate cannot judge (dead reckoning, a stall, no estimate: the blind
     /// descent) has touched down when the IMU and the rotors show the vehicle at rest with
     /// something carrying `touchdown_support_fraction` of its weight, for `touchdown_s`. Before,
@@ -371,13 +391,9 @@ impl Flight {
             return;
         };
         let judged = self.state.armed && quality != EstimateQuality::Usable;
-        let resting = contact.filter(|c| judged && c.at_rest && c.support_fraction >= threshold);
-        let Some(c) = resting else {
-            self.resting_since_ns = None;
+        let Some((c, resting_s)) = self.resting_for(now_ns, judged, contact, threshold) else {
             return;
         };
-        let since_ns = *self.resting_since_ns.get_or_insert(now_ns);
-        let resting_s = seconds(now_ns - since_ns);
         if resting_s >= self.config.touchdown_s {
             self.resting_since_ns = None;
             let why = format!(
@@ -413,13 +429,9 @@ impl Flight {
             && self.state.in_air
             && self.state.phase != Phase::Takeoff
             && quality != EstimateQuality::Usable;
-        let lying = contact.filter(|c| judged && c.at_rest && c.support_fraction >= threshold);
-        let Some(c) = lying else {
-            self.resting_since_ns = None;
+        let Some((c, lying_s)) = self.resting_for(now_ns, judged, contact, threshold) else {
             return;
         };
-        let since_ns = *self.resting_since_ns.get_or_insert(now_ns);
-        let lying_s = seconds(now_ns - since_ns);
         if lying_s >= self.config.crash_detect_s {
             self.resting_since_ns = None;
             let why = format!(

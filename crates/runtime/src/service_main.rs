@@ -11,6 +11,7 @@ pub fn service_main<A: clap::Parser, E: Display>(
 ) -> ExitCode {
     // Before anything starts a thread, so that every thread inherits it.
     let scheduling = crate::realtime::apply_from_env();
+    crate::task::latch_termination_signals();
     let args = A::parse();
     crate::logging::init_tracing(name);
     match scheduling {

@@ -146,17 +146,56 @@ pub struct RunSummary {
 
 static SHUTDOWN: AtomicBool = AtomicBool::new(false);
 
-/// True once SIGINT or SIGTERM has arrived (latched: iceoryx2's handler reports each signal
-/// once).
+/// True once SIGINT or SIGTERM has arrived (latched).
 pub fn shutdown_requested() -> bool {
+    latch_termination_signals();
     if SHUTDOWN.load(Ordering::Relaxed) {
         return true;
     }
+    // A signal that came before the latch was installed went to iceoryx2's handler.
     if SignalHandler::termination_requested() {
         SHUTDOWN.store(true, Ordering::Relaxed);
         return true;
     }
     false
+}
+
+extern "C" fn latch_shutdown(_signal: libc::c_int) {
+    // An atomic store is async-signal-safe.
+    SHUTDOWN.store(true, Ordering::Relaxed);
+}
+
+/// SIGINT and SIGTERM latch [`shutdown_requested`] in a handler of their own. iceoryx2's
+/// handler keeps one slot, the last signal of a dozen it captures, SIGCONT among them; a
+/// supervisor and systemd both send SIGCONT right after SIGTERM (so that a stopped process can
+/// handle it), and the two pending together are delivered SIGTERM first: SIGCONT then
+/// overwrote the request, and the process ran on until it was killed (the simulator of an
+/// emulated-hardware run, 5 of 10 times). iceoryx2 installs its handlers the first time it is
+/// used, so it is made to now, and these two are taken over after it. Called by
+/// [`crate::service_main`]; idempotent.
+pub fn latch_termination_signals() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if SignalHandler::termination_requested() {
+            SHUTDOWN.store(true, Ordering::Relaxed);
+        }
+        for signal in [libc::SIGINT, libc::SIGTERM] {
+            // SAFETY: a zeroed sigaction with a handler that only stores an atomic; flags 0, as
+            // iceoryx2 registers its own (no SA_RESTART: a blocking call returns EINTR).
+            unsafe {
+                let mut action: libc::sigaction = std::mem::zeroed();
+                action.sa_sigaction = latch_shutdown as *const () as usize;
+                libc::sigemptyset(&mut action.sa_mask);
+                if libc::sigaction(signal, &action, std::ptr::null_mut()) != 0 {
+                    tracing::warn!(
+                        signal,
+                        error = %std::io::Error::last_os_error(),
+                        "cannot install the termination latch: iceoryx2's handler stays"
+                    );
+                }
+            }
+        }
+    });
 }
 
 /// What a [`CycleHook`] decides about one trigger sample.

@@ -58,6 +58,49 @@ fn two_runs_fly_in_parallel_with_their_own_plants_and_merge_into_the_same_table(
         "{rmse}"
     );
     assert_eq!(number(rmse, "max"), ra.max(rb));
+    // The worst runs, worst first, each with the command that re-flies it alone; the worst
+    // one re-flown, giving the same record, with a figure of its worst moment.
+    let worst = summary["worst_runs"].as_array().expect("worst_runs");
+    assert_eq!(worst.len(), 2, "{summary}");
+    let (ea, eb) = (
+        number(&a, "position_max_error_m"),
+        number(&b, "position_max_error_m"),
+    );
+    let worst_seed = if ea >= eb { 5 } else { 6 };
+    assert_eq!(worst[0]["seed"], worst_seed, "{summary}");
+    assert_eq!(summary["worst_seed"], worst_seed, "{summary}");
+    let worst_record = if worst_seed == 5 { &a } else { &b };
+    assert_eq!(
+        worst[0]["position_max_error_at_s"],
+        worst_record["position_max_error_at_s"]
+    );
+    let at_s = number(worst_record, "position_max_error_at_s");
+    assert!(
+        (number(worst_record, "scored_start_s")..=number(worst_record, "scored_end_s"))
+            .contains(&at_s),
+        "{worst_record}"
+    );
+    let replays: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("worst/replays.json")).expect("replays.json"),
+    )
+    .expect("JSON");
+    let first = &replays[0];
+    assert_eq!(first["seed"], worst_seed, "{replays}");
+    assert_eq!(first["reflown_identical"], true, "{replays}");
+    assert!(first["problem"].is_null(), "{replays}");
+    let plot = std::path::PathBuf::from(first["plot"].as_str().expect("a plot"));
+    let png = std::fs::read(&plot).expect("the worst moment's figure");
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 10_000,
+        "{}",
+        plot.display()
+    );
+    let command = first["command"].as_str().expect("command");
+    assert!(
+        command.contains("sim hover --montecarlo ")
+            && command.contains(&format!("--seed {worst_seed} ")),
+        "{command}"
+    );
     // The same records merged from their files give the same summary.
     let files = [out.join("runs/5.json"), out.join("runs/6.json")];
     let merged = json_of(&voliro_with_config(

@@ -478,8 +478,15 @@ fn run_monte_carlo(
         };
         let records = montecarlo::fly(&set, tag)?;
         let title = format!("{tag} ({})", dir.display());
-        println!("{}", montecarlo::write_summary(&out_dir, &title, &records)?);
-        summaries.push(montecarlo::aggregate::summarize(&records));
+        let summary = montecarlo::aggregate::summarize(&records);
+        println!("{}", montecarlo::write_summary(&out_dir, &title, &summary)?);
+        let replays = montecarlo::replay::replay_worst(&set, &records, &summary);
+        let path = out_dir.join("worst").join("replays.json");
+        std::fs::create_dir_all(out_dir.join("worst"))?;
+        std::fs::write(&path, serde_json::to_string_pretty(&replays)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!("{}", montecarlo::replay::text(&replays));
+        summaries.push(summary);
     }
     if json {
         println!("{}", serde_json::to_string(&summaries)?);

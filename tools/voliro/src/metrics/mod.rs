@@ -136,6 +136,9 @@ pub struct FlightMetrics {
     pub max_pitch_deg: f64,
     /// Unwrapped truth pitch at the last scored cycle (≈ 0 after a flip and return).
     pub final_pitch_deg: f64,
+    /// Time of the scored cycle with the largest ‖p_gt − p_sp‖ (the first, on a tie): where a
+    /// Monte-Carlo table's worst run is plotted.
+    pub position_max_error_at_s: f64,
 }
 
 impl FlightMetrics {
@@ -205,6 +208,7 @@ pub fn compute(log: &FlightLog) -> Result<FlightMetrics, MetricsError> {
     let mut min_altitude_m = f64::INFINITY;
     let (mut saturated, mut max_pitch_deg, mut final_pitch_deg) = (0_usize, 0.0_f64, 0.0);
     let (mut start_s, mut end_s) = (f64::NAN, f64::NAN);
+    let mut pos_max_at_s = f64::NAN;
     for sp in log.setpoint.iter().filter(|r| r.scored) {
         let t_s = sp.t_s;
         let ti = truth_index.row(t_s)?;
@@ -222,7 +226,10 @@ pub fn compute(log: &FlightLog) -> Result<FlightMetrics, MetricsError> {
         let pos_err = (p_gt - p_sp).norm();
         let att_err = angle_between_deg(&q_sp, &q_gt);
         pos_sq += pos_err * pos_err;
-        pos_max = pos_max.max(pos_err);
+        if n == 0 || pos_err > pos_max {
+            pos_max = pos_err;
+            pos_max_at_s = t_s;
+        }
         att_sq += att_err * att_err;
         att_max = att_max.max(att_err);
         est_pos_sq += (p_est - p_gt).norm_squared();
@@ -290,5 +297,6 @@ pub fn compute(log: &FlightLog) -> Result<FlightMetrics, MetricsError> {
         rotor_saturation_fraction: saturated as f64 / n as f64,
         max_pitch_deg,
         final_pitch_deg,
+        position_max_error_at_s: pos_max_at_s,
     })
 }

@@ -103,6 +103,8 @@ fn constant_offsets_give_their_rmse() {
         "{m:?}"
     );
     assert!(close(m.scored_start_s, 0.0205, 1e-15) && close(m.scored_end_s, 0.0965, 1e-15));
+    // Every scored cycle is 3 cm off: the first of them (not an unscored one, 9 m off).
+    assert_eq!(m.position_max_error_at_s, m.scored_start_s, "{m:?}");
     assert!(!m.crashed);
     assert_eq!(m.rotor_saturation_fraction, 0.0);
 }
@@ -128,6 +130,8 @@ fn rmse_is_not_the_mean() {
         "{m:?}"
     );
     assert!(close(m.position_max_error_m, 0.04, 1e-15), "{m:?}");
+    // The first of the equal largest errors: cycle 1, not a later one.
+    assert_eq!(m.position_max_error_at_s, 1e-3, "{m:?}");
 }
 
 #[test]

@@ -9,7 +9,7 @@ use serde_json::Value;
 
 /// Fields of `voliro sim --json` that are not a measure of the flight (times, counts of the
 /// window, identities), left out of the table.
-const NOT_METRICS: [&str; 11] = [
+const NOT_METRICS: [&str; 12] = [
     "seed",
     "sim_time_s",
     "wall_time_s",
@@ -21,7 +21,11 @@ const NOT_METRICS: [&str; 11] = [
     "scored_end_s",
     "in_air_cycles",
     "final_pitch_deg",
+    "position_max_error_at_s",
 ];
+
+/// How many of the worst runs the summary lists, each with the command that re-flies it.
+pub const WORST_RUNS_LISTED: usize = 3;
 
 /// Shown first, in this order; the other metrics follow alphabetically.
 const HEADLINE: [&str; 4] = [
@@ -68,9 +72,60 @@ pub struct Summary {
     /// Runs that did not fly to the end (a process failed, the lockstep stalled): no metrics.
     pub failed: usize,
     pub failed_seeds: Vec<u64>,
-    /// The seed with the largest `position_max_error_m` (a crash or failure counts as worse).
+    /// The seed of the worst run: the first of [`Summary::worst_runs`] (a failure counts as
+    /// worse than a crash, a crash as worse than any error).
     pub worst_seed: Option<u64>,
+    /// The worst runs, worst first: those that failed, then those that crashed, then by
+    /// `position_max_error_m`; at most [`WORST_RUNS_LISTED`].
+    pub worst_runs: Vec<WorstRun>,
     pub metrics: Vec<MetricSummary>,
+}
+
+/// One of the worst runs of a set.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WorstRun {
+    pub seed: u64,
+    /// `failed`, `crashed` or `flown`.
+    pub outcome: &'static str,
+    /// None for a run that did not fly to the end.
+    pub position_max_error_m: Option<f64>,
+    /// When that error was reached, s of simulated time.
+    pub position_max_error_at_s: Option<f64>,
+}
+
+/// The worst runs of `records`, worst first (see [`Summary::worst_runs`]).
+fn worst_runs(records: &[Value]) -> Vec<WorstRun> {
+    let mut runs: Vec<(u8, f64, WorstRun)> = records
+        .iter()
+        .map(|r| {
+            let error_m = r["position_max_error_m"].as_f64();
+            let (rank, outcome) = if r.get("failed").is_some() {
+                (0, "failed")
+            } else if r["crashed"].as_bool() == Some(true) {
+                (1, "crashed")
+            } else {
+                (2, "flown")
+            };
+            let run = WorstRun {
+                seed: seed_of(r),
+                outcome,
+                position_max_error_m: error_m,
+                position_max_error_at_s: r["position_max_error_at_s"].as_f64(),
+            };
+            (rank, error_m.unwrap_or(f64::INFINITY), run)
+        })
+        .collect();
+    // Within a rank the largest error first; a NaN error counts as the largest.
+    runs.sort_by(|a, b| {
+        let error = |e: f64| if e.is_nan() { f64::INFINITY } else { e };
+        a.0.cmp(&b.0)
+            .then(error(b.1).total_cmp(&error(a.1)))
+            .then(a.2.seed.cmp(&b.2.seed))
+    });
+    runs.into_iter()
+        .take(WORST_RUNS_LISTED)
+        .map(|(_, _, run)| run)
+        .collect()
 }
 
 fn seed_of(record: &Value) -> u64 {
@@ -132,17 +187,7 @@ pub fn summarize(records: &[Value]) -> Summary {
             })
         })
         .collect();
-    let worst_seed = failed
-        .first()
-        .map(|r| seed_of(r))
-        .or_else(|| crashed.first().copied())
-        .or_else(|| {
-            flown
-                .iter()
-                .filter_map(|r| Some((r["position_max_error_m"].as_f64()?, seed_of(r))))
-                .max_by(|a, b| a.0.total_cmp(&b.0))
-                .map(|(_, s)| s)
-        });
+    let worst_runs = worst_runs(records);
     Summary {
         scenario,
         runs: records.len(),
@@ -151,7 +196,8 @@ pub fn summarize(records: &[Value]) -> Summary {
         crashed_seeds: crashed,
         failed: failed.len(),
         failed_seeds: failed.iter().map(|r| seed_of(r)).collect(),
-        worst_seed,
+        worst_seed: worst_runs.first().map(|w| w.seed),
+        worst_runs,
         metrics,
     }
 }
@@ -187,6 +233,20 @@ pub fn table(title: &str, s: &Summary) -> String {
             cell(m.p95),
             cell(m.max),
             m.worst_seed
+        ));
+    }
+    if s.worst_runs.is_empty() {
+        return out;
+    }
+    out.push_str("\nWorst runs, worst first:\n\n| seed | outcome | position_max_error_m | at_s |\n|---|---|---|---|\n");
+    for w in &s.worst_runs {
+        out.push_str(&format!(
+            "| {} | {} | {} | {} |\n",
+            w.seed,
+            w.outcome,
+            w.position_max_error_m.map_or("-".into(), cell),
+            w.position_max_error_at_s
+                .map_or("-".into(), |t| format!("{t:.3}")),
         ));
     }
     out
@@ -242,8 +302,21 @@ mod tests {
         assert_eq!((s.runs, s.flown, s.crashed, s.failed), (5, 4, 1, 1));
         assert_eq!(s.crashed_seeds, vec![3]);
         assert_eq!(s.failed_seeds, vec![4]);
-        // A run that did not fly is the worst of all.
+        // A run that did not fly is the worst of all, then a crash, then the largest error.
         assert_eq!(s.worst_seed, Some(4));
+        let worst: Vec<(u64, &str, Option<f64>)> = s
+            .worst_runs
+            .iter()
+            .map(|w| (w.seed, w.outcome, w.position_max_error_m))
+            .collect();
+        assert_eq!(
+            worst,
+            [
+                (4, "failed", None),
+                (3, "crashed", Some(0.020)),
+                (2, "flown", Some(0.030))
+            ]
+        );
         let names: Vec<&str> = s.metrics.iter().map(|m| m.metric.as_str()).collect();
         assert_eq!(
             names,
@@ -269,6 +342,7 @@ mod tests {
             text.contains("1 crashed (seeds 3), 1 failed (seeds 4)"),
             "{text}"
         );
+        assert!(text.contains("| 2 | flown | 0.03000 | - |"), "{text}");
     }
 
     #[test]

@@ -3,10 +3,12 @@
 //! stack in its own namespace: a child `voliro sim <scenario> --montecarlo FILE --seed S --json`,
 //! itself a self-contained command (a batch engine can run it: README, "Monte-Carlo runs").
 //! The per-run JSON records are summarised into one table ([`aggregate`]), here or from files
-//! (`voliro sim --merge FILES...`).
+//! (`voliro sim --merge FILES...`); the worst runs get the command that re-flies each alone, and
+//! the worst a figure of its worst moment ([`replay`]).
 
 pub mod aggregate;
 pub mod draw;
+pub mod replay;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -172,12 +174,15 @@ pub fn read_records(files: &[PathBuf]) -> anyhow::Result<Vec<Value>> {
 }
 
 /// Writes the set's summary next to its records and returns its table.
-pub fn write_summary(out_dir: &Path, title: &str, records: &[Value]) -> anyhow::Result<String> {
-    let summary = aggregate::summarize(records);
+pub fn write_summary(
+    out_dir: &Path,
+    title: &str,
+    summary: &aggregate::Summary,
+) -> anyhow::Result<String> {
     let path = out_dir.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
+    std::fs::write(&path, serde_json::to_string_pretty(summary)?)
         .with_context(|| format!("cannot write {}", path.display()))?;
-    let table = aggregate::table(title, &summary);
+    let table = aggregate::table(title, summary);
     std::fs::write(out_dir.join("summary.md"), &table)?;
     Ok(table)
 }

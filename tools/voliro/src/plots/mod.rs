@@ -182,6 +182,83 @@ pub fn plot_position(log: &FlightLog, path: &Path) -> Result<(), PlotError> {
     figure(path, (1200, 900), "Position (NED)", (3, 1), t_range, panels)
 }
 
+/// The worst moment of a flight: position truth against setpoint (x, y, z), the error's norm,
+/// and the commanded tilts, over `t_s ± half_window_s` (within the log), for a Monte-Carlo
+/// set's worst run. The title names the error and its instant.
+pub fn plot_moment(
+    log: &FlightLog,
+    at_s: f64,
+    half_window_s: f64,
+    error_m: f64,
+    path: &Path,
+) -> Result<(), PlotError> {
+    if log.ground_truth.is_empty() {
+        return Err(PlotError::NoData {
+            figure: "worst moment",
+            stream: "ground_truth",
+        });
+    }
+    let (lo, hi) = (at_s - half_window_s, at_s + half_window_s);
+    let inside = |t: f64| (lo..=hi).contains(&t);
+    let truth: Vec<&_> = log.ground_truth.iter().filter(|r| inside(r.t_s)).collect();
+    let setpoint: Vec<&_> = log.setpoint.iter().filter(|r| inside(r.t_s)).collect();
+    let mut panels: Vec<(String, Vec<Line>)> = ["x [m]", "y [m]", "z [m] (down)"]
+        .iter()
+        .enumerate()
+        .map(|(axis, label)| {
+            let lines = vec![
+                line(
+                    "truth",
+                    MEASURED,
+                    false,
+                    truth.iter().map(|r| (r.t_s, r.position_m[axis])).collect(),
+                ),
+                line(
+                    "setpoint",
+                    REFERENCE,
+                    true,
+                    setpoint
+                        .iter()
+                        .map(|r| (r.t_s, r.position_m[axis]))
+                        .collect(),
+                ),
+            ];
+            (label.to_string(), lines)
+        })
+        .collect();
+    // The error at each setpoint row, against the truth row of the same cycle (the newest at
+    // or before it), as the metrics pair them.
+    let error: Vec<(f64, f64)> = setpoint
+        .iter()
+        .filter_map(|sp| {
+            let k = log.ground_truth.partition_point(|r| r.t_s <= sp.t_s);
+            let gt = log.ground_truth.get(k.checked_sub(1)?)?;
+            let d: f64 = (0..3)
+                .map(|i| (gt.position_m[i] - sp.position_m[i]).powi(2))
+                .sum();
+            Some((sp.t_s, d.sqrt()))
+        })
+        .collect();
+    panels.push((
+        "‖p − p_sp‖ [m]".into(),
+        vec![line("error", MEASURED, false, error)],
+    ));
+    let tilts = (0..6)
+        .map(|i| {
+            let points = log
+                .actuators
+                .iter()
+                .filter(|r| inside(r.t_s))
+                .map(|r| (r.t_s, r.commanded_tilt_rad[i].to_degrees()))
+                .collect();
+            line(&format!("α{}", i + 1), ROTOR_COLORS[i], false, points)
+        })
+        .collect();
+    panels.push(("commanded tilt [°]".into(), tilts));
+    let title = format!("Worst moment: {error_m:.4} m at {at_s:.3} s");
+    figure(path, (1200, 1400), &title, (5, 1), (lo, hi), panels)
+}
+
 /// Unwrapped zxy Euler angles in degrees, as [roll φ, pitch θ, yaw ψ] series.
 fn euler_series_deg(
     stream: &'static str,

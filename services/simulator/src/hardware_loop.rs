@@ -26,6 +26,7 @@ use voliro_simulator::hardware::{
     parse_mixer_file, EmulatedHardware, EmulatedHardwareConfig, EmulatedVehicle, HardwareReport,
     HardwareSetup, Observation, TruthAwaitingCycle,
 };
+use voliro_simulator::latency::LatencyHistogram;
 use voliro_simulator::{SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
 
@@ -37,7 +38,7 @@ use crate::{Args, MissionEnd};
 pub struct HardwareRun {
     pub steps: u64,
     pub wall_time_s: f64,
-    pub latencies_us: Vec<f64>,
+    pub latency: LatencyHistogram,
     pub hardware: HardwareReport,
     /// The emulated devices, still up: see [`keep_powered_until_stopped`].
     pub devices: EmulatedHardware,
@@ -199,7 +200,7 @@ pub fn run(
     let period = Duration::from_nanos(config.imu_period_ns());
     // When each recent sample left for the flight controller, to measure the chain's latency.
     let mut sent: VecDeque<(u64, Instant)> = VecDeque::new();
-    let mut latencies_us = Vec::new();
+    let mut latency = LatencyHistogram::new(config.imu_period_ns() as f64 * 1e-3);
     let mut refused_commands = 0u64;
     let mut first_tick = true;
     run_paced(&bus, period, || {
@@ -232,7 +233,7 @@ pub fn run(
                 .iter()
                 .find(|(t, _)| cycle.is_some_and(|c| c.abs_diff(*t) < half_period))
             {
-                latencies_us.push(at.elapsed().as_secs_f64() * 1e6);
+                latency.record(at.elapsed().as_secs_f64() * 1e6);
             }
         })?;
         let input = hw.command(&sim.actuators(), Instant::now());
@@ -276,7 +277,7 @@ pub fn run(
     Ok(HardwareRun {
         steps: sim.time_ns() / config.imu_period_ns(),
         wall_time_s: flight_start.elapsed().as_secs_f64(),
-        latencies_us,
+        latency,
         hardware: report,
         devices: hw,
     })

@@ -22,6 +22,7 @@ pub mod fault_desk;
 pub mod faults;
 pub mod ground;
 pub mod hardware;
+pub mod latency;
 pub mod model;
 pub mod rotor_aero;
 pub mod sensor_errors;

@@ -12,6 +12,7 @@ use anyhow::Context;
 use voliro_runtime::convert::{array, wxyz};
 use voliro_runtime::prelude::*;
 use voliro_simulator::fault_desk::{ScheduledFault, VehicleFaultDesk};
+use voliro_simulator::latency::LatencyHistogram;
 use voliro_simulator::{ActuatorInput, SimConfig, Simulator};
 use voliro_vehicle::VehicleParams;
 
@@ -320,7 +321,7 @@ struct Lockstep {
     end_ns: Option<u64>,
     published_at: Instant,
     first_publish: Option<Instant>,
-    latencies_us: Vec<f64>,
+    latency: LatencyHistogram,
     refused_commands: u64,
 }
 
@@ -344,8 +345,8 @@ impl Task for Lockstep {
             );
             return Ok(Flow::Continue);
         }
-        self.latencies_us
-            .push(self.published_at.elapsed().as_secs_f64() * 1e6);
+        self.latency
+            .record(self.published_at.elapsed().as_secs_f64() * 1e6);
         if let Err(e) = self.sim.set_command(&command_input(command)) {
             self.refused_commands += 1;
             tracing::warn!(cycle_ns = now_ns, error = %e, "refused the actuator command; the previous one stays");
@@ -395,14 +396,6 @@ fn pause_times_ns(times_s: &[f64]) -> anyhow::Result<std::collections::VecDeque<
     Ok(ns.into())
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let rank = (p / 100.0 * (sorted.len() - 1) as f64).round() as usize;
-    sorted[rank.min(sorted.len() - 1)]
-}
-
 fn run_service(args: Args) -> anyhow::Result<()> {
     let dir = &args.service.config_dir;
     let vehicle: VehicleParams = load_config(dir, "vehicle.toml", VehicleParams::validate)?;
@@ -414,8 +407,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     if args.hardware == Hardware::Emulated {
         let run = hardware_loop::run(&args, &vehicle, &config, sim, end_ns)?;
         if let Some(path) = &args.report {
-            let mut report =
-                report_json(seed, run.steps, &config, run.wall_time_s, run.latencies_us);
+            let mut report = report_json(seed, run.steps, &config, run.wall_time_s, &run.latency);
             report["stack_clock_offset_ns"] = serde_json::json!(run.hardware.stack_clock_offset_ns);
             report["hardware"] = serde_json::to_value(run.hardware)?;
             write_report(path, &report)?;
@@ -444,7 +436,8 @@ fn run_service(args: Args) -> anyhow::Result<()> {
     );
 
     let flight_start = Instant::now();
-    let (steps, latencies_us) = if args.service.lockstep {
+    let period_us = config.imu_period_ns() as f64 * 1e-3;
+    let (steps, latency) = if args.service.lockstep {
         let mut task = Lockstep {
             sim,
             mission_end: MissionEnd::new(&bus, args.end_after_landing)?,
@@ -462,7 +455,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             end_ns,
             published_at: Instant::now(),
             first_publish: None,
-            latencies_us: Vec::new(),
+            latency: LatencyHistogram::new(period_us),
             refused_commands: 0,
         };
         let options = RunOptions {
@@ -471,15 +464,12 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             ..Default::default()
         };
         run(&bus, &mut commands, &mut task, options).context("lockstep loop")?;
-        (
-            task.sim.time_ns() / config.imu_period_ns(),
-            task.latencies_us,
-        )
+        (task.sim.time_ns() / config.imu_period_ns(), task.latency)
     } else {
         let period = Duration::from_nanos(config.imu_period_ns());
         // When each recent cycle's IMU sample went out, to measure the chain's latency.
         let mut published: std::collections::VecDeque<(u64, Instant)> = Default::default();
-        let mut latencies_us = Vec::new();
+        let mut latency = LatencyHistogram::new(period_us);
         outputs.publish(&mut sim)?;
         published.push_back((sim.time_ns(), Instant::now()));
         let mut faults = VehicleFaultDesk::new(&bus, args.vehicle_faults.clone())?;
@@ -493,7 +483,7 @@ fn run_service(args: Args) -> anyhow::Result<()> {
                 commands.receive_each(|command| {
                     let cycle = command.header.cycle_stamp_ns;
                     if let Some((_, at)) = published.iter().find(|(c, _)| *c == cycle) {
-                        latencies_us.push(at.elapsed().as_secs_f64() * 1e6);
+                        latency.record(at.elapsed().as_secs_f64() * 1e6);
                     }
                 })
             };
@@ -529,12 +519,12 @@ fn run_service(args: Args) -> anyhow::Result<()> {
             ..Default::default()
         })
         .context("real-time loop")?;
-        (sim.time_ns() / config.imu_period_ns(), latencies_us)
+        (sim.time_ns() / config.imu_period_ns(), latency)
     };
     let flight_wall_time_s = flight_start.elapsed().as_secs_f64();
 
     if let Some(path) = &args.report {
-        let report = report_json(seed, steps, &config, flight_wall_time_s, latencies_us);
+        let report = report_json(seed, steps, &config, flight_wall_time_s, &latency);
         write_report(path, &report)?;
     }
     Ok(())
@@ -546,25 +536,20 @@ fn report_json(
     steps: u64,
     config: &SimConfig,
     flight_wall_time_s: f64,
-    latencies_us: Vec<f64>,
+    latency: &LatencyHistogram,
 ) -> serde_json::Value {
-    let mut sorted = latencies_us;
-    sorted.sort_by(f64::total_cmp);
     serde_json::json!({
         "seed": seed,
         "steps": steps,
         "sim_time_s": steps as f64 * config.imu_period_ns() as f64 * 1e-9,
         "flight_wall_time_s": flight_wall_time_s,
         "chain_latency_us": {
-            "p50": percentile(&sorted, 50.0),
-            "p99": percentile(&sorted, 99.0),
-            "p999": percentile(&sorted, 99.9),
-            "max": sorted.last().copied().unwrap_or(0.0),
-            "answered": sorted.len(),
-            "later_than_period": sorted
-                .iter()
-                .filter(|&&us| us > config.imu_period_ns() as f64 * 1e-3)
-                .count(),
+            "p50": latency.percentile_us(50.0),
+            "p99": latency.percentile_us(99.0),
+            "p999": latency.percentile_us(99.9),
+            "max": latency.max_us(),
+            "answered": latency.answered(),
+            "later_than_period": latency.later_than_period(),
         },
     })
 }

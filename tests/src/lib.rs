@@ -83,6 +83,23 @@ pub fn number(json: &serde_json::Value, key: &str) -> f64 {
         .unwrap_or_else(|| panic!("`{key}` missing or not a number in {json}"))
 }
 
+/// The flip's own bar, on any machine: upside down (pitch 180° within 1°), back to level
+/// within 1°, and at most `max_error_m` off the setpoint.
+pub fn check_flip_over_and_back(json: &serde_json::Value, max_error_m: f64) {
+    assert!(
+        number(json, "position_max_error_m") <= max_error_m,
+        "{json}"
+    );
+    assert!(
+        (number(json, "max_pitch_deg") - 180.0).abs() <= 1.0,
+        "the flip did not reach 180°: {json}"
+    );
+    assert!(
+        number(json, "final_pitch_deg").abs() <= 1.0,
+        "it did not come back: {json}"
+    );
+}
+
 /// A TOML file of a config directory, parsed.
 pub fn toml_in(config: &Path, file: &str) -> toml::Table {
     let path = config.join(file);

@@ -11,7 +11,8 @@
 use std::sync::Mutex;
 
 use voliro_system_tests::{
-    config_copy, config_dir, json_of, number, scratch_dir, toml_in, voliro_with_config,
+    check_flip_over_and_back, config_copy, config_dir, json_of, number, scratch_dir, toml_in,
+    voliro_with_config,
 };
 
 /// Real-time flights share the machine's two cores: one at a time.
@@ -295,16 +296,8 @@ fn flip_on_emulated_hardware_goes_upside_down_and_back() {
     let (json, dir) = fly_emulated("flip");
     check_hardware_in_the_loop(&json, &dir);
     check_flight_quality(&json);
-    assert!(number(&json, "position_max_error_m") <= 0.10, "{json}");
+    check_flip_over_and_back(&json, 0.10);
     assert!(number(&json, "estimate_position_rmse_m") <= 0.01, "{json}");
-    assert!(
-        (number(&json, "max_pitch_deg") - 180.0).abs() <= 1.0,
-        "the flip did not reach 180°: {json}"
-    );
-    assert!(
-        number(&json, "final_pitch_deg").abs() <= 1.0,
-        "it did not come back: {json}"
-    );
 }
 
 /// Garbage on the MAVLink link for half a second in hover, both directions (`fc-link garbage`

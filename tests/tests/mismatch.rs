@@ -5,7 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
-use voliro_system_tests::{config_copy, fly_with, number, toml_in, Table};
+use voliro_system_tests::{
+    check_flip_over_and_back, config_copy, fly_with, number, toml_in, Table,
+};
 
 const MASS_SCALE: f64 = 1.1;
 const THRUST_COEFFICIENT_SCALE: f64 = 0.95;
@@ -105,10 +107,5 @@ fn flip_with_a_heavier_vehicle_and_weaker_rotors_meets_the_bars() {
     assert_eq!(json["crashed"], false, "{json}");
     // Issue 12's target under model error, 2 cm (measured 4.5 mm with the observers, 62.6 mm
     // without them).
-    assert!(number(&json, "position_max_error_m") <= 0.02, "{json}");
-    assert!(
-        (number(&json, "max_pitch_deg") - 180.0).abs() <= 1.0,
-        "{json}"
-    );
-    assert!(number(&json, "final_pitch_deg").abs() <= 1.0, "{json}");
+    check_flip_over_and_back(&json, 0.02);
 }

@@ -11,7 +11,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 
 use voliro_system_tests::{
-    config_copy, config_dir, json_of, number, scratch_dir, voliro_with_config,
+    check_flip_over_and_back, config_copy, config_dir, json_of, number, scratch_dir,
+    voliro_with_config,
 };
 
 /// One loaded flight at a time: the busy loops are the load, and two flights would double it.
@@ -127,13 +128,5 @@ fn the_emulated_flip_goes_upside_down_and_back_with_both_cores_busy() {
     let json = fly_loaded(&config_dir(), "flip", tag, &["--hardware", "emulated"]);
     landed_safely(tag, &json);
     assert_eq!(json["hardware"], "emulated", "{json}");
-    assert!(number(&json, "position_max_error_m") <= 0.10, "{json}");
-    assert!(
-        (number(&json, "max_pitch_deg") - 180.0).abs() <= 1.0,
-        "the flip did not reach 180°: {json}"
-    );
-    assert!(
-        number(&json, "final_pitch_deg").abs() <= 1.0,
-        "it did not come back: {json}"
-    );
+    check_flip_over_and_back(&json, 0.10);
 }
